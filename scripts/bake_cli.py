@@ -1,0 +1,198 @@
+"""Walker's command line: bake a walk over a terrain into a new Action, or bake the embedded demo.
+
+    python scripts/bake_cli.py --blend IN.blend --out OUT.blend [options]      (pip bpy)
+    python scripts/bake_cli.py --demo --out demo.blend
+    blender -b IN.blend --python scripts/bake_cli.py -- --out OUT.blend [options]
+
+Exit codes: 0 baked, 2 bad input (one line on stderr), 1 unexpected failure.
+"""
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import traceback
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+ROLES = ("flat", "uphill", "downhill", "cross_left_high", "cross_right_high")
+
+
+class InputError(Exception):
+    """Bad command-line input, reported like any WalkerError."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise InputError(message)
+
+
+def parser():
+    p = Parser(prog="bake_cli.py", description="Bake a slope-aware walk with Walker.")
+    p.add_argument("--blend", help="input .blend (not with Blender's own -b FILE); it is never modified")
+    p.add_argument("--out", required=True, help="output .blend, written atomically")
+    p.add_argument("--demo", action="store_true", help="build the embedded demo scene and bake it")
+    p.add_argument("--armature", help="armature object (default: the only armature)")
+    p.add_argument("--terrain", help="terrain mesh object (default: the only mesh)")
+    p.add_argument("--path", help="path curve object (default: the only curve)")
+    for role in ROLES:
+        p.add_argument("--" + role.replace("_", "-"), dest=role, metavar="ACTION",
+                       help=f"the {role.replace('_', ' ')} walk (default: by name pattern)")
+    p.add_argument("--contacts", help="left_heel=BONE:head|tail,left_toe=...,right_heel=...,right_toe=...")
+    p.add_argument("--frame-start", type=int, help="first frame (default: the scene's start)")
+    p.add_argument("--frame-end", type=int, help="last frame at most (default: the end of the path)")
+    p.add_argument("--speed", type=float, metavar="M/S", help="walking speed (default: stride-matched)")
+    p.add_argument("--forward-axis", default="-Y", choices=["-Y", "Y", "-X", "X"],
+                   help="the world axis the rig faces as it stands in the file (default -Y)")
+    p.add_argument("--action-name", help="name of the new Action (default: <armature>_walk)")
+    p.add_argument("--replace", action="store_true", help="replace an existing Action of that name")
+    p.add_argument("--paper", action="store_true", help="the paper's method only: blend and body height")
+    p.add_argument("--trust-scripts", action="store_true", help="let the input .blend run its own Python")
+    p.add_argument("--report", metavar="FILE.json", help="write the per-frame report and summary as JSON")
+    return p
+
+
+def script_args(argv):
+    """Under Blender the script's arguments follow '--'; under pip bpy they are all of them."""
+    return argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
+
+
+def main(argv=None):
+    try:
+        return run(parser().parse_args(script_args(sys.argv if argv is None else argv)))
+    except SystemExit:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - every failure becomes an exit code
+        from walker_addon.core.errors import WalkerError
+
+        if isinstance(exc, (WalkerError, InputError)):
+            print(f"walker: error: {exc}", file=sys.stderr)
+            return 2
+        if isinstance(exc, KeyboardInterrupt):
+            print("walker: interrupted; nothing was written", file=sys.stderr)
+            return 130
+        traceback.print_exc()
+        return 1
+
+
+def run(args):
+    for path in filter(None, (args.out, args.report)):
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+            raise InputError(f"cannot write '{path}': folder '{folder}' does not exist or is not writable")
+    try:
+        import bpy
+    except ImportError:
+        raise InputError("bpy is not importable; run under Blender or install it: pip install bpy") from None
+    from walker_addon import demo
+    from walker_addon.bake import Settings, bake
+
+    if args.demo:
+        bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+        built = demo.build_demo(bpy.context.scene)
+        armature, terrain, path, walks = built["armature"], built["terrain"], built["path"], built["walks"]
+    else:
+        if args.blend:
+            if not os.path.isfile(args.blend):
+                raise InputError(f"--blend '{args.blend}' does not exist")
+            if os.path.abspath(args.blend) == os.path.abspath(args.out):
+                raise InputError("--out is the input file; write the bake to another file")
+            bpy.ops.wm.open_mainfile(filepath=args.blend, load_ui=False, use_scripts=args.trust_scripts)
+        elif not bpy.data.filepath:
+            raise InputError("no input: give --blend IN.blend, or run under Blender with -b IN.blend")
+        armature = pick_object(args.armature, "ARMATURE", "armature")
+        terrain = pick_object(args.terrain, "MESH", "terrain")
+        path = pick_object(args.path, "CURVE", "path")
+        walks = pick_walks(args)
+
+    settings = Settings(
+        frame_start=args.frame_start, frame_end=args.frame_end, speed=args.speed, forward_axis=args.forward_axis,
+        contacts=parse_contacts(args.contacts), action_name=args.action_name, replace=args.replace, paper=args.paper)
+    result = bake(armature, terrain, path, walks, settings)
+    for w in result.warnings:
+        print(f"walker: warning: {w}", file=sys.stderr)
+    if args.demo:
+        scene = bpy.context.scene
+        scene.frame_start, scene.frame_end = result.report["summary"]["frame_range"]
+    atomic_write(args.out, lambda tmp: bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True))
+    if args.report:
+        atomic_write(args.report, lambda tmp: write_json(tmp, result.report))
+    s = result.report["summary"]
+    print(f"walker: baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
+          f"φ {s['phi_range_deg']}°, worst ground error {s['worst_ground_error_mm']} mm, "
+          f"{s['bake_seconds']} s -> {args.out}")
+    return 0
+
+
+def pick_object(name, kind, role):
+    """The named object, or the only object of that type, saying which was picked."""
+    import bpy
+
+    if name:
+        ob = bpy.data.objects.get(name)
+        if ob is None:
+            raise InputError(f"--{role} '{name}': no object of that name in the file")
+        return ob
+    found = [ob for ob in bpy.data.objects if ob.type == kind]
+    if len(found) != 1:
+        listed = ", ".join(sorted(o.name for o in found)) or "none"
+        raise InputError(f"give --{role}: the file has {len(found)} {kind.lower()} objects ({listed})")
+    print(f"walker: {role}: '{found[0].name}' (the only {kind.lower()} in the file)")
+    return found[0]
+
+
+def pick_walks(args):
+    import bpy
+
+    from walker_addon.core.names import guess_walks
+
+    guessed = guess_walks([a.name for a in bpy.data.actions])
+    walks = {}
+    for role in ROLES:
+        name = getattr(args, role)
+        flag = "--" + role.replace("_", "-")
+        if name is None:
+            name = guessed.get(role)
+            if name is None:
+                raise InputError(f"give {flag}: no single Action's name matches the {role.replace('_', ' ')} walk")
+            print(f"walker: {role} walk: '{name}' (by name)")
+        action = bpy.data.actions.get(name)
+        if action is None:
+            raise InputError(f"{flag} '{name}': no Action of that name in the file")
+        walks[role] = action
+    return walks
+
+
+def parse_contacts(text):
+    if not text:
+        return None
+    out = {}
+    for item in text.split(","):
+        role, sep, spec = item.partition("=")
+        if not sep:
+            raise InputError(f"--contacts item '{item}' must be ROLE=BONE:head|tail")
+        out[role.strip()] = spec.strip()
+    return out
+
+
+def atomic_write(path, write):
+    """Write through a temporary file in the target folder, then rename, so no partial file remains."""
+    folder, base = os.path.split(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=os.path.splitext(base)[1], dir=folder)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def write_json(path, data):
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=1, ensure_ascii=False)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""Real Blender data for tests: a small walking rig, its five walks, planes, bumpy meshes, paths."""
+
+import math
+
+import bpy
+import numpy as np
+from mathutils import Euler, Matrix
+
+from walker_addon.blender import actions
+from walker_addon.core.pose import ROLES
+
+CONTACTS = {"left_heel": "foot.L:head", "left_toe": "foot.L:tail",
+            "right_heel": "foot.R:head", "right_toe": "foot.R:tail"}
+
+
+def link(ob):
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def rig(name="Rig", rotation_mode="QUATERNION"):
+    """hips at 1 m with two feet lying on the ground (heel = head, toe = tail), facing -Y."""
+    ob = link(bpy.data.objects.new(name, bpy.data.armatures.new(name)))
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    eb = ob.data.edit_bones
+    hips = eb.new("hips")
+    hips.head, hips.tail = (0, 0, 1.0), (0, 0, 1.2)
+    chest = eb.new("chest")
+    chest.head, chest.tail, chest.parent = (0, 0, 1.2), (0, 0, 1.5), hips
+    for side, x in (("L", 0.1), ("R", -0.1)):
+        foot = eb.new(f"foot.{side}")
+        foot.head, foot.tail = (x, 0.05, 0.0), (x, -0.15, 0.0)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    for pb in ob.pose.bones:
+        pb.rotation_mode = rotation_mode
+    return ob
+
+
+def foot_track(phase, stride, lift=0.08):
+    """In-place foot (y, z) over a cycle: stance for the first half moving back (+Y) at stride/cycle."""
+    p = np.mod(phase, 1.0)
+    stance = p < 0.5
+    y = np.where(stance, -stride / 4 + stride * p, stride / 4 - stride * (p - 0.5))
+    z = np.where(stance, 0.0, lift * np.sin((p - 0.5) * 2 * math.pi))
+    return y, z
+
+
+def walk(ob, name, stride=1.2, length=24, lean=0.0, bob=0.0, start=1, chest_euler=None):
+    """A keyed in-place cycle: feet by location, hips leaning `lean` rad about X, frames start..start+length."""
+    action, slot = actions.new_action(name, ob)
+    bag = actions.channelbag(action, slot, create=True)
+    frames = start + np.arange(length + 1, dtype=float)
+    phase = (frames - start) / length
+    for side, shift in (("L", 0.0), ("R", 0.5)):
+        y, z = foot_track(phase + shift, stride)
+        # foot bones lie along -Y: their local Y is world -Y, local Z is world Z... use the rest basis.
+        rest = np.array(ob.data.bones[f"foot.{side}"].matrix_local)[:3, :3]
+        local = np.stack([np.zeros_like(y), y, z], 1) @ rest  # world delta -> bone-local
+        for i in range(3):
+            actions.write_fcurve(bag, f'pose.bones["foot.{side}"].location', i, frames, local[:, i], f"foot.{side}")
+    q = np.array(Euler((lean, 0, 0)).to_quaternion())
+    for i in range(4):
+        actions.write_fcurve(bag, 'pose.bones["hips"].rotation_quaternion', i, frames, np.full(len(frames), q[i]), "hips")
+    actions.write_fcurve(bag, 'pose.bones["hips"].location', 1, frames, bob * np.sin(2 * math.pi * phase), "hips")
+    if chest_euler is not None:
+        for i in range(3):
+            actions.write_fcurve(bag, 'pose.bones["chest"].rotation_euler', i, frames,
+                                 np.full(len(frames), chest_euler[i]), "chest")
+    action.use_fake_user = True
+    return action
+
+
+def five_walks(ob, lengths=(24,) * 5, strides=(1.2, 0.8, 0.9, 1.0, 1.0)):
+    leans = (0.0, 0.3, -0.2, 0.1, -0.1)
+    return {role: walk(ob, f"walk_{role}", stride=s, length=n, lean=lean)
+            for role, s, n, lean in zip(ROLES, strides, lengths, leans)}
+
+
+def grid_mesh(name, z):
+    """A quad grid over the square z is sampled on, z[i, j] at x = xs[j], y = xs[i]."""
+    xs, heights = z
+    x, y = np.meshgrid(xs, xs)
+    n = len(xs)
+    verts = np.column_stack([x.ravel(), y.ravel(), heights.ravel()])
+    idx = np.arange(n * n).reshape(n, n)
+    quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 4)
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(verts.tolist(), [], quads.tolist())
+    return link(bpy.data.objects.new(name, me))
+
+
+def plane(name="Ground", size=200.0, matrix=Matrix()):
+    xs = np.linspace(-size / 2, size / 2, 5)
+    ob = grid_mesh(name, (xs, np.zeros((5, 5))))
+    ob.matrix_world = matrix
+    return ob
+
+
+def tilted_plane(slope_deg, downhill_dir_deg=0.0, name="Ground"):
+    """A plane whose steepest descent points at azimuth `downhill_dir_deg` with slope `slope_deg`."""
+    tilt = Matrix.Rotation(math.radians(slope_deg), 4, "Y")  # rotating about +Y tips +X down
+    turn = Matrix.Rotation(math.radians(downhill_dir_deg), 4, "Z")
+    return plane(name, matrix=turn @ tilt)
+
+
+def bumpy(name="Bumps", size=60.0, n=120, amp=0.3, seed=1):
+    rng = np.random.default_rng(seed)
+    xs = np.linspace(-size / 2, size / 2, n + 1)
+    x, y = np.meshgrid(xs, xs)
+    z = amp * (np.sin(0.9 * x + rng.uniform(0, 6)) * np.cos(0.7 * y) + 0.4 * np.sin(2.3 * x + 1.7 * y))
+    return grid_mesh(name, (xs, z))
+
+
+def curve(name, points, kind="POLY", handles=None):
+    """A curve object with one spline through `points` (3D); Bezier handles AUTO unless given."""
+    cu = bpy.data.curves.new(name, "CURVE")
+    cu.dimensions = "3D"
+    sp = cu.splines.new(kind)
+    if kind == "BEZIER":
+        sp.bezier_points.add(len(points) - 1)
+        for bp, p in zip(sp.bezier_points, points):
+            bp.co = p
+            bp.handle_left_type = bp.handle_right_type = "AUTO"
+    else:
+        sp.points.add(len(points) - 1)
+        for pt, p in zip(sp.points, points):
+            pt.co = (*p, 1.0)
+        if kind == "NURBS":
+            sp.use_endpoint_u = True
+            sp.order_u = 4
+    return link(bpy.data.objects.new(name, cu))
+
+
+def line(name="Path", start=(0, 0, 0), heading_deg=0.0, length=10.0):
+    h = math.radians(heading_deg)
+    end = (start[0] + length * math.cos(h), start[1] + length * math.sin(h), start[2])
+    return curve(name, [start, end])

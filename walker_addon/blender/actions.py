@@ -1,0 +1,56 @@
+"""Slotted-Action helpers (Blender 4.4+): channelbags, bulk key writing, assignment."""
+
+import numpy as np
+from bpy_extras import anim_utils
+
+_LINEAR = 1  # Keyframe.interpolation enum value of 'LINEAR'
+
+
+def new_action(name, ob):
+    """A new Action with one OBJECT slot named after `ob`; returns (action, slot)."""
+    import bpy
+
+    action = bpy.data.actions.new(name)
+    slot = action.slots.new(id_type="OBJECT", name=ob.name)
+    return action, slot
+
+
+def object_slot(action, ob):
+    """The slot of `action` that animates `ob`: its assigned one, else by name, else the only one."""
+    ad = ob.animation_data
+    if ad and ad.action == action and ad.action_slot:
+        return ad.action_slot
+    slots = [s for s in action.slots if s.target_id_type in {"OBJECT", "UNSPECIFIED"}]
+    for s in slots:
+        if s.name_display == ob.name:
+            return s
+    return slots[0] if slots else None
+
+
+def channelbag(action, slot, create=False):
+    if create:
+        return anim_utils.action_ensure_channelbag_for_slot(action, slot)
+    return anim_utils.action_get_channelbag_for_slot(action, slot)
+
+
+def write_fcurve(bag, data_path, index, frames, values, group=""):
+    """One F-curve keyed at every frame, written in bulk with LINEAR interpolation."""
+    fc = bag.fcurves.new(data_path, index=index, group_name=group)
+    n = len(frames)
+    co = np.empty(2 * n, dtype=np.float32)
+    co[0::2] = frames
+    co[1::2] = values
+    fc.keyframe_points.add(n)
+    fc.keyframe_points.foreach_set("co", co)
+    fc.keyframe_points.foreach_set("interpolation", np.full(n, _LINEAR, dtype=np.int32))
+    fc.update()
+    return fc
+
+
+def assign(ob, action, slot):
+    """Make `ob` play `action` through `slot`."""
+    ad = ob.animation_data or ob.animation_data_create()
+    ad.action = action
+    # Blender may pick the slot itself on assignment; re-setting the same slot crashes bpy 5.0.1.
+    if ad.action_slot is None or ad.action_slot.handle != slot.handle:
+        ad.action_slot = slot

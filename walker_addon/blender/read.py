@@ -1,0 +1,154 @@
+"""Blender data into arrays: the rig, the base walks' channels, the terrain and the path."""
+
+import re
+
+import bpy
+import numpy as np
+from mathutils import geometry
+
+from ..core.errors import WalkerError
+from ..core.fk import Rig
+from ..core.path import Route
+from ..core.pose import DEFAULTS, PROPS
+from ..core.terrain import Ground
+from . import actions
+
+_POSE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)$')
+BEZIER_RESOLUTION = 64  # points per Bezier segment: keeps the route within a millimetre of the curve
+
+
+def check_object(ob, kind, role):
+    """`ob` must exist and be of Blender type `kind` ('ARMATURE', 'MESH', 'CURVE')."""
+    if ob is None:
+        raise WalkerError(f"no {role} object given")
+    if ob.type != kind:
+        raise WalkerError(f"{role} '{ob.name}' is a {ob.type.lower()}, not a {kind.lower()}; pick a {kind.lower()} object")
+    m = np.array(ob.matrix_world)
+    if not np.isfinite(m).all():
+        raise WalkerError(f"{role} '{ob.name}' has NaN or infinite values in its transform; fix its location, rotation and scale")
+    if abs(np.linalg.det(m[:3, :3])) < 1e-12:
+        raise WalkerError(f"{role} '{ob.name}' is scaled to zero; give it a non-zero scale")
+
+
+def rig(ob):
+    """The armature's bones, parents first, with their rest matrices and current pose values."""
+    bones = list(ob.data.bones)
+    order, seen = [], set()
+
+    def visit(b):
+        if b.name not in seen:
+            if b.parent:
+                visit(b.parent)
+            seen.add(b.name)
+            order.append(b)
+
+    for b in bones:
+        visit(b)
+    names = [b.name for b in order]
+    pbs = [ob.pose.bones[n] for n in names]
+    current = {p: np.array([list(getattr(pb, p)) for pb in pbs], dtype=float).reshape(len(pbs), len(DEFAULTS[p]))
+               for p in PROPS}
+    return Rig(
+        names=names,
+        parents=np.array([names.index(b.parent.name) if b.parent else -1 for b in order], dtype=int),
+        rest=np.array([np.array(b.matrix_local) for b in order]).reshape(-1, 4, 4),
+        lengths=np.array([b.length for b in order]),
+        connected=np.array([b.use_connect for b in order], dtype=bool),
+        modes=[pb.rotation_mode for pb in pbs],
+        current=current,
+    )
+
+
+def walk_curves(action, ob, role):
+    """{(bone, prop, index): F-curve} of the pose-bone transform channels `action` keys for `ob`."""
+    if action is None:
+        raise WalkerError(f"no Action given for the {role} walk")
+    slot = actions.object_slot(action, ob)
+    bag = actions.channelbag(action, slot) if slot else None
+    found, foreign = {}, set()
+    for fc in (bag.fcurves if bag else ()):
+        m = _POSE_PATH.match(fc.data_path)
+        if not m or m.group(2) not in PROPS or len(fc.keyframe_points) == 0:
+            continue
+        bone = m.group(1).replace('\\"', '"').replace("\\\\", "\\")
+        if bone in ob.pose.bones:
+            found[(bone, m.group(2), fc.array_index)] = fc
+        else:
+            foreign.add(bone)
+    if not found:
+        raise WalkerError(
+            f"Action '{action.name}' ({role} walk) has no keyed channels for the bones of armature "
+            f"'{ob.name}'; pick a walk made for this rig")
+    return found, sorted(foreign)
+
+
+def sample_curves(curves, times):
+    """{key: (len(times),) values} of each F-curve evaluated at the given frames."""
+    return {k: np.array([fc.evaluate(t) for t in times]) for k, fc in curves.items()}
+
+
+def ground(ob, depsgraph):
+    """The terrain as a BVH tree of its evaluated (modifiers applied) world-space triangles."""
+    check_object(ob, "MESH", "terrain")
+    ob_eval = ob.evaluated_get(depsgraph)
+    me = ob_eval.to_mesh()
+    try:
+        me.calc_loop_triangles()
+        verts = np.empty(len(me.vertices) * 3)
+        me.vertices.foreach_get("co", verts)
+        tris = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
+        me.loop_triangles.foreach_get("vertices", tris)
+    finally:
+        ob_eval.to_mesh_clear()
+    m = np.array(ob_eval.matrix_world)
+    verts = verts.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+    return Ground(verts, tris.reshape(-1, 3), ob.name)
+
+
+def route(ob, depsgraph):
+    """The path's first spline as a world-space polyline, projected to XY."""
+    check_object(ob, "CURVE", "path")
+    if not ob.data.splines:
+        raise WalkerError(f"path '{ob.name}' has no splines; draw a curve")
+    spline = ob.data.splines[0]
+    if spline.type == "BEZIER":
+        pts = _bezier_points(spline)
+    elif spline.type == "POLY":
+        pts = [p.co.xyz for p in spline.points] + ([spline.points[0].co.xyz] if spline.use_cyclic_u else [])
+    else:
+        pts = _tessellated_points(ob, depsgraph)
+    pts = np.array([tuple(p) for p in pts], dtype=float).reshape(-1, 3)
+    m = np.array(ob.matrix_world)
+    return Route(pts @ m[:3, :3].T + m[:3, 3], ob.name)
+
+
+def _bezier_points(spline):
+    bp = list(spline.bezier_points)
+    pairs = list(zip(bp[:-1], bp[1:])) + ([(bp[-1], bp[0])] if spline.use_cyclic_u else [])
+    pts = [bp[0].co.copy()] if bp else []
+    for a, b in pairs:
+        pts += geometry.interpolate_bezier(a.co, a.handle_right, b.handle_left, b.co, BEZIER_RESOLUTION + 1)[1:]
+    return pts
+
+
+def _tessellated_points(ob, depsgraph):
+    """NURBS: Blender's own tessellation of a temporary copy at a fine resolution, centre line only."""
+    data = ob.data.copy()
+    tmp = bpy.data.objects.new("walker_tmp_path", data)
+    try:
+        while len(data.splines) > 1:
+            data.splines.remove(data.splines[-1])
+        data.resolution_u = BEZIER_RESOLUTION
+        data.bevel_depth = data.extrude = 0.0
+        data.bevel_mode = "ROUND"
+        data.bevel_object = None
+        depsgraph.scene.collection.objects.link(tmp)
+        depsgraph.update()
+        ev = tmp.evaluated_get(depsgraph)
+        me = ev.to_mesh()
+        pts = [v.co.copy() for v in me.vertices]
+        ev.to_mesh_clear()
+    finally:
+        bpy.data.objects.remove(tmp)
+        bpy.data.curves.remove(data)
+    return pts

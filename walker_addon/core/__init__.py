@@ -1,0 +1,1 @@
+"""Pipeline stages on numpy arrays; nothing here imports bpy."""

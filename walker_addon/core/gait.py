@@ -1,0 +1,51 @@
+"""The cycle: each frame's phase (method.md), and each walk's stride from its own feet or root."""
+
+import numpy as np
+
+from .errors import WalkerError
+
+ROOT_MOTION_MIN = 0.01  # metres of forward root travel per cycle that mark a walk as not in place
+
+
+def phases(n_frames, cycle_len):
+    """Phase in [0, 1) of frames f0 .. f0 + n - 1: ((f - f0) mod L) / L."""
+    return np.mod(np.arange(n_frames), cycle_len) / cycle_len
+
+
+def stride_grid(cycle_len):
+    """Phases 0 .. 1 inclusive at about one per frame, for measuring a walk's stride."""
+    return np.linspace(0.0, 1.0, max(int(round(cycle_len)), 8) + 1)
+
+
+def stride(grid, contacts, root_head, forward, name):
+    """Metres per cycle of one walk, and whether it carries root motion.
+
+    grid: (n,) phases from 0 to 1; contacts: (n, 4, 3) heel/toe points (left heel, left toe,
+    right heel, right toe) in the upright rig frame; root_head: (n, 3); forward: (3,) unit.
+    A walk whose root travels forward over the cycle uses that travel; an in-place walk uses the
+    backward speed of its support foot (the foot whose lowest point is lower), as a median so the
+    frames where the support changes do not count.
+    """
+    travel = float((root_head[-1] - root_head[0]) @ forward)
+    if travel > ROOT_MOTION_MIN:
+        return travel, True
+    low = contacts[:, :, 2].reshape(len(grid), 2, 2).min(axis=2)
+    support = np.argmin(low, axis=1)
+    foot = contacts.reshape(len(grid), 2, 2, 3).mean(axis=2) @ forward  # (n, 2) along forward
+    speed = -np.diff(foot, axis=0) / np.diff(grid)[:, None]
+    steady = support[:-1] == support[1:]
+    if not steady.any():
+        raise WalkerError(f"walk '{name}': cannot find a support foot; check its heel and toe points")
+    value = float(np.median(speed[steady, support[:-1][steady]]))
+    if value <= 1e-3:
+        raise WalkerError(
+            f"walk '{name}': its stance foot does not travel backward and its root does not move "
+            f"forward, so no stride can be derived; give --speed M/S or check --forward-axis")
+    return value, False
+
+
+def blend_scalar(values, w_fb, w_lr, uphill, left_high):
+    """method.md eq. 2-3 applied to one number per walk (ROLES order), per frame."""
+    flat, up, down, lh, rh = values
+    a_lr = np.where(left_high, lh, rh) * w_lr + flat * (1 - w_lr)
+    return np.where(uphill, up, down) * w_fb + a_lr * (1 - w_fb)

@@ -1,0 +1,35 @@
+"""The route: a path's XY projection parameterised by arc length."""
+
+import numpy as np
+
+from .errors import WalkerError
+
+
+class Route:
+    """A polyline in XY; positions and unit headings at any arc length."""
+
+    def __init__(self, points_xy, name="path"):
+        pts = np.asarray(points_xy, dtype=float)[:, :2]
+        if len(pts) > 1:
+            keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]
+            pts = pts[keep]
+        if len(pts) < 2:
+            raise WalkerError(f"path '{name}' has zero length in XY; give it at least two distinct points")
+        seg = np.diff(pts, axis=0)
+        seg_len = np.linalg.norm(seg, axis=1)
+        self.points = pts
+        self.s = np.r_[0.0, np.cumsum(seg_len)]
+        self.length = float(self.s[-1])
+        # Vertex tangents average the two segments they join, so the heading turns smoothly.
+        seg_dir = seg / seg_len[:, None]
+        tang = np.vstack([seg_dir[:1], seg_dir[:-1] + seg_dir[1:], seg_dir[-1:]])
+        self.tangents = tang / np.linalg.norm(tang, axis=1, keepdims=True)
+
+    def sample(self, s):
+        """(positions (N, 2), unit headings (N, 2)) at arc lengths `s`, clamped to the route."""
+        s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
+        i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
+        t = ((s - self.s[i]) / (self.s[i + 1] - self.s[i]))[:, None]
+        pos = self.points[i] * (1 - t) + self.points[i + 1] * t
+        head = self.tangents[i] * (1 - t) + self.tangents[i + 1] * t
+        return pos, head / np.linalg.norm(head, axis=1, keepdims=True)

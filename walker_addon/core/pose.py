@@ -1,0 +1,92 @@
+"""Pose channels as one (frames x columns) array, and the five-walk blend of method.md."""
+
+import numpy as np
+
+from .rotations import axis_angle_to_quat, quat_to_axis_angle
+
+ROLES = ("flat", "uphill", "downhill", "cross_left_high", "cross_right_high")
+FLAT, UPHILL, DOWNHILL, LEFT_HIGH, RIGHT_HIGH = range(5)
+
+PROPS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
+DEFAULTS = {
+    "location": (0.0, 0.0, 0.0),
+    "rotation_quaternion": (1.0, 0.0, 0.0, 0.0),
+    "rotation_euler": (0.0, 0.0, 0.0),
+    "rotation_axis_angle": (0.0, 0.0, 1.0, 0.0),
+    "scale": (1.0, 1.0, 1.0),
+}
+
+
+class Layout:
+    """Columns of the pose array: each (bone, prop) group keyed in any walk, all its components."""
+
+    def __init__(self, groups):
+        self.groups = list(groups)
+        self.slices = {}
+        start = 0
+        for g in self.groups:
+            n = len(DEFAULTS[g[1]])
+            self.slices[g] = slice(start, start + n)
+            start += n
+        self.width = start
+
+    def columns(self, prop):
+        """(groups, components) column indices of every group of `prop`."""
+        cols = [np.arange(s.start, s.stop) for (b, p), s in self.slices.items() if p == prop]
+        return np.array(cols, dtype=int).reshape(len(cols), len(DEFAULTS[prop]))
+
+    def defaults(self):
+        return np.concatenate([DEFAULTS[p] for _, p in self.groups]) if self.groups else np.zeros(0)
+
+    def assemble(self, channels, n):
+        """An (n, width) array and a (width,) keyed mask from {(bone, prop, index): values}.
+
+        A group keyed in part gets the default for its missing components.
+        """
+        out = np.tile(self.defaults(), (n, 1))
+        has = np.zeros(self.width, dtype=bool)
+        for (bone, prop, index), values in channels.items():
+            sl = self.slices.get((bone, prop))
+            if sl is not None and index < sl.stop - sl.start:
+                out[:, sl.start + index] = values
+                has[sl] = True
+        return out, has
+
+
+def align_hemispheres(samples, quat_cols):
+    """Flip each walk's quaternions into the flat walk's hemisphere; samples is (5, n, width)."""
+    if quat_cols.size:
+        q = samples[:, :, quat_cols]
+        flip = np.sum(q * q[:1], axis=-1) < 0
+        samples[:, :, quat_cols] = np.where(flip[..., None], -q, q)
+
+
+def blend(samples, has, w_fb, w_lr, uphill, left_high):
+    """method.md eq. 2-3 for every column at once.
+
+    samples: (5, frames, width) in ROLES order, already sampled at each frame's phase.
+    has: (5, width) keyed masks. A walk that does not key a column leaves it to the walks below it,
+    as an NLA Replace strip does; a column the flat walk lacks starts from the default value.
+    """
+    up, left = uphill[:, None], left_high[:, None]
+    wl = w_lr[:, None] * np.where(left, has[LEFT_HIGH], has[RIGHT_HIGH])
+    a_lr = np.where(left, samples[LEFT_HIGH], samples[RIGHT_HIGH]) * wl + samples[FLAT] * (1 - wl)
+    wf = w_fb[:, None] * np.where(up, has[UPHILL], has[DOWNHILL])
+    return np.where(up, samples[UPHILL], samples[DOWNHILL]) * wf + a_lr * (1 - wf)
+
+
+def blend_pose(samples, has, layout, w_fb, w_lr, uphill, left_high):
+    """The blended pose (frames, width): linear columns as they are, rotations per method.md."""
+    samples = samples.copy()
+    aa = layout.columns("rotation_axis_angle")
+    if aa.size:
+        samples[:, :, aa] = axis_angle_to_quat(samples[:, :, aa])
+    quats = np.concatenate([layout.columns("rotation_quaternion"), aa])
+    align_hemispheres(samples, quats)
+    pose = blend(samples, has, w_fb, w_lr, uphill, left_high)
+    if quats.size:
+        q = pose[:, quats]
+        pose[:, quats] = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    if aa.size:
+        pose[:, aa] = quat_to_axis_angle(pose[:, aa])
+    return pose

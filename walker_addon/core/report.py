@@ -1,0 +1,51 @@
+"""The bake report: one row per frame and a summary, as plain JSON-ready data."""
+
+import numpy as np
+
+from .contact import CONTACT_ROLES
+
+
+def _range(a):
+    return [round(float(np.min(a)), 3), round(float(np.max(a)), 3)]
+
+
+def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, offset, support, error, step,
+                 fps, strides, seconds, casts, contacts_preset, action, warnings):
+    th, ph = np.degrees(theta), np.degrees(phi)
+    heading_deg = np.degrees(np.arctan2(heading[:, 1], heading[:, 0]))
+    rows = [
+        {
+            "frame": int(f),
+            "theta": round(float(th[i]), 4),
+            "phi": round(float(ph[i]), 4),
+            "w_fb": round(float(w_fb[i]), 5),
+            "w_lr": round(float(w_lr[i]), 5),
+            "position": [round(float(v), 5) for v in position[i]],
+            "heading": round(float(heading_deg[i]), 3),
+            "ground": [round(float(v), 5) for v in ground[i]],
+            "body_offset": round(float(offset[i] - ground[i, 2]), 5),
+            "support": CONTACT_ROLES[int(support[i])],
+            "ground_error_mm": round(float(error[i]) * 1000, 4),
+        }
+        for i, f in enumerate(frames)
+    ]
+    distance = float(np.sum(step[:-1]))
+    duration = (len(frames) - 1) / fps
+    summary = {
+        "action": action,
+        "frames": len(frames),
+        "frame_range": [int(frames[0]), int(frames[-1])],
+        "theta_range_deg": _range(th),
+        "phi_range_deg": _range(ph),
+        "w_fb_range": _range(w_fb),
+        "w_lr_range": _range(w_lr),
+        "worst_ground_error_mm": round(float(error.max()) * 1000, 4),
+        "distance_m": round(distance, 4),
+        "mean_speed_m_s": round(distance / duration, 4) if duration > 0 else 0.0,
+        "strides_m": {k: round(v, 4) for k, v in strides.items()},
+        "contacts": contacts_preset,
+        "ray_casts_per_frame": round(casts / len(frames), 2),
+        "bake_seconds": round(seconds, 3),
+        "warnings": list(warnings),
+    }
+    return {"summary": summary, "frames": rows}

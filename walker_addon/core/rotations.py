@@ -1,0 +1,103 @@
+"""Rotation conversions on stacked arrays, in Blender's conventions.
+
+Quaternions are (w, x, y, z); axis-angle is (angle, x, y, z); an Euler order "XYZ" applies X first,
+so its matrix is Rz @ Ry @ Rx.
+"""
+
+import numpy as np
+
+_AXIS = {"X": 0, "Y": 1, "Z": 2}
+
+
+def quat_to_matrix(q):
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    m[..., 0, 1] = 2 * (x * y - w * z)
+    m[..., 0, 2] = 2 * (x * z + w * y)
+    m[..., 1, 0] = 2 * (x * y + w * z)
+    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    m[..., 1, 2] = 2 * (y * z - w * x)
+    m[..., 2, 0] = 2 * (x * z - w * y)
+    m[..., 2, 1] = 2 * (y * z + w * x)
+    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return m
+
+
+def axis_rotation(angle, axis):
+    """Rotation matrices about one coordinate axis (0, 1, 2) by `angle` (any shape)."""
+    c, s = np.cos(angle), np.sin(angle)
+    m = np.zeros(np.shape(angle) + (3, 3))
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    m[..., axis, axis] = 1
+    m[..., i, i] = c
+    m[..., j, j] = c
+    m[..., j, i] = s
+    m[..., i, j] = -s
+    return m
+
+
+def euler_to_matrix(e, order="XYZ"):
+    m = np.broadcast_to(np.eye(3), e.shape[:-1] + (3, 3))
+    for axis_name in order:
+        axis = _AXIS[axis_name]
+        m = axis_rotation(e[..., axis], axis) @ m
+    return m
+
+
+def matrix_to_euler(m, order="XYZ"):
+    """Euler angles of rotation matrices; permutes the order onto XYZ and flips odd parities."""
+    i, j, k = (_AXIS[a] for a in order)
+    perm = np.zeros((3, 3))
+    perm[0, i] = perm[1, j] = perm[2, k] = 1
+    parity = np.linalg.det(perm)
+    mp = perm @ m @ perm.T
+    sy = np.clip(-mp[..., 2, 0], -1.0, 1.0)
+    b = np.arcsin(sy)
+    locked = np.abs(sy) > 1 - 1e-9
+    a = np.where(locked, np.arctan2(-mp[..., 1, 2], mp[..., 1, 1]), np.arctan2(mp[..., 2, 1], mp[..., 2, 2]))
+    c = np.where(locked, 0.0, np.arctan2(mp[..., 1, 0], mp[..., 0, 0]))
+    out = np.empty(m.shape[:-2] + (3,))
+    out[..., i], out[..., j], out[..., k] = parity * a, parity * b, parity * c
+    return out
+
+
+def quat_multiply(a, b):
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ], axis=-1)
+
+
+def matrix_to_quat(m):
+    """Unit quaternions (w >= 0) of rotation matrices."""
+    w = np.sqrt(np.maximum(0.0, 1 + m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2])) / 2
+    x = np.sqrt(np.maximum(0.0, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2])) / 2
+    y = np.sqrt(np.maximum(0.0, 1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2])) / 2
+    z = np.sqrt(np.maximum(0.0, 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2])) / 2
+    x = np.copysign(x, m[..., 2, 1] - m[..., 1, 2])
+    y = np.copysign(y, m[..., 0, 2] - m[..., 2, 0])
+    z = np.copysign(z, m[..., 1, 0] - m[..., 0, 1])
+    return np.stack([w, x, y, z], axis=-1)
+
+
+def axis_angle_to_quat(aa):
+    angle = aa[..., 0]
+    axis = aa[..., 1:]
+    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+    axis = np.where(norm > 1e-12, axis / np.where(norm > 1e-12, norm, 1), [0.0, 1.0, 0.0])
+    return np.concatenate([np.cos(angle / 2)[..., None], np.sin(angle / 2)[..., None] * axis], axis=-1)
+
+
+def quat_to_axis_angle(q):
+    """Axis-angle of quaternions; a zero rotation gets Blender's default axis (0, 1, 0)."""
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    s = np.linalg.norm(q[..., 1:], axis=-1)
+    angle = 2 * np.arctan2(s, q[..., 0])
+    axis = np.where((s > 1e-12)[..., None], q[..., 1:] / np.where(s > 1e-12, s, 1)[..., None], [0.0, 1.0, 0.0])
+    return np.concatenate([angle[..., None], axis], axis=-1)

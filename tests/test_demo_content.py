@@ -1,6 +1,5 @@
 """The embedded demo content, checked by evaluating it with Blender itself."""
 
-import json
 import math
 import os
 
@@ -265,8 +264,7 @@ def test_path_inside_terrain_and_crossing_hills(sampled):
     left = np.column_stack([-t[:, 1], t[:, 0]])
     along = np.degrees(np.arctan(np.sum(g * t, axis=1)))
     across = np.degrees(np.arctan(np.sum(g * left, axis=1)))
-    print("path along %.1f..%.1f across %.1f..%.1f" % (along.min(), along.max(), across.min(),
-                                                        across.max()))
+    print(f"path along {along.min():.1f}..{along.max():.1f} across {across.min():.1f}..{across.max():.1f}")
     assert along.max() >= 28 and along.min() <= -28
     assert across.max() >= 28 and across.min() <= -28
 

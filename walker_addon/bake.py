@@ -8,18 +8,16 @@ import bpy
 import numpy as np
 
 from .blender import read, write
-from .core import gait, names
+from .core import course, gait, names
 from .core.contact import CONTACT_ROLES, ground_offsets
 from .core.errors import WalkerError, frame_ranges
 from .core.fk import armature_matrices, bone_point
 from .core.pose import PROPS, ROLES, Layout, blend_pose
 from .core.report import build_report
-from .core.rotations import matrix_to_euler, quat_multiply, quat_to_axis_angle, quat_to_matrix
-from .core.slopes import slopes, weights
+from .core.rotations import matrix_to_euler, matrix_to_quat, quat_multiply, quat_to_axis_angle, quat_to_matrix
 
-AXES = {"X": (1, 0, 0), "-X": (-1, 0, 0), "Y": (0, 1, 0), "-Y": (0, -1, 0)}
+AXES = {"X": (1, 0, 0), "-X": (-1, 0, 0), "Y": (0, 1, 0), "-Y": (0, -1, 0), "Z": (0, 0, 1), "-Z": (0, 0, -1)}
 MAX_FRAMES = 1_000_000
-CONVERGED = 1e-5  # metres: the stride-matched course is solved when no frame moves more than this
 
 
 @dataclass
@@ -27,7 +25,7 @@ class Settings:
     frame_start: int | None = None   # default: the scene's start
     frame_end: int | None = None     # default: where the walker reaches the end of the path
     speed: float | None = None       # m/s; default: stride-matched
-    forward_axis: str = "-Y"         # the world axis the rig faces as it stands in the file
+    forward_axis: str = "-Y"         # the armature's local axis its character faces
     contacts: dict | None = None     # {role: "BONE:head|tail"}; default: found from bone names
     action_name: str | None = None   # default: "<armature>_walk"
     replace: bool = False
@@ -54,7 +52,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
     names.check_roles(walks, "Action")
     out_name = settings.action_name or f"{armature.name}_walk"
     write.check_action_name(out_name, settings.replace, set(walks.values()))
-    forward = _axis(settings.forward_axis)
+    tilt, forward = _upright(armature, settings.forward_axis)
 
     rig = read.rig(armature)
     preset, contacts = names.resolve_contacts(rig.names, settings.contacts)
@@ -80,7 +78,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
         return np.array([o[0] for o in out]), np.array([o[1] for o in out])
 
     # How far each walk carries the walker per cycle, and the root drift of walks that are not in place.
-    upright = np.array(armature.matrix_basis)[:3, :3]
+    upright = tilt @ np.diag(np.array(armature.matrix_basis.to_scale()))
     root = rig.chain(contact_bones)[0]
     root_loc = layout.slices.get((rig.names[root], "location"))
     grid = gait.stride_grid(cycle)
@@ -90,7 +88,11 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
         mats = armature_matrices(rig, layout, grid_samples[k], contact_bones)
         pts = np.stack([bone_point(rig, mats, rig.index(contacts[r][0]), contacts[r][1]) for r in CONTACT_ROLES], 1)
         root_head = mats[root][:, :3, 3] @ upright.T
-        value, moves = gait.stride(grid, pts @ upright.T, root_head, forward, walks[role].name)
+        value, moves = gait.stride(grid, pts @ upright.T, root_head, forward)
+        if value is None and settings.speed is None:
+            raise WalkerError(
+                f"walk '{walks[role].name}': its stance foot does not travel backward and its root does not "
+                f"move forward, so no stride can be derived; give --speed M/S or check --forward-axis")
         strides.append(value)
         if moves and root_loc is not None:
             drift[k, root_loc] = grid_samples[k][-1, root_loc] - grid_samples[k][0, root_loc]
@@ -102,40 +104,25 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
     f0 = scene.frame_start if settings.frame_start is None else settings.frame_start
     if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
         raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
-    min_step = settings.speed / fps if settings.speed else min(strides) / cycle
-    n = int(math.ceil(route.length / min_step)) + 2
+    n_max = None
     if settings.frame_end is not None:
         if settings.frame_end < f0:
             raise WalkerError(f"the frame range {f0}-{settings.frame_end} is empty or reversed; give an end after the start")
-        n = min(n, settings.frame_end - f0 + 1)
+        n_max = settings.frame_end - f0 + 1
+    step = settings.speed / fps if settings.speed else None
+    s = course.arc_lengths(route, ground, strides, cycle, step, min(n_max or MAX_FRAMES + 1, MAX_FRAMES + 1))
+    n = len(s)
     if n > MAX_FRAMES:
-        raise WalkerError(f"the bake would run {n} frames, over the limit of {MAX_FRAMES}; give a shorter path or --frame-end")
-
-    s = np.arange(n) * min_step
-    for _ in range(20):
-        pos, heading = route.sample(s)
-        gpt, gnrm, hit = ground.cast(pos)
-        theta, phi = slopes(heading, np.where(hit[:, None], gnrm, (0.0, 0.0, 1.0)))
-        w_fb, w_lr = weights(theta, phi)
-        if settings.speed:
-            step = np.full(n, settings.speed / fps)
-        else:
-            step = gait.blend_scalar(strides, w_fb, w_lr, theta >= 0, phi >= 0) / cycle
-        s_new = np.r_[0.0, np.cumsum(step[:-1])]
-        if np.abs(s_new - s).max() < CONVERGED:
-            break
-        s = s_new
-    n_path = int(np.searchsorted(s, route.length + 1e-9, side="right"))
-    if settings.frame_end is not None and n_path < n:
-        warnings.append(f"the walker reaches the end of path '{path.name}' at frame {f0 + n_path - 1}, "
+        raise WalkerError(f"the bake would run more than {MAX_FRAMES} frames; give a shorter path or --frame-end")
+    if n_max is not None and n < n_max:
+        warnings.append(f"the walker reaches the end of path '{path.name}' at frame {f0 + n - 1}, "
                         f"before frame {settings.frame_end}")
-    n = n_path
     frames = f0 + np.arange(n)
-    pos, heading, gpt, gnrm, hit, theta, phi, w_fb, w_lr, step = (
-        a[:n] for a in (pos, heading, gpt, gnrm, hit, theta, phi, w_fb, w_lr, step))
-    if not hit.all():
+    c = course.sample(route, ground, s)
+    pos, heading, gpt, theta, phi, w_fb, w_lr = (c[k] for k in ("pos", "heading", "ground", "theta", "phi", "w_fb", "w_lr"))
+    if not c["hit"].all():
         raise WalkerError(f"terrain '{terrain.name}' has no ground under path '{path.name}' at frames "
-                          f"{frame_ranges(frames[~hit])}; fill the holes or keep the path over the terrain")
+                          f"{frame_ranges(frames[~c['hit']])}; fill the holes or keep the path over the terrain")
     steep = np.degrees(np.maximum(np.abs(theta), np.abs(phi))) > 45
     if steep.any():
         warnings.append(f"slopes past 45° at frames {frame_ranges(frames[steep])}: the weights are clamped to 1")
@@ -148,7 +135,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
     pose = blend_pose(samples[:, phase_idx.ravel()], has, layout, w_fb, w_lr, uphill, left_high)
 
     # Grounding: contact points in the world with the body at height 0, then the offset that lands them.
-    yaw = np.unwrap(np.arctan2(heading[:, 1], heading[:, 0]) - math.atan2(forward[1], forward[0]))
+    yaw = np.unwrap(np.arctan2(heading[:, 1], heading[:, 0]))
     mats = armature_matrices(rig, layout, pose, contact_bones)
     pts = np.stack([bone_point(rig, mats, rig.index(contacts[r][0]), contacts[r][1]) for r in CONTACT_ROLES], 1)
     c, sn = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
@@ -167,7 +154,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
 
     # Output: the route and heading on the object, every keyed pose channel, one key per frame.
     location = np.column_stack([pos, offset])
-    rot_path, rotation = _object_rotation(armature, yaw)
+    rot_path, rotation = _object_rotation(armature, tilt, yaw)
     channels = [("location", i, "Object Transforms", location[:, i]) for i in range(3)]
     channels += [(rot_path, i, "Object Transforms", rotation[:, i]) for i in range(rotation.shape[1])]
     for bone, prop in layout.groups:
@@ -178,21 +165,35 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
 
     report = build_report(
         frames=frames, theta=theta, phi=phi, w_fb=w_fb, w_lr=w_lr, ground=gpt, position=pos, heading=heading,
-        offset=offset, support=support, error=error, step=step, fps=fps, strides=dict(zip(ROLES, strides)),
+        offset=offset, support=support, error=error, s=s, fps=fps, strides=dict(zip(ROLES, strides)),
         seconds=time.perf_counter() - t0, casts=ground.casts, contacts_preset=preset, action=action.name,
         warnings=warnings)
     return Result(action, report, warnings)
 
 
-def _axis(name):
-    if name not in AXES:
-        raise WalkerError(f"--forward-axis {name!r} must be one of {', '.join(AXES)}")
-    return np.array(AXES[name], dtype=float)
+def _upright(ob, axis):
+    """The object's rotation with its heading taken out, and the forward axis it then points along.
+
+    The rig's facing is `axis` in its own local space; turning the object so that axis points
+    along world +X leaves only its tilt (say, a Y-up import rotated upright), so a bake can start
+    from any heading, a previous bake's included.
+    """
+    if axis not in AXES:
+        raise WalkerError(f"--forward-axis {axis!r} must be one of {', '.join(AXES)}")
+    rot = np.array(ob.matrix_basis.to_quaternion().to_matrix())
+    f = rot @ np.array(AXES[axis], dtype=float)
+    if math.hypot(f[0], f[1]) < 1e-3:
+        raise WalkerError(f"armature '{ob.name}': its forward axis {axis} points straight up or down; "
+                          f"pass the --forward-axis its character faces")
+    psi = math.atan2(f[1], f[0])
+    c, s = math.cos(psi), math.sin(psi)
+    tilt = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) @ rot
+    return tilt, np.array([1.0, 0.0, 0.0])
 
 
-def _object_rotation(ob, yaw):
-    """(data path, (F, n) values) of the object's rotation: its own, turned about Z by `yaw`."""
-    q0 = np.array(ob.matrix_basis.to_quaternion())
+def _object_rotation(ob, tilt, yaw):
+    """(data path, (F, n) values) of the object's rotation: its tilt, turned about Z by `yaw`."""
+    q0 = matrix_to_quat(tilt)
     q = quat_multiply(np.column_stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)]), q0)
     mode = ob.rotation_mode
     if mode == "QUATERNION":

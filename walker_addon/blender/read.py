@@ -119,7 +119,7 @@ def route(ob, depsgraph):
         pts = _tessellated_points(ob, depsgraph)
     pts = np.array([tuple(p) for p in pts], dtype=float).reshape(-1, 3)
     m = np.array(ob.matrix_world)
-    return Route(pts @ m[:3, :3].T + m[:3, 3], ob.name)
+    return Route(pts @ m[:3, :3].T + m[:3, 3], ob.name, smooth=spline.type != "POLY")
 
 
 def _bezier_points(spline):

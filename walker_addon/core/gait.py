@@ -2,8 +2,6 @@
 
 import numpy as np
 
-from .errors import WalkerError
-
 ROOT_MOTION_MIN = 0.01  # metres of forward root travel per cycle that mark a walk as not in place
 
 
@@ -17,8 +15,8 @@ def stride_grid(cycle_len):
     return np.linspace(0.0, 1.0, max(int(round(cycle_len)), 8) + 1)
 
 
-def stride(grid, contacts, root_head, forward, name):
-    """Metres per cycle of one walk, and whether it carries root motion.
+def stride(grid, contacts, root_head, forward):
+    """Metres per cycle of one walk (None if its feet do not show one), and whether it has root motion.
 
     grid: (n,) phases from 0 to 1; contacts: (n, 4, 3) heel/toe points (left heel, left toe,
     right heel, right toe) in the upright rig frame; root_head: (n, 3); forward: (3,) unit.
@@ -34,14 +32,8 @@ def stride(grid, contacts, root_head, forward, name):
     foot = contacts.reshape(len(grid), 2, 2, 3).mean(axis=2) @ forward  # (n, 2) along forward
     speed = -np.diff(foot, axis=0) / np.diff(grid)[:, None]
     steady = support[:-1] == support[1:]
-    if not steady.any():
-        raise WalkerError(f"walk '{name}': cannot find a support foot; check its heel and toe points")
-    value = float(np.median(speed[steady, support[:-1][steady]]))
-    if value <= 1e-3:
-        raise WalkerError(
-            f"walk '{name}': its stance foot does not travel backward and its root does not move "
-            f"forward, so no stride can be derived; give --speed M/S or check --forward-axis")
-    return value, False
+    value = float(np.median(speed[steady, support[:-1][steady]])) if steady.any() else 0.0
+    return (value if value > 1e-3 else None), False
 
 
 def blend_scalar(values, w_fb, w_lr, uphill, left_high):

@@ -6,9 +6,13 @@ from .errors import WalkerError
 
 
 class Route:
-    """A polyline in XY; positions and unit headings at any arc length."""
+    """A polyline in XY; positions and unit headings at any arc length.
 
-    def __init__(self, points_xy, name="path"):
+    `smooth` is for a tessellated smooth curve: the heading turns continuously between vertex
+    tangents. A true polyline keeps each segment's own direction and turns at its corners.
+    """
+
+    def __init__(self, points_xy, name="path", smooth=True):
         pts = np.asarray(points_xy, dtype=float)[:, :2]
         if len(pts) > 1:
             keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]
@@ -20,9 +24,9 @@ class Route:
         self.points = pts
         self.s = np.r_[0.0, np.cumsum(seg_len)]
         self.length = float(self.s[-1])
-        # Vertex tangents average the two segments they join, so the heading turns smoothly.
-        seg_dir = seg / seg_len[:, None]
-        tang = np.vstack([seg_dir[:1], seg_dir[:-1] + seg_dir[1:], seg_dir[-1:]])
+        self.directions = seg / seg_len[:, None]
+        self.smooth = smooth
+        tang = np.vstack([self.directions[:1], self.directions[:-1] + self.directions[1:], self.directions[-1:]])
         self.tangents = tang / np.linalg.norm(tang, axis=1, keepdims=True)
 
     def sample(self, s):
@@ -31,5 +35,7 @@ class Route:
         i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
         t = ((s - self.s[i]) / (self.s[i + 1] - self.s[i]))[:, None]
         pos = self.points[i] * (1 - t) + self.points[i + 1] * t
+        if not self.smooth:
+            return pos, self.directions[i]
         head = self.tangents[i] * (1 - t) + self.tangents[i + 1] * t
         return pos, head / np.linalg.norm(head, axis=1, keepdims=True)

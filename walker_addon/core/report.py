@@ -9,7 +9,7 @@ def _range(a):
     return [round(float(np.min(a)), 3), round(float(np.max(a)), 3)]
 
 
-def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, offset, support, error, step,
+def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, offset, support, error, s,
                  fps, strides, seconds, casts, contacts_preset, action, warnings):
     th, ph = np.degrees(theta), np.degrees(phi)
     heading_deg = np.degrees(np.arctan2(heading[:, 1], heading[:, 0]))
@@ -29,7 +29,7 @@ def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, o
         }
         for i, f in enumerate(frames)
     ]
-    distance = float(np.sum(step[:-1]))
+    distance = float(s[-1] - s[0])
     duration = (len(frames) - 1) / fps
     summary = {
         "action": action,
@@ -42,7 +42,7 @@ def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, o
         "worst_ground_error_mm": round(float(error.max()) * 1000, 4),
         "distance_m": round(distance, 4),
         "mean_speed_m_s": round(distance / duration, 4) if duration > 0 else 0.0,
-        "strides_m": {k: round(v, 4) for k, v in strides.items()},
+        "strides_m": {k: None if v is None else round(v, 4) for k, v in strides.items()},
         "contacts": contacts_preset,
         "ray_casts_per_frame": round(casts / len(frames), 2),
         "bake_seconds": round(seconds, 3),

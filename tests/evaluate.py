@@ -1,0 +1,39 @@
+"""Blender's own evaluation of a baked armature, frame by frame (slow on purpose: it is the oracle)."""
+
+import bpy
+import numpy as np
+from mathutils import Vector
+
+from walker_addon.core.contact import CONTACT_ROLES
+
+
+def contact_points(ob, contacts, frames):
+    """(F, 4, 3) world heel/toe points as Blender poses them at each frame."""
+    out = np.empty((len(frames), 4, 3))
+    for i, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f))
+        for j, role in enumerate(CONTACT_ROLES):
+            bone, end = contacts[role].split(":")
+            pb = ob.pose.bones[bone]
+            out[i, j] = ob.matrix_world @ (pb.head if end == "head" else pb.tail)
+    return out
+
+
+def ground_height(terrain, xy):
+    """Terrain height under world points, from the object's own ray cast in its local space."""
+    inv = terrain.matrix_world.inverted()
+    dg = bpy.context.evaluated_depsgraph_get()
+    out = np.empty(len(xy))
+    for k, (x, y) in enumerate(xy):
+        origin = inv @ Vector((x, y, 1000.0))
+        direction = (inv.to_3x3() @ Vector((0, 0, -1))).normalized()
+        hit, loc, _, _ = terrain.evaluated_get(dg).ray_cast(origin, direction)
+        assert hit, f"no ground under {(x, y)}"
+        out[k] = (terrain.matrix_world @ loc).z
+    return out
+
+
+def gaps(ob, terrain, contacts, frames):
+    """(F, 4) height of each contact point above the terrain, as Blender evaluates the bake."""
+    pts = contact_points(ob, contacts, frames)
+    return pts[..., 2] - ground_height(terrain, pts[..., :2].reshape(-1, 2)).reshape(len(frames), 4)

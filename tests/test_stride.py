@@ -1,0 +1,100 @@
+"""Stride-matched speed: a foot in stance stays put on a straight path, in-place or root-motion walks."""
+
+import math
+
+import builders as B
+import bpy
+import numpy as np
+import pytest
+from evaluate import contact_points
+
+from walker_addon.bake import Settings, bake
+from walker_addon.blender import actions
+from walker_addon.core.pose import ROLES
+
+
+def stance_drift(ob, frames, contacts, side, start_phase, length):
+    """Largest XY travel of a foot's heel during each of its stances (phase start..start+0.5)."""
+    pts = contact_points(ob, contacts, frames)
+    heel = pts[:, 0 if side == "L" else 2, :2]
+    phase = np.mod(frames - frames[0], length) / length
+    worst = 0.0
+    in_stance = (np.mod(phase - start_phase, 1.0) < 0.5 - 1e-9)
+    starts = np.flatnonzero(in_stance & ~np.r_[False, in_stance[:-1]])
+    for s in starts:
+        e = s
+        while e + 1 < len(frames) and in_stance[e + 1]:
+            e += 1
+        if e - s >= length // 2 - 1:  # whole stances only
+            worst = max(worst, np.linalg.norm(heel[s:e + 1] - heel[s], axis=1).max())
+    return worst
+
+
+def test_in_place_stance_foot_does_not_slide(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    result = bake(ob, B.plane(), B.line(heading_deg=35.0, length=6.0), walks, Settings(contacts=B.CONTACTS))
+    assert result.report["summary"]["strides_m"]["flat"] == pytest.approx(1.2, abs=1e-6)
+    frames = np.arange(1, result.report["summary"]["frames"] + 1)
+    for side, start in (("L", 0.0), ("R", 0.5)):
+        assert stance_drift(ob, frames, B.CONTACTS, side, start, 24) < 0.01
+
+
+def root_motion_rig():
+    """A root bone carrying the walk forward, with feet under it that stay planted in stance."""
+    ob = bpy.data.objects.new("Mover", bpy.data.armatures.new("Mover"))
+    B.link(ob)
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    eb = ob.data.edit_bones
+    root = eb.new("root")
+    root.head, root.tail = (0, 0, 0), (0, -0.3, 0)
+    for side, x in (("L", 0.1), ("R", -0.1)):
+        foot = eb.new(f"foot.{side}")
+        foot.head, foot.tail, foot.parent = (x, 0.05, 0.0), (x, -0.15, 0.0), root
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return ob
+
+
+def root_motion_walk(ob, name, stride, length=24):
+    action, slot = actions.new_action(name, ob)
+    bag = actions.channelbag(action, slot, create=True)
+    frames = 1 + np.arange(length + 1, dtype=float)
+    phase = (frames - 1) / length
+    travel = -stride * phase  # the root walks toward -Y
+    rest = np.array(ob.data.bones["root"].matrix_local)[:3, :3]
+    local = np.stack([0 * phase, travel, 0 * phase], 1) @ rest
+    for i in range(3):
+        actions.write_fcurve(bag, 'pose.bones["root"].location', i, frames, local[:, i], "root")
+    for side, shift in (("L", 0.0), ("R", 0.5)):
+        y, z = B.foot_track(phase + shift, stride)
+        rest_f = np.array(ob.data.bones[f"foot.{side}"].matrix_local)[:3, :3]
+        rel = np.linalg.inv(rest) @ rest_f  # foot rest frame relative to the root's
+        local_f = np.stack([0 * y, y, z], 1) @ rest @ rel
+        for i in range(3):
+            actions.write_fcurve(bag, f'pose.bones["foot.{side}"].location', i, frames, local_f[:, i], f"foot.{side}")
+    action.use_fake_user = True
+    return action
+
+
+def test_root_motion_walks_use_their_root_travel(clean_bpy):
+    ob = root_motion_rig()
+    walks = {role: root_motion_walk(ob, f"rm_{role}", s) for role, s in zip(ROLES, (1.3, 0.9, 1.0, 1.1, 1.1))}
+    result = bake(ob, B.plane(), B.line(heading_deg=-20.0, length=5.0), walks, Settings(contacts=B.CONTACTS))
+    assert result.report["summary"]["strides_m"]["flat"] == pytest.approx(1.3, abs=1e-6)
+    frames = np.arange(1, result.report["summary"]["frames"] + 1)
+    # The drift is taken out: the root stays over the object origin, and the feet plant.
+    bpy.context.scene.frame_set(13)
+    assert abs(ob.pose.bones["root"].head.y) < 1e-6 and abs(ob.pose.bones["root"].head.x) < 1e-6
+    for side, start in (("L", 0.0), ("R", 0.5)):
+        assert stance_drift(ob, frames, B.CONTACTS, side, start, 24) < 0.01
+
+
+def test_speed_override(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    result = bake(ob, B.plane(), B.line(length=5.0), walks, Settings(contacts=B.CONTACTS, speed=2.0))
+    rows = result.report["frames"]
+    step = np.diff([r["position"][0] for r in rows])
+    assert np.allclose(step, 2.0 / 24.0, atol=2e-5)  # 24 fps in the factory scene; positions rounded to 10 µm
+    assert result.report["summary"]["frames"] == math.floor(5.0 / (2.0 / 24.0)) + 1

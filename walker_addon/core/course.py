@@ -1,0 +1,41 @@
+"""The course: how far along the route the walker is on each frame, and the ground under it."""
+
+import math
+
+import numpy as np
+
+from .gait import blend_scalar
+from .slopes import slopes, weights
+
+GRID = 0.05  # metres between the route samples that the stride-matched timing is integrated over
+
+
+def sample(route, ground, s):
+    """Position, heading, ground point, normal, hit mask, θ, φ, w_fb, w_lr at arc lengths `s`."""
+    pos, heading = route.sample(s)
+    point, normal, hit = ground.cast(pos)
+    theta, phi = slopes(heading, np.where(hit[:, None], normal, (0.0, 0.0, 1.0)))
+    w_fb, w_lr = weights(theta, phi)
+    return dict(pos=pos, heading=heading, ground=point, normal=normal, hit=hit, theta=theta, phi=phi,
+                w_fb=w_fb, w_lr=w_lr)
+
+
+def arc_lengths(route, ground, strides, cycle, step=None, n_max=None):
+    """Arc length on each frame from the first, until the route's end or `n_max` frames.
+
+    With a fixed `step` (metres per frame) the walker moves uniformly. Otherwise the stride is
+    matched: at every point of the route the walker covers the stride the blend gives there in
+    one cycle, so the frames it takes to reach each arc length are the integral of cycle/stride,
+    and the frames' arc lengths are that integral inverted.
+    """
+    if step is not None:
+        n = int(math.floor(route.length / step + 1e-9)) + 1
+        return np.arange(n if n_max is None else min(n, n_max)) * step
+    grid = np.linspace(0.0, route.length, max(int(math.ceil(route.length / GRID)), 1) + 1)
+    c = sample(route, ground, grid)
+    stride = blend_scalar(strides, c["w_fb"], c["w_lr"], c["theta"] >= 0, c["phi"] >= 0)
+    per_metre = cycle / stride
+    frames_at = np.r_[0.0, np.cumsum(np.diff(grid) * (per_metre[:-1] + per_metre[1:]) / 2)]
+    n = int(math.floor(frames_at[-1] + 1e-9)) + 1
+    n = n if n_max is None else min(n, n_max)
+    return np.interp(np.arange(n), frames_at, grid)

@@ -61,7 +61,8 @@ def walk(ob, name, stride=1.2, length=24, lean=0.0, bob=0.0, start=1, chest_eule
             actions.write_fcurve(bag, f'pose.bones["foot.{side}"].location', i, frames, local[:, i], f"foot.{side}")
     q = np.array(Euler((lean, 0, 0)).to_quaternion())
     for i in range(4):
-        actions.write_fcurve(bag, 'pose.bones["hips"].rotation_quaternion', i, frames, np.full(len(frames), q[i]), "hips")
+        actions.write_fcurve(bag, 'pose.bones["hips"].rotation_quaternion', i, frames, np.full(len(frames), q[i]),
+                             "hips")
     actions.write_fcurve(bag, 'pose.bones["hips"].location', 1, frames, bob * np.sin(2 * math.pi * phase), "hips")
     if chest_euler is not None:
         for i in range(3):
@@ -90,10 +91,10 @@ def grid_mesh(name, z):
     return link(bpy.data.objects.new(name, me))
 
 
-def plane(name="Ground", size=200.0, matrix=Matrix()):
+def plane(name="Ground", size=200.0, matrix=None):
     xs = np.linspace(-size / 2, size / 2, 5)
     ob = grid_mesh(name, (xs, np.zeros((5, 5))))
-    ob.matrix_world = matrix
+    ob.matrix_world = matrix or Matrix()
     return ob
 
 

@@ -2,8 +2,8 @@
 
 import math
 
-import builders as B
 import bpy
+import builders as B
 import numpy as np
 import pytest
 from mathutils import Matrix
@@ -93,7 +93,8 @@ def test_heading_follows_forward_axis(clean_bpy):
     walks = B.five_walks(ob)
     path = B.line(heading_deg=30.0, length=3.0)
     r_neg_y = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS))
-    r_pos_x = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, forward_axis="X", speed=1.0, action_name="x"))
+    settings = Settings(contacts=B.CONTACTS, forward_axis="X", speed=1.0, action_name="x")
+    r_pos_x = bake(ob, terrain, path, walks, settings)
     yaw_neg_y = baked_track(r_neg_y, ob)[1][0]
     yaw_pos_x = baked_track(r_pos_x, ob)[1][0]
     assert math.degrees(yaw_neg_y) == pytest.approx(30.0 + 90.0, abs=1e-3)

@@ -115,7 +115,7 @@ def test_matrix_to_quat_round_trips_half_turns():
 
 def test_quat_multiply_matches_mathutils():
     a, b = random_quats(200, seed=6), random_quats(200, seed=7) * 1.5  # not only unit quaternions
-    want = np.array([tuple(Quaternion(tuple(x)) @ Quaternion(tuple(y))) for x, y in zip(a, b)])
+    want = np.array([tuple(Quaternion(tuple(x)) @ Quaternion(tuple(y))) for x, y in zip(a, b, strict=True)])
     np.testing.assert_allclose(R.quat_multiply(a, b), want, atol=TOL)
     # and it composes rotations as matrices do: R(a b) = R(a) R(b)
     np.testing.assert_allclose(R.quat_to_matrix(R.quat_multiply(a, b)), R.quat_to_matrix(a) @ R.quat_to_matrix(b),
@@ -130,7 +130,7 @@ def test_axis_angle_to_quat_matches_mathutils():
     got = R.axis_angle_to_quat(aa)
     # Walker keeps the sign (cos(angle/2), ...) so that angles past 180° land in the other hemisphere;
     # mathutils wraps the angle into ±180° first, so compare its quaternion up to sign, and exactly below 180°.
-    want = np.array([tuple(Quaternion(Vector(ax).normalized(), an)) for an, ax in zip(angle, axis)])
+    want = np.array([tuple(Quaternion(Vector(ax).normalized(), an)) for an, ax in zip(angle, axis, strict=True)])
     sign = np.sign(np.sum(got * want, axis=1))[:, None]
     np.testing.assert_allclose(got, want * sign, atol=TOL)
     below = np.abs(angle) < math.pi - 1e-3
@@ -150,7 +150,7 @@ def test_quat_to_axis_angle_matches_mathutils():
     q *= np.where(q[:, :1] < 0, -1.0, 1.0)  # w >= 0: angle in [0, pi], where the result is unique
     q = q[np.linalg.norm(q[:, 1:], axis=1) > 0.2]  # angles over 23°: mathutils' float axis is accurate
     got = R.quat_to_axis_angle(q)
-    for (angle, *axis), x in zip(got, q):
+    for (angle, *axis), x in zip(got, q, strict=True):
         want_axis, want_angle = Quaternion(tuple(x)).to_axis_angle()
         assert angle == pytest.approx(want_angle, abs=TOL)
         np.testing.assert_allclose(axis, tuple(want_axis), atol=TOL)
@@ -178,7 +178,7 @@ def test_axis_angle_from_mathutils_round_trips():
     back = R.quat_to_axis_angle(R.axis_angle_to_quat(aa))
     # same rotation (and same quaternion, sign included)
     np.testing.assert_allclose(R.axis_angle_to_quat(back), R.axis_angle_to_quat(aa), atol=TOL)
-    want = np.array([m3(Quaternion(Vector(ax), an).to_matrix()) for an, ax in zip(angle, axis)])
+    want = np.array([m3(Quaternion(Vector(ax), an).to_matrix()) for an, ax in zip(angle, axis, strict=True)])
     np.testing.assert_allclose(R.quat_to_matrix(R.axis_angle_to_quat(back)), want, atol=TOL)
 
 

@@ -68,7 +68,8 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
     ranges = [tuple(walks[r].frame_range) for r in ROLES]
     for role, (fs, fe) in zip(ROLES, ranges):
         if fe - fs < 1:
-            raise WalkerError(f"Action '{walks[role].name}' ({role} walk) spans {fe - fs:g} frames; a cycle needs more than one")
+            raise WalkerError(f"Action '{walks[role].name}' ({role} walk) spans {fe - fs:g} frames; "
+                              f"a cycle needs more than one")
     cycle = ranges[0][1] - ranges[0][0]
 
     def sample(phase):
@@ -107,7 +108,8 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
     n_max = None
     if settings.frame_end is not None:
         if settings.frame_end < f0:
-            raise WalkerError(f"the frame range {f0}-{settings.frame_end} is empty or reversed; give an end after the start")
+            raise WalkerError(f"the frame range {f0}-{settings.frame_end} is empty or reversed; "
+                              f"give an end after the start")
         n_max = settings.frame_end - f0 + 1
     step = settings.speed / fps if settings.speed else None
     s = course.arc_lengths(route, ground, strides, cycle, step, min(n_max or MAX_FRAMES + 1, MAX_FRAMES + 1))
@@ -119,7 +121,8 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
                         f"before frame {settings.frame_end}")
     frames = f0 + np.arange(n)
     c = course.sample(route, ground, s)
-    pos, heading, gpt, theta, phi, w_fb, w_lr = (c[k] for k in ("pos", "heading", "ground", "theta", "phi", "w_fb", "w_lr"))
+    pos, heading, gpt = c["pos"], c["heading"], c["ground"]
+    theta, phi, w_fb, w_lr = c["theta"], c["phi"], c["w_fb"], c["w_lr"]
     if not c["hit"].all():
         raise WalkerError(f"terrain '{terrain.name}' has no ground under path '{path.name}' at frames "
                           f"{frame_ranges(frames[~c['hit']])}; fill the holes or keep the path over the terrain")

@@ -22,10 +22,12 @@ def check_object(ob, kind, role):
     if ob is None:
         raise WalkerError(f"no {role} object given")
     if ob.type != kind:
-        raise WalkerError(f"{role} '{ob.name}' is a {ob.type.lower()}, not a {kind.lower()}; pick a {kind.lower()} object")
+        kind_ = kind.lower()
+        raise WalkerError(f"{role} '{ob.name}' is a {ob.type.lower()}, not a {kind_}; pick a {kind_} object")
     m = np.array(ob.matrix_world)
     if not np.isfinite(m).all():
-        raise WalkerError(f"{role} '{ob.name}' has NaN or infinite values in its transform; fix its location, rotation and scale")
+        raise WalkerError(f"{role} '{ob.name}' has NaN or infinite values in its transform; "
+                          f"fix its location, rotation and scale")
     if abs(np.linalg.det(m[:3, :3])) < 1e-12:
         raise WalkerError(f"{role} '{ob.name}' is scaled to zero; give it a non-zero scale")
 

@@ -41,7 +41,9 @@ class Layout:
     def assemble(self, channels, n):
         """An (n, width) array and a (width,) keyed mask from {(bone, prop, index): values}.
 
-        A group keyed in part gets the default for its missing components.
+        Components are keyed one by one, as F-curves are; a rotation keyed in part counts as keyed
+        whole, with the default for its missing components, since its components only mean
+        something together.
         """
         out = np.tile(self.defaults(), (n, 1))
         has = np.zeros(self.width, dtype=bool)
@@ -49,7 +51,7 @@ class Layout:
             sl = self.slices.get((bone, prop))
             if sl is not None and index < sl.stop - sl.start:
                 out[:, sl.start + index] = values
-                has[sl] = True
+                has[sl if prop in ("rotation_quaternion", "rotation_axis_angle") else sl.start + index] = True
         return out, has
 
 

@@ -75,15 +75,24 @@ def quat_multiply(a, b):
 
 
 def matrix_to_quat(m):
-    """Unit quaternions (w >= 0) of rotation matrices."""
-    w = np.sqrt(np.maximum(0.0, 1 + m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2])) / 2
-    x = np.sqrt(np.maximum(0.0, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2])) / 2
-    y = np.sqrt(np.maximum(0.0, 1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2])) / 2
-    z = np.sqrt(np.maximum(0.0, 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2])) / 2
-    x = np.copysign(x, m[..., 2, 1] - m[..., 1, 2])
-    y = np.copysign(y, m[..., 0, 2] - m[..., 2, 0])
-    z = np.copysign(z, m[..., 1, 0] - m[..., 0, 1])
-    return np.stack([w, x, y, z], axis=-1)
+    """Unit quaternions (w >= 0) of rotation matrices, by Shepperd's method.
+
+    The largest of |w|, |x|, |y|, |z| comes from the diagonal and the rest from the off-diagonal
+    sums and differences, which stays exact for half turns, where w is 0.
+    """
+    d0, d1, d2 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    s21, s02, s10 = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]
+    a01, a02, a12 = m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1]
+    candidates = np.stack([
+        np.stack([1 + d0 + d1 + d2, s21, s02, s10], -1),
+        np.stack([s21, 1 + d0 - d1 - d2, a01, a02], -1),
+        np.stack([s02, a01, 1 - d0 + d1 - d2, a12], -1),
+        np.stack([s10, a02, a12, 1 - d0 - d1 + d2], -1),
+    ], -2)  # row k is 4 * q * q[k]
+    k = np.argmax(np.stack([d0 + d1 + d2, d0, d1, d2], -1), axis=-1)
+    q = np.take_along_axis(candidates, k[..., None, None], axis=-2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
 
 
 def axis_angle_to_quat(aa):

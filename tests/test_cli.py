@@ -1,0 +1,163 @@
+"""scripts/bake_cli.py end to end, in fresh processes: saved files, the demo, and bad input."""
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+
+import bpy
+import builders as B
+import pytest
+
+from walker_addon.blender import actions
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
+CONTACTS = ",".join(f"{k}={v}" for k, v in B.CONTACTS.items())
+
+
+def run(*args, code=None):
+    """Run the CLI under this Python (which has bpy) and return the completed process."""
+    cmd = [sys.executable, CLI, *args] if code is None else [sys.executable, "-c", code]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+def md5(path):
+    with open(path, "rb") as f:
+        return hashlib.md5(f.read()).hexdigest()
+
+
+@pytest.fixture
+def scene_file(clean_bpy, tmp_path):
+    """A saved .blend with one rig, its five walks, a bumpy terrain, an S path and some bad inputs."""
+    ob = B.rig("Hero")
+    B.five_walks(ob)
+    B.bumpy("Ground")
+    B.curve("Route", [(-8, -4, 0), (-2, 3, 0), (3, -3, 0), (8, 4, 0)], "BEZIER")
+    B.curve("Dot", [(1, 1, 0), (1, 1, 3)])  # zero length in XY
+    B.curve("OffEdge", [(0, 0, 0), (60, 0, 0)])  # runs off the 60 m terrain
+    foreign, slot = actions.new_action("walk_for_another_rig", ob)
+    actions.write_fcurve(actions.channelbag(foreign, slot, create=True), 'pose.bones["tail"].location', 0,
+                         [1, 2], [0.0, 1.0])
+    foreign.use_fake_user = True
+    path = str(tmp_path / "shot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    return path
+
+
+def base_args(blend, out):
+    return ["--blend", blend, "--out", out, "--armature", "Hero", "--terrain", "Ground", "--path", "Route",
+            "--contacts", CONTACTS]
+
+
+def test_bake_saved_file(scene_file, tmp_path):
+    out, report = str(tmp_path / "baked.blend"), str(tmp_path / "report.json")
+    before = md5(scene_file)
+    p = run(*base_args(scene_file, out), "--report", report)
+    assert p.returncode == 0, p.stderr
+    assert md5(scene_file) == before, "the input .blend was modified"
+    data = json.load(open(report))
+    assert {"frame", "theta", "phi", "w_fb", "w_lr", "ground", "body_offset"} <= set(data["frames"][0])
+    assert data["summary"]["frames"] == len(data["frames"]) > 100
+    assert data["summary"]["worst_ground_error_mm"] < 1.0
+    # The walks were picked by name, and said so.
+    assert "flat walk: 'walk_flat' (by name)" in p.stdout
+    bpy.ops.wm.open_mainfile(filepath=out)
+    hero = bpy.data.objects["Hero"]
+    assert hero.animation_data.action.name == "Hero_walk"
+    assert hero.animation_data.action_slot is not None
+    assert {a.name for a in bpy.data.actions} >= {f"walk_{r}" for r in ("flat", "uphill", "downhill")}
+
+
+def test_names_left_out_are_picked_and_reported(clean_bpy, tmp_path):
+    ob = B.rig("Solo")
+    B.five_walks(ob)
+    B.bumpy("Only")
+    B.curve("Way", [(-5, 0, 0), (5, 1, 0)], "BEZIER")
+    blend = str(tmp_path / "solo.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    p = run("--blend", blend, "--out", str(tmp_path / "o.blend"), "--contacts", CONTACTS)
+    assert p.returncode == 0, p.stderr
+    for said in ("armature: 'Solo' (the only armature", "terrain: 'Only' (the only mesh",
+                 "path: 'Way' (the only curve"):
+        assert said in p.stdout
+
+
+def test_demo(tmp_path):
+    out, report = str(tmp_path / "demo.blend"), str(tmp_path / "demo.json")
+    p = run("--demo", "--out", out, "--report", report)
+    assert p.returncode == 0, p.stderr
+    s = json.load(open(report))["summary"]
+    assert s["frames"] >= 250  # at least 10 s at 25 fps
+    assert s["theta_range_deg"][0] < -20 and s["theta_range_deg"][1] > 20
+    assert s["phi_range_deg"][0] < -20 and s["phi_range_deg"][1] > 20
+    assert s["worst_ground_error_mm"] < 1.0
+    bpy.ops.wm.open_mainfile(filepath=out)
+    scene, ob = bpy.context.scene, bpy.data.objects["Walker"]
+    assert ob.animation_data.action.name == "Walker_walk"
+    assert (scene.frame_start, scene.frame_end) == tuple(s["frame_range"])
+    scene.frame_set(scene.frame_start)
+    a = ob.matrix_world.translation.copy()
+    scene.frame_set(scene.frame_start + 100)
+    assert (ob.matrix_world.translation - a).length > 3.0  # it walks when played
+
+
+def test_open_file_in_place_of_blend(scene_file, tmp_path):
+    """As under `blender -b IN.blend --python bake_cli.py -- ...`: the open file is the input."""
+    out = str(tmp_path / "inside.blend")
+    args = ["--out", out, "--armature", "Hero", "--terrain", "Ground", "--path", "Route", "--contacts", CONTACTS]
+    code = (f"import bpy, sys, runpy; bpy.ops.wm.open_mainfile(filepath={scene_file!r}); "
+            f"sys.argv = ['blender', '-b', {scene_file!r}, '--python', {CLI!r}, '--', *{args!r}]; "
+            f"runpy.run_path({CLI!r}, run_name='__main__')")
+    p = run(code=code)
+    assert p.returncode == 0, p.stderr
+    assert os.path.exists(out)
+
+
+BAD = {
+    "missing object": (["--armature", "Nobody"], "'Nobody': no object of that name"),
+    "wrong type": (["--terrain", "Route"], "terrain 'Route' is a curve, not a mesh"),
+    "missing action": (["--flat", "no_such_walk"], "--flat 'no_such_walk': no Action of that name"),
+    "action for another rig": (["--uphill", "walk_for_another_rig"], "has no keyed channels for the bones"),
+    "zero-length path": (["--path", "Dot"], "path 'Dot' has zero length"),
+    "terrain the rays miss": (["--path", "OffEdge"], "no ground under path 'OffEdge' at frames"),
+    "reversed range": (["--frame-start", "10", "--frame-end", "5"], "empty or reversed"),
+    "bad contacts": (["--contacts", "left_heel=nope:head"], "contacts lacks"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_input_exits_2_with_one_line(scene_file, tmp_path, case):
+    extra, message = BAD[case]
+    out = str(tmp_path / "never.blend")
+    args = base_args(scene_file, out)
+    for flag, value in zip(extra[::2], extra[1::2]):
+        if flag in args:
+            args[args.index(flag) + 1] = value
+        else:
+            args += [flag, value]
+    p = run(*args)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("walker: error: "), p.stderr
+    assert message in lines[0]
+    assert "Traceback" not in p.stdout + p.stderr
+    assert not os.path.exists(out)
+    assert os.listdir(tmp_path) == ["shot.blend"], "a partial output was left behind"
+
+
+def test_unwritable_output_is_refused_before_baking(scene_file, tmp_path):
+    p = run(*base_args(scene_file, str(tmp_path / "missing_dir" / "x.blend")))
+    assert p.returncode == 2 and "cannot write" in p.stderr
+
+
+def test_existing_action_needs_replace(scene_file, tmp_path):
+    out = str(tmp_path / "twice.blend")
+    assert run(*base_args(scene_file, out)).returncode == 0
+    p = run(*base_args(out, str(tmp_path / "third.blend")))
+    assert p.returncode == 2 and "already exists; pass --replace" in p.stderr
+    p = run(*base_args(out, str(tmp_path / "third.blend")), "--replace")
+    assert p.returncode == 0, p.stderr
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "third.blend"))
+    assert [a.name for a in bpy.data.actions if a.name.startswith("Hero_walk")] == ["Hero_walk"]

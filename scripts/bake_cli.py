@@ -110,6 +110,8 @@ def run(args):
         frame_start=args.frame_start, frame_end=args.frame_end, speed=args.speed, forward_axis=args.forward_axis,
         contacts=parse_contacts(args.contacts), action_name=args.action_name, replace=args.replace, paper=args.paper)
     result = bake(armature, terrain, path, walks, settings)
+    if not args.contacts:
+        print(f"walker: heel and toe points: the {result.report['summary']['contacts']} bone names")
     for w in result.warnings:
         print(f"walker: warning: {w}", file=sys.stderr)
     if args.demo:
@@ -183,6 +185,9 @@ def atomic_write(path, write):
     os.close(fd)
     try:
         write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; give it an ordinary file's mode
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

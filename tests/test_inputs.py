@@ -1,0 +1,88 @@
+"""How the bake reads its inputs: modifiers, curve Z, frame ranges and heel/toe detection."""
+
+import builders as B
+import bpy
+import numpy as np
+import pytest
+
+from walker_addon.bake import Settings, bake
+from walker_addon.blender import read
+from walker_addon.core.errors import WalkerError
+from walker_addon.core.names import guess_walks, resolve_contacts
+
+
+def test_terrain_modifiers_count(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    terrain = B.plane(size=40.0)
+    path = B.line(length=3.0)
+    flat = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS))
+    mod = terrain.modifiers.new("Lift", "DISPLACE")
+    mod.strength, mod.mid_level = 0.6, 0.0  # no texture: every vertex moves 0.6 m along its normal (+Z)
+    lifted = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, action_name="lifted"))
+    g0 = np.array([r["ground"][2] for r in flat.report["frames"]])
+    g1 = np.array([r["ground"][2] for r in lifted.report["frames"]])
+    np.testing.assert_allclose(g1 - g0, 0.6, atol=1e-5)
+
+
+def test_poly_path_z_is_ignored(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    terrain = B.bumpy()
+    pts = [(-6.0, -2.0), (-1.0, 3.0), (4.0, -1.0), (7.0, 2.0)]
+    low = B.curve("Low", [(x, y, 0.0) for x, y in pts])
+    high = B.curve("High", [(x, y, 5.0 * i) for i, (x, y) in enumerate(pts)])
+    a = bake(ob, terrain, low, walks, Settings(contacts=B.CONTACTS, action_name="low"))
+    b = bake(ob, terrain, high, walks, Settings(contacts=B.CONTACTS, action_name="high"))
+    assert a.report["summary"]["frames"] == b.report["summary"]["frames"]
+    np.testing.assert_allclose([r["position"] for r in a.report["frames"]],
+                               [r["position"] for r in b.report["frames"]], atol=1e-9)
+
+
+def test_frame_range(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    terrain, path = B.plane(), B.line(length=20.0)
+    capped = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, frame_start=10, frame_end=60))
+    assert capped.report["summary"]["frame_range"] == [10, 60]
+    assert capped.report["frames"][0]["position"] == pytest.approx([0.0, 0.0])
+    past_end = bake(ob, terrain, B.line("Short", length=2.0), walks,
+                    Settings(contacts=B.CONTACTS, frame_end=500, action_name="short"))
+    last = past_end.report["summary"]["frame_range"][1]
+    assert last < 500 and any(f"at frame {last}" in w for w in past_end.warnings)
+    with pytest.raises(WalkerError, match="empty or reversed"):
+        bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, frame_start=5, frame_end=4, action_name="x"))
+
+
+def test_heel_and_toe_found_on_the_rigify_metarig(clean_bpy):
+    import addon_utils  # importable once bpy is
+
+    addon_utils.enable("rigify")
+    try:
+        bpy.ops.object.armature_human_metarig_add()
+        names = read.rig(bpy.context.object).names
+        preset, points = resolve_contacts(names)
+    finally:
+        addon_utils.disable("rigify")
+    assert preset == "Rigify metarig"
+    assert points["left_heel"] == ("heel.02.L", "head") and points["right_toe"] == ("toe.R", "tail")
+
+
+def test_given_contacts_are_checked():
+    names = ["foot.L", "foot.R"]
+    with pytest.raises(WalkerError, match="no bone 'heel.L'"):
+        resolve_contacts(names, {"left_heel": "heel.L:head", "left_toe": "foot.L:tail",
+                                 "right_heel": "foot.R:head", "right_toe": "foot.R:tail"})
+    with pytest.raises(WalkerError, match="BONE:head or BONE:tail"):
+        resolve_contacts(names, {"left_heel": "foot.L:middle", "left_toe": "foot.L:tail",
+                                 "right_heel": "foot.R:head", "right_toe": "foot.R:tail"})
+    with pytest.raises(WalkerError, match="cannot find heel and toe bones"):
+        resolve_contacts(names)
+
+
+def test_walk_names_are_guessed():
+    names = ["Walk_Flat", "walk_uphill", "walk_downhill", "walk_cross_left_high", "walk_cross_right_high", "Idle"]
+    assert guess_walks(names) == {"flat": "Walk_Flat", "uphill": "walk_uphill", "downhill": "walk_downhill",
+                                  "cross_left_high": "walk_cross_left_high",
+                                  "cross_right_high": "walk_cross_right_high"}
+    assert "flat" not in guess_walks(["walk_flat_a", "walk_flat_b"])  # ambiguous: not guessed

@@ -1,7 +1,7 @@
 """How the bake reads its inputs: modifiers, curve Z, frame ranges and heel/toe detection."""
 
-import builders as B
 import bpy
+import builders as B
 import numpy as np
 import pytest
 

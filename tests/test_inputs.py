@@ -36,7 +36,7 @@ def test_poly_path_z_is_ignored(clean_bpy):
     b = bake(ob, terrain, high, walks, Settings(contacts=B.CONTACTS, action_name="high"))
     assert a.report["summary"]["frames"] == b.report["summary"]["frames"]
     np.testing.assert_allclose([r["position"] for r in a.report["frames"]],
-                               [r["position"] for r in b.report["frames"]], atol=1e-9)
+                               [r["position"] for r in b.report["frames"]], atol=2e-5)  # report rounds to 10 µm
 
 
 def test_frame_range(clean_bpy):

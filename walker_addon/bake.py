@@ -39,24 +39,59 @@ class Result:
     warnings: list = field(default_factory=list)
 
 
-def bake(armature, terrain, path, walks, settings=None, scene=None):
-    """Bake `armature` walking along `path` over `terrain`; `walks` maps ROLES to Actions."""
-    t0 = time.perf_counter()
+@dataclass
+class Job:
+    """One bake's inputs, checked and read into arrays."""
+
+    armature: object
+    walks: dict
+    settings: Settings
+    rig: object
+    preset: str
+    contacts: dict        # role -> (bone index, "head" | "tail")
+    curves: dict          # role -> {(bone, prop, index): F-curve}
+    layout: Layout
+    ranges: list          # each walk's (frame_start, frame_end), in ROLES order
+    tilt: np.ndarray      # the object's rotation without its heading
+    upright: np.ndarray   # tilt and scale: armature space into the world's orientation at heading 0
+    ground: object
+    route: object
+    fps: float
+    f0: int
+    warnings: list
+
+    @property
+    def cycle(self):
+        return self.ranges[0][1] - self.ranges[0][0]
+
+    def sample(self, phase):
+        """(5, n, width) walk samples at the given phases and the (5, width) keyed masks."""
+        out = [self.layout.assemble(read.sample_curves(self.curves[r], fs + phase * (fe - fs)), len(phase))
+               for r, (fs, fe) in zip(ROLES, self.ranges)]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+    def contact_points(self, pose):
+        """(F, 4, 3) heel and toe points of poses, in the upright frame (armature origin at 0)."""
+        mats = armature_matrices(self.rig, self.layout, pose, [b for b, _ in self.contacts.values()])
+        pts = np.stack([bone_point(self.rig, mats, *self.contacts[r]) for r in CONTACT_ROLES], 1)
+        return pts @ self.upright.T, mats
+
+
+def prepare(armature, terrain, path, walks, settings=None, scene=None):
+    """Check the inputs and read them from Blender."""
     settings = settings or Settings()
     scene = scene or bpy.context.scene
     warnings = []
-
     read.check_object(armature, "ARMATURE", "armature")
     if armature.parent is not None:
         raise WalkerError(f"armature '{armature.name}' is parented to '{armature.parent.name}'; clear its parent first")
     names.check_roles(walks, "Action")
-    out_name = settings.action_name or f"{armature.name}_walk"
-    write.check_action_name(out_name, settings.replace, set(walks.values()))
-    tilt, forward = _upright(armature, settings.forward_axis)
+    if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
+        raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
+    tilt = _tilt(armature, settings.forward_axis)
 
     rig = read.rig(armature)
-    preset, contacts = names.resolve_contacts(rig.names, settings.contacts)
-    contact_bones = [rig.index(contacts[r][0]) for r in CONTACT_ROLES]
+    preset, points = names.resolve_contacts(rig.names, settings.contacts)
     curves = {}
     for role in ROLES:
         curves[role], foreign = read.walk_curves(walks[role], armature, role)
@@ -70,116 +105,123 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
         if fe - fs < 1:
             raise WalkerError(f"Action '{walks[role].name}' ({role} walk) spans {fe - fs:g} frames; "
                               f"a cycle needs more than one")
-    cycle = ranges[0][1] - ranges[0][0]
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    return Job(
+        armature=armature, walks=walks, settings=settings, rig=rig, preset=preset,
+        contacts={r: (rig.index(b), end) for r, (b, end) in points.items()}, curves=curves, layout=layout,
+        ranges=ranges, tilt=tilt, upright=tilt @ np.diag(np.array(armature.matrix_basis.to_scale())),
+        ground=read.ground(terrain, depsgraph), route=read.route(path, depsgraph),
+        fps=scene.render.fps / scene.render.fps_base,
+        f0=scene.frame_start if settings.frame_start is None else settings.frame_start, warnings=warnings)
 
-    def sample(phase):
-        """(5, n, width) walk samples at the given phases and the (5, width) keyed masks."""
-        out = [layout.assemble(read.sample_curves(curves[r], fs + phase * (fe - fs)), len(phase))
-               for r, (fs, fe) in zip(ROLES, ranges)]
-        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
 
-    # How far each walk carries the walker per cycle, and the root drift of walks that are not in place.
-    upright = tilt @ np.diag(np.array(armature.matrix_basis.to_scale()))
-    root = rig.chain(contact_bones)[0]
-    root_loc = layout.slices.get((rig.names[root], "location"))
-    grid = gait.stride_grid(cycle)
-    grid_samples, _ = sample(grid)
-    strides, drift = [], np.zeros((5, layout.width))
+def strides(job):
+    """Each walk's stride in metres per cycle, and the root drift to take out of walks not in place."""
+    grid = gait.stride_grid(job.cycle)
+    samples, _ = job.sample(grid)
+    root = job.rig.chain([b for b, _ in job.contacts.values()])[0]
+    root_loc = job.layout.slices.get((job.rig.names[root], "location"))
+    values, drift = [], np.zeros((5, job.layout.width))
     for k, role in enumerate(ROLES):
-        mats = armature_matrices(rig, layout, grid_samples[k], contact_bones)
-        pts = np.stack([bone_point(rig, mats, rig.index(contacts[r][0]), contacts[r][1]) for r in CONTACT_ROLES], 1)
-        root_head = mats[root][:, :3, 3] @ upright.T
-        value, moves = gait.stride(grid, pts @ upright.T, root_head, forward)
-        if value is None and settings.speed is None:
+        pts, mats = job.contact_points(samples[k])
+        value, moves = gait.stride(grid, pts, mats[root][:, :3, 3] @ job.upright.T, np.array([1.0, 0.0, 0.0]))
+        if value is None and job.settings.speed is None:
             raise WalkerError(
-                f"walk '{walks[role].name}': its stance foot does not travel backward and its root does not "
-                f"move forward, so no stride can be derived; give --speed M/S or check --forward-axis")
-        strides.append(value)
+                f"walk '{job.walks[role].name}': its stance foot does not travel backward and its root does "
+                f"not move forward, so no stride can be derived; give --speed M/S or check --forward-axis")
+        values.append(value)
         if moves and root_loc is not None:
-            drift[k, root_loc] = grid_samples[k][-1, root_loc] - grid_samples[k][0, root_loc]
+            drift[k, root_loc] = samples[k][-1, root_loc] - samples[k][0, root_loc]
+    return values, drift
 
-    # The course: where the walker is on each frame, and the ground under it.
-    ground = read.ground(terrain, bpy.context.evaluated_depsgraph_get())
-    route = read.route(path, bpy.context.evaluated_depsgraph_get())
-    fps = scene.render.fps / scene.render.fps_base
-    f0 = scene.frame_start if settings.frame_start is None else settings.frame_start
-    if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
-        raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
+
+def plan(job, stride_values):
+    """The course on every frame: arc length, position, heading, ground, θ, φ and the weights."""
+    settings = job.settings
     n_max = None
     if settings.frame_end is not None:
-        if settings.frame_end < f0:
-            raise WalkerError(f"the frame range {f0}-{settings.frame_end} is empty or reversed; "
+        if settings.frame_end < job.f0:
+            raise WalkerError(f"the frame range {job.f0}-{settings.frame_end} is empty or reversed; "
                               f"give an end after the start")
-        n_max = settings.frame_end - f0 + 1
-    step = settings.speed / fps if settings.speed else None
-    s = course.arc_lengths(route, ground, strides, cycle, step, min(n_max or MAX_FRAMES + 1, MAX_FRAMES + 1))
-    n = len(s)
-    if n > MAX_FRAMES:
+        n_max = settings.frame_end - job.f0 + 1
+    step = settings.speed / job.fps if settings.speed else None
+    s = course.arc_lengths(job.route, job.ground, stride_values, job.cycle, step, min(n_max or MAX_FRAMES + 1,
+                                                                                        MAX_FRAMES + 1))
+    if len(s) > MAX_FRAMES:
         raise WalkerError(f"the bake would run more than {MAX_FRAMES} frames; give a shorter path or --frame-end")
-    if n_max is not None and n < n_max:
-        warnings.append(f"the walker reaches the end of path '{path.name}' at frame {f0 + n - 1}, "
-                        f"before frame {settings.frame_end}")
-    frames = f0 + np.arange(n)
-    c = course.sample(route, ground, s)
-    pos, heading, gpt = c["pos"], c["heading"], c["ground"]
-    theta, phi, w_fb, w_lr = c["theta"], c["phi"], c["w_fb"], c["w_lr"]
-    if not c["hit"].all():
-        raise WalkerError(f"terrain '{terrain.name}' has no ground under path '{path.name}' at frames "
-                          f"{frame_ranges(frames[~c['hit']])}; fill the holes or keep the path over the terrain")
-    steep = np.degrees(np.maximum(np.abs(theta), np.abs(phi))) > 45
+    if n_max is not None and len(s) < n_max:
+        job.warnings.append(f"the walker reaches the end of path '{job.route.name}' at frame "
+                            f"{job.f0 + len(s) - 1}, before frame {settings.frame_end}")
+    c = course.sample(job.route, job.ground, s)
+    c["s"], c["frames"] = s, job.f0 + np.arange(len(s))
+    steep = np.degrees(np.maximum(np.abs(c["theta"]), np.abs(c["phi"]))) > 45
     if steep.any():
-        warnings.append(f"slopes past 45° at frames {frame_ranges(frames[steep])}: the weights are clamped to 1")
+        job.warnings.append(f"slopes past 45° at frames {frame_ranges(c['frames'][steep])}: "
+                            f"the weights are clamped to 1")
+    return c
+
+
+def bake(armature, terrain, path, walks, settings=None, scene=None):
+    """Bake `armature` walking along `path` over `terrain`; `walks` maps ROLES to Actions."""
+    t0 = time.perf_counter()
+    settings = settings or Settings()
+    out_name = settings.action_name or f"{armature.name}_walk"
+    write.check_action_name(out_name, settings.replace, set(walks.values()))
+    job = prepare(armature, terrain, path, walks, settings, scene)
+    stride_values, drift = strides(job)
+    c = plan(job, stride_values)
+    frames, n = c["frames"], len(c["frames"])
+    if not c["hit"].all():
+        raise WalkerError(f"terrain '{job.ground.name}' has no ground under path '{job.route.name}' at frames "
+                          f"{frame_ranges(frames[~c['hit']])}; fill the holes or keep the path over the terrain")
 
     # The pose: every walk sampled once per distinct phase, blended per frame.
-    uphill, left_high = theta >= 0, phi >= 0
-    phase_u, phase_idx = np.unique(np.round(gait.phases(n, cycle), 9), return_inverse=True)
-    samples, has = sample(phase_u)
+    phase_u, phase_idx = np.unique(np.round(gait.phases(n, job.cycle), 9), return_inverse=True)
+    samples, has = job.sample(phase_u)
     samples -= phase_u[None, :, None] * drift[:, None, :]
-    pose = blend_pose(samples[:, phase_idx.ravel()], has, layout, w_fb, w_lr, uphill, left_high)
+    pose = blend_pose(samples[:, phase_idx.ravel()], has, job.layout, c["w_fb"], c["w_lr"],
+                      c["theta"] >= 0, c["phi"] >= 0)
 
     # Grounding: contact points in the world with the body at height 0, then the offset that lands them.
-    yaw = np.unwrap(np.arctan2(heading[:, 1], heading[:, 0]))
-    mats = armature_matrices(rig, layout, pose, contact_bones)
-    pts = np.stack([bone_point(rig, mats, rig.index(contacts[r][0]), contacts[r][1]) for r in CONTACT_ROLES], 1)
-    c, sn = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    up = pts @ upright.T
-    world = np.stack([c * up[..., 0] - sn * up[..., 1] + pos[:, :1], sn * up[..., 0] + c * up[..., 1] + pos[:, 1:],
-                      up[..., 2]], axis=-1)
-    cgpt, _, chit = ground.cast(world[..., :2].reshape(-1, 2))
-    chit = chit.reshape(n, 4)
-    if not chit.all():
-        raise WalkerError(f"terrain '{terrain.name}' has no ground under the feet at frames "
-                          f"{frame_ranges(frames[~chit.all(axis=1)])}; extend the terrain or keep the path inside it")
-    ground_z = cgpt[:, 2].reshape(n, 4)
+    yaw = np.unwrap(np.arctan2(c["heading"][:, 1], c["heading"][:, 0]))
+    up, _ = job.contact_points(pose)
+    cos, sin, pos = np.cos(yaw)[:, None], np.sin(yaw)[:, None], c["pos"]
+    world = np.stack([cos * up[..., 0] - sin * up[..., 1] + pos[:, :1],
+                      sin * up[..., 0] + cos * up[..., 1] + pos[:, 1:], up[..., 2]], axis=-1)
+    under, _, hit = job.ground.cast(world[..., :2].reshape(-1, 2))
+    hit = hit.reshape(n, 4)
+    if not hit.all():
+        raise WalkerError(f"terrain '{job.ground.name}' has no ground under the feet at frames "
+                          f"{frame_ranges(frames[~hit.all(axis=1)])}; extend the terrain or keep the path inside it")
+    ground_z = under[:, 2].reshape(n, 4)
     offset, support = ground_offsets(world, ground_z)
-    z_written = offset.astype(np.float32).astype(float)
-    error = np.abs(world[np.arange(n), support, 2] + z_written - ground_z[np.arange(n), support])
+    rows = np.arange(n)
+    error = np.abs(world[rows, support, 2] + offset.astype(np.float32) - ground_z[rows, support])
 
     # Output: the route and heading on the object, every keyed pose channel, one key per frame.
     location = np.column_stack([pos, offset])
-    rot_path, rotation = _object_rotation(armature, tilt, yaw)
+    rot_path, rotation = _object_rotation(armature, job.tilt, yaw)
     channels = [("location", i, "Object Transforms", location[:, i]) for i in range(3)]
     channels += [(rot_path, i, "Object Transforms", rotation[:, i]) for i in range(rotation.shape[1])]
-    for bone, prop in layout.groups:
-        sl = layout.slices[(bone, prop)]
-        path_ = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
-        channels += [(path_, i, bone, pose[:, sl.start + i]) for i in range(sl.stop - sl.start)]
+    for bone, prop in job.layout.groups:
+        sl = job.layout.slices[(bone, prop)]
+        data_path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
+        channels += [(data_path, i, bone, pose[:, sl.start + i]) for i in range(sl.stop - sl.start)]
     action = write.write_bake(armature, out_name, frames, channels, set(walks.values()))
 
     report = build_report(
-        frames=frames, theta=theta, phi=phi, w_fb=w_fb, w_lr=w_lr, ground=gpt, position=pos, heading=heading,
-        offset=offset, support=support, error=error, s=s, fps=fps, strides=dict(zip(ROLES, strides)),
-        seconds=time.perf_counter() - t0, casts=ground.casts, contacts_preset=preset, action=action.name,
-        warnings=warnings)
-    return Result(action, report, warnings)
+        frames=frames, theta=c["theta"], phi=c["phi"], w_fb=c["w_fb"], w_lr=c["w_lr"], ground=c["ground"],
+        position=pos, heading=c["heading"], offset=offset, support=support, error=error, s=c["s"], fps=job.fps,
+        strides=dict(zip(ROLES, stride_values)), seconds=time.perf_counter() - t0, casts=job.ground.casts,
+        contacts_preset=job.preset, action=action.name, warnings=job.warnings)
+    return Result(action, report, job.warnings)
 
 
-def _upright(ob, axis):
-    """The object's rotation with its heading taken out, and the forward axis it then points along.
+def _tilt(ob, axis):
+    """The object's rotation with its heading taken out: `axis` (its local facing) turned onto +X.
 
-    The rig's facing is `axis` in its own local space; turning the object so that axis points
-    along world +X leaves only its tilt (say, a Y-up import rotated upright), so a bake can start
-    from any heading, a previous bake's included.
+    What is left is only its tilt (say, a Y-up import rotated upright), so a bake starts from the
+    same pose whatever heading the object has, a previous bake's included.
     """
     if axis not in AXES:
         raise WalkerError(f"--forward-axis {axis!r} must be one of {', '.join(AXES)}")
@@ -190,8 +232,7 @@ def _upright(ob, axis):
                           f"pass the --forward-axis its character faces")
     psi = math.atan2(f[1], f[0])
     c, s = math.cos(psi), math.sin(psi)
-    tilt = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) @ rot
-    return tilt, np.array([1.0, 0.0, 0.0])
+    return np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) @ rot
 
 
 def _object_rotation(ob, tilt, yaw):
@@ -204,4 +245,3 @@ def _object_rotation(ob, tilt, yaw):
     if mode == "AXIS_ANGLE":
         return "rotation_axis_angle", quat_to_axis_angle(q)
     return "rotation_euler", np.unwrap(matrix_to_euler(quat_to_matrix(q), mode), axis=0)
-

@@ -19,6 +19,7 @@ class Route:
             pts = pts[keep]
         if len(pts) < 2:
             raise WalkerError(f"path '{name}' has zero length in XY; give it at least two distinct points")
+        self.name = name
         seg = np.diff(pts, axis=0)
         seg_len = np.linalg.norm(seg, axis=1)
         self.points = pts

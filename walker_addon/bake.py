@@ -161,13 +161,19 @@ def plan(job, stride_values):
     return c
 
 
-def bake(armature, terrain, path, walks, settings=None, scene=None):
-    """Bake `armature` walking along `path` over `terrain`; `walks` maps ROLES to Actions."""
+def bake(armature, terrain, path, walks, settings=None, scene=None, progress=None):
+    """Bake `armature` walking along `path` over `terrain`; `walks` maps ROLES to Actions.
+
+    `progress(fraction, text)`, if given, hears of each stage as it starts.
+    """
     t0 = time.perf_counter()
+    progress = progress or (lambda fraction, text: None)
+    progress(0.0, "Reading the rig, walks, terrain and path")
     settings = settings or Settings()
     out_name = settings.action_name or f"{armature.name}_walk"
     write.check_action_name(out_name, settings.replace, set(walks.values()))
     job = prepare(armature, terrain, path, walks, settings, scene)
+    progress(0.2, "Sampling the course")
     stride_values, drift = strides(job)
     c = plan(job, stride_values)
     frames, n = c["frames"], len(c["frames"])
@@ -176,6 +182,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
                           f"{frame_ranges(frames[~c['hit']])}; fill the holes or keep the path over the terrain")
 
     # The pose: every walk sampled once per distinct phase, blended per frame.
+    progress(0.4, f"Blending {n} frames")
     phase_u, phase_idx = np.unique(np.round(gait.phases(n, job.cycle), 9), return_inverse=True)
     samples, has = job.sample(phase_u)
     samples -= phase_u[None, :, None] * drift[:, None, :]
@@ -183,6 +190,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
                       c["theta"] >= 0, c["phi"] >= 0)
 
     # Grounding: contact points in the world with the body at height 0, then the offset that lands them.
+    progress(0.6, "Grounding the feet")
     yaw = np.unwrap(np.arctan2(c["heading"][:, 1], c["heading"][:, 0]))
     up, _ = job.contact_points(pose)
     cos, sin, pos = np.cos(yaw)[:, None], np.sin(yaw)[:, None], c["pos"]
@@ -199,6 +207,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None):
     error = np.abs(world[rows, support, 2] + offset.astype(np.float32) - ground_z[rows, support])
 
     # Output: the route and heading on the object, every keyed pose channel, one key per frame.
+    progress(0.8, "Writing the Action")
     location = np.column_stack([pos, offset])
     rot_path, rotation = _object_rotation(armature, job.tilt, yaw)
     channels = [("location", i, "Object Transforms", location[:, i]) for i in range(3)]

@@ -12,8 +12,7 @@ import bpy
 import numpy as np
 
 from .blender import actions
-
-ROLES = ("flat", "uphill", "downhill", "cross_left_high", "cross_right_high")
+from .core.pose import ROLES
 
 PRESETS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "presets")
 
@@ -99,8 +98,6 @@ def build_rig(scene, rig_data=None):
         bpy.ops.object.mode_set(mode="OBJECT")
     for pb in ob.pose.bones:
         pb.rotation_mode = "QUATERNION"
-    ob["walker_forward_axis"] = rig_data.get("forward_axis", "-Y")
-    ob["walker_contacts"] = json.dumps(rig_data.get("contacts", {}))
     return ob
 
 
@@ -122,8 +119,6 @@ def build_walks(ob, walks_data=None):
         action.frame_range = (w["frame_start"], w["frame_end"])
         action.use_frame_range = True
         action.use_cyclic = True
-        action["walker_role"] = role
-        action["walker_stride"] = float(w["stride"])
         result[role] = action
     flat = result["flat"]
     actions.assign(ob, flat, actions.object_slot(flat, ob) or flat.slots[0])

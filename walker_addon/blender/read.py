@@ -69,12 +69,11 @@ def walk_curves(action, ob, role):
     bag = actions.channelbag(action, slot) if slot else None
     found, foreign = {}, set()
     for fc in (bag.fcurves if bag else ()):
-        m = _POSE_PATH.match(fc.data_path)
-        if not m or m.group(2) not in PROPS or len(fc.keyframe_points) == 0:
+        bone, prop = _pose_channel(fc)
+        if prop not in PROPS or len(fc.keyframe_points) == 0:
             continue
-        bone = m.group(1).replace('\\"', '"').replace("\\\\", "\\")
         if bone in ob.pose.bones:
-            found[(bone, m.group(2), fc.array_index)] = fc
+            found[(bone, prop, fc.array_index)] = fc
         else:
             foreign.add(bone)
     if not found:
@@ -82,6 +81,24 @@ def walk_curves(action, ob, role):
             f"Action '{action.name}' ({role} walk) has no keyed channels for the bones of armature "
             f"'{ob.name}'; pick a walk made for this rig")
     return found, sorted(foreign)
+
+
+def keys_rig(action, ob):
+    """Whether `action` keys any pose bone of armature `ob` (for pickers: only walks for this rig)."""
+    if ob is None or ob.type != "ARMATURE":
+        return False
+    slot = actions.object_slot(action, ob)
+    bag = actions.channelbag(action, slot) if slot else None
+    bones = set(ob.pose.bones.keys())
+    return any(_pose_channel(fc)[0] in bones for fc in (bag.fcurves if bag else ()))
+
+
+def _pose_channel(fc):
+    """(bone name, property) of a pose-bone F-curve, or (None, None)."""
+    m = _POSE_PATH.match(fc.data_path)
+    if not m:
+        return None, None
+    return m.group(1).replace('\\"', '"').replace("\\\\", "\\"), m.group(2)
 
 
 def sample_curves(curves, times):

@@ -43,8 +43,8 @@ def parser():
     p.add_argument("--frame-start", type=int, help="first frame (default: the scene's start)")
     p.add_argument("--frame-end", type=int, help="last frame at most (default: the end of the path)")
     p.add_argument("--speed", type=float, metavar="M/S", help="walking speed (default: stride-matched)")
-    p.add_argument("--forward-axis", default="-Y", choices=["-Y", "Y", "-X", "X"],
-                   help="the world axis the rig faces as it stands in the file (default -Y)")
+    p.add_argument("--forward-axis", choices=["-Y", "Y", "-X", "X", "-Z", "Z"],
+                   help="the armature's local axis its character faces (default -Y)")
     p.add_argument("--action-name", help="name of the new Action (default: <armature>_walk)")
     p.add_argument("--replace", action="store_true", help="replace an existing Action of that name")
     p.add_argument("--paper", action="store_true", help="the paper's method only: blend and body height")
@@ -85,9 +85,14 @@ def run(args):
         import bpy
     except ImportError:
         raise InputError("bpy is not importable; run under Blender or install it: pip install bpy") from None
+    import walker_addon
     from walker_addon import demo
     from walker_addon.bake import Settings, bake
+    from walker_addon.ui.operators import bake_settings
 
+    if not hasattr(bpy.types.Object, "walker"):  # not installed as an extension: read saved settings anyway
+        walker_addon.register()
+    saved = Settings()
     if args.demo:
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
         built = demo.build_demo(bpy.context.scene)
@@ -102,13 +107,17 @@ def run(args):
         elif not bpy.data.filepath:
             raise InputError("no input: give --blend IN.blend, or run under Blender with -b IN.blend")
         armature = pick_object(args.armature, "ARMATURE", "armature")
-        terrain = pick_object(args.terrain, "MESH", "terrain")
-        path = pick_object(args.path, "CURVE", "path")
-        walks = pick_walks(args)
+        st = armature.walker if armature.type == "ARMATURE" else None
+        saved = bake_settings(st) if st else saved
+        terrain = pick_object(args.terrain, "MESH", "terrain", st and st.terrain)
+        path = pick_object(args.path, "CURVE", "path", st and st.path)
+        walks = pick_walks(args, st)
 
-    settings = Settings(
-        frame_start=args.frame_start, frame_end=args.frame_end, speed=args.speed, forward_axis=args.forward_axis,
-        contacts=parse_contacts(args.contacts), action_name=args.action_name, replace=args.replace, paper=args.paper)
+    # Every option not given comes from the armature's saved Walker settings (their defaults if none).
+    given = dict(frame_start=args.frame_start, frame_end=args.frame_end, speed=args.speed,
+                 forward_axis=args.forward_axis, contacts=parse_contacts(args.contacts),
+                 action_name=args.action_name, replace=args.replace or None, paper=args.paper or None)
+    settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
     result = bake(armature, terrain, path, walks, settings)
     if not args.contacts:
         print(f"walker: heel and toe points: the {result.report['summary']['contacts']} bone names")
@@ -127,8 +136,8 @@ def run(args):
     return 0
 
 
-def pick_object(name, kind, role):
-    """The named object, or the only object of that type, saying which was picked."""
+def pick_object(name, kind, role, saved=None):
+    """The named object, else the saved one, else the only object of that type, saying which was picked."""
     import bpy
 
     if name:
@@ -136,6 +145,9 @@ def pick_object(name, kind, role):
         if ob is None:
             raise InputError(f"--{role} '{name}': no object of that name in the file")
         return ob
+    if saved is not None:
+        print(f"walker: {role}: '{saved.name}' (from the armature's Walker settings)")
+        return saved
     found = [ob for ob in bpy.data.objects if ob.type == kind]
     if len(found) != 1:
         listed = ", ".join(sorted(o.name for o in found)) or "none"
@@ -144,7 +156,7 @@ def pick_object(name, kind, role):
     return found[0]
 
 
-def pick_walks(args):
+def pick_walks(args, st=None):
     import bpy
 
     from walker_addon.core.names import guess_walks
@@ -154,6 +166,10 @@ def pick_walks(args):
     for role in ROLES:
         name = getattr(args, role)
         flag = "--" + role.replace("_", "-")
+        if name is None and st is not None and getattr(st, role) is not None:
+            walks[role] = getattr(st, role)
+            print(f"walker: {role} walk: '{walks[role].name}' (from the armature's Walker settings)")
+            continue
         if name is None:
             name = guessed.get(role)
             if name is None:

@@ -226,6 +226,27 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     return Result(action, report, job.warnings)
 
 
+def analyze(terrain, path):
+    """The course of `path` over `terrain` without baking: a survey dict and its lines of text."""
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    route, ground = read.route(path, depsgraph), read.ground(terrain, depsgraph)
+    survey = course.survey(route, ground)
+
+    def spans(pairs):
+        return ", ".join(f"{a:.1f}-{b:.1f} m" for a, b in pairs)
+
+    lines = [f"Path '{path.name}': {survey['length_m']:.2f} m"]
+    if survey["theta_range_deg"]:
+        (t0, t1), (p0, p1) = survey["theta_range_deg"], survey["phi_range_deg"]
+        lines[0] += f"; θ {t0:.1f}° to {t1:.1f}°, φ {p0:.1f}° to {p1:.1f}°"
+    if survey["steep_m"]:
+        lines.append(f"Steeper than 45° at {spans(survey['steep_m'])} along the path (the weights clamp there)")
+    if survey["off_terrain_m"]:
+        lines.append(f"Off terrain '{terrain.name}' at {spans(survey['off_terrain_m'])} along the path")
+    survey["lines"] = lines
+    return survey
+
+
 def _tilt(ob, axis):
     """The object's rotation with its heading taken out: `axis` (its local facing) turned onto +X.
 

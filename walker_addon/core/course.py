@@ -39,3 +39,26 @@ def arc_lengths(route, ground, strides, cycle, step=None, n_max=None):
     n = int(math.floor(frames_at[-1] + 1e-9)) + 1
     n = n if n_max is None else min(n, n_max)
     return np.interp(np.arange(n), frames_at, grid)
+
+
+def stretches(mask, s):
+    """[(from, to)] arc-length spans where `mask` holds, for sampled arc lengths `s`."""
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
+    return [(float(s[a]), float(s[b - 1])) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def survey(route, ground):
+    """The course along the whole route at GRID spacing, whatever the walker's speed: θ and φ
+    ranges (over the terrain), and the stretches steeper than 45° and off the terrain, in metres."""
+    s = np.linspace(0.0, route.length, max(int(math.ceil(route.length / GRID)), 1) + 1)
+    c = sample(route, ground, s)
+    hit = c["hit"]
+    th, ph = np.degrees(c["theta"][hit]), np.degrees(c["phi"][hit])
+    steep = hit & (np.degrees(np.maximum(np.abs(c["theta"]), np.abs(c["phi"]))) > 45)
+    return {
+        "length_m": route.length,
+        "theta_range_deg": [float(th.min()), float(th.max())] if hit.any() else None,
+        "phi_range_deg": [float(ph.min()), float(ph.max())] if hit.any() else None,
+        "steep_m": stretches(steep, s),
+        "off_terrain_m": stretches(~hit, s),
+    }

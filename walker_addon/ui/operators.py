@@ -1,0 +1,245 @@
+"""Walker's operators: thin shells over bake() and the demo, each undoable and reporting errors."""
+
+import json
+
+import bpy
+
+from .. import demo
+from ..bake import Settings, analyze, bake
+from ..blender import actions, read
+from ..core.contact import CONTACT_ROLES
+from ..core.errors import WalkerError
+from ..core.names import guess_walks, resolve_contacts
+from ..core.pose import ROLES
+from .props import missing
+
+
+def bake_settings(st):
+    """The bake Settings an armature's saved Walker settings stand for."""
+    return Settings(
+        frame_start=None if st.use_scene_start else st.frame_start,
+        frame_end=None if st.to_path_end else st.frame_end,
+        speed=st.speed if st.speed_mode == "FIXED" else None,
+        forward_axis=st.forward_axis,
+        contacts=st.contacts(),
+        action_name=st.action_name or None,
+        replace=st.replace,
+        paper=st.paper,
+    )
+
+
+def _armature(context):
+    ob = context.active_object
+    return ob if ob is not None and ob.type == "ARMATURE" else None
+
+
+def _poll_armature(cls, context):
+    if _armature(context) is None:
+        cls.poll_message_set("Make an armature the active object")
+        return False
+    return True
+
+
+class WALKER_OT_bake(bpy.types.Operator):
+    """Bake the active armature walking along its path over its terrain into a new Action"""
+
+    bl_idname = "walker.bake"
+    bl_label = "Bake Walk"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        gaps = missing(context.active_object)
+        if gaps:
+            cls.poll_message_set("Walker needs " + ", ".join(gaps))
+            return False
+        return True
+
+    def execute(self, context):
+        ob, wm = context.active_object, context.window_manager
+        st = ob.walker
+        settings = bake_settings(st)
+        if st.baked_action is not None and st.baked_action.name == (settings.action_name or f"{ob.name}_walk"):
+            settings.replace = True  # re-baking replaces this rig's own last bake
+        before = ob.animation_data.action if ob.animation_data else None
+        rebake = before is not None and before == st.baked_action  # the bake about to be replaced
+        workspace = context.workspace
+
+        def progress(fraction, text):
+            wm.progress_update(int(100 * fraction))
+            if workspace is not None:
+                workspace.status_text_set(f"Walker: {text}")
+
+        wm.progress_begin(0, 100)
+        try:
+            result = bake(ob, st.terrain, st.path, st.walks(), settings, context.scene, progress)
+        except WalkerError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+            if workspace is not None:
+                workspace.status_text_set(None)
+        if before is not None and not rebake:
+            st.previous_action = before
+        st.baked_action = result.action
+        s = result.report["summary"]
+        st.last_summary = json.dumps({k: s[k] for k in ("action", "frames", "frame_range", "theta_range_deg",
+                                                         "phi_range_deg", "worst_ground_error_mm", "bake_seconds")})
+        for w in result.warnings:
+            self.report({"WARNING"}, w)
+        self.report({"INFO"}, f"Baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
+                              f"φ {s['phi_range_deg']}°, ground error ≤ {s['worst_ground_error_mm']} mm, "
+                              f"{s['bake_seconds']} s")
+        return {"FINISHED"}
+
+
+class WALKER_OT_clear_bake(bpy.types.Operator):
+    """Remove the baked Action and give the armature back the Action it had before"""
+
+    bl_idname = "walker.clear_bake"
+    bl_label = "Clear Bake"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if not _poll_armature(cls, context):
+            return False
+        if context.active_object.walker.baked_action is None:
+            cls.poll_message_set("This armature has no Walker bake to clear")
+            return False
+        return True
+
+    def execute(self, context):
+        ob = context.active_object
+        st = ob.walker
+        baked, previous = st.baked_action, st.previous_action
+        if ob.animation_data and ob.animation_data.action == baked:
+            if previous is not None:
+                actions.assign(ob, previous, actions.object_slot(previous, ob) or previous.slots[0])
+            else:
+                ob.animation_data.action = None
+        name = baked.name
+        bpy.data.actions.remove(baked)
+        st.previous_action = None
+        st.last_summary = ""
+        self.report({"INFO"}, f"Removed '{name}'" + (f"; '{previous.name}' is assigned again" if previous else ""))
+        return {"FINISHED"}
+
+
+class WALKER_OT_add_demo(bpy.types.Operator):
+    """Add the demo rig with its five walks, a hilly terrain and an S-shaped path, ready to bake"""
+
+    bl_idname = "walker.add_demo"
+    bl_label = "Add Walker Demo"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if context.scene is None:
+            cls.poll_message_set("There is no scene to add the demo to")
+            return False
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode first")
+            return False
+        return True
+
+    def execute(self, context):
+        built = demo.build_demo(context.scene)
+        ob = built["armature"]
+        st = ob.walker
+        for role, action in built["walks"].items():
+            setattr(st, role, action)
+        st.terrain, st.path = built["terrain"], built["path"]
+        preset, points = resolve_contacts([b.name for b in ob.data.bones])
+        for role, (bone, end) in points.items():
+            getattr(st, role).bone, getattr(st, role).end = bone, end
+        self.report({"INFO"}, f"Added the Walker demo: armature '{ob.name}', terrain '{st.terrain.name}', "
+                              f"path '{st.path.name}'")
+        return {"FINISHED"}
+
+
+class WALKER_OT_assign_walks(bpy.types.Operator):
+    """Fill the empty base-walk slots from this rig's Actions by their names (flat, uphill, downhill, ...)"""
+
+    bl_idname = "walker.assign_walks"
+    bl_label = "Assign Walks by Name"
+    bl_options = {"REGISTER", "UNDO"}
+
+    overwrite: bpy.props.BoolProperty(name="Overwrite", description="Also replace slots already filled")
+
+    poll = classmethod(_poll_armature)
+
+    def execute(self, context):
+        ob = context.active_object
+        st = ob.walker
+        own = [a.name for a in bpy.data.actions if read.keys_rig(a, ob)]
+        found = guess_walks(own)
+        filled = []
+        for role in ROLES:
+            if role in found and (self.overwrite or getattr(st, role) is None):
+                setattr(st, role, bpy.data.actions[found[role]])
+                filled.append(f"{role}: {found[role]}")
+        if not filled:
+            self.report({"ERROR"}, f"No Action of armature '{ob.name}' matched an empty slot by name "
+                                   f"(flat, uphill, downhill, left_high, right_high); pick them by hand")
+            return {"CANCELLED"}
+        self.report({"INFO"}, "Assigned " + ", ".join(filled))
+        return {"FINISHED"}
+
+
+class WALKER_OT_detect_contacts(bpy.types.Operator):
+    """Fill in the heel and toe points from the rig's bone names (Walker demo, Rigify)"""
+
+    bl_idname = "walker.detect_contacts"
+    bl_label = "Detect Heel and Toe"
+    bl_options = {"REGISTER", "UNDO"}
+
+    poll = classmethod(_poll_armature)
+
+    def execute(self, context):
+        ob = context.active_object
+        try:
+            preset, points = resolve_contacts([b.name for b in ob.data.bones])
+        except WalkerError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        for role in CONTACT_ROLES:
+            point = getattr(ob.walker, role)
+            point.bone, point.end = points[role]
+        self.report({"INFO"}, f"Heel and toe points from the {preset} bone names")
+        return {"FINISHED"}
+
+
+class WALKER_OT_analyze_course(bpy.types.Operator):
+    """Sample the slopes along the path without baking: θ and φ ranges, steep stretches, gaps"""
+
+    bl_idname = "walker.analyze_course"
+    bl_label = "Analyze Course"
+    bl_options = {"REGISTER"}
+
+    @classmethod
+    def poll(cls, context):
+        if not _poll_armature(cls, context):
+            return False
+        gaps = [n for n in ("terrain", "path") if getattr(context.active_object.walker, n) is None]
+        if gaps:
+            cls.poll_message_set("Walker needs " + " and ".join(gaps))
+            return False
+        return True
+
+    def execute(self, context):
+        st = context.active_object.walker
+        try:
+            survey = analyze(st.terrain, st.path)
+        except WalkerError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        for line in survey["lines"]:
+            self.report({"WARNING"} if line.startswith(("Steeper", "Off")) else {"INFO"}, line)
+        return {"FINISHED"}
+
+
+classes = (WALKER_OT_bake, WALKER_OT_clear_bake, WALKER_OT_add_demo, WALKER_OT_assign_walks,
+           WALKER_OT_detect_contacts, WALKER_OT_analyze_course)
+register, unregister = bpy.utils.register_classes_factory(classes)

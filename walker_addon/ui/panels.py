@@ -1,0 +1,134 @@
+"""The "Walker" tab in the 3D View sidebar."""
+
+import bpy
+
+from ..core.contact import CONTACT_ROLES
+from ..core.pose import ROLES
+from .props import missing
+
+
+def _armature(context):
+    ob = context.active_object
+    return ob if ob is not None and ob.type == "ARMATURE" else None
+
+
+class _WalkerPanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Walker"
+
+
+class _ArmaturePanel(_WalkerPanel):
+    bl_parent_id = "WALKER_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return _armature(context) is not None
+
+
+class WALKER_PT_main(_WalkerPanel, bpy.types.Panel):
+    bl_label = "Walker"
+
+    def draw(self, context):
+        layout = self.layout
+        ob = _armature(context)
+        if ob is None:
+            layout.label(text="Select an armature to bake", icon="INFO")
+            layout.operator("walker.add_demo", icon="ARMATURE_DATA")
+            return
+        gaps = missing(ob)
+        if gaps:
+            box = layout.box()
+            box.alert = True
+            box.label(text="Needs:", icon="ERROR")
+            for gap in gaps:
+                box.label(text=gap)
+        row = layout.row(align=True)
+        row.scale_y = 1.4
+        row.operator("walker.bake", icon="RENDER_ANIMATION")
+        layout.operator("walker.add_demo", icon="ARMATURE_DATA")
+
+
+class WALKER_PT_walks(_ArmaturePanel, bpy.types.Panel):
+    bl_label = "Base Walks"
+
+    def draw(self, context):
+        layout = self.layout
+        st = _armature(context).walker
+        col = layout.column()
+        for role in ROLES:
+            row = col.row()
+            row.alert = getattr(st, role) is None
+            row.prop(st, role)
+        layout.operator("walker.assign_walks", icon="AUTO")
+
+
+class WALKER_PT_course(_ArmaturePanel, bpy.types.Panel):
+    bl_label = "Course"
+
+    def draw(self, context):
+        layout = self.layout
+        st = _armature(context).walker
+        for name in ("terrain", "path"):
+            row = layout.row()
+            row.alert = getattr(st, name) is None
+            row.prop(st, name)
+        col = layout.column(heading="Frames")
+        col.prop(st, "use_scene_start")
+        sub = col.row()
+        sub.active = not st.use_scene_start
+        sub.prop(st, "frame_start")
+        col.prop(st, "to_path_end")
+        sub = col.row()
+        sub.active = not st.to_path_end
+        sub.prop(st, "frame_end")
+        layout.prop(st, "speed_mode", expand=True)
+        if st.speed_mode == "FIXED":
+            layout.prop(st, "speed")
+        layout.prop(st, "forward_axis")
+        layout.operator("walker.analyze_course", icon="VIEWZOOM")
+
+
+class WALKER_PT_feet(_ArmaturePanel, bpy.types.Panel):
+    bl_label = "Feet"
+
+    def draw(self, context):
+        layout = self.layout
+        ob = _armature(context)
+        st = ob.walker
+        if st.contacts() is None:
+            layout.label(text="Found from bone names at bake time", icon="INFO")
+        for role in CONTACT_ROLES:
+            point = getattr(st, role)
+            row = layout.row(align=True)
+            row.prop_search(point, "bone", ob.data, "bones", text=role.replace("_", " ").title())
+            row.prop(point, "end", text="")
+        layout.operator("walker.detect_contacts", icon="BONE_DATA")
+        layout.prop(st, "paper")
+
+
+class WALKER_PT_output(_ArmaturePanel, bpy.types.Panel):
+    bl_label = "Output"
+
+    def draw(self, context):
+        layout = self.layout
+        ob = _armature(context)
+        st = ob.walker
+        layout.prop(st, "action_name", placeholder=f"{ob.name}_walk")
+        layout.prop(st, "replace")
+        row = layout.row(align=True)
+        row.operator("walker.bake", icon="RENDER_ANIMATION")
+        row.operator("walker.clear_bake", icon="TRASH", text="")
+        s = st.summary()
+        if s:
+            box = layout.box()
+            box.label(text=f"Last bake: {s['action']}", icon="ACTION")
+            box.label(text=f"Frames {s['frame_range'][0]}-{s['frame_range'][1]} ({s['frames']})")
+            box.label(text="θ {:.1f}° to {:.1f}°".format(*s["theta_range_deg"]))
+            box.label(text="φ {:.1f}° to {:.1f}°".format(*s["phi_range_deg"]))
+            box.label(text=f"Worst ground error {s['worst_ground_error_mm']:.3f} mm")
+            box.label(text=f"Baked in {s['bake_seconds']:.2f} s")
+
+
+classes = (WALKER_PT_main, WALKER_PT_walks, WALKER_PT_course, WALKER_PT_feet, WALKER_PT_output)
+register, unregister = bpy.utils.register_classes_factory(classes)

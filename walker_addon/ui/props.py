@@ -1,0 +1,114 @@
+"""Walker's settings on an armature object (`Object.walker`), saved with the file."""
+
+import json
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+
+from ..blender import read
+from ..core.contact import CONTACT_ROLES
+from ..core.pose import ROLES
+
+WALK_LABELS = {
+    "flat": ("Flat", "The walk on level ground"),
+    "uphill": ("Uphill", "The walk up a 45° slope"),
+    "downhill": ("Downhill", "The walk down a 45° slope"),
+    "cross_left_high": ("Across, Left High", "The walk across a 45° slope, ground high on the left"),
+    "cross_right_high": ("Across, Right High", "The walk across a 45° slope, ground high on the right"),
+}
+AXIS_ITEMS = [(a, a, f"The character faces its armature's local {a} axis")
+              for a in ("-Y", "Y", "-X", "X", "-Z", "Z")]
+
+
+def _walk_poll(self, action):
+    return read.keys_rig(action, self.id_data)
+
+
+class WalkerPoint(bpy.types.PropertyGroup):
+    bone: StringProperty(name="Bone", description="The bone whose head or tail is this contact point")
+    end: EnumProperty(name="End", items=[("head", "Head", "The bone's head"), ("tail", "Tail", "The bone's tail")],
+                      default="head")
+
+
+def _walk_pointer(role):
+    label, text = WALK_LABELS[role]
+    return PointerProperty(name=label, description=text + " (only Actions that key this rig)",
+                           type=bpy.types.Action, poll=_walk_poll)
+
+
+class WalkerSettings(bpy.types.PropertyGroup):
+    flat: _walk_pointer("flat")
+    uphill: _walk_pointer("uphill")
+    downhill: _walk_pointer("downhill")
+    cross_left_high: _walk_pointer("cross_left_high")
+    cross_right_high: _walk_pointer("cross_right_high")
+
+    terrain: PointerProperty(name="Terrain", type=bpy.types.Object, description="The mesh the walker walks on",
+                             poll=lambda self, ob: ob.type == "MESH")
+    path: PointerProperty(name="Path", type=bpy.types.Object, description="The curve the walker follows",
+                          poll=lambda self, ob: ob.type == "CURVE")
+    use_scene_start: BoolProperty(name="Scene Start", default=True, description="Start on the scene's first frame")
+    frame_start: IntProperty(name="Start", default=1, description="The first baked frame")
+    to_path_end: BoolProperty(name="Until the End of the Path", default=True,
+                              description="Bake until the walker reaches the end of the path")
+    frame_end: IntProperty(name="End", default=250, description="The last baked frame at most")
+    speed_mode: EnumProperty(name="Speed", default="STRIDE", items=[
+        ("STRIDE", "Stride-Matched", "Advance by the blended stride, so feet in stance do not slide"),
+        ("FIXED", "Fixed", "Walk at a fixed speed")])
+    speed: FloatProperty(name="Speed", default=1.3, min=0.01, soft_max=5.0, unit="VELOCITY",
+                         description="Walking speed in metres per second")
+    forward_axis: EnumProperty(name="Forward Axis", items=AXIS_ITEMS, default="-Y",
+                               description="The armature's local axis its character faces")
+
+    left_heel: PointerProperty(type=WalkerPoint, name="Left Heel")
+    left_toe: PointerProperty(type=WalkerPoint, name="Left Toe")
+    right_heel: PointerProperty(type=WalkerPoint, name="Right Heel")
+    right_toe: PointerProperty(type=WalkerPoint, name="Right Toe")
+    paper: BoolProperty(name="Paper Mode", default=False,
+                        description="The paper's method only: the blend and the body-height correction")
+
+    action_name: StringProperty(name="Action Name", description="Name of the baked Action (empty: <armature>_walk)")
+    replace: BoolProperty(name="Replace Existing", default=False,
+                          description="Replace an Action of that name; this rig's own last bake is always replaced")
+    baked_action: PointerProperty(type=bpy.types.Action, name="Baked Action", description="The last bake")
+    previous_action: PointerProperty(type=bpy.types.Action, name="Previous Action",
+                                     description="The Action assigned before the bake, restored by Clear Bake")
+    last_summary: StringProperty(name="Last Bake", description="Summary of the last bake, as JSON")
+
+    def walks(self):
+        return {role: getattr(self, role) for role in ROLES}
+
+    def contacts(self):
+        """{role: 'BONE:end'} when any point is set, else None (found from bone names at bake time)."""
+        points = {r: getattr(self, r) for r in CONTACT_ROLES}
+        if not any(p.bone for p in points.values()):
+            return None
+        return {r: f"{p.bone}:{p.end}" for r, p in points.items() if p.bone}
+
+    def summary(self):
+        return json.loads(self.last_summary) if self.last_summary else None
+
+
+def missing(ob):
+    """What the bake still needs, as short phrases for the panel and poll messages."""
+    if ob is None or ob.type != "ARMATURE":
+        return ["an active armature"]
+    st = ob.walker
+    out = [f"the {WALK_LABELS[r][0].lower()} walk" for r in ROLES if getattr(st, r) is None]
+    out += [name for name in ("terrain", "path") if getattr(st, name) is None]
+    return out
+
+
+classes = (WalkerPoint, WalkerSettings)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.walker = PointerProperty(type=WalkerSettings, name="Walker")
+
+
+def unregister():
+    del bpy.types.Object.walker
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

@@ -1,10 +1,13 @@
 """Walker's numpy forward kinematics against Blender's own pose evaluation."""
 
-import bpy
 import builders as B
+import bpy
 import numpy as np
+import pytest
 
+from walker_addon.bake import Settings, bake
 from walker_addon.blender import read
+from walker_addon.core.errors import WalkerError
 from walker_addon.core.fk import armature_matrices, bone_point
 from walker_addon.core.pose import DEFAULTS, PROPS, Layout
 
@@ -41,3 +44,62 @@ def test_fk_matches_blender_with_connected_bones_and_every_rotation_mode(clean_b
     for pb in ob.pose.bones:
         np.testing.assert_allclose(mats[rig.index(pb.name)][0], np.array(pb.matrix), atol=1e-5)
     np.testing.assert_allclose(bone_point(rig, mats, tip, "tail")[0], np.array(ob.pose.bones["b3"].tail), atol=1e-5)
+
+
+def chain_rig(flags):
+    """Four bones in a chain, the third with the given Bone settings, the parent posed with scale."""
+    ob = B.link(bpy.data.objects.new("Flags", bpy.data.armatures.new("Flags")))
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    heads = [(0, 0, 0), (0.0, 0.1, 1.0), (0.3, 0.1, 1.5), (0.4, -0.2, 1.8), (0.1, -0.4, 2.1)]
+    parent = None
+    for i, (h, t) in enumerate(zip(heads[:-1], heads[1:])):
+        b = ob.data.edit_bones.new(f"b{i}")
+        b.head, b.tail, b.roll, b.parent = h, t, 0.2 * i, parent
+        parent = b
+    bpy.ops.object.mode_set(mode="OBJECT")
+    for key, value in flags.items():
+        setattr(ob.data.bones["b2"], key, value)
+    rng = np.random.default_rng(5)
+    for pb in ob.pose.bones:
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = rng.normal(size=3) * 0.5
+        pb.location = rng.normal(size=3) * 0.1
+    ob.pose.bones["b1"].scale = (1.3, 1.3, 1.3)
+    ob.pose.bones["b2"].scale = (0.9, 1.1, 1.0)
+    bpy.context.view_layer.update()
+    return ob
+
+
+@pytest.mark.parametrize("flags", [
+    {"use_inherit_rotation": False},
+    {"inherit_scale": "NONE"},
+    {"inherit_scale": "NONE_LEGACY"},
+    {"inherit_scale": "AVERAGE"},
+    {"use_inherit_rotation": False, "inherit_scale": "NONE"},
+    {"use_local_location": False},
+    {"use_local_location": False, "use_inherit_rotation": False},
+])
+def test_fk_matches_blender_for_inheritance_settings(clean_bpy, flags):
+    ob = chain_rig(flags)
+    rig = read.rig(ob)
+    layout = Layout([(pb.name, p) for pb in ob.pose.bones for p in ("location", "rotation_euler", "scale")])
+    pose = np.concatenate([list(getattr(pb, p)) for pb in ob.pose.bones
+                           for p in ("location", "rotation_euler", "scale")])[None]
+    mats = armature_matrices(rig, layout, pose, [rig.index("b3")])
+    for pb in ob.pose.bones:
+        np.testing.assert_allclose(mats[rig.index(pb.name)][0], np.array(pb.matrix), atol=1e-5, err_msg=pb.name)
+
+
+def test_unmodelled_rig_features_are_refused(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    terrain, path = B.plane(), B.line(length=3.0)
+    con = ob.pose.bones["foot.L"].constraints.new("LIMIT_ROTATION")
+    with pytest.raises(WalkerError, match="bone 'foot.L' .* has constraints \\(Limit Rotation\\)"):
+        bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS))
+    con.mute = True  # a muted constraint does nothing and is fine
+    bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS))
+    ob.data.bones["foot.R"].inherit_scale = "ALIGNED"
+    with pytest.raises(WalkerError, match="inherits scale as ALIGNED"):
+        bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, action_name="again"))

@@ -92,6 +92,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
 
     rig = read.rig(armature)
     preset, points = names.resolve_contacts(rig.names, settings.contacts)
+    read.check_chain(armature, rig, [rig.index(bone) for bone, _ in points.values()])
     curves = {}
     for role in ROLES:
         curves[role], foreign = read.walk_curves(walks[role], armature, role)

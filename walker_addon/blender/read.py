@@ -7,7 +7,7 @@ import numpy as np
 from mathutils import geometry
 
 from ..core.errors import WalkerError
-from ..core.fk import Rig
+from ..core.fk import INHERIT_SCALE, Rig
 from ..core.path import Route
 from ..core.pose import DEFAULTS, PROPS
 from ..core.terrain import Ground
@@ -47,18 +47,44 @@ def rig(ob):
     for b in bones:
         visit(b)
     names = [b.name for b in order]
+    index = {n: i for i, n in enumerate(names)}
     pbs = [ob.pose.bones[n] for n in names]
     current = {p: np.array([list(getattr(pb, p)) for pb in pbs], dtype=float).reshape(len(pbs), len(DEFAULTS[p]))
                for p in PROPS}
     return Rig(
         names=names,
-        parents=np.array([names.index(b.parent.name) if b.parent else -1 for b in order], dtype=int),
+        parents=np.array([index[b.parent.name] if b.parent else -1 for b in order], dtype=int),
         rest=np.array([np.array(b.matrix_local) for b in order]).reshape(-1, 4, 4),
         lengths=np.array([b.length for b in order]),
         connected=np.array([b.use_connect for b in order], dtype=bool),
+        inherit_rotation=np.array([b.use_inherit_rotation for b in order], dtype=bool),
+        inherit_scale=[b.inherit_scale for b in order],
+        local_location=np.array([b.use_local_location for b in order], dtype=bool),
         modes=[pb.rotation_mode for pb in pbs],
         current=current,
     )
+
+
+def check_chain(ob, rig, bones):
+    """Refuse what Walker's FK does not model on the bones that place the heel and toe points."""
+    chain = [rig.names[b] for b in rig.chain(bones)]
+    for name in chain:
+        pb = ob.pose.bones[name]
+        live = [c.name for c in pb.constraints if getattr(c, "enabled", not c.mute) and c.influence > 0]
+        if live:
+            raise WalkerError(
+                f"bone '{name}' of armature '{ob.name}' has constraints ({', '.join(live)}) that place the feet; "
+                f"Walker evaluates keyed channels only: bake the constraints into the walks or mute them")
+        if ob.data.bones[name].inherit_scale not in INHERIT_SCALE:
+            raise WalkerError(
+                f"bone '{name}' of armature '{ob.name}' inherits scale as {ob.data.bones[name].inherit_scale}; "
+                f"Walker supports {', '.join(INHERIT_SCALE)}: change its Inherit Scale")
+    driven = {fc.data_path for fc in (ob.animation_data.drivers if ob.animation_data else ())}
+    for name in chain:
+        prefix = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
+        if any(p.startswith(prefix) for p in driven):
+            raise WalkerError(f"bone '{name}' of armature '{ob.name}' has drivers on its transform; "
+                              f"Walker evaluates keyed channels only: remove or bake the drivers")
 
 
 def walk_curves(action, ob, role):

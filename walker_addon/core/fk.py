@@ -16,6 +16,9 @@ class Rig:
     rest: np.ndarray      # (B, 4, 4) bone.matrix_local, armature space
     lengths: np.ndarray   # (B,)
     connected: np.ndarray  # (B,) bool: a connected bone's location is ignored
+    inherit_rotation: np.ndarray  # (B,) bool
+    inherit_scale: list   # bone.inherit_scale: one of INHERIT_SCALE
+    local_location: np.ndarray  # (B,) bool
     modes: list           # pose bone rotation_mode
     current: dict         # prop -> (B, n) current pose-bone values, used where nothing is keyed
 
@@ -49,13 +52,56 @@ def basis_matrices(rig, layout, pose, bone):
         rot = quat_to_matrix(axis_angle_to_quat(values("rotation_axis_angle")))
     else:
         rot = euler_to_matrix(values("rotation_euler"), mode)
-    m = np.zeros((n, 4, 4))
+    m = np.zeros((n, 4, 4))  # T @ R @ S
     m[:, :3, :3] = rot * values("scale")[:, None, :]
     if not rig.connected[bone]:
         m[:, :3, 3] = values("location")
     m[:, 3, 3] = 1
-    # Blender applies the location in the bone's rest frame before the rotation: T @ R @ S.
     return m
+
+
+INHERIT_SCALE = ("FULL", "NONE", "NONE_LEGACY", "AVERAGE")  # the modes parent_transform() reproduces
+
+
+def _unit_columns(m):
+    """The matrix with its rotation-scale columns normalised (its scale taken out), translation kept."""
+    out = m.copy()
+    out[..., :3, :3] /= np.linalg.norm(m[..., :3, :3], axis=-2, keepdims=True)
+    return out
+
+
+def parent_transform(rig, b, parent_pose):
+    """(rotscale, loc) matrices that place bone b's basis, as Blender's
+    BKE_bone_parent_transform_calc_from_matrices does for the inheritance settings Walker supports."""
+    p = int(rig.parents[b])
+    if p < 0:
+        loc = rig.rest[b].copy()
+        if not rig.local_location[b]:
+            loc[:3, :3] = np.eye(3)
+        return rig.rest[b], loc
+    offs = np.linalg.inv(rig.rest[p]) @ rig.rest[b]
+    mode = rig.inherit_scale[b]
+    full = rig.inherit_rotation[b] and mode == "FULL"
+    if full:
+        rotscale = parent_pose @ offs
+    else:
+        if rig.inherit_rotation[b]:
+            tmat = _unit_columns(parent_pose)  # the parent's rotation without its scale
+        else:
+            tmat = np.broadcast_to(rig.rest[p], parent_pose.shape).copy()
+            if mode == "FULL":
+                tmat[..., :3, :3] *= np.linalg.norm(parent_pose[..., :3, :3], axis=-2)[..., None, :]
+        if mode == "AVERAGE":
+            tmat[..., :3, :3] *= np.cbrt(np.abs(np.linalg.det(parent_pose[..., :3, :3])))[..., None, None]
+        rotscale = tmat @ offs
+    if not rig.local_location[b]:
+        loc = parent_pose.copy()  # the parent's orientation, at this bone's head
+        loc[..., :, 3] = parent_pose @ offs[:, 3]
+    elif not full:
+        loc = parent_pose @ offs
+    else:
+        loc = rotscale
+    return rotscale, loc
 
 
 def armature_matrices(rig, layout, pose, bones):
@@ -63,9 +109,11 @@ def armature_matrices(rig, layout, pose, bones):
     out = {}
     for b in rig.chain(bones):
         p = int(rig.parents[b])
-        rel = rig.rest[b] if p < 0 else np.linalg.inv(rig.rest[p]) @ rig.rest[b]
-        parent = out[p] if p >= 0 else np.eye(4)
-        out[b] = parent @ rel @ basis_matrices(rig, layout, pose, b)
+        rotscale, loc = parent_transform(rig, b, out[p] if p >= 0 else None)
+        basis = basis_matrices(rig, layout, pose, b)
+        m = rotscale @ basis
+        m[..., :3, 3] = (loc[..., :3, :3] @ basis[..., :3, 3:])[..., 0] + loc[..., :3, 3]
+        out[b] = m
     return out
 
 

@@ -1,0 +1,106 @@
+"""The extension zip: built by Blender's own builder, installed headless into a fresh user folder, run.
+
+The install runs in a subprocess because BLENDER_USER_RESOURCES must be set before bpy is imported.
+"""
+
+import glob
+import json
+import os
+import subprocess
+import sys
+import tomllib
+import zipfile
+
+import bpy
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+INSTALL = r"""
+import json, sys
+import bpy  # first: it puts Blender's modules (addon_utils) on sys.path
+import addon_utils
+
+zip_path = sys.argv[1]
+out = {}
+ret = bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
+out["install"] = sorted(ret)
+out["prefs_addons"] = sorted(k for k in bpy.context.preferences.addons.keys() if "walker" in k)
+out["enabled_modules"] = sorted(m.__name__ for m in addon_utils.modules()
+                                if "walker" in m.__name__ and addon_utils.check(m.__name__)[1])
+out["bake_module"] = bpy.types.WALKER_OT_bake.__module__ if hasattr(bpy.types, "WALKER_OT_bake") else None
+bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+before = {a.name for a in bpy.data.actions}
+out["add_demo"] = sorted(bpy.ops.walker.add_demo())
+rig = bpy.context.active_object
+out["rig"] = rig.name
+added = {a.name for a in bpy.data.actions} - before
+out["walks_added"] = sorted(added)
+out["bake"] = sorted(bpy.ops.walker.bake())
+out["new_actions"] = sorted({a.name for a in bpy.data.actions} - before - added)
+ad = rig.animation_data
+out["assigned"] = ad.action.name if ad and ad.action else None
+out["slot"] = ad.action_slot.identifier if ad and ad.action_slot else None
+print("RESULT " + json.dumps(out))
+"""
+
+
+def builder():
+    (tool,) = glob.glob(os.path.join(bpy.utils.system_resource("SCRIPTS"), "addons_core", "bl_pkg", "cli",
+                                     "blender_ext.py"))
+    return tool
+
+
+@pytest.fixture(scope="module")
+def built_zip(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dist")
+    p = subprocess.run([sys.executable, builder(), "build", "--source-dir", ROOT, "--output-dir", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    (path,) = glob.glob(str(out / "*.zip"))
+    return path
+
+
+def test_zip_holds_only_the_build_paths(built_zip):
+    with open(os.path.join(ROOT, "blender_manifest.toml"), "rb") as f:
+        paths = tomllib.load(f)["build"]["paths"]
+    names = [n for n in zipfile.ZipFile(built_zip).namelist() if not n.endswith("/")]
+    assert "blender_manifest.toml" in names
+
+    def listed(name):
+        return any(name == p or name.startswith(p.rstrip("/") + "/") for p in paths)
+
+    stray = [n for n in names if n != "blender_manifest.toml" and not listed(n)]
+    assert not stray, stray
+    assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
+    # ... and everything the listed paths hold (bar caches) did ship.
+    on_disk = set()
+    for p in paths:
+        full = os.path.join(ROOT, p)
+        if os.path.isfile(full):
+            on_disk.add(p)
+        for folder, dirs, files in os.walk(full):
+            dirs[:] = [d for d in dirs if d != "__pycache__"]
+            on_disk |= {os.path.relpath(os.path.join(folder, n), ROOT).replace(os.sep, "/")
+                        for n in files if not n.endswith(".pyc")}
+    assert on_disk <= set(names), sorted(on_disk - set(names))
+
+
+def test_install_enable_add_demo_and_bake(built_zip, tmp_path):
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    env.pop("PYTHONPATH", None)  # the installed extension, not the repository, must provide Walker
+    p = subprocess.run([sys.executable, "-u", "-c", INSTALL, built_zip], capture_output=True, text=True,
+                       env=env, cwd=str(tmp_path), timeout=300)
+    lines = [line for line in p.stdout.splitlines() if line.startswith("RESULT ")]
+    assert p.returncode == 0 and lines, p.stdout + p.stderr
+    r = json.loads(lines[-1][len("RESULT "):])
+    assert r["install"] == ["FINISHED"]
+    assert r["prefs_addons"] == ["bl_ext.user_default.walker"]
+    assert r["enabled_modules"] == ["bl_ext.user_default.walker"]
+    assert r["bake_module"].startswith("bl_ext.user_default.walker."), r["bake_module"]
+    assert r["add_demo"] == ["FINISHED"] and r["bake"] == ["FINISHED"]
+    assert len(r["walks_added"]) == 5
+    assert r["new_actions"] == [f"{r['rig']}_walk"]
+    assert r["assigned"] == f"{r['rig']}_walk" and r["slot"]
+    # It really was installed into the temp user folder.
+    assert os.path.isfile(tmp_path / "user" / "extensions" / "user_default" / "walker" / "blender_manifest.toml")

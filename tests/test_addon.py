@@ -8,6 +8,10 @@ How pip bpy behaves here (checked on 5.0.1 and 5.3.0):
 - An operator that reports ERROR and returns CANCELLED raises RuntimeError "Error: <report text>"; the
   {'CANCELLED'} itself never reaches Python. INFO and WARNING reports are printed ("Info: ...",
   "Warning: ..."), so they are read from the captured output.
+- Undo is off in background mode until ed.undo_push() initialises it; after that it works (see
+  test_bake_is_one_undo_step).
+- There is no region to draw panels into, so panels draw into a recording stub of UILayout (`Layout`
+  below), checked against UILayout's RNA, via Panel.draw(SimpleNamespace(layout=stub), bpy.context).
 """
 
 import json
@@ -603,3 +607,42 @@ def test_cli_takes_the_saved_settings(scene, tmp_path):
     assert hero.rotation_mode == "XYZ"
     yaw = bag.fcurves.find("rotation_euler", index=2)
     assert abs(yaw.evaluate(5)) < 1e-5  # forward X already faces the path's +X: no turn
+
+
+# ------------------------------------------------------------------- known gaps (strict xfail)
+@pytest.mark.xfail(strict=True, reason="the CLI lacks the operator's 'a re-bake replaces this rig's own last "
+                                       "bake' rule: it exits 2 with \"an Action named 'Walker_walk' already exists\"")
+def test_cli_rebakes_a_file_baked_in_the_panel(scene, tmp_path):
+    demo()
+    assert bpy.ops.walker.bake() == {"FINISHED"}
+    blend = str(tmp_path / "baked.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    p = subprocess.run([sys.executable, CLI, "--blend", blend, "--out", str(tmp_path / "again.blend")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+
+
+@pytest.mark.xfail(strict=True, reason="a CLI bake does not record Object.walker.baked_action / previous_action, "
+                                       "so the panel can neither re-bake it (\"already exists; pass --replace\") "
+                                       "nor Clear Bake it")
+def test_panel_rebakes_and_clears_a_cli_bake(scene, tmp_path):
+    demo()
+    blend, out = str(tmp_path / "demo.blend"), str(tmp_path / "cli.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    p = subprocess.run([sys.executable, CLI, "--blend", blend, "--out", out], capture_output=True, text=True,
+                       cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+    bpy.ops.wm.open_mainfile(filepath=out)
+    bpy.context.view_layer.objects.active = bpy.data.objects["Walker"]
+    assert bpy.ops.walker.clear_bake.poll()
+    assert bpy.ops.walker.bake() == {"FINISHED"}
+
+
+@pytest.mark.xfail(strict=True, reason="missing() and the Feet panel do not flag heel/toe points that bone names "
+                                       "cannot supply; the panel says 'Found from bone names at bake time' and the "
+                                       "bake fails only when pressed")
+def test_unfindable_heel_and_toe_are_flagged_before_baking(scene):
+    ob = set_rig(terrain=B.plane("Ground"), path=B.line("Route"), contacts=False)  # bones foot.L / foot.R
+    with pytest.raises(RuntimeError, match="cannot find heel and toe bones"):
+        bpy.ops.walker.bake()
+    assert any("heel" in gap or "toe" in gap for gap in props.missing(ob))

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
+from mathutils import Euler
 
 from .blender import read, write
 from .core import course, gait, names
@@ -204,12 +205,10 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
                           f"{frame_ranges(frames[~hit.all(axis=1)])}; extend the terrain or keep the path inside it")
     ground_z = under[:, 2].reshape(n, 4)
     offset, support = ground_offsets(world, ground_z)
-    rows = np.arange(n)
-    error = np.abs(world[rows, support, 2] + offset.astype(np.float32) - ground_z[rows, support])
 
     # Output: the route and heading on the object, every keyed pose channel, one key per frame.
     progress(0.8, "Writing the Action")
-    location = np.column_stack([pos, offset])
+    location = np.column_stack([pos, offset]) - np.array(armature.delta_location)
     rot_path, rotation = _object_rotation(armature, job.tilt, yaw)
     channels = [("location", i, "Object Transforms", location[:, i]) for i in range(3)]
     channels += [(rot_path, i, "Object Transforms", rotation[:, i]) for i in range(rotation.shape[1])]
@@ -218,10 +217,16 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         data_path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
         channels += [(data_path, i, bone, pose[:, sl.start + i]) for i in range(sl.stop - sl.start)]
     action = write.write_bake(armature, out_name, frames, channels, set(walks.values()))
+    check_frames, error = _check_grounding(job, frames)
+    if error.max() > GROUND_TOLERANCE:
+        job.warnings.append(
+            f"as Blender plays the bake, the lowest contact point is {error.max() * 1000:.1f} mm off the ground "
+            f"on frame {check_frames[error.argmax()]}: the rig does something Walker's FK does not model")
 
     report = build_report(
         frames=frames, theta=c["theta"], phi=c["phi"], w_fb=c["w_fb"], w_lr=c["w_lr"], ground=c["ground"],
-        position=pos, heading=c["heading"], offset=offset, support=support, error=error, s=c["s"], fps=job.fps,
+        position=pos, heading=c["heading"], offset=offset, support=support, check_frames=check_frames,
+        check_error=error, s=c["s"], fps=job.fps,
         strides=dict(zip(ROLES, stride_values)), seconds=time.perf_counter() - t0, casts=job.ground.casts,
         contacts_preset=job.preset, action=action.name, warnings=job.warnings)
     return Result(action, report, job.warnings)
@@ -248,6 +253,22 @@ def analyze(terrain, path):
     return survey
 
 
+CHECK_FRAMES = 16
+GROUND_TOLERANCE = 0.001  # metres
+
+
+def _check_grounding(job, frames):
+    """Blender's own evaluation of the baked Action on a few frames spread over the bake: the frames,
+    and how far the lowest contact point is from the surface on each. It catches whatever the numpy
+    pipeline does not model the way Blender plays it."""
+    check = np.unique(np.linspace(frames[0], frames[-1], min(CHECK_FRAMES, len(frames))).round().astype(int))
+    points = [(job.rig.names[b], end) for b, end in (job.contacts[r] for r in CONTACT_ROLES)]
+    pts = read.evaluated_points(job.armature, points, check)
+    under, _, hit = job.ground.cast(pts[..., :2].reshape(-1, 2))
+    gap = np.where(hit, pts[..., 2].ravel() - under[:, 2], np.inf).reshape(pts.shape[:2])
+    return check, np.abs(gap.min(axis=1))
+
+
 def _tilt(ob, axis):
     """The object's rotation with its heading taken out: `axis` (its local facing) turned onto +X.
 
@@ -267,10 +288,20 @@ def _tilt(ob, axis):
 
 
 def _object_rotation(ob, tilt, yaw):
-    """(data path, (F, n) values) of the object's rotation: its tilt, turned about Z by `yaw`."""
-    q0 = matrix_to_quat(tilt)
-    q = quat_multiply(np.column_stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)]), q0)
+    """(data path, (F, n) values) of the object's rotation: its tilt, turned about Z by `yaw`.
+
+    Blender puts the delta rotation before the keyed one (delta @ rotation), so it is taken out here,
+    as the delta location is taken out of the keyed location.
+    """
     mode = ob.rotation_mode
+    if mode == "QUATERNION":
+        delta = np.array(ob.delta_rotation_quaternion.to_matrix())
+    elif mode == "AXIS_ANGLE":
+        delta = np.eye(3)
+    else:
+        delta = np.array(Euler(ob.delta_rotation_euler, mode).to_matrix())
+    turned = quat_multiply(np.column_stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)]), matrix_to_quat(tilt))
+    q = quat_multiply(matrix_to_quat(delta.T), turned)
     if mode == "QUATERNION":
         return "rotation_quaternion", q
     if mode == "AXIS_ANGLE":

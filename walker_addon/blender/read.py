@@ -197,3 +197,21 @@ def _tessellated_points(ob, depsgraph):
         bpy.data.objects.remove(tmp)
         bpy.data.curves.remove(data)
     return pts
+
+
+def evaluated_points(ob, points, frames):
+    """(len(frames), len(points), 3) world positions of (bone, "head" | "tail") points as Blender itself
+    evaluates the scene on each frame; the scene is put back on its current frame afterwards."""
+    scene = bpy.context.scene
+    current = scene.frame_current, scene.frame_subframe
+    out = np.empty((len(frames), len(points), 3))
+    try:
+        for i, f in enumerate(frames):
+            scene.frame_set(int(f))
+            m = ob.matrix_world
+            for j, (bone, end) in enumerate(points):
+                pb = ob.pose.bones[bone]
+                out[i, j] = m @ (pb.head if end == "head" else pb.tail)
+    finally:
+        scene.frame_set(current[0], subframe=current[1])
+    return out

@@ -29,14 +29,14 @@ def arc_lengths(route, ground, strides, cycle, step=None, n_max=None):
     and the frames' arc lengths are that integral inverted.
     """
     if step is not None:
-        n = int(math.floor(route.length / step + 1e-9)) + 1
+        n = int(math.floor(route.length / step + 1e-6)) + 1
         return np.arange(n if n_max is None else min(n, n_max)) * step
     grid = np.linspace(0.0, route.length, max(int(math.ceil(route.length / GRID)), 1) + 1)
     c = sample(route, ground, grid)
     stride = blend_scalar(strides, c["w_fb"], c["w_lr"], c["theta"] >= 0, c["phi"] >= 0)
     per_metre = cycle / stride
     frames_at = np.r_[0.0, np.cumsum(np.diff(grid) * (per_metre[:-1] + per_metre[1:]) / 2)]
-    n = int(math.floor(frames_at[-1] + 1e-9)) + 1
+    n = int(math.floor(frames_at[-1] + 1e-6)) + 1  # a walk that ends on a frame, despite rounding
     n = n if n_max is None else min(n, n_max)
     return np.interp(np.arange(n), frames_at, grid)
 

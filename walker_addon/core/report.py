@@ -9,7 +9,8 @@ def _range(a):
     return [round(float(np.min(a)), 3), round(float(np.max(a)), 3)]
 
 
-def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, offset, support, error, s,
+def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, offset, support, check_frames,
+                 check_error, s,
                  fps, strides, seconds, casts, contacts_preset, action, warnings):
     th, ph = np.degrees(theta), np.degrees(phi)
     heading_deg = np.degrees(np.arctan2(heading[:, 1], heading[:, 0]))
@@ -25,7 +26,6 @@ def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, o
             "ground": [round(float(v), 5) for v in ground[i]],
             "body_offset": round(float(offset[i] - ground[i, 2]), 5),
             "support": CONTACT_ROLES[int(support[i])],
-            "ground_error_mm": round(float(error[i]) * 1000, 4),
         }
         for i, f in enumerate(frames)
     ]
@@ -39,7 +39,8 @@ def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, o
         "phi_range_deg": _range(ph),
         "w_fb_range": _range(w_fb),
         "w_lr_range": _range(w_lr),
-        "worst_ground_error_mm": round(float(error.max()) * 1000, 4),
+        "worst_ground_error_mm": round(float(check_error.max()) * 1000, 4),
+        "ground_error_frames": [int(f) for f in check_frames],
         "distance_m": round(distance, 4),
         "mean_speed_m_s": round(distance / duration, 4) if duration > 0 else 0.0,
         "strides_m": {k: None if v is None else round(v, 4) for k, v in strides.items()},

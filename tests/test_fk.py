@@ -1,7 +1,7 @@
 """Walker's numpy forward kinematics against Blender's own pose evaluation."""
 
-import builders as B
 import bpy
+import builders as B
 import numpy as np
 import pytest
 

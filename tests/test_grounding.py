@@ -2,8 +2,8 @@
 
 import math
 
-import builders as B
 import bpy
+import builders as B
 import numpy as np
 import pytest
 from evaluate import gaps

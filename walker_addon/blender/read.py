@@ -143,11 +143,15 @@ def ground(ob, depsgraph):
         me.vertices.foreach_get("co", verts)
         tris = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
         me.loop_triangles.foreach_get("vertices", tris)
+        normals = np.empty(len(me.vertices) * 3)
+        me.vertex_normals.foreach_get("vector", normals)
     finally:
         ob_eval.to_mesh_clear()
     m = np.array(ob_eval.matrix_world)
     verts = verts.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
-    return Ground(verts, tris.reshape(-1, 3), ob.name)
+    normals = normals.reshape(-1, 3) @ np.linalg.inv(m[:3, :3])  # by the inverse transpose
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    return Ground(verts, tris.reshape(-1, 3), ob.name, normals)
 
 
 def route(ob, depsgraph):

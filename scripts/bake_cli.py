@@ -87,8 +87,8 @@ def run(args):
         raise InputError("bpy is not importable; run under Blender or install it: pip install bpy") from None
     import walker_addon
     from walker_addon import demo
-    from walker_addon.bake import Settings, bake
-    from walker_addon.ui.operators import bake_settings
+    from walker_addon.bake import Settings
+    from walker_addon.ui.props import bake_recorded, bake_settings, fill
 
     if not hasattr(bpy.types.Object, "walker"):  # not installed as an extension: read saved settings anyway
         walker_addon.register()
@@ -97,6 +97,7 @@ def run(args):
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
         built = demo.build_demo(bpy.context.scene)
         armature, terrain, path, walks = built["armature"], built["terrain"], built["path"], built["walks"]
+        fill(armature, walks, terrain, path)  # so the baked file is ready for the panel
     else:
         if args.blend:
             if not os.path.isfile(args.blend):
@@ -118,7 +119,7 @@ def run(args):
                  forward_axis=args.forward_axis, contacts=parse_contacts(args.contacts),
                  action_name=args.action_name, replace=args.replace or None, paper=args.paper or None)
     settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
-    result = bake(armature, terrain, path, walks, settings)
+    result = bake_recorded(armature, terrain, path, walks, settings)
     if not args.contacts:
         print(f"walker: heel and toe points: the {result.report['summary']['contacts']} bone names")
     for w in result.warnings:

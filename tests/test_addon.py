@@ -224,7 +224,7 @@ def test_poll_messages_with_an_active_mesh(scene):
 
 
 def test_poll_messages_name_what_the_armature_lacks(scene):
-    ob = set_rig(walks=False, contacts=False)
+    ob = set_rig(walks=False)
     assert poll_message("bake") == ("Walker needs the flat walk, the uphill walk, the downhill walk, "
                                     "the across, left high walk, the across, right high walk, terrain, path")
     assert poll_message("analyze_course") == "Walker needs terrain and path"
@@ -524,7 +524,7 @@ def test_panels_draw_for_an_empty_armature(scene):
         assert cls.poll(bpy.context), cls.__name__
     main = draw(panels.WALKER_PT_main)
     gaps = props.missing(ob)
-    assert len(gaps) == 7
+    assert len(gaps) == 8 and gaps[-1] == "heel and toe points"
     assert main.labels() == ["Needs:", *gaps]
     assert all(c.alert and c.within == "box" for c in main.calls("label"))
     assert main.operators() == ["walker.bake", "walker.add_demo"]
@@ -609,9 +609,7 @@ def test_cli_takes_the_saved_settings(scene, tmp_path):
     assert abs(yaw.evaluate(5)) < 1e-5  # forward X already faces the path's +X: no turn
 
 
-# ------------------------------------------------------------------- known gaps (strict xfail)
-@pytest.mark.xfail(strict=True, reason="the CLI lacks the operator's 'a re-bake replaces this rig's own last "
-                                       "bake' rule: it exits 2 with \"an Action named 'Walker_walk' already exists\"")
+# ------------------------------------------------------------------- the panel and the CLI agree
 def test_cli_rebakes_a_file_baked_in_the_panel(scene, tmp_path):
     demo()
     assert bpy.ops.walker.bake() == {"FINISHED"}
@@ -622,9 +620,6 @@ def test_cli_rebakes_a_file_baked_in_the_panel(scene, tmp_path):
     assert p.returncode == 0, p.stderr
 
 
-@pytest.mark.xfail(strict=True, reason="a CLI bake does not record Object.walker.baked_action / previous_action, "
-                                       "so the panel can neither re-bake it (\"already exists; pass --replace\") "
-                                       "nor Clear Bake it")
 def test_panel_rebakes_and_clears_a_cli_bake(scene, tmp_path):
     demo()
     blend, out = str(tmp_path / "demo.blend"), str(tmp_path / "cli.blend")
@@ -638,11 +633,8 @@ def test_panel_rebakes_and_clears_a_cli_bake(scene, tmp_path):
     assert bpy.ops.walker.bake() == {"FINISHED"}
 
 
-@pytest.mark.xfail(strict=True, reason="missing() and the Feet panel do not flag heel/toe points that bone names "
-                                       "cannot supply; the panel says 'Found from bone names at bake time' and the "
-                                       "bake fails only when pressed")
 def test_unfindable_heel_and_toe_are_flagged_before_baking(scene):
     ob = set_rig(terrain=B.plane("Ground"), path=B.line("Route"), contacts=False)  # bones foot.L / foot.R
-    with pytest.raises(RuntimeError, match="cannot find heel and toe bones"):
+    assert props.missing(ob) == ["heel and toe points"]
+    with pytest.raises(RuntimeError, match="poll.. Walker needs heel and toe points"):
         bpy.ops.walker.bake()
-    assert any("heel" in gap or "toe" in gap for gap in props.missing(ob))

@@ -155,9 +155,13 @@ def test_unwritable_output_is_refused_before_baking(scene_file, tmp_path):
 def test_existing_action_needs_replace(scene_file, tmp_path):
     out = str(tmp_path / "twice.blend")
     assert run(*base_args(scene_file, out)).returncode == 0
+    # Baking the baked file again replaces the rig's own bake, as the panel's re-bake does...
     p = run(*base_args(out, str(tmp_path / "third.blend")))
-    assert p.returncode == 2 and "already exists; pass --replace" in p.stderr
-    p = run(*base_args(out, str(tmp_path / "third.blend")), "--replace")
     assert p.returncode == 0, p.stderr
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "third.blend"))
     assert [a.name for a in bpy.data.actions if a.name.startswith("Hero_walk")] == ["Hero_walk"]
+    # ...but any other Action of that name needs --replace.
+    p = run(*base_args(out, str(tmp_path / "fourth.blend")), "--action-name", "walk_for_another_rig")
+    assert p.returncode == 2 and "already exists; pass --replace" in p.stderr
+    p = run(*base_args(out, str(tmp_path / "fourth.blend")), "--action-name", "walk_for_another_rig", "--replace")
+    assert p.returncode == 0, p.stderr

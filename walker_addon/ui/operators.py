@@ -1,31 +1,15 @@
 """Walker's operators: thin shells over bake() and the demo, each undoable and reporting errors."""
 
-import json
-
 import bpy
 
 from .. import demo
-from ..bake import Settings, analyze, bake
+from ..bake import analyze
 from ..blender import actions, read
 from ..core.contact import CONTACT_ROLES
 from ..core.errors import WalkerError
 from ..core.names import guess_walks, resolve_contacts
 from ..core.pose import ROLES
-from .props import missing
-
-
-def bake_settings(st):
-    """The bake Settings an armature's saved Walker settings stand for."""
-    return Settings(
-        frame_start=None if st.use_scene_start else st.frame_start,
-        frame_end=None if st.to_path_end else st.frame_end,
-        speed=st.speed if st.speed_mode == "FIXED" else None,
-        forward_axis=st.forward_axis,
-        contacts=st.contacts(),
-        action_name=st.action_name or None,
-        replace=st.replace,
-        paper=st.paper,
-    )
+from .props import bake_recorded, bake_settings, fill, missing
 
 
 def _armature(context):
@@ -58,11 +42,6 @@ class WALKER_OT_bake(bpy.types.Operator):
     def execute(self, context):
         ob, wm = context.active_object, context.window_manager
         st = ob.walker
-        settings = bake_settings(st)
-        if st.baked_action is not None and st.baked_action.name == (settings.action_name or f"{ob.name}_walk"):
-            settings.replace = True  # re-baking replaces this rig's own last bake
-        before = ob.animation_data.action if ob.animation_data else None
-        rebake = before is not None and before == st.baked_action  # the bake about to be replaced
         workspace = context.workspace
 
         def progress(fraction, text):
@@ -72,7 +51,7 @@ class WALKER_OT_bake(bpy.types.Operator):
 
         wm.progress_begin(0, 100)
         try:
-            result = bake(ob, st.terrain, st.path, st.walks(), settings, context.scene, progress)
+            result = bake_recorded(ob, st.terrain, st.path, st.walks(), bake_settings(st), context.scene, progress)
         except WalkerError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
@@ -80,12 +59,7 @@ class WALKER_OT_bake(bpy.types.Operator):
             wm.progress_end()
             if workspace is not None:
                 workspace.status_text_set(None)
-        if before is not None and not rebake:
-            st.previous_action = before
-        st.baked_action = result.action
         s = result.report["summary"]
-        st.last_summary = json.dumps({k: s[k] for k in ("action", "frames", "frame_range", "theta_range_deg",
-                                                         "phi_range_deg", "worst_ground_error_mm", "bake_seconds")})
         for w in result.warnings:
             self.report({"WARNING"}, w)
         self.report({"INFO"}, f"Baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
@@ -147,13 +121,8 @@ class WALKER_OT_add_demo(bpy.types.Operator):
     def execute(self, context):
         built = demo.build_demo(context.scene)
         ob = built["armature"]
+        fill(ob, built["walks"], built["terrain"], built["path"])
         st = ob.walker
-        for role, action in built["walks"].items():
-            setattr(st, role, action)
-        st.terrain, st.path = built["terrain"], built["path"]
-        preset, points = resolve_contacts([b.name for b in ob.data.bones])
-        for role, (bone, end) in points.items():
-            getattr(st, role).bone, getattr(st, role).end = bone, end
         self.report({"INFO"}, f"Added the Walker demo: armature '{ob.name}', terrain '{st.terrain.name}', "
                               f"path '{st.path.name}'")
         return {"FINISHED"}

@@ -16,7 +16,7 @@ import traceback
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-ROLES = ("flat", "uphill", "downhill", "cross_left_high", "cross_right_high")
+from walker_addon.core.pose import ROLES  # noqa: E402 - numpy only, importable before bpy
 
 
 class InputError(Exception):

@@ -3,15 +3,14 @@
 import math
 import os
 
+import bpy
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
+from walker_addon import demo
+from walker_addon.blender import actions
+from walker_addon.core.pose import ROLES
 
-from walker_addon import demo  # noqa: E402
-from walker_addon.blender import actions  # noqa: E402
-
-ROLES = ("flat", "uphill", "downhill", "cross_left_high", "cross_right_high")
 NORMALS = {
     "flat": (0.0, 0.0, 1.0),  # z = 0
     "uphill": (0.0, 1.0, 1.0),  # z = -y

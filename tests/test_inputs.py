@@ -86,3 +86,20 @@ def test_walk_names_are_guessed():
                                   "cross_left_high": "walk_cross_left_high",
                                   "cross_right_high": "walk_cross_right_high"}
     assert "flat" not in guess_walks(["walk_flat_a", "walk_flat_b"])  # ambiguous: not guessed
+
+
+def test_mirrored_armature_is_refused(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    ob.scale = (-1.0, 1.0, 1.0)
+    with pytest.raises(WalkerError, match="negative scale"):
+        bake(ob, B.plane(), B.line(length=3.0), walks, Settings(contacts=B.CONTACTS))
+
+
+def test_walk_with_several_slots_needs_one_for_this_rig(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    walks["uphill"].slots[0].name_display = "SomeoneElse"
+    walks["uphill"].slots.new(id_type="OBJECT", name="Another")
+    with pytest.raises(WalkerError, match="has 2 slots and none is assigned to or named after armature 'Rig'"):
+        bake(ob, B.plane(), B.line(length=3.0), walks, Settings(contacts=B.CONTACTS))

@@ -70,7 +70,7 @@ def test_s_curve_position_and_heading(clean_bpy, kind):
     assert np.linalg.norm(xy[-1] - dense_curve(path)[-1]) < 0.06
 
 
-def test_curve_transform_is_honoured_and_z_ignored(clean_bpy):
+def test_curve_transform_is_honoured(clean_bpy):
     terrain = B.bumpy()
     ob = B.rig()
     walks = B.five_walks(ob)
@@ -78,13 +78,39 @@ def test_curve_transform_is_honoured_and_z_ignored(clean_bpy):
     path.matrix_world = Matrix.Translation((2.0, 1.0, 7.0)) @ Matrix.Rotation(0.6, 4, "Z") @ Matrix.Scale(0.8, 4)
     result = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS))
     check_track(result, ob, path)
-    flat_z = B.curve("PathFlat", [(x, y, 0.0) for x, y, _ in S_POINTS], "BEZIER")
-    flat_z.matrix_world = path.matrix_world
-    again = bake(ob, terrain, flat_z, walks, Settings(contacts=B.CONTACTS, action_name="again"))
-    a = np.array([r["position"] for r in result.report["frames"]])
-    b = np.array([r["position"] for r in again.report["frames"]])
-    # Bezier handles in 3D move the XY shape a little; the projection of the same XY curve must agree.
-    assert a.shape == b.shape or abs(len(a) - len(b)) <= 2
+
+
+def test_a_path_flattened_by_its_scale_is_fine(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    path = B.curve("Path", S_POINTS, "POLY")
+    path.scale = (1.0, 1.0, 0.0)
+    result = bake(ob, B.bumpy(), path, walks, Settings(contacts=B.CONTACTS))
+    assert result.report["summary"]["frames"] > 100
+
+
+def test_only_the_first_spline_is_followed_with_a_warning(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    path = B.curve("Path", S_POINTS, "POLY")
+    extra = path.data.splines.new("POLY")
+    extra.points.add(1)
+    extra.points[1].co = (5.0, 5.0, 0.0, 1.0)
+    result = bake(ob, B.bumpy(), path, walks, Settings(contacts=B.CONTACTS))
+    assert any("has 2 splines" in w and "ignores the other 1" in w for w in result.warnings)
+    assert result.report["frames"][0]["position"] == pytest.approx(list(S_POINTS[0][:2]))
+
+
+def test_cyclic_curve_turns_smoothly_across_its_seam(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    ring = [(6 * math.cos(a), 6 * math.sin(a), 0.0) for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)]
+    path = B.curve("Ring", ring, "BEZIER")
+    path.data.splines[0].use_cyclic_u = True
+    result = bake(ob, B.bumpy(), path, walks, Settings(contacts=B.CONTACTS))
+    heading = np.unwrap(np.radians([r["heading"] for r in result.report["frames"]]))
+    assert np.degrees(heading[-1] - heading[0]) == pytest.approx(360.0, abs=3.0)  # once round
+    assert np.degrees(np.abs(np.diff(heading))).max() < 2.0  # no kink where the curve closes
 
 
 def test_heading_follows_forward_axis(clean_bpy):

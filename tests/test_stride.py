@@ -40,8 +40,9 @@ def test_in_place_stance_foot_does_not_slide(clean_bpy):
         assert stance_drift(ob, frames, B.CONTACTS, side, start, 24) < 0.01
 
 
-def root_motion_rig():
-    """A root bone carrying the walk forward, with feet under it that stay planted in stance."""
+def root_motion_rig(static_base=False):
+    """A root bone carrying the walk forward, with feet under it that stay planted in stance;
+    with `static_base`, under an unkeyed bone above it all (as Rigify's root is)."""
     ob = bpy.data.objects.new("Mover", bpy.data.armatures.new("Mover"))
     B.link(ob)
     bpy.context.view_layer.objects.active = ob
@@ -49,6 +50,10 @@ def root_motion_rig():
     eb = ob.data.edit_bones
     root = eb.new("root")
     root.head, root.tail = (0, 0, 0), (0, -0.3, 0)
+    if static_base:
+        base = eb.new("base")
+        base.head, base.tail = (0, 0, 0), (0, 0, 0.5)
+        root.parent = base
     for side, x in (("L", 0.1), ("R", -0.1)):
         foot = eb.new(f"foot.{side}")
         foot.head, foot.tail, foot.parent = (x, 0.05, 0.0), (x, -0.15, 0.0), root
@@ -77,8 +82,9 @@ def root_motion_walk(ob, name, stride, length=24):
     return action
 
 
-def test_root_motion_walks_use_their_root_travel(clean_bpy):
-    ob = root_motion_rig()
+@pytest.mark.parametrize("static_base", [False, True])
+def test_root_motion_walks_use_their_root_travel(clean_bpy, static_base):
+    ob = root_motion_rig(static_base)
     walks = {role: root_motion_walk(ob, f"rm_{role}", s) for role, s in zip(ROLES, (1.3, 0.9, 1.0, 1.1, 1.1))}
     result = bake(ob, B.plane(), B.line(heading_deg=-20.0, length=5.0), walks, Settings(contacts=B.CONTACTS))
     assert result.report["summary"]["strides_m"]["flat"] == pytest.approx(1.3, abs=1e-6)

@@ -112,7 +112,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         armature=armature, walks=walks, settings=settings, rig=rig, preset=preset,
         contacts={r: (rig.index(b), end) for r, (b, end) in points.items()}, curves=curves, layout=layout,
         ranges=ranges, tilt=tilt, upright=tilt @ np.diag(np.array(armature.matrix_basis.to_scale())),
-        ground=read.ground(terrain, depsgraph), route=read.route(path, depsgraph),
+        ground=read.ground(terrain, depsgraph), route=read.route(path, depsgraph, warnings),
         fps=scene.render.fps / scene.render.fps_base,
         f0=scene.frame_start if settings.frame_start is None else settings.frame_start, warnings=warnings)
 
@@ -121,18 +121,22 @@ def strides(job):
     """Each walk's stride in metres per cycle, and the root drift to take out of walks not in place."""
     grid = gait.stride_grid(job.cycle)
     samples, _ = job.sample(grid)
-    root = job.rig.chain([b for b, _ in job.contacts.values()])[0]
-    root_loc = job.layout.slices.get((job.rig.names[root], "location"))
+    # Root motion is carried by the topmost bone over both feet whose location is keyed.
+    chains = [set(job.rig.chain([b])) for b, _ in job.contacts.values()]
+    carriers = [b for b in sorted(set.intersection(*chains)) if (job.rig.names[b], "location") in job.layout.slices]
+    root = carriers[0] if carriers else None
+    root_loc = job.layout.slices.get((job.rig.names[root], "location")) if root is not None else None
     values, drift = [], np.zeros((5, job.layout.width))
     for k, role in enumerate(ROLES):
         pts, mats = job.contact_points(samples[k])
-        value, moves = gait.stride(grid, pts, mats[root][:, :3, 3] @ job.upright.T, np.array([1.0, 0.0, 0.0]))
+        root_head = None if root is None else mats[root][:, :3, 3] @ job.upright.T
+        value, moves = gait.stride(grid, pts, root_head, np.array([1.0, 0.0, 0.0]))
         if value is None and job.settings.speed is None:
             raise WalkerError(
                 f"walk '{job.walks[role].name}': its stance foot does not travel backward and its root does "
                 f"not move forward, so no stride can be derived; give --speed M/S or check --forward-axis")
         values.append(value)
-        if moves and root_loc is not None:
+        if moves:
             drift[k, root_loc] = samples[k][-1, root_loc] - samples[k][0, root_loc]
     return values, drift
 
@@ -235,7 +239,8 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
 def analyze(terrain, path):
     """The course of `path` over `terrain` without baking: a survey dict and its lines of text."""
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    route, ground = read.route(path, depsgraph), read.ground(terrain, depsgraph)
+    warnings = []
+    route, ground = read.route(path, depsgraph, warnings), read.ground(terrain, depsgraph)
     survey = course.survey(route, ground)
 
     def spans(pairs):
@@ -249,7 +254,7 @@ def analyze(terrain, path):
         lines.append(f"Steeper than 45° at {spans(survey['steep_m'])} along the path (the weights clamp there)")
     if survey["off_terrain_m"]:
         lines.append(f"Off terrain '{terrain.name}' at {spans(survey['off_terrain_m'])} along the path")
-    survey["lines"] = lines
+    survey["lines"] = lines + warnings
     return survey
 
 

@@ -16,7 +16,8 @@ def new_action(name, ob):
 
 
 def object_slot(action, ob):
-    """The slot of `action` that animates `ob`: its assigned one, else by name, else the only one."""
+    """The slot of `action` that animates `ob`: its assigned one, else one named after it, else the
+    only one; None when several slots leave it in doubt."""
     ad = ob.animation_data
     if ad and ad.action == action and ad.action_slot:
         return ad.action_slot
@@ -24,7 +25,7 @@ def object_slot(action, ob):
     for s in slots:
         if s.name_display == ob.name:
             return s
-    return slots[0] if slots else None
+    return slots[0] if len(slots) == 1 else None
 
 
 def channelbag(action, slot, create=False):

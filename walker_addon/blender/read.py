@@ -24,12 +24,19 @@ def check_object(ob, kind, role):
     if ob.type != kind:
         kind_ = kind.lower()
         raise WalkerError(f"{role} '{ob.name}' is a {ob.type.lower()}, not a {kind_}; pick a {kind_} object")
-    m = np.array(ob.matrix_world)
+    m = np.array(ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world)
     if not np.isfinite(m).all():
         raise WalkerError(f"{role} '{ob.name}' has NaN or infinite values in its transform; "
                           f"fix its location, rotation and scale")
-    if abs(np.linalg.det(m[:3, :3])) < 1e-12:
-        raise WalkerError(f"{role} '{ob.name}' is scaled to zero; give it a non-zero scale")
+    if kind == "ARMATURE":
+        det = np.linalg.det(m[:3, :3])
+        if abs(det) < 1e-12:
+            raise WalkerError(f"{role} '{ob.name}' is scaled to zero; give it a non-zero scale")
+        if det < 0:
+            raise WalkerError(f"{role} '{ob.name}' has a negative scale (it is mirrored); apply the scale "
+                              f"or make it positive")
+    elif np.linalg.svd(m[:2, :3], compute_uv=False).min() < 1e-9:  # flat in Z is fine, not in X or Y
+        raise WalkerError(f"{role} '{ob.name}' is scaled to zero in X or Y; give it a non-zero scale")
 
 
 def rig(ob):
@@ -92,6 +99,9 @@ def walk_curves(action, ob, role):
     if action is None:
         raise WalkerError(f"no Action given for the {role} walk")
     slot = actions.object_slot(action, ob)
+    if slot is None and len(action.slots) > 1:
+        raise WalkerError(f"Action '{action.name}' ({role} walk) has {len(action.slots)} slots and none is "
+                          f"assigned to or named after armature '{ob.name}'; rename the slot meant for this rig")
     bag = actions.channelbag(action, slot) if slot else None
     found, foreign = {}, set()
     for fc in (bag.fcurves if bag else ()):
@@ -154,12 +164,15 @@ def ground(ob, depsgraph):
     return Ground(verts, tris.reshape(-1, 3), ob.name, normals)
 
 
-def route(ob, depsgraph):
+def route(ob, depsgraph, warnings):
     """The path's first spline as a world-space polyline, projected to XY."""
     check_object(ob, "CURVE", "path")
     if not ob.data.splines:
         raise WalkerError(f"path '{ob.name}' has no splines; draw a curve")
     spline = ob.data.splines[0]
+    if len(ob.data.splines) > 1:
+        warnings.append(f"path '{ob.name}' has {len(ob.data.splines)} splines; the walker follows the first "
+                        f"and ignores the other {len(ob.data.splines) - 1}")
     if spline.type == "BEZIER":
         pts = _bezier_points(spline)
     elif spline.type == "POLY":
@@ -168,7 +181,7 @@ def route(ob, depsgraph):
         pts = _tessellated_points(ob, depsgraph)
     pts = np.array([tuple(p) for p in pts], dtype=float).reshape(-1, 3)
     m = np.array(ob.matrix_world)
-    return Route(pts @ m[:3, :3].T + m[:3, 3], ob.name, smooth=spline.type != "POLY")
+    return Route(pts @ m[:3, :3].T + m[:3, 3], ob.name, smooth=spline.type != "POLY", closed=spline.use_cyclic_u)
 
 
 def _bezier_points(spline):

@@ -19,12 +19,13 @@ def stride(grid, contacts, root_head, forward):
     """Metres per cycle of one walk (None if its feet do not show one), and whether it has root motion.
 
     grid: (n,) phases from 0 to 1; contacts: (n, 4, 3) heel/toe points (left heel, left toe,
-    right heel, right toe) in the upright rig frame; root_head: (n, 3); forward: (3,) unit.
+    right heel, right toe) in the upright rig frame; root_head: (n, 3) or None when no bone over
+    both feet has its location keyed; forward: (3,) unit.
     A walk whose root travels forward over the cycle uses that travel; an in-place walk uses the
     backward speed of its support foot (the foot whose lowest point is lower), as a median so the
     frames where the support changes do not count.
     """
-    travel = float((root_head[-1] - root_head[0]) @ forward)
+    travel = 0.0 if root_head is None else float((root_head[-1] - root_head[0]) @ forward)
     if travel > ROOT_MOTION_MIN:
         return travel, True
     low = contacts[:, :, 2].reshape(len(grid), 2, 2).min(axis=2)

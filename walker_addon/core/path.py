@@ -12,7 +12,7 @@ class Route:
     tangents. A true polyline keeps each segment's own direction and turns at its corners.
     """
 
-    def __init__(self, points_xy, name="path", smooth=True):
+    def __init__(self, points_xy, name="path", smooth=True, closed=False):
         pts = np.asarray(points_xy, dtype=float)[:, :2]
         if len(pts) > 1:
             keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]
@@ -27,7 +27,10 @@ class Route:
         self.length = float(self.s[-1])
         self.directions = seg / seg_len[:, None]
         self.smooth = smooth
-        tang = np.vstack([self.directions[:1], self.directions[:-1] + self.directions[1:], self.directions[-1:]])
+        d = self.directions
+        seam = d[:1] + d[-1:]  # a closed curve's two ends meet: its heading turns across the seam
+        first, last = (seam, seam) if closed else (d[:1], d[-1:])
+        tang = np.vstack([first, d[:-1] + d[1:], last])
         self.tangents = tang / np.linalg.norm(tang, axis=1, keepdims=True)
 
     def sample(self, s):

@@ -24,10 +24,15 @@ find_python() {
   return 1
 }
 
-if ! "$venv/bin/python" -c "import bpy, pytest, sys; sys.exit(bpy.app.version_string.split()[0] != '$version')" >/dev/null 2>&1; then
+stamp="$venv/.requirements"
+if ! "$venv/bin/python" -c "import bpy, sys; sys.exit(bpy.app.version_string.split()[0] != '$version')" >/dev/null 2>&1; then
   py=$(find_python) || { echo "setup_env: Blender $version's bpy needs Python $want, which is not installed" >&2; exit 1; }
   rm -rf "$venv"
   "$py" -m venv "$venv"
-  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "bpy==$version" pytest ruff >&2
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "bpy==$version" >&2
+fi
+if ! cmp -s "$root/requirements-dev.txt" "$stamp"; then
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$root/requirements-dev.txt" >&2
+  cp "$root/requirements-dev.txt" "$stamp"
 fi
 echo "$venv/bin/python"

@@ -35,7 +35,6 @@ FPS = 25
 L = 25  # cycle length in frames
 FRAMES = np.arange(1, L + 2)  # 1..26
 STANCE = 0.6  # stance fraction of the cycle
-REACH = 0.965  # max hip-ankle distance / (thigh + shin)
 
 # ----------------------------------------------------------------------------------------- rig
 BONES = [
@@ -176,20 +175,31 @@ PLANES = {
     "cross_right_high": (1.0, 0.0, 1.0),  # z = -x
 }
 
+# Foot phases, as fractions of the foot's own cycle (its heel strike at 0).
+FOOT_FLAT = 0.10   # heel rocker 0 .. FOOT_FLAT: the foot turns down about the heel
+HEEL_OFF = 0.30    # foot flat FOOT_FLAT .. HEEL_OFF; then the toe rocker: it turns up about the ball
+# STANCE (0.6): toe off; swing STANCE .. 1
+
 STYLE = {
-    # stride m/cycle, trunk lean (deg, + forward), pelvis pitch, pelvis roll (deg, + = left up),
-    # foot lift (m), arm swing (deg), ankle-span centre y (m, relative to the hips), foot half-width,
-    # pelvis bob (m)
-    "flat": dict(stride=1.4, lean=4.0, pitch=2.0, roll=0.0, lift=0.07, arm=22.0, yc=0.0,
-                 width=0.1, bob=0.035),
-    "uphill": dict(stride=0.9, lean=20.0, pitch=8.0, roll=0.0, lift=0.09, arm=16.0, yc=-0.10,
-                   width=0.1, bob=0.03),
-    "downhill": dict(stride=1.0, lean=-12.0, pitch=-4.0, roll=0.0, lift=0.07, arm=14.0, yc=0.08,
-                     width=0.1, bob=0.03),
-    "cross_left_high": dict(stride=1.2, lean=2.0, pitch=1.0, roll=15.0, lift=0.08, arm=18.0,
-                            yc=0.0, width=0.12, bob=0.03),
-    "cross_right_high": dict(stride=1.2, lean=2.0, pitch=1.0, roll=-15.0, lift=0.08, arm=18.0,
-                             yc=0.0, width=0.12, bob=0.03),
+    # stride: m per cycle (horizontal); lean: trunk pitch (deg, + forward); pitch, roll: pelvis (deg,
+    # roll + = left side up); strike: foot pitch at heel strike (deg, toe up); push: foot pitch at toe
+    # off (deg, heel up); lift: lowest point of the swing foot at mid-swing (m); arm: arm swing (deg);
+    # ahead: how far the heel lands ahead of the hip joint (m, horizontal; less puts the centre of mass
+    # further back); width: ankle half-width; reach: the straightest a leg gets, as a fraction of
+    # thigh + shin; bob, peak: pelvis bob (m) and the phase of its top; lag, land: how much of the
+    # stance sliding speed the swing foot keeps as it leaves and as it lands
+    "flat": dict(stride=1.4, lean=4.0, pitch=2.0, roll=0.0, strike=16.0, push=50.0, lift=0.05,
+                 arm=22.0, ahead=0.28, width=0.1, reach=0.998, bob=0.025, peak=0.25, lag=0.5, land=0.2),
+    "uphill": dict(stride=0.7, lean=20.0, pitch=8.0, roll=0.0, strike=6.0, push=30.0, lift=0.06,
+                   arm=16.0, ahead=0.40, width=0.1, reach=0.99, bob=0.02, peak=0.25, lag=0.5, land=0.2),
+    "downhill": dict(stride=0.8, lean=-12.0, pitch=-4.0, roll=0.0, strike=10.0, push=25.0, lift=0.06,
+                     arm=14.0, ahead=0.05, width=0.1, reach=0.99, bob=0.02, peak=0.25, lag=0.5, land=0.2),
+    "cross_left_high": dict(stride=1.1, lean=2.0, pitch=1.0, roll=15.0, strike=12.0, push=40.0,
+                            lift=0.06, arm=18.0, ahead=0.22, width=0.11, reach=0.995, bob=0.02,
+                            peak=0.25, lag=0.5, land=0.2),
+    "cross_right_high": dict(stride=1.1, lean=2.0, pitch=1.0, roll=-15.0, strike=12.0, push=40.0,
+                             lift=0.06, arm=18.0, ahead=0.22, width=0.11, reach=0.995, bob=0.02,
+                             peak=0.25, lag=0.5, land=0.2),
 }
 
 LEG_L1 = float(np.linalg.norm(tail("thigh.L") - head("thigh.L")))
@@ -212,64 +222,131 @@ def plane_rotation(n, f):
     return np.column_stack([xv, yv, n])
 
 
-def foot_placement(role, side, s, st):
-    """Rigid placement of a foot at phase s: (R, c) mapping rest point q to R (q - c_rest) + c."""
+def on_plane(n, x, y):
+    """The point of the plane (through the origin, normal n) above (x, y)."""
+    return np.array([x, y, -(n[0] * x + n[1] * y) / n[2]])
+
+
+def hermite(u, p0, m0, p1, m1):
+    h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
+    h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+    return h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
+
+
+def stance_pitch(p, st):
+    """Foot pitch in stance (rad, + = toe up) and its pivot: 'heel', 'flat' or 'ball'."""
+    if p < FOOT_FLAT:
+        return st["strike"] * D2R * (1.0 - smooth01(p / FOOT_FLAT)), "heel"
+    if p <= HEEL_OFF:
+        return 0.0, "flat"
+    u = (p - HEEL_OFF) / (STANCE - HEEL_OFF)
+    return -st["push"] * D2R * u * u, "ball"
+
+
+def foot_pose(role, side, p, st):
+    """Foot at its own phase p: (foot delta rotation, toe delta rotation, posed heel point).
+
+    A rest point q of the foot goes to  D (q - heel_rest) + heel;  one of the toe bone to
+    T (q - ball_rest) + ball, ball = D (ball_rest - heel_rest) + heel.
+    """
     n, f, left = plane_frame(role)
     rp = plane_rotation(n, f)
+    axis = rp @ np.array([1.0, 0.0, 0.0])  # the foot's lateral axis on the plane
     sx = 1.0 if side == "L" else -1.0
-    heel_r = head(f"heel.{side}")
-    toe_r = tail(f"toe.{side}")
-    c_rest = 0.5 * (heel_r + toe_r)
-    ankle_off = rp @ (head(f"foot.{side}") - c_rest)  # ankle relative to c in stance
+    heel_r, ball_r, tip_r = head(f"heel.{side}"), head(f"toe.{side}"), tail(f"toe.{side}")
     stride = st["stride"]
-    span = stride * STANCE
-    # phase within this foot's own cycle (heel strike at 0)
-    p = (s - (0.0 if side == "L" else 0.5)) % 1.0
-    # where c is in stance, by its Y coordinate (ankle span centred at yc)
-    y0 = st["yc"] - ankle_off[1] - 0.5 * span  # at heel strike (forward, -Y)
-    y1 = y0 + span  # at toe off
+    x_heel = sx * st["width"] + (heel_r[0] - head(f"foot.{side}")[0])
+    y_strike = -st["ahead"]
+
+    def stance(q):
+        a, pivot = stance_pitch(q, st)
+        flat_heel = on_plane(n, x_heel, y_strike + stride * q)  # slides back at stride per cycle
+        d = axis_angle(axis, -a) @ rp
+        if pivot == "ball":
+            ball = flat_heel + rp @ (ball_r - heel_r)
+            return d, rp, ball + d @ (heel_r - ball_r), a
+        return d, d, flat_heel, a
+
     if p <= STANCE:
-        y = y0 + stride * p  # exactly stride per cycle, i.e. stride/25 per frame, backward
-        lift = 0.0
-        pitch = 0.0
-    else:
-        u = (p - STANCE) / (1.0 - STANCE)
-        m = stride * (1.0 - STANCE)  # dy/du at both ends (continuity with stance speed)
-        h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
-        h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
-        y = h00 * y1 + h10 * m + h01 * y0 + h11 * m
-        lift = st["lift"] * math.sin(math.pi * u) ** 2
-        pitch = 30.0 * D2R * math.sin(2 * math.pi * u) * math.sin(math.pi * u)  # + = toe down
-    # lateral position: the ankle at x = +-width in stance
-    b_x = sx * st["width"] - ankle_off[0]  # desired c_x
-    a = y / f[1]  # along-plane coordinate giving that Y (f[1] < 0)
-    b = (b_x - a * f[0]) / left[0]
-    c = a * f + b * left + lift * n
-    r = rp
-    if pitch != 0.0:
-        axis = rp @ np.array([1.0, 0.0, 0.0])
-        rot = axis_angle(axis, pitch)
-        pivot_rest = toe_r if pitch > 0 else heel_r
-        pivot = rp @ (pivot_rest - c_rest) + c
-        r = rot @ rp
-        c = rot @ (c - pivot) + pivot
-    return r, c, c_rest
+        return stance(p)[:3]
+    # swing: pitch and the heel's in-plane path by Hermite curves matching stance at both ends,
+    # the height along the normal such that the lowest of heel, ball and toe tip clears the plane
+    u = (p - STANCE) / (1.0 - STANCE)
+    eps = 1e-4
+    span = 1.0 - STANCE
+    d0, _, h0, a0 = stance(STANCE)
+    _, _, h0m, a0m = stance(STANCE - eps)
+    _, _, h1, a1 = stance(0.0)
+    _, _, h1p, a1p = stance(eps)
+    da0, da1 = (a0 - a0m) / eps * span, (a1p - a1) / eps * span
+    a = hermite(u, a0, da0, a1, da1)
+    b0 = -a0  # the toe's bend against the foot at toe off (it lay flat on the plane)
+    bend = b0 * (1.0 - smooth01(u / 0.6))
+    d = axis_angle(axis, -a) @ rp
+    t = axis_angle(axis, -(a + bend)) @ rp
+    # leaving the ground the foot turns forward sooner than a full-speed tangent would let it
+    # and lands moving forward a little (no terminal-swing retraction past the strike point)
+    al = hermite(u, h0 @ f, st["lag"] * (h0 - h0m) @ f / eps * span,
+                 h1 @ f, st["land"] * (h1p - h1) @ f / eps * span)
+    be = h0 @ left
+    offs = [np.zeros(3), d @ (ball_r - heel_r), d @ (ball_r - heel_r) + t @ (tip_r - ball_r)]
+    lowest = min(o @ n for o in offs)
+    clear = st["lift"] * math.sin(math.pi * u) ** 2
+    heel = al * f + be * left + (clear - lowest) * n
+    return d, t, heel
 
 
-def pelvis(role, s, st, hc):
-    """Pelvis world position and rotation delta at phase s, for mean height hc."""
+def pelvis_rotation(st, s):
+    """Pelvis world rotation delta and yaw at phase s."""
     two_pi = 2 * math.pi
     yaw = -5.0 * D2R * math.cos(two_pi * s)  # left hip forward at left heel strike
     roll = st["roll"] * D2R - 3.0 * D2R * math.cos(two_pi * (s - 0.3))  # + = left side up
     pitch = st["pitch"] * D2R + 1.0 * D2R * math.cos(4 * math.pi * (s - 0.3))
     # rotation about +Y by +a lowers +X, so "left side up" is a negative Y rotation
-    rot = rz(yaw) @ ry(-roll) @ rx(pitch)
-    pos = np.array([
-        0.03 * math.sin(two_pi * (s - 0.05)),  # sway over the stance foot
-        0.0,
-        hc + st["bob"] * math.cos(4 * math.pi * (s - 0.3)),  # high at mid-stance
-    ])
-    return pos, rot, yaw
+    return rz(yaw) @ ry(-roll) @ rx(pitch), yaw
+
+
+def sway(s):
+    return 0.03 * math.sin(2 * math.pi * (s - 0.05))  # over the stance foot
+
+
+def feet(role, s, st):
+    """{side: (foot delta, toe delta, heel point)} at cycle phase s."""
+    return {side: foot_pose(role, side, (s - (0.0 if side == "L" else 0.5)) % 1.0, st) for side in "LR"}
+
+
+def ankle_of(side, placement):
+    d, _, heel = placement
+    return d @ (head(f"foot.{side}") - head(f"heel.{side}")) + heel
+
+
+def max_height(role, s, st):
+    """The highest pelvis (hips head) z at phase s with both legs within `reach`."""
+    prot, _ = pelvis_rotation(st, s)
+    limit = st["reach"] * (LEG_L1 + LEG_L2)
+    zmax = np.inf
+    for side, placement in feet(role, s, st).items():
+        ankle = ankle_of(side, placement)
+        off = prot @ (head(f"thigh.{side}") - head("hips"))
+        hx, hy = sway(s) + off[0] - ankle[0], off[1] - ankle[1]
+        zmax = min(zmax, ankle[2] - off[2] + math.sqrt(limit**2 - hx * hx - hy * hy))
+    return zmax
+
+
+def pelvis_heights(role, st, samples=200):
+    """Pelvis height over the cycle as Fourier coefficients (k = 0..2): a mean height and a bob of
+    st['bob'] m, highest at mid-stance, with the mean the highest keeping every leg within `reach`."""
+    s = np.arange(samples) / samples
+    zmax = np.array([max_height(role, x, st) for x in s])
+    bob = st["bob"] * np.cos(4 * math.pi * (s - st["peak"]))
+    mean = float((zmax - bob).min())
+    return np.array([mean, 0.0, 0.5 * st["bob"] * np.exp(-4j * math.pi * st["peak"])])
+
+
+def pelvis_height(coef, s):
+    k = np.arange(len(coef))
+    w = np.where(k == 0, 1.0, 2.0)
+    return float(np.real(np.sum(w * coef * np.exp(2j * math.pi * k * s))))
 
 
 def leg_ik(hip, ankle, pole):
@@ -286,9 +363,10 @@ def leg_ik(hip, ankle, pole):
     return knee, hinge, d / (LEG_L1 + LEG_L2)
 
 
-def world_pose(role, s, st, hc):
+def world_pose(role, s, st, coef):
     """Armature-space 4x4 pose matrices of all bones at phase s, plus the worst leg reach."""
-    pos, prot, yaw = pelvis(role, s, st, hc)
+    prot, yaw = pelvis_rotation(st, s)
+    pos = np.array([sway(s), 0.0, pelvis_height(coef, s)])
     lean = st["lean"] * D2R
     delta = {
         "hips": prot,
@@ -307,27 +385,25 @@ def world_pose(role, s, st, hc):
         delta[f"forearm.{side}"] = rz(-0.8 * yaw) @ rx(th + bend) @ out
     poses = {}
 
-    def place(name, rot_delta):
+    def place(name, rot_delta, h=None):
         parent = BONE[name][1]
-        if parent is None:
-            h = pos
-        else:
+        if h is None:
             h = (poses[parent] @ REST_INV[parent] @ np.append(REST[name][:3, 3], 1.0))[:3]
         m = np.eye(4)
         m[:3, :3] = rot_delta @ REST[name][:3, :3]
         m[:3, 3] = h
         poses[name] = m
 
-    for name in ("hips", "spine", "chest", "neck", "head"):
+    place("hips", delta["hips"], pos)
+    for name in ("spine", "chest", "neck", "head"):
         place(name, delta[name])
     for side in ("L", "R"):
         place(f"upper_arm.{side}", delta[f"upper_arm.{side}"])
         place(f"forearm.{side}", delta[f"forearm.{side}"])
     worst = 0.0
     pole = prot @ np.array([0.0, -1.0, 0.0])
-    for side in ("L", "R"):
-        rf, c, c_rest = foot_placement(role, side, s, st)
-        ankle = rf @ (head(f"foot.{side}") - c_rest) + c
+    for side, (d, t, heel) in feet(role, s, st).items():
+        ankle = ankle_of(side, (d, t, heel))
         hip = (poses["hips"] @ REST_INV["hips"] @ np.append(head(f"thigh.{side}"), 1.0))[:3]
         knee, hinge, ratio = leg_ik(hip, ankle, pole)
         worst = max(worst, ratio)
@@ -338,13 +414,9 @@ def world_pose(role, s, st, hc):
             m[:3, :3] = np.column_stack([hinge, y_axis, np.cross(hinge, y_axis)])
             m[:3, 3] = h
             poses[name] = m
-        fm = np.eye(4)
-        fm[:3, :3] = rf @ REST[f"foot.{side}"][:3, :3]
-        fm[:3, 3] = (poses[f"shin.{side}"] @ REST_INV[f"shin.{side}"]
-                     @ np.append(head(f"foot.{side}"), 1.0))[:3]
-        poses[f"foot.{side}"] = fm
-        place(f"toe.{side}", rf)
-        place(f"heel.{side}", rf)
+        place(f"foot.{side}", d, ankle)
+        place(f"heel.{side}", d)
+        place(f"toe.{side}", t)
     return poses, worst
 
 
@@ -362,32 +434,15 @@ def local_values(poses):
     return out
 
 
-def solve_height(role, st):
-    """Highest mean pelvis height keeping every leg within REACH over a fine phase sampling."""
-    samples = np.linspace(0.0, 1.0, 200, endpoint=False)
-
-    def worst(hc):
-        return max(world_pose(role, s, st, hc)[1] for s in samples)
-
-    lo, hi = 0.3, 1.2
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        if worst(mid) > REACH:
-            hi = mid
-        else:
-            lo = mid
-    return lo
-
-
 def make_walk(role):
     st = STYLE[role]
-    hc = solve_height(role, st)
+    coef = pelvis_heights(role, st)
     n = L + 1
     loc = np.zeros((n, 3))
     quats = {name: np.zeros((n, 4)) for name in ORDER}
     for i in range(L):
         s = i / L
-        poses, _ = world_pose(role, s, st, hc)
+        poses, _ = world_pose(role, s, st, coef)
         vals = local_values(poses)
         loc[i] = vals["hips"][0]
         for name in ORDER:
@@ -410,7 +465,7 @@ def make_walk(role):
                                     values=[round(float(v), 6) for v in loc[:, k]]))
     walk = dict(name=f"walk_{role}", frame_start=1, frame_end=L + 1, stride=st["stride"],
                 channels=channels)
-    return walk, hc
+    return walk, coef
 
 
 def rig_data():
@@ -443,8 +498,8 @@ def dump_walks(data):
 def main():
     walks = {}
     for role in PLANES:
-        walks[role], hc = make_walk(role)
-        print(f"{role:18s} stride {STYLE[role]['stride']:.2f}  mean pelvis height {hc:.3f}")
+        walks[role], coef = make_walk(role)
+        print(f"{role:18s} stride {STYLE[role]['stride']:.2f}  mean pelvis height {coef[0].real:.3f}")
     with open(os.path.join(HERE, "demo_rig.json"), "w") as fh:
         json.dump(rig_data(), fh, indent=2)
         fh.write("\n")

@@ -3,8 +3,9 @@
     python scripts/bake_cli.py --blend IN.blend --out OUT.blend [options]      (pip bpy)
     python scripts/bake_cli.py --demo --out demo.blend
     blender -b IN.blend --python scripts/bake_cli.py -- --out OUT.blend [options]
+    python scripts/bake_cli.py batch JOBS.toml [--workers N] [--scheduler ADDRESS] [--skip-existing]
 
-Exit codes: 0 baked, 2 bad input (one line on stderr), 1 unexpected failure.
+Exit codes: 0 baked, 2 bad input (one line on stderr), 1 unexpected failure; batch: walker_addon/batch.py.
 """
 
 import argparse
@@ -16,6 +17,7 @@ import traceback
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from walker_addon.batch import WALKER_OPTIONS  # noqa: E402 - the standard library only
 from walker_addon.core.pose import ROLES  # noqa: E402 - numpy only, importable before bpy
 
 
@@ -33,6 +35,8 @@ def parser():
     p.add_argument("--blend", help="input .blend (not with Blender's own -b FILE); it is never modified")
     p.add_argument("--out", required=True, help="output .blend, written atomically")
     p.add_argument("--demo", action="store_true", help="build the embedded demo scene and bake it")
+    p.add_argument("--rig", choices=["walker", "rigify-metarig"], default="walker",
+                   help="with --demo: the demo rig, or Rigify's human metarig with the walks retargeted")
     p.add_argument("--armature", help="armature object (default: the only armature)")
     p.add_argument("--terrain", help="terrain mesh object (default: the only mesh)")
     p.add_argument("--path", help="path curve object (default: the only curve)")
@@ -50,7 +54,12 @@ def parser():
     p.add_argument("--paper", action="store_true", help="the paper's method only: blend and body height")
     p.add_argument("--trust-scripts", action="store_true", help="let the input .blend run its own Python")
     p.add_argument("--report", metavar="FILE.json", help="write the per-frame report and summary as JSON")
+    p.add_argument("--preview", metavar="OUT.png", help="render a contact sheet of the bake with Workbench")
+    p.add_argument("--plot", metavar="OUT.png", help="plot θ, φ, the weights and the grounding (needs matplotlib)")
+    p.add_argument("--walkers", metavar="JSON", help="a crowd: a JSON list of {armature, path, ...}, each baked "
+                   "with the other options, the file opened and saved once")
     return p
+
 
 
 def script_args(argv):
@@ -59,8 +68,13 @@ def script_args(argv):
 
 
 def main(argv=None):
+    argv = script_args(sys.argv if argv is None else argv)
+    if argv[:1] == ["batch"]:
+        from walker_addon import batch
+
+        return batch.main(argv[1:], parser(), os.path.abspath(__file__))
     try:
-        return run(parser().parse_args(script_args(sys.argv if argv is None else argv)))
+        return run(parser().parse_args(argv))
     except SystemExit:
         raise
     except BaseException as exc:  # noqa: BLE001 - every failure becomes an exit code
@@ -77,7 +91,7 @@ def main(argv=None):
 
 
 def run(args):
-    for path in filter(None, (args.out, args.report)):
+    for path in filter(None, (args.out, args.report, args.preview, args.plot)):
         folder = os.path.dirname(os.path.abspath(path))
         if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
             raise InputError(f"cannot write '{path}': folder '{folder}' does not exist or is not writable")
@@ -85,36 +99,68 @@ def run(args):
         import bpy
     except ImportError:
         raise InputError("bpy is not importable; run under Blender or install it: pip install bpy") from None
+    if args.plot:
+        from walker_addon import plot
+
+        plot.require()  # before anything is baked or written
     import walker_addon
-    from walker_addon import demo
+    from walker_addon import retarget
     from walker_addon.bake import Settings
-    from walker_addon.ui.props import bake_recorded, bake_settings, fill
+    from walker_addon.ui.props import bake_settings, fill
 
     if not hasattr(bpy.types.Object, "walker"):  # not installed as an extension: read saved settings anyway
         walker_addon.register()
-    saved = Settings()
     if args.demo:
+        if args.walkers:
+            raise InputError("--walkers needs a --blend file, not --demo")
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-        built = demo.build_demo(bpy.context.scene)
+        built = retarget.build_demo(bpy.context.scene, args.rig)
         armature, terrain, path, walks = built["armature"], built["terrain"], built["path"], built["walks"]
         fill(armature, walks, terrain, path)  # so the baked file is ready for the panel
+        bakes = [(args, armature, terrain, path, walks, Settings())]
     else:
         if args.blend:
             if not os.path.isfile(args.blend):
                 raise InputError(f"--blend '{args.blend}' does not exist")
             if os.path.abspath(args.blend) == os.path.abspath(args.out):
                 raise InputError("--out is the input file; write the bake to another file")
-            bpy.ops.wm.open_mainfile(filepath=args.blend, load_ui=False, use_scripts=args.trust_scripts)
+            try:
+                bpy.ops.wm.open_mainfile(filepath=args.blend, load_ui=False, use_scripts=args.trust_scripts)
+            except RuntimeError as exc:
+                raise InputError(f"--blend '{args.blend}' cannot be read: {str(exc).strip()}") from None
         elif not bpy.data.filepath:
             raise InputError("no input: give --blend IN.blend, or run under Blender with -b IN.blend")
-        armature = pick_object(args.armature, "ARMATURE", "armature")
-        st = armature.walker if armature.type == "ARMATURE" else None
-        saved = bake_settings(st) if st else saved
-        terrain = pick_object(args.terrain, "MESH", "terrain", st and st.terrain)
-        path = pick_object(args.path, "CURVE", "path", st and st.path)
-        walks = pick_walks(args, st)
+        bakes = []  # every walker's objects and walks are found before any of them is baked
+        for each in crowd(args):
+            armature = pick_object(each.armature, "ARMATURE", "armature")
+            st = armature.walker if armature.type == "ARMATURE" else None
+            terrain = pick_object(each.terrain, "MESH", "terrain", st and st.terrain)
+            path = pick_object(each.path, "CURVE", "path", st and st.path)
+            bakes.append((each, armature, terrain, path, pick_walks(each, st), bake_settings(st) if st else Settings()))
 
-    # Every option not given comes from the armature's saved Walker settings (their defaults if none).
+    results = [bake_one(*b) for b in bakes]
+    if args.demo:
+        scene = bpy.context.scene
+        scene.frame_start, scene.frame_end = results[0].report["summary"]["frame_range"]
+    atomic_write(args.out, lambda tmp: bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True))
+    if args.report:
+        report = {"walkers": [r.report for r in results]} if args.walkers else results[0].report
+        atomic_write(args.report, lambda tmp: write_json(tmp, report))
+    pictures(args, bakes[0][1], results[0])  # after saving: the pictures cannot touch the saved file
+    for result in results:
+        s = result.report["summary"]
+        print(f"walker: baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
+              f"φ {s['phi_range_deg']}°, worst ground error {s['worst_ground_error_mm']} mm, "
+              f"{s['bake_seconds']} s -> {args.out}")
+    return 0
+
+
+def bake_one(args, armature, terrain, path, walks, saved):
+    """One walker's bake: every option not given comes from the armature's saved Walker settings
+    (their defaults if none)."""
+    from walker_addon.bake import Settings
+    from walker_addon.ui.props import bake_recorded
+
     given = dict(frame_start=args.frame_start, frame_end=args.frame_end, speed=args.speed,
                  forward_axis=args.forward_axis, contacts=parse_contacts(args.contacts),
                  action_name=args.action_name, replace=args.replace or None, paper=args.paper or None)
@@ -124,17 +170,51 @@ def run(args):
         print(f"walker: heel and toe points: the {result.report['summary']['contacts']} bone names")
     for w in result.warnings:
         print(f"walker: warning: {w}", file=sys.stderr)
-    if args.demo:
-        scene = bpy.context.scene
-        scene.frame_start, scene.frame_end = result.report["summary"]["frame_range"]
-    atomic_write(args.out, lambda tmp: bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True))
-    if args.report:
-        atomic_write(args.report, lambda tmp: write_json(tmp, result.report))
-    s = result.report["summary"]
-    print(f"walker: baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
-          f"φ {s['phi_range_deg']}°, worst ground error {s['worst_ground_error_mm']} mm, "
-          f"{s['bake_seconds']} s -> {args.out}")
-    return 0
+    return result
+
+
+def pictures(args, armature, result):
+    """--preview and --plot of one bake (a crowd's first walker)."""
+    if args.preview:
+        import time
+
+        from walker_addon import preview
+
+        t0 = time.perf_counter()
+        frames = preview.spread_frames([row["frame"] for row in result.report["frames"]])
+        atomic_write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
+        print(f"walker: preview of frames {', '.join(map(str, frames))} in {time.perf_counter() - t0:.1f} s "
+              f"-> {args.preview}")
+    if args.plot:
+        from walker_addon import plot
+
+        atomic_write(args.plot, lambda tmp: plot.write_plot(tmp, result.report))
+        print(f"walker: plot -> {args.plot}")
+
+
+def crowd(args):
+    """One set of options per walker of --walkers (the walker's own in place of the shared ones), or `args`."""
+    if not args.walkers:
+        return [args]
+    try:
+        walkers = json.loads(args.walkers)
+    except ValueError as exc:
+        raise InputError(f"--walkers is not JSON: {exc}") from None
+    if not isinstance(walkers, list) or not walkers or not all(isinstance(w, dict) for w in walkers):
+        raise InputError("--walkers must be a JSON list of objects, one per walker")
+    out = []
+    for k, walker in enumerate(walkers, 1):
+        other = sorted(set(walker) - WALKER_OPTIONS)
+        if other:
+            raise InputError(f"--walkers item {k}: {', '.join(other)} cannot differ between walkers; "
+                             f"a walker may give {', '.join(sorted(WALKER_OPTIONS))}")
+        own = [f"--{key.replace('_', '-')}={value}" for key, value in walker.items()]
+        try:
+            parsed = parser().parse_args(["--out", args.out, *own])
+        except InputError as exc:
+            raise InputError(f"--walkers item {k}: {exc}") from None
+        out.append(argparse.Namespace(**{**vars(args), **{key: getattr(parsed, key) for key in walker}}))
+    return out
 
 
 def pick_object(name, kind, role, saved=None):
@@ -200,11 +280,9 @@ def atomic_write(path, write):
     folder, base = os.path.split(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=os.path.splitext(base)[1], dir=folder)
     os.close(fd)
+    os.remove(tmp)  # only the unique name is wanted: Blender leaves a .blend1 backup of a file it saves over
     try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; give it an ordinary file's mode
+        write(tmp)  # a new file, with an ordinary file's mode
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -18,8 +18,8 @@ NORMALS = {
     "cross_left_high": (-1.0, 0.0, 1.0),  # z = x
     "cross_right_high": (1.0, 0.0, 1.0),  # z = -x
 }
-STRIDES = {"flat": 1.4, "uphill": 0.9, "downhill": 1.0, "cross_left_high": 1.2,
-           "cross_right_high": 1.2}
+STRIDES = {"flat": 1.4, "uphill": 0.7, "downhill": 0.8, "cross_left_high": 1.1,
+           "cross_right_high": 1.1}
 ON_PLANE = 0.002
 CLEAR = 0.03
 
@@ -45,7 +45,7 @@ def sampled():
     for role in ROLES:
         act = built["walks"][role]
         actions.assign(ob, act, actions.object_slot(act, ob))
-        rec = {k: [] for k in ("heel_L", "toe_L", "heel_R", "toe_R", "knee_L", "knee_R", "chest")}
+        rec = {k: [] for k in ("heel_L", "toe_L", "heel_R", "toe_R", "knee_L", "knee_R", "chest", "hips")}
         for f in range(1, 27):
             scene.frame_set(f)
             mw = ob.matrix_world
@@ -59,6 +59,7 @@ def sampled():
                 b = _unit(pb[f"shin.{s}"].tail - pb[f"shin.{s}"].head)
                 rec[f"knee_{s}"].append(math.degrees(math.acos(np.clip(a @ b, -1, 1))))
             rec["chest"].append(_unit(pb["chest"].tail - pb["chest"].head))
+            rec["hips"].append(np.array(mw @ pb["hips"].head))
         out[role] = {k: np.array(v) for k, v in rec.items()}
     out["_built"] = built
     yield out
@@ -69,8 +70,14 @@ def _dist(role, pts):
     return pts @ _unit(NORMALS[role])
 
 
-def _stance(role, rec, side):
-    """Frames (0-based) where both contact points of a foot are on the walk's plane."""
+def _stance(role, rec, side, tol=ON_PLANE):
+    """Frames (0-based) where the lower contact point of a foot (heel or toe) is on the walk's plane."""
+    d = np.minimum(_dist(role, rec[f"heel_{side}"]), _dist(role, rec[f"toe_{side}"]))
+    return np.abs(d) <= tol
+
+
+def _flat(role, rec, side):
+    """Frames where both contact points are on the plane (foot flat)."""
     d = np.maximum(np.abs(_dist(role, rec[f"heel_{side}"])), np.abs(_dist(role, rec[f"toe_{side}"])))
     return d <= ON_PLANE
 
@@ -145,21 +152,34 @@ def test_rig_built(sampled):
 # ------------------------------------------------------------------------------------- gait
 @pytest.mark.parametrize("role", ROLES)
 def test_stance_feet_on_plane_and_sliding(sampled, role):
+    """Heel strike -> foot flat -> heel off -> toe off: the lowest contact point stays on the plane
+    through stance, both lie on it while the foot is flat, and whatever touches slides back at stride/25."""
     rec = sampled[role]
     speed = STRIDES[role] / 25.0
     for side in "LR":
         on = _stance(role, rec, side)
         n_on = int(on[:25].sum())
-        assert 13 <= n_on <= 17, (role, side, n_on)  # stance ~60 % of 25 frames
-        worst = max(np.abs(_dist(role, rec[f"heel_{side}"][on])).max(),
-                    np.abs(_dist(role, rec[f"toe_{side}"][on])).max())
-        assert worst <= ON_PLANE
+        assert 14 <= n_on <= 17, (role, side, n_on)  # stance ~60 % of 25 frames
+        flat = _flat(role, rec, side)[:25]
+        assert 4 <= int(flat.sum()) <= 8, (role, side, int(flat.sum()))
+        assert np.all(on[:25][flat])
+        touch = _stance(role, rec, side, 1e-4)
+        strike = _strikes(touch)[0]
+        n_on = int(touch[:25].sum())
+        # at heel strike the heel touches and the toe is up; at the last stance frame the toe touches
+        # and the heel is up (the foot rolls about the heel, then about the ball)
+        assert abs(_dist(role, rec[f"heel_{side}"][strike])) <= 1e-4
+        assert _dist(role, rec[f"toe_{side}"][strike]) >= 0.01, (role, side)
+        last = (strike + n_on - 1) % 25
+        assert abs(_dist(role, rec[f"toe_{side}"][last])) <= 1e-4
+        assert _dist(role, rec[f"heel_{side}"][last]) >= 0.05, (role, side)
         for key in (f"heel_{side}", f"toe_{side}"):
             p = rec[key]
+            touch = np.abs(_dist(role, p)) <= 1e-4
             for i in range(25):
-                if on[i] and on[i + 1]:
+                if touch[i] and touch[i + 1]:
                     dy = p[i + 1, 1] - p[i, 1]
-                    assert dy == pytest.approx(speed, rel=0.02), (role, key, i + 1)
+                    assert dy == pytest.approx(speed, rel=0.01), (role, key, i + 1)
                     assert abs(p[i + 1, 0] - p[i, 0]) < 1e-4
 
 
@@ -204,6 +224,20 @@ def test_trunk_pitch_order(sampled):
     for r in ("cross_left_high", "cross_right_high"):
         d = sampled[r]["chest"]
         assert np.degrees(np.arcsin(np.abs(d[:, 0]))).max() < 3.0  # trunk upright sideways
+
+
+def test_flat_walk_is_natural(sampled):
+    """Pelvis at a natural height for the 0.86 m leg, the knee nearly straight at heel strike,
+    moderately flexed in stance and well flexed in swing."""
+    rec = sampled["flat"]
+    z = rec["hips"][:25, 2]
+    assert 0.89 <= z.mean() <= 0.95 and 0.015 <= np.ptp(z) <= 0.06
+    for side, strike in (("L", 0), ("R", 12)):
+        knee = rec[f"knee_{side}"][:25]
+        on = _stance("flat", rec, side)[:25]
+        assert knee[strike] <= 12.0, (side, knee[strike])
+        assert knee[on].max() <= 35.0
+        assert 55.0 <= knee[~on].max() <= 75.0
 
 
 def test_slope_styles_in_knees(sampled):

@@ -9,13 +9,16 @@ import numpy as np
 from mathutils import Euler
 
 from .blender import read, write
-from .core import course, gait, names
+from .core import course, gait, names, plant, quality
 from .core.contact import CONTACT_ROLES, ground_offsets
 from .core.errors import WalkerError, frame_ranges
 from .core.fk import armature_matrices, bone_point
+from .core.ik import rotation_about_z
+from .core.ik import unit as feet_unit
 from .core.pose import PROPS, ROLES, Layout, blend_pose
 from .core.report import build_report
 from .core.rotations import matrix_to_euler, matrix_to_quat, quat_multiply, quat_to_axis_angle, quat_to_matrix
+from .core.slopes import weights
 
 AXES = {"X": (1, 0, 0), "-X": (-1, 0, 0), "Y": (0, 1, 0), "-Y": (0, -1, 0), "Z": (0, 0, 1), "-Z": (0, 0, -1)}
 MAX_FRAMES = 1_000_000
@@ -30,7 +33,16 @@ class Settings:
     contacts: dict | None = None     # {role: "BONE:head|tail"}; default: found from bone names
     action_name: str | None = None   # default: "<armature>_walk"
     replace: bool = False
-    paper: bool = False              # the paper's method only (everything beyond it is issue 5's)
+    paper: bool = False              # the paper's method only: switches off everything below
+    foot_ik: bool = True             # plant the feet by two-bone leg IK
+    foot_align: bool = True          # pitch and roll planted feet to the surface
+    foot_lock: bool = True           # keep planted feet fixed in the world for their stance
+    smoothing: bool = True           # slopes from the footprint, not one point
+    smoothing_window: float | None = None  # metres along the path; default: the flat walk's stride
+
+    def uses(self, feature):
+        """Whether a feature beyond the paper is on: its own switch, unless paper mode is."""
+        return not self.paper and getattr(self, feature)
 
 
 @dataclass
@@ -55,6 +67,7 @@ class Job:
     ranges: list          # each walk's (frame_start, frame_end), in ROLES order
     tilt: np.ndarray      # the object's rotation without its heading
     upright: np.ndarray   # tilt and scale: armature space into the world's orientation at heading 0
+    legs: list            # per foot, its thigh, shin and foot bones for leg IK (None: none found)
     ground: object
     route: object
     fps: float
@@ -101,7 +114,20 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
             warnings.append(f"Action '{walks[role].name}' keys bones armature '{armature.name}' lacks, "
                             f"ignored: {', '.join(foreign)}")
     keyed = {(b, p) for c in curves.values() for b, p, _ in c}
-    layout = Layout(sorted(keyed, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))))
+    contacts = {r: (rig.index(b), end) for r, (b, end) in points.items()}
+    legs, fill = [None, None], {}
+    if any(settings.uses(f) for f in ("foot_ik", "foot_align", "foot_lock")):
+        legs = plant.find_legs(rig, contacts)
+        for side, leg in zip(("left", "right"), legs):
+            if leg is None:
+                warnings.append(f"armature '{armature.name}' has no thigh and shin above the {side} foot's "
+                                f"heel and toe bones: leg IK, foot locking and alignment are off")
+        for b in ([] if None in legs else [b for leg in legs for b in (leg.thigh, leg.shin, leg.foot)]):
+            group = (rig.names[b], plant.rotation_prop(rig.modes[b]))
+            if group not in keyed:  # IK writes it: give it channels, playing its current pose elsewhere
+                keyed.add(group)
+                fill[group] = rig.current[group[1]][b]
+    layout = Layout(sorted(keyed, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
     ranges = [tuple(walks[r].frame_range) for r in ROLES]
     for role, (fs, fe) in zip(ROLES, ranges):
         if fe - fs < 1:
@@ -110,7 +136,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     return Job(
         armature=armature, walks=walks, settings=settings, rig=rig, preset=preset,
-        contacts={r: (rig.index(b), end) for r, (b, end) in points.items()}, curves=curves, layout=layout,
+        contacts=contacts, curves=curves, layout=layout, legs=legs if None not in legs else [None, None],
         ranges=ranges, tilt=tilt, upright=tilt @ np.diag(np.array(armature.matrix_basis.to_scale())),
         ground=read.ground(terrain, depsgraph), route=read.route(path, depsgraph, warnings),
         fps=scene.render.fps / scene.render.fps_base,
@@ -126,11 +152,13 @@ def strides(job):
     carriers = [b for b in sorted(set.intersection(*chains)) if (job.rig.names[b], "location") in job.layout.slices]
     root = carriers[0] if carriers else None
     root_loc = job.layout.slices.get((job.rig.names[root], "location")) if root is not None else None
-    values, drift = [], np.zeros((5, job.layout.width))
+    values, drift, planted = [], np.zeros((5, job.layout.width)), []
     for k, role in enumerate(ROLES):
         pts, mats = job.contact_points(samples[k])
         root_head = None if root is None else mats[root][:, :3, 3] @ job.upright.T
         value, moves = gait.stride(grid, pts, root_head, np.array([1.0, 0.0, 0.0]))
+        planted.append(gait.planted(grid, pts, np.array([1.0, 0.0, 0.0]), value if moves else 0.0, value,
+                                    gait.WALK_NORMALS[k]))
         if value is None and job.settings.speed is None:
             raise WalkerError(
                 f"walk '{job.walks[role].name}': its stance foot does not travel backward and its root does "
@@ -138,7 +166,7 @@ def strides(job):
         values.append(value)
         if moves:
             drift[k, root_loc] = samples[k][-1, root_loc] - samples[k][0, root_loc]
-    return values, drift
+    return values, drift, np.array(planted).transpose(1, 0, 2, 3)  # (planted and flat, walk, phase, foot)
 
 
 def plan(job, stride_values):
@@ -151,8 +179,15 @@ def plan(job, stride_values):
                               f"give an end after the start")
         n_max = settings.frame_end - job.f0 + 1
     step = settings.speed / job.fps if settings.speed else None
-    s = course.arc_lengths(job.route, job.ground, stride_values, job.cycle, step, min(n_max or MAX_FRAMES + 1,
-                                                                                        MAX_FRAMES + 1))
+    smooth = settings.uses("smoothing")
+    window = settings.smoothing_window or stride_values[0] or 1.0
+    if window <= 0 or not math.isfinite(window):
+        raise WalkerError(f"--smoothing-window {window} must be a positive number of metres")
+    grid = course.along(job.route, job.ground) if step is None or smooth else None
+    if smooth:
+        _smooth(grid, course.footprint_slopes(grid, grid["s"], grid["heading"], window))
+    s = course.arc_lengths(job.route, grid, stride_values, job.cycle, step, min(n_max or MAX_FRAMES + 1,
+                                                                                  MAX_FRAMES + 1))
     if len(s) > MAX_FRAMES:
         raise WalkerError(f"the bake would run more than {MAX_FRAMES} frames; give a shorter path or --frame-end")
     if n_max is not None and len(s) < n_max:
@@ -160,11 +195,19 @@ def plan(job, stride_values):
                             f"{job.f0 + len(s) - 1}, before frame {settings.frame_end}")
     c = course.sample(job.route, job.ground, s)
     c["s"], c["frames"] = s, job.f0 + np.arange(len(s))
+    if smooth:
+        _smooth(c, course.footprint_slopes(grid, s, c["heading"], window))
     steep = np.degrees(np.maximum(np.abs(c["theta"]), np.abs(c["phi"]))) > 45
     if steep.any():
         job.warnings.append(f"slopes past 45° at frames {frame_ranges(c['frames'][steep])}: "
                             f"the weights are clamped to 1")
     return c
+
+
+def _smooth(c, slopes_):
+    """Put footprint slopes and their weights in place of the point ones."""
+    c["theta"], c["phi"] = slopes_
+    c["w_fb"], c["w_lr"] = weights(*slopes_)
 
 
 def bake(armature, terrain, path, walks, settings=None, scene=None, progress=None):
@@ -180,7 +223,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     write.check_action_name(out_name, settings.replace, set(walks.values()))
     job = prepare(armature, terrain, path, walks, settings, scene)
     progress(0.2, "Sampling the course")
-    stride_values, drift = strides(job)
+    stride_values, drift, planted_grid = strides(job)
     c = plan(job, stride_values)
     frames, n = c["frames"], len(c["frames"])
     if not c["hit"].all():
@@ -198,17 +241,36 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     # Grounding: contact points in the world with the body at height 0, then the offset that lands them.
     progress(0.6, "Grounding the feet")
     yaw = np.unwrap(np.arctan2(c["heading"][:, 1], c["heading"][:, 0]))
-    up, _ = job.contact_points(pose)
-    cos, sin, pos = np.cos(yaw)[:, None], np.sin(yaw)[:, None], c["pos"]
-    world = np.stack([cos * up[..., 0] - sin * up[..., 1] + pos[:, :1],
-                      sin * up[..., 0] + cos * up[..., 1] + pos[:, 1:], up[..., 2]], axis=-1)
-    under, _, hit = job.ground.cast(world[..., :2].reshape(-1, 2))
-    hit = hit.reshape(n, 4)
-    if not hit.all():
-        raise WalkerError(f"terrain '{job.ground.name}' has no ground under the feet at frames "
-                          f"{frame_ranges(frames[~hit.all(axis=1)])}; extend the terrain or keep the path inside it")
-    ground_z = under[:, 2].reshape(n, 4)
+    pos = c["pos"]
+    body_rot = rotation_about_z(yaw) @ job.upright
+    up_pts, mats = job.contact_points(pose)
+    world = _world(up_pts, yaw, pos)
+    ground_z = _ground_under(job, world, frames)
     offset, support = ground_offsets(world, ground_z)
+    pelvis = _pelvis(job)
+    at = np.round(gait.phases(n, job.cycle) * (planted_grid.shape[2] - 1)).astype(int)
+    planted, flat = (gait.blend_scalar(list(mask[:, at].astype(float)), c["w_fb"][:, None], c["w_lr"][:, None],
+                                       (c["theta"] >= 0)[:, None], (c["phi"] >= 0)[:, None]) > 0.5
+                     for mask in planted_grid)  # each walk's contact phases, blended as its pose is
+    paper_pts = world + np.array([0, 0, 1.0]) * offset[:, None, None]
+    figures = {"paper": quality.figures(paper_pts, ground_z, planted, job.fps,
+                                        (mats[pelvis][:, :3, 3] @ job.upright.T)[:, 2] + offset,
+                                        np.zeros((n, 2), dtype=bool))}
+    if job.legs[0] is not None:
+        normal = np.stack([gait.blend_scalar(gait.WALK_NORMALS[:, k], c["w_fb"], c["w_lr"], c["theta"] >= 0,
+                                             c["phi"] >= 0) for k in range(3)], axis=1)
+        pose, offset, hyper = plant.plant(
+            rig=job.rig, layout=job.layout, pose=pose, legs=job.legs,
+            contact_bones=[b for b, _ in job.contacts.values()], points0=world, ground=job.ground,
+            planted=planted, flat=flat, body_rot=body_rot, position=pos,
+            normal_assumed=feet_unit(np.einsum("fij,fj->fi", rotation_about_z(yaw), normal)),
+            uses=settings.uses, fps=job.fps)
+        up_pts, mats = job.contact_points(pose)
+        world = _world(up_pts, yaw, pos) + np.array([0, 0, 1.0]) * offset[:, None, None]
+        ground_z = _ground_under(job, world, frames)
+        support = np.argmin(world[..., 2] - ground_z, axis=1)
+        figures["full"] = quality.figures(world, ground_z, planted, job.fps,
+                                          (mats[pelvis][:, :3, 3] @ job.upright.T)[:, 2] + offset, hyper)
 
     # Output: the route and heading on the object, every keyed pose channel, one key per frame.
     progress(0.8, "Writing the Action")
@@ -232,7 +294,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         position=pos, heading=c["heading"], offset=offset, support=support, check_frames=check_frames,
         check_error=error, s=c["s"], fps=job.fps,
         strides=dict(zip(ROLES, stride_values)), seconds=time.perf_counter() - t0, casts=job.ground.casts,
-        contacts_preset=job.preset, action=action.name, warnings=job.warnings)
+        contacts_preset=job.preset, action=action.name, warnings=job.warnings, planted=planted, figures=figures)
     return Result(action, report, job.warnings)
 
 
@@ -256,6 +318,30 @@ def analyze(terrain, path):
         lines.append(f"Off terrain '{terrain.name}' at {spans(survey['off_terrain_m'])} along the path")
     survey["lines"] = lines + warnings
     return survey
+
+
+def _world(up_pts, yaw, pos):
+    """World points (F, k, 3) of upright-frame points turned by the heading and moved to the route."""
+    cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    return np.stack([cos * up_pts[..., 0] - sin * up_pts[..., 1] + pos[:, :1],
+                     sin * up_pts[..., 0] + cos * up_pts[..., 1] + pos[:, 1:], up_pts[..., 2]], axis=-1)
+
+
+def _ground_under(job, world, frames):
+    """(F, k) terrain height under world points; an error names the frames with no ground there."""
+    under, _, hit = job.ground.cast(world[..., :2].reshape(-1, 2))
+    hit = hit.reshape(world.shape[:2])
+    if not hit.all():
+        raise WalkerError(f"terrain '{job.ground.name}' has no ground under the feet at frames "
+                          f"{frame_ranges(frames[~hit.all(axis=1)])}; extend the terrain or keep the path inside it")
+    return under[:, 2].reshape(world.shape[:2])
+
+
+def _pelvis(job):
+    """The deepest bone over both feet: the pelvis whose height the jerk figure follows."""
+    chains = [set(job.rig.chain([b])) for b, _ in job.contacts.values()]
+    shared = set.intersection(*chains)
+    return max(shared) if shared else job.contacts["left_heel"][0]
 
 
 CHECK_FRAMES = 16

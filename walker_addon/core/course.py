@@ -20,25 +20,47 @@ def sample(route, ground, s):
                 w_fb=w_fb, w_lr=w_lr)
 
 
-def arc_lengths(route, ground, strides, cycle, step=None, n_max=None):
+def along(route, ground):
+    """The course sampled every GRID metres along the whole route, whatever the walker's speed."""
+    s = np.linspace(0.0, route.length, max(int(math.ceil(route.length / GRID)), 1) + 1)
+    c = sample(route, ground, s)
+    c["s"] = s
+    return c
+
+
+def arc_lengths(route, grid, strides, cycle, step=None, n_max=None):
     """Arc length on each frame from the first, until the route's end or `n_max` frames.
 
     With a fixed `step` (metres per frame) the walker moves uniformly. Otherwise the stride is
-    matched: at every point of the route the walker covers the stride the blend gives there in
-    one cycle, so the frames it takes to reach each arc length are the integral of cycle/stride,
-    and the frames' arc lengths are that integral inverted.
+    matched: at every point of the route (`grid`, from along()) the walker covers the stride the
+    blend gives there in one cycle, so the frames it takes to reach each arc length are the
+    integral of cycle/stride, and the frames' arc lengths are that integral inverted.
     """
     if step is not None:
         n = int(math.floor(route.length / step + 1e-6)) + 1
         return np.arange(n if n_max is None else min(n, n_max)) * step
-    grid = np.linspace(0.0, route.length, max(int(math.ceil(route.length / GRID)), 1) + 1)
-    c = sample(route, ground, grid)
-    stride = blend_scalar(strides, c["w_fb"], c["w_lr"], c["theta"] >= 0, c["phi"] >= 0)
+    stride = blend_scalar(strides, grid["w_fb"], grid["w_lr"], grid["theta"] >= 0, grid["phi"] >= 0)
     per_metre = cycle / stride
-    frames_at = np.r_[0.0, np.cumsum(np.diff(grid) * (per_metre[:-1] + per_metre[1:]) / 2)]
+    frames_at = np.r_[0.0, np.cumsum(np.diff(grid["s"]) * (per_metre[:-1] + per_metre[1:]) / 2)]
     n = int(math.floor(frames_at[-1] + 1e-6)) + 1  # a walk that ends on a frame, despite rounding
     n = n if n_max is None else min(n, n_max)
-    return np.interp(np.arange(n), frames_at, grid)
+    return np.interp(np.arange(n), frames_at, grid["s"])
+
+
+def footprint_slopes(grid, s, heading, window):
+    """θ, φ from the terrain's mean normal over the footprint [s - window/2, s + window/2] along the
+    route: one box filter that both takes the slope under the whole foot span and keeps the
+    weights from jittering on a noisy mesh."""
+    n = np.where(grid["hit"][:, None], grid["normal"], (0.0, 0.0, 1.0))
+    ds = np.diff(grid["s"])[:, None]
+    integral = np.vstack([np.zeros(3), np.cumsum((n[:-1] + n[1:]) / 2 * ds, axis=0)])
+    a = np.clip(s - window / 2, 0.0, grid["s"][-1])
+    b = np.clip(s + window / 2, 0.0, grid["s"][-1])
+    mean = np.stack([np.interp(b, grid["s"], integral[:, k]) - np.interp(a, grid["s"], integral[:, k])
+                     for k in range(3)], axis=1)
+    point = b - a < 1e-9  # a zero-length window (or route): the normal at the point itself
+    mean[point] = np.stack([np.interp(s[point], grid["s"], n[:, k]) for k in range(3)], axis=1)
+    return slopes(heading, mean / np.linalg.norm(mean, axis=1, keepdims=True))
 
 
 def stretches(mask, s):
@@ -48,11 +70,10 @@ def stretches(mask, s):
 
 
 def survey(route, ground):
-    """The course along the whole route at GRID spacing, whatever the walker's speed: θ and φ
-    ranges (over the terrain), and the stretches steeper than 45° and off the terrain, in metres."""
-    s = np.linspace(0.0, route.length, max(int(math.ceil(route.length / GRID)), 1) + 1)
-    c = sample(route, ground, s)
-    hit = c["hit"]
+    """The course along the whole route: θ and φ ranges (over the terrain), and the stretches
+    steeper than 45° and off the terrain, in metres."""
+    c = along(route, ground)
+    s, hit = c["s"], c["hit"]
     th, ph = np.degrees(c["theta"][hit]), np.degrees(c["phi"][hit])
     steep = hit & (np.degrees(np.maximum(np.abs(c["theta"]), np.abs(c["phi"]))) > 45)
     return {

@@ -42,3 +42,34 @@ def blend_scalar(values, w_fb, w_lr, uphill, left_high):
     flat, up, down, lh, rh = values
     a_lr = np.where(left_high, lh, rh) * w_lr + flat * (1 - w_lr)
     return np.where(uphill, up, down) * w_fb + a_lr * (1 - w_fb)
+
+
+# Each base walk's ground plane, as its normal in the upright rig frame with the rig facing +X
+# (method.md: the five walks are authored on flat ground and on 45° slopes).
+WALK_NORMALS = np.array([
+    (0.0, 0.0, 1.0),       # flat
+    (-1.0, 0.0, 1.0),      # uphill: the ground rises ahead
+    (1.0, 0.0, 1.0),       # downhill
+    (0.0, -1.0, 1.0),      # across, the left side (+Y when facing +X) high
+    (0.0, 1.0, 1.0),       # across, the right side high
+]) / np.array([1.0, np.sqrt(2), np.sqrt(2), np.sqrt(2), np.sqrt(2)])[:, None]
+
+PLANTED_HEIGHT = 0.03  # metres above the walk's own ground at which a foot still counts as planted
+FLAT_HEIGHT = 0.01     # metres: a planted foot is flat while both its heel and toe are this low
+
+
+def planted(grid, contacts, forward, travel, stride_value, normal):
+    """(n, 2) whether each foot is planted, and whether it is flat, at each grid phase of one base walk.
+
+    A foot is planted when its lowest point is near the walk's own ground (its height over the
+    cycle's lowest, along the walk's ground normal) and it is not moving forward relative to the
+    ground (root travel taken out): the height and speed of the heel and toe, as the issue asks.
+    """
+    pts = contacts.reshape(len(grid), 2, 2, 3)
+    heights = pts @ normal  # (n, 2 feet, heel and toe)
+    heights = heights - heights.min(axis=(0, 2))[None, :, None]
+    foot = pts.mean(axis=2) @ forward - grid[:, None] * travel
+    speed = np.gradient(foot, grid, axis=0)  # metres per cycle, backward is negative
+    still = speed < 0.25 * (stride_value or 0.0)
+    down = (heights.min(axis=2) < PLANTED_HEIGHT) & still
+    return down, down & (heights.max(axis=2) < FLAT_HEIGHT)

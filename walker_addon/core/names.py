@@ -1,5 +1,13 @@
-"""Name patterns: which Actions are the five walks, and which bones carry the heel and toe points."""
+"""Name patterns: which Actions are the five walks, and which bones carry the heel and toe points.
 
+The rigs Walker knows are the JSON presets in the repository's ``presets/rigs/`` folder: each maps
+roles (``hips``, ``thigh.L``, ``heel.L``, ...) to bone names, exactly (``bones``) or by regular
+expressions (``patterns``), and says which role's head or tail is each heel and toe point
+(``contacts``, alternatives in order). Contact detection and walk retargeting both use them.
+"""
+
+import json
+import os
 import re
 
 from .contact import CONTACT_ROLES
@@ -15,12 +23,66 @@ WALK_PATTERNS = {
     "cross_right_high": [r"cross[_ .-]?right[_ .-]?high", r"right[_ .-]?high", r"cross[_ .-]?r($|[_ .-])"],
 }
 
-# Heel and toe points of rigs Walker knows, tried in order; the first whose bones all exist wins.
-CONTACT_PRESETS = {
-    "Walker demo": ("heel.L:head", "toe.L:tail", "heel.R:head", "toe.R:tail"),
-    "Rigify metarig": ("heel.02.L:head", "toe.L:tail", "heel.02.R:head", "toe.R:tail"),
-    "Rigify generated": ("ORG-heel.02.L:head", "ORG-toe.L:tail", "ORG-heel.02.R:head", "ORG-toe.R:tail"),
-}
+RIGS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                        "presets", "rigs")
+_PRESETS = []
+# The roles a walk retargets, parents first (the heel and toe-end roles only place contact points).
+ROLES_RETARGET = ("hips", "spine", "chest", "neck", "head") + tuple(
+    f"{r}.{s}" for s in "LR" for r in ("upper_arm", "forearm", "thigh", "shin", "foot", "toe"))
+
+
+def rig_presets():
+    """The rig presets of presets/rigs/*.json, in their 'order' (then file name)."""
+    if not _PRESETS:
+        found = []
+        for fn in sorted(os.listdir(RIGS_DIR)):
+            if fn.endswith(".json"):
+                with open(os.path.join(RIGS_DIR, fn), encoding="utf-8") as fh:
+                    data = json.load(fh)
+                data["file"] = fn
+                found.append(data)
+        _PRESETS.extend(sorted(found, key=lambda d: (d.get("order", 1000), d["file"])))
+    return list(_PRESETS)
+
+
+def bone_map(preset, bone_names):
+    """{role: bone} of the preset's roles that this rig has: exact names, or the first pattern of a
+    role that matches exactly one bone (case-insensitive)."""
+    names = set(bone_names)
+    out = {role: bone for role, bone in preset.get("bones", {}).items() if bone in names}
+    for role, patterns in preset.get("patterns", {}).items():
+        for pat in patterns:
+            hits = [n for n in bone_names if re.search(pat, n, re.IGNORECASE)]
+            if len(hits) == 1:
+                out[role] = hits[0]
+                break
+    return out
+
+
+def preset_contacts(preset, mapping):
+    """{contact role: (bone, end)} from the preset's first alternative the rig has, or None."""
+    out = {}
+    for role in CONTACT_ROLES:
+        options = preset["contacts"][role]
+        for spec in [options] if isinstance(options, str) else options:
+            bone_role, _, end = spec.rpartition(":")
+            if bone_role in mapping:
+                out[role] = (mapping[bone_role], end)
+                break
+        else:
+            return None
+    return out
+
+
+def match_rig(bone_names):
+    """(preset, {role: bone}, {contact role: (bone, end)}) of the first preset whose heel and toe
+    points this rig has, or None."""
+    for preset in rig_presets():
+        mapping = bone_map(preset, bone_names)
+        points = preset_contacts(preset, mapping)
+        if points is not None:
+            return preset, mapping, points
+    return None
 
 
 def guess_walks(action_names):
@@ -52,10 +114,9 @@ def resolve_contacts(bone_names, given=None):
         if missing:
             raise WalkerError(f"--contacts lacks {', '.join(missing)}; give all of {', '.join(CONTACT_ROLES)}")
         return "given", {r: parse_point(given[r], bone_names, r) for r in CONTACT_ROLES}
-    for preset, specs in CONTACT_PRESETS.items():
-        pts = [s.rpartition(":") for s in specs]
-        if all(b in bone_names for b, _, _ in pts):
-            return preset, {r: (b, e) for r, (b, _, e) in zip(CONTACT_ROLES, pts)}
+    found = match_rig(list(bone_names))
+    if found is not None:
+        return found[0]["name"], found[2]
     raise WalkerError(
         "cannot find heel and toe bones on this armature; pass --contacts "
         "left_heel=BONE:head,left_toe=BONE:tail,right_heel=BONE:head,right_toe=BONE:tail")

@@ -20,8 +20,10 @@ DEFAULTS = {
 class Layout:
     """Columns of the pose array: each (bone, prop) group keyed in any walk, all its components."""
 
-    def __init__(self, groups):
+    def __init__(self, groups, fill=None):
+        """`fill`: {(bone, prop): values} for groups no walk keys, which play those values throughout."""
         self.groups = list(groups)
+        self.fill = fill or {}
         self.slices = {}
         start = 0
         for g in self.groups:
@@ -36,7 +38,9 @@ class Layout:
         return np.array(cols, dtype=int).reshape(len(cols), len(DEFAULTS[prop]))
 
     def defaults(self):
-        return np.concatenate([DEFAULTS[p] for _, p in self.groups]) if self.groups else np.zeros(0)
+        if not self.groups:
+            return np.zeros(0)
+        return np.concatenate([self.fill.get(g, DEFAULTS[g[1]]) for g in self.groups])
 
     def assemble(self, channels, n):
         """An (n, width) array and a (width,) keyed mask from {(bone, prop, index): values}.

@@ -2,7 +2,7 @@
 
 import bpy
 
-from .. import demo
+from .. import retarget
 from ..bake import analyze
 from ..blender import actions, read
 from ..core.contact import CONTACT_ROLES
@@ -108,6 +108,12 @@ class WALKER_OT_add_demo(bpy.types.Operator):
     bl_label = "Add Walker Demo"
     bl_options = {"REGISTER", "UNDO"}
 
+    rig: bpy.props.EnumProperty(
+        name="Rig",
+        items=[("walker", "Walker Demo Rig", "The demo rig the five walks were made on"),
+               ("rigify-metarig", "Rigify Metarig", "Rigify's human metarig, with the five walks retargeted")],
+        default="walker", description="The armature the demo walks on")
+
     @classmethod
     def poll(cls, context):
         if context.scene is None:
@@ -119,7 +125,7 @@ class WALKER_OT_add_demo(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        built = demo.build_demo(context.scene)
+        built = retarget.build_demo(context.scene, self.rig)
         ob = built["armature"]
         fill(ob, built["walks"], built["terrain"], built["path"])
         st = ob.walker

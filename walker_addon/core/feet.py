@@ -1,0 +1,246 @@
+"""Beyond the paper: planted feet locked in the world, aligned to the surface, reached by leg IK,
+and a damped body height that follows the lowest planted foot. All frames at once.
+
+Space conventions: `world` points are in the scene; `body` is the per-frame object transform
+(route position, heading, body height) times the rig's upright tilt and scale; the armature-space
+matrices are what forward kinematics gives. Feet are indexed 0 (left) and 1 (right); contact points
+2j (heel) and 2j + 1 (toe) belong to foot j.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .ik import rotation_between, two_bone, unit
+
+ALIGN_LIMIT = np.radians(45.0)  # planted feet pitch and roll to the surface by at most this much
+REACH = 0.999                   # never straighten a leg past this fraction of its length
+
+
+@dataclass
+class Leg:
+    thigh: int
+    shin: int
+    foot: int
+
+
+def unit_columns(m):
+    """Rotation matrices (F, 3, 3) from rotation-scale ones, by normalising their columns."""
+    return m / np.linalg.norm(m, axis=-2, keepdims=True)
+
+
+def intervals(mask):
+    """[(start, end)] inclusive index ranges where a boolean array holds."""
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
+    return list(zip(edges[::2], edges[1::2] - 1))
+
+
+def ramps(mask, length):
+    """(F,) weight 1 on planted frames, easing to 0 over `length` frames before and after each stance
+    (smoothstep), so foot corrections blend in before contact and out into swing without a pop."""
+    w = mask.astype(float)
+    if length < 1:
+        return w
+    idx = np.arange(len(mask))
+    for s, e in intervals(mask):
+        for side, edge in ((idx < s, s), (idx > e, e)):
+            t = np.clip(1 - np.abs(idx - edge) / (length + 1), 0, 1)
+            w = np.where(side, np.maximum(w, t * t * (3 - 2 * t)), w)
+    return w
+
+
+def _runs(mask, s, e):
+    """The longest run of True in mask[s:e + 1], as absolute (start, end), or None."""
+    runs = [(a + s, b + s) for a, b in intervals(mask[s:e + 1])]
+    return max(runs, key=lambda r: r[1] - r[0]) if runs else None
+
+
+def _ease(frames, edge, d_edge, t_edge, d, t):
+    """Ease a correction from its value at `edge` to none over `frames` (moving away from edge)."""
+    x = 1 - np.abs(frames - edge) / (len(frames) + 1)
+    x = x * x * (3 - 2 * x)
+    axis, angle = rotation_axis_angle(d_edge[None])
+    d[frames] = axis_angle_matrix(np.repeat(axis, len(frames), 0), angle * x)
+    t[frames] = t_edge * x[:, None]
+
+
+def lock(points, ankle, rot, body, ground_z, planted, flat, release, aligner):
+    """Corrections that hold one foot still in the world while it is planted: per frame a rotation
+    D (F, 3, 3) about the animated ankle and a translation T (F, 3), so a foot point p goes to
+    D (p - ankle) + ankle + T, and the foot's rotation to D rot.
+
+    points: (F, 2, 3) world heel and toe as animated; ankle: (F, 3); rot: (F, 3, 3) the foot's
+    world rotation; body: (F, 3, 3) the body's; ground_z: (F, 2) the terrain under heel and toe.
+    While the foot is flat (the longest flat run of
+    each stance) it is held rigid, heel and toe, at the place and yaw it has on the run's first
+    frame, turned onto the ground by `aligner(frame) -> (3, 3)`. Before that it rolls about its
+    heel, and after it about its toe, as the walk rolls it relative to the body (not as the body
+    turns along a curve), with that end held where the flat foot put it. The correction eases in
+    before touch-down and out into the swing over at most `release` frames (half the swing when it
+    is shorter), so nothing pops.
+    """
+    n = len(ankle)
+    d = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    t = np.zeros((n, 3))
+    stances = intervals(planted)
+    for k, (s, e) in enumerate(stances):
+        fs, fe = _runs(flat, s, e) or ((s + e) // 2, (s + e) // 2)
+        pivot = points[fs, int(np.argmin(points[fs, :, 2] - ground_z[fs]))]
+        q = aligner(fs)
+        span = np.arange(fs, fe + 1)
+        d[span] = q @ rot[fs] @ np.transpose(rot[span], (0, 2, 1))
+        t[span] = q @ (ankle[fs] - pivot) + pivot - ankle[span]
+        for frames, edge in ((np.arange(fs - 1, s - 1, -1), fs), (np.arange(fe + 1, e + 1), fe)):
+            if not len(frames):
+                continue
+            # Off the flat run the foot pitches and rolls as the walk rolls it relative to the body,
+            # but keeps its yaw (the swing of a swing-twist split about the body's vertical), about
+            # whichever end is on the ground, that end held still.
+            in_body = np.transpose(body[frames], (0, 2, 1)) @ rot[frames]
+            edge_in_body = body[edge].T @ rot[edge]
+            rel = edge_in_body.T @ in_body  # the foot's own turn since the edge, in its own frame
+            vertical = np.broadcast_to(edge_in_body.T @ [0.0, 0.0, 1.0], (len(frames), 3))
+            swing = rotation_between(vertical, np.einsum("fij,fj->fi", rel, vertical))
+            d[frames] = d[edge] @ rot[edge] @ swing @ np.transpose(rot[frames], (0, 2, 1))
+            prev, pivot = edge, 0  # the heel: the foot lands on it, and leaves the flat run on it
+            held = d[edge] @ (points[edge, pivot] - ankle[edge]) + ankle[edge] + t[edge]
+            for f in frames:
+                moved = np.einsum("ij,kj->ki", d[f], points[f] - ankle[f]) + ankle[f] + t[prev]
+                low = int(np.argmin(moved[:, 2] - ground_z[f]))
+                if edge == fe and low != pivot:  # heel-off: the toe is the lower now; hold it where it is
+                    pivot, held = low, moved[low]
+                t[f] = held - ankle[f] - d[f] @ (points[f, pivot] - ankle[f])
+                prev = f
+        before = s - (stances[k - 1][1] + 1) if k else s
+        after = (stances[k + 1][0] if k + 1 < len(stances) else n) - e - 1
+        into = min(release, before // 2 if k else before)
+        out = min(release, after // 2 if k + 1 < len(stances) else after)
+        if into:
+            _ease(np.arange(s - into, s), s, d[s], t[s], d, t)
+        if out:
+            _ease(np.arange(e + 1, e + 1 + out), e, d[e], t[e], d, t)
+    return d, t
+
+
+def rotation_axis_angle(r):
+    """Unit axes (F, 3) and angles (F,) of rotation matrices (F, 3, 3)."""
+    angle = np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    axis = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
+    return unit(axis), angle
+
+
+def axis_angle_matrix(axis, angle):
+    k = np.zeros(axis.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
+    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = axis[..., 2], -axis[..., 1], axis[..., 0]
+    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
+    return np.eye(3) + s * k + (1 - c) * (k @ k)
+
+
+def smooth(values, sigma):
+    """Zero-phase Gaussian smoothing along frames (edges held), so it neither lags nor leads."""
+    if sigma <= 0 or len(values) < 2:
+        return values.copy()
+    half = int(np.ceil(3 * sigma))
+    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+    kernel /= kernel.sum()
+    padded = np.pad(values, (half, half), mode="edge")
+    return np.convolve(padded, kernel, mode="valid")
+
+
+def running_max(values, half):
+    padded = np.pad(values, (half, half), mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
+    return windows.max(axis=1)
+
+
+def body_height(planted_gap, reach_excess, sigma):
+    """Body heights (F,): the offset that lands the lowest planted foot, damped, lowered where a
+    planted foot could not otherwise be reached.
+
+    planted_gap: (F, 2) how far each planted foot's pivot must move down to meet the ground with the
+    body at height 0 (NaN when the foot is not planted). Frames with no planted foot take the height
+    interpolated from their neighbours.
+    """
+    need = np.min(np.where(np.isnan(planted_gap), np.inf, planted_gap), axis=1)  # the lowest planted foot
+    known = np.isfinite(need)
+    if not known.any():
+        return np.zeros(len(need))
+    frames = np.arange(len(need))
+    need = np.interp(frames, frames[known], need[known])
+    z = smooth(need, sigma)
+    if reach_excess is not None:
+        half = int(np.ceil(2 * sigma))
+        z -= smooth(running_max(reach_excess, half), sigma)
+    return z
+
+
+def reach_excess(hip, targets, lengths, planted):
+    """(F,) how far the body must come down for every planted foot's ankle target to be in reach.
+
+    hip, targets: (F, 2, 3) world positions with the body at its current height; lengths (F, 2).
+    """
+    dxy = np.linalg.norm(targets[..., :2] - hip[..., :2], axis=-1)
+    longest = lengths * REACH
+    dz_max = np.sqrt(np.maximum(longest ** 2 - dxy ** 2, 0.0))
+    excess = (hip[..., 2] - targets[..., 2]) - dz_max
+    return np.where(planted, np.maximum(excess, 0.0), 0.0).max(axis=1)
+
+
+def solve_leg(mats, leg, ankle_target, foot_rot):
+    """New armature-space matrices of thigh, shin and foot that put the ankle at `ankle_target` with
+    the foot turned to `foot_rot` (both armature space, (F, 3) and (F, 3, 3)).
+
+    The knee stays in the plane the blended pose bends it in. Returns the matrices and the frames
+    where the target was beyond the leg's reach.
+    """
+    thigh, shin, foot = mats[leg.thigh], mats[leg.shin], mats[leg.foot]
+    hip, knee, ankle = thigh[:, :3, 3], shin[:, :3, 3], foot[:, :3, 3]
+    new_knee, reached, beyond = two_bone(hip, knee, ankle, ankle_target, REACH)
+    r1 = rotation_between(knee - hip, new_knee - hip)
+    r2 = rotation_between(np.einsum("fij,fj->fi", r1, ankle - knee), reached - new_knee)
+    t, s, f = thigh.copy(), shin.copy(), foot.copy()
+    t[:, :3, :3] = r1 @ thigh[:, :3, :3]
+    s[:, :3, :3] = r2 @ r1 @ shin[:, :3, :3]
+    s[:, :3, 3] = new_knee
+    f[:, :3, :3] = foot_rot
+    f[:, :3, 3] = reached
+    return {leg.thigh: t, leg.shin: s, leg.foot: f}, beyond
+
+
+def hyperextended(mats, leg, bend):
+    """(F,) frames where the knee bends against the way the blended pose bends it (or is straight)."""
+    hip, knee, ankle = (mats[b][:, :3, 3] for b in (leg.thigh, leg.shin, leg.foot))
+    axis = unit(ankle - hip)
+    out = (knee - hip) - np.sum((knee - hip) * axis, axis=1, keepdims=True) * axis
+    return np.sum(out * bend, axis=1) <= 1e-6
+
+
+def knee_bend(mats, leg):
+    """(F, 3) unit direction the knee bends toward, off the hip-ankle line, in armature space."""
+    hip, knee, ankle = (mats[b][:, :3, 3] for b in (leg.thigh, leg.shin, leg.foot))
+    axis = unit(ankle - hip)
+    return unit((knee - hip) - np.sum((knee - hip) * axis, axis=1, keepdims=True) * axis)
+
+
+def sole_align(heel, toe, ground_heel, ground_toe, normal_assumed, normal_ground):
+    """(N, 3, 3) rotations that lay a flat foot on the ground: its heel-toe line onto the line between
+    the ground under its heel and under its toe, then rolled about that line from the ground the walk
+    was made for onto the terrain's, at most ALIGN_LIMIT in all. All arguments (N, 3)."""
+    line = unit(ground_toe - ground_heel)
+    q1 = rotation_between(toe - heel, line)
+    def across(v):
+        return unit(v - np.sum(v * line, axis=1, keepdims=True) * line)
+
+    n1, n2 = across(np.einsum("nij,nj->ni", q1, normal_assumed)), across(normal_ground)
+    roll = np.arctan2(np.sum(np.cross(n1, n2) * line, axis=1), np.sum(n1 * n2, axis=1))
+    q = axis_angle_matrix(line, roll) @ q1
+    axis, angle = rotation_axis_angle(q)
+    return axis_angle_matrix(axis, np.minimum(angle, ALIGN_LIMIT))
+
+
+def align(normal_assumed, normal_ground, weight):
+    """(F, 3, 3) world rotations taking the ground the blended walk is made for onto the terrain
+    under the foot, at most ALIGN_LIMIT, scaled by `weight` (F,)."""
+    axis, angle = rotation_axis_angle(rotation_between(normal_assumed, normal_ground))
+    return axis_angle_matrix(axis, np.minimum(angle, ALIGN_LIMIT) * weight)

@@ -1,0 +1,162 @@
+"""Full mode's feet: lock, align and reach the planted feet, and set the body height, for all frames.
+
+The steps, each switchable (Settings.uses): stance locking (the planted foot keeps its landing
+position and yaw), foot alignment (planted feet pitched and rolled from the ground the blended walk
+was made for onto the terrain under them), leg IK (two-bone, the knee in the blended pose's plane)
+that brings every planted foot to the ground and keeps swing feet above it, and a body height that
+follows the lowest planted foot, damped, and lowered where a leg would otherwise be too short.
+"""
+
+import numpy as np
+
+from . import feet
+from .fk import armature_matrices, parent_transform
+from .rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle
+
+ROTATION_PROP = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
+
+
+def rotation_prop(mode):
+    return ROTATION_PROP.get(mode, "rotation_euler")
+
+
+def find_legs(rig, contacts):
+    """Per foot, its (thigh, shin, foot) bones: the foot carries both its heel and toe points, the
+    shin is its parent and the thigh the shin's, and the two legs share none of them. None where the
+    rig has no such chain."""
+    legs = []
+    for heel, toe in (("left_heel", "left_toe"), ("right_heel", "right_toe")):
+        a, b = rig.chain([contacts[heel][0]]), set(rig.chain([contacts[toe][0]]))
+        shared = [x for x in a if x in b]
+        foot = shared[-1] if shared else -1
+        shin = int(rig.parents[foot]) if foot >= 0 else -1
+        thigh = int(rig.parents[shin]) if shin >= 0 else -1
+        legs.append(feet.Leg(thigh, shin, foot) if thigh >= 0 else None)
+    if all(legs) and {legs[0].thigh, legs[0].shin} & {legs[1].thigh, legs[1].shin}:
+        return [None, None]  # the "legs" meet below the pelvis: these are not two two-bone legs
+    return legs
+
+
+def write_rotation(rig, layout, pose, bone, rot):
+    """Put rotation matrices (F, 3, 3) into a bone's rotation columns, in its rotation mode, keeping
+    each frame's values next to what was there (quaternion sign, Euler turns)."""
+    mode = rig.modes[bone]
+    sl = layout.slices[(rig.names[bone], rotation_prop(mode))]
+    old = pose[:, sl]
+    if mode == "QUATERNION":
+        q = matrix_to_quat(rot)
+        pose[:, sl] = np.where(np.sum(q * old, axis=1, keepdims=True) < 0, -q, q)
+    elif mode == "AXIS_ANGLE":
+        pose[:, sl] = quat_to_axis_angle(matrix_to_quat(rot))
+    else:
+        e = matrix_to_euler(rot, mode)
+        pose[:, sl] = e + 2 * np.pi * np.round((old - e) / (2 * np.pi))
+
+
+def local_rotation(rig, layout, pose, bone, parent_matrix, matrix):
+    """The basis rotation that gives `bone` the armature-space `matrix` under `parent_matrix`."""
+    rotscale, _ = parent_transform(rig, bone, parent_matrix)
+    basis = np.linalg.inv(rotscale[..., :3, :3]) @ matrix[:, :3, :3]
+    sl = layout.slices.get((rig.names[bone], "scale"))
+    scale = pose[:, sl] if sl is not None else np.broadcast_to(rig.current["scale"][bone], (len(pose), 3))
+    return basis / scale[:, None, :]
+
+
+def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, flat, body_rot, position,
+          normal_assumed, uses, fps):
+    """(pose, body height (F,), hyperextended (F, 2)) of full mode.
+
+    points0: (F, 4, 3) world heel/toe points with the body at height 0; body_rot: (F, 3, 3) object
+    rotation and scale; position: (F, 2) route XY; planted, flat: (F, 2); normal_assumed: (F, 3) world
+    normal of the ground the blended walk was made for.
+    """
+    n = len(pose)
+    pose = pose.copy()
+    ik = uses("foot_ik") and all(legs)
+    mats = armature_matrices(rig, layout, pose, contact_bones + [leg.foot for leg in legs if leg])
+    offset0 = np.column_stack([position, np.zeros(n)])
+
+    def to_world(p):
+        return np.einsum("fij,fj->fi", body_rot, p) + offset0
+
+    release = max(2, int(round(0.12 * fps)))
+    sigma = max(1.0, 0.1 * fps)
+    need = np.full((n, 2), np.nan)      # body offset landing each planted foot
+    clear = np.zeros((n, 2))            # body offset keeping each foot above the ground
+    moved, foot_world, weights = [], [], []
+    for j in range(2):
+        pts = points0[:, 2 * j:2 * j + 2]
+        ankle = to_world(mats[legs[j].foot][:, :3, 3]) if legs[j] else pts.mean(axis=1)
+        w = feet.ramps(planted[:, j], release)
+
+        def aligner(f, pts=pts):
+            """The turn that puts the flat foot on the ground under it at frame f."""
+            if not uses("foot_align"):
+                return np.eye(3)
+            under, normal, _ = ground.cast(pts[f, :, :2])
+            return feet.sole_align(pts[f, :1], pts[f, 1:], under[:1], under[1:], normal_assumed[f:f + 1],
+                                   feet.unit(normal.mean(axis=0))[None])[0]
+
+        if uses("foot_lock") and ik:
+            rot = feet.unit_columns(body_rot @ mats[legs[j].foot][:, :3, :3])
+            under, _, _ = ground.cast(pts[..., :2].reshape(-1, 2))
+            d, t = feet.lock(pts, ankle, rot, feet.unit_columns(body_rot), under[:, 2].reshape(n, 2), planted[:, j],
+                             flat[:, j], release, aligner)
+        elif uses("foot_align"):  # no lock: turn each frame's foot about its lowest point
+            under, normal, hit = ground.cast(pts[..., :2].reshape(-1, 2))
+            gap = pts[..., 2] - np.where(hit, under[:, 2], pts[..., 2].ravel()).reshape(n, 2)
+            pivot = pts[np.arange(n), np.argmin(gap, axis=1)]
+            d = feet.align(normal_assumed, feet.unit(normal.reshape(n, 2, 3).mean(axis=1)), w)
+            t = np.einsum("fij,fj->fi", d, ankle - pivot) + pivot - ankle
+        else:
+            d, t = np.broadcast_to(np.eye(3), (n, 3, 3)), np.zeros((n, 3))
+        pts = np.einsum("fij,fkj->fki", d, pts - ankle[:, None]) + (ankle + t)[:, None]
+        ankle = ankle + t
+        under, _, _ = ground.cast(pts[..., :2].reshape(-1, 2))
+        lowest = (under[:, 2].reshape(n, 2) - pts[..., 2]).max(axis=1)  # offset putting it on the ground
+        need[planted[:, j], j] = lowest[planted[:, j]]
+        clear[:, j] = lowest
+        moved.append((pts, ankle))
+        foot_world.append(d)
+        weights.append(w)
+
+    z = feet.body_height(need, None, sigma)
+    if not ik:  # alignment alone turns the foot bones about their ankles
+        for j, leg in enumerate(legs):
+            if leg and uses("foot_align"):
+                rot = np.linalg.inv(body_rot) @ foot_world[j] @ body_rot @ mats[leg.foot][:, :3, :3]
+                m = mats[leg.foot].copy()
+                m[:, :3, :3] = rot
+                write_rotation(rig, layout, pose, leg.foot, local_rotation(rig, layout, pose, leg.foot,
+                                                                         mats[leg.shin], m))
+        return pose, z, np.zeros((n, 2), dtype=bool)
+
+    def targets(z):
+        """World ankle targets: planted feet onto the ground, the others kept above it."""
+        out = []
+        for j in range(2):
+            land = clear[:, j] - z
+            lift = weights[j] * land + (1 - weights[j]) * np.maximum(land, 0.0)
+            out.append(moved[j][1] + np.column_stack([np.zeros((n, 2)), z + lift]))  # carried, then moved
+        return np.stack(out, axis=1)
+
+    hips = np.stack([to_world(mats[leg.thigh][:, :3, 3]) for leg in legs], axis=1)
+    lengths = np.stack([np.linalg.norm(mats[leg.shin][:, :3, 3] - mats[leg.thigh][:, :3, 3], axis=1)
+                        + np.linalg.norm(mats[leg.foot][:, :3, 3] - mats[leg.shin][:, :3, 3], axis=1)
+                        for leg in legs], axis=1)
+    excess = feet.reach_excess(hips + np.array([0, 0, 1.0]) * z[:, None, None], targets(z), lengths, planted)
+    if excess.any():
+        z = feet.body_height(need, excess, sigma)
+    goal = targets(z)
+    inverse = np.linalg.inv(body_rot)
+    hyper = np.zeros((n, 2), dtype=bool)
+    for j, leg in enumerate(legs):
+        bend = feet.knee_bend(mats, leg)
+        local_goal = np.einsum("fij,fj->fi", inverse, goal[:, j] - np.column_stack([position, z]))
+        foot_rot = inverse @ foot_world[j] @ body_rot @ mats[leg.foot][:, :3, :3]
+        solved, _ = feet.solve_leg(mats, leg, local_goal, foot_rot)
+        hyper[:, j] = feet.hyperextended({**mats, **solved}, leg, bend)
+        parent = mats[int(rig.parents[leg.thigh])] if rig.parents[leg.thigh] >= 0 else None
+        for bone, up in ((leg.thigh, parent), (leg.shin, solved[leg.thigh]), (leg.foot, solved[leg.shin])):
+            write_rotation(rig, layout, pose, bone, local_rotation(rig, layout, pose, bone, up, solved[bone]))
+    return pose, z, hyper

@@ -1,0 +1,65 @@
+"""Quality figures of a bake, measured against the terrain under each contact point, in millimetres."""
+
+import numpy as np
+
+CONTACT_HEIGHT = 0.05   # GMD: a foot is in contact within 5 cm of the ground on two consecutive frames
+SKATE_SPEED = 0.5       # GMD: m/s of horizontal speed above which a foot in contact skates
+SKATE_WINDOW = 5        # frames
+TOUCHING = 0.01         # metres: a contact point this near the ground counts toward stance drift
+
+
+def _intervals(mask):
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
+    return list(zip(edges[::2], edges[1::2] - 1))
+
+
+def _mm(value):
+    return round(float(value) * 1000, 3)
+
+
+def figures(points, ground_z, planted, fps, pelvis_z, hyperextended):
+    """The report's quality figures.
+
+    points: (F, 4, 3) world heel/toe points (left heel, left toe, right heel, right toe);
+    ground_z: (F, 4) terrain height under each; planted: (F, 2) bool per foot; pelvis_z: (F,) world
+    height of the pelvis; hyperextended: (F, 2) bool per leg.
+    """
+    n = len(points)
+    gap = points[..., 2] - ground_z
+    foot_gap = gap.reshape(n, 2, 2).min(axis=2)
+    stance_gap = np.maximum(foot_gap[planted], 0.0)
+
+    drifts = []
+    for j in range(2):
+        for s, e in _intervals(planted[:, j]):
+            worst = 0.0
+            for c in (2 * j, 2 * j + 1):
+                touching = np.flatnonzero(gap[s:e + 1, c] < TOUCHING) + s
+                if len(touching) > 1:
+                    xy = points[touching, c, :2]
+                    worst = max(worst, float(np.linalg.norm(xy - xy[0], axis=1).max()))
+            drifts.append(worst)
+
+    feet_xy = points[..., :2].reshape(n, 2, 2, 2).mean(axis=2)
+    speed = np.zeros((n, 2))
+    speed[1:] = np.linalg.norm(np.diff(feet_xy, axis=0), axis=2) * fps
+    kernel = np.ones(SKATE_WINDOW) / SKATE_WINDOW
+    window = np.stack([np.convolve(np.pad(speed[:, j], SKATE_WINDOW // 2, mode="edge"), kernel, mode="valid")
+                       for j in range(2)], axis=1)
+    low = foot_gap < CONTACT_HEIGHT
+    contact = low & np.vstack([low[1:], low[-1:]])
+    skating = (contact & (speed > SKATE_SPEED) & (window > SKATE_SPEED)).any(axis=1)
+
+    jerk = np.diff(pelvis_z, 3) * fps ** 3 if n > 3 else np.zeros(1)
+    return {
+        "penetration_max_mm": _mm(max(0.0, -gap.min())),
+        "stance_float_max_mm": _mm(stance_gap.max()) if stance_gap.size else 0.0,
+        "stance_float_median_mm": _mm(np.median(stance_gap)) if stance_gap.size else 0.0,
+        "stance_drift_max_mm": _mm(max(drifts)) if drifts else 0.0,
+        "stance_drift_median_mm": _mm(np.median(drifts)) if drifts else 0.0,
+        "stances": len(drifts),
+        "skating_ratio": round(float(skating.mean()), 4),
+        "knee_hyperextension_frames": int(hyperextended.any(axis=1).sum()),
+        "pelvis_jerk_max_m_s3": round(float(np.abs(jerk).max()), 2),
+        "pelvis_jerk_rms_m_s3": round(float(np.sqrt(np.mean(jerk ** 2))), 2),
+    }

@@ -1,0 +1,84 @@
+"""A plot of a bake's report along the path: θ and φ, the two blend weights, and the grounding.
+
+matplotlib is optional: Walker itself does not need it, so it is imported only here, when a plot is
+asked for, and its absence is a WalkerError that says how to install it.
+"""
+
+import numpy as np
+
+from .core.errors import WalkerError
+
+MISSING = "--plot needs matplotlib; pip install matplotlib into Blender's Python or the venv"
+
+
+def require():
+    """Raise the WalkerError that says how to get matplotlib, if it cannot be imported."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise WalkerError(MISSING) from None
+
+
+def distance_along(report):
+    """Metres walked at each frame, from the report's positions (horizontal, from the first frame)."""
+    pos = np.array([row["position"] for row in report["frames"]], dtype=float)[:, :2]
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
+
+
+def write_plot(filepath, report, title=None, size=(9.0, 7.0), dpi=80):
+    """Draw the report's θ, φ, w_fb, w_lr, body offset and checked ground error against the distance
+    along the path, into a PNG at `filepath`."""
+    try:
+        from matplotlib.figure import Figure  # no pyplot: no backend, no display, no global state
+    except ImportError:
+        raise WalkerError(MISSING) from None
+
+    rows, summary = report["frames"], report["summary"]
+    if not rows:
+        raise WalkerError("the report has no frames to plot")
+    s = distance_along(report)
+    col = {k: np.array([row[k] for row in rows], dtype=float) for k in ("theta", "phi", "w_fb", "w_lr", "body_offset")}
+    frames = np.array([row["frame"] for row in rows])
+
+    fig = Figure(figsize=size, dpi=dpi, layout="constrained")
+    ax_slope, ax_weight, ax_ground = fig.subplots(3, 1, sharex=True)
+    fig.suptitle(title or f"{summary.get('action', 'bake')}: {summary['frames']} frames, "
+                 f"{summary.get('distance_m', s[-1]):.1f} m")
+
+    ax_slope.plot(s, col["theta"], label="θ along the path")
+    ax_slope.plot(s, col["phi"], label="φ across it")
+    ax_slope.axhline(0, color="0.6", lw=0.8)
+    ax_slope.set_ylabel("slope (°)")
+    ax_slope.legend(loc="upper right", fontsize="small")
+
+    ax_weight.plot(s, col["w_fb"], label="w_fb = min(|tan θ|, 1)")
+    ax_weight.plot(s, col["w_lr"], label="w_lr = min(|tan φ|, 1)")
+    ax_weight.set_ylim(-0.05, 1.05)
+    ax_weight.set_ylabel("weight")
+    ax_weight.legend(loc="upper right", fontsize="small")
+
+    ax_ground.plot(s, col["body_offset"] * 1000, color="tab:green",
+                   label="armature origin over the ground under it (mm)")
+    ax_ground.set_ylabel("body offset (mm)")
+    ax_ground.set_xlabel("distance along the path (m)")
+    checked = summary.get("ground_error_frames") or []
+    errors = summary.get("ground_errors_mm")
+    if checked:
+        at = np.searchsorted(frames, checked).clip(0, len(frames) - 1)
+        err_ax = ax_ground.twinx()
+        if errors is not None and len(errors) == len(checked):
+            err_ax.plot(s[at], errors, "o", color="tab:red", ms=4, label="ground error, Blender-checked (mm)")
+        else:  # an older report: only the worst figure over the checked frames
+            err_ax.plot(s[at], np.full(len(at), summary["worst_ground_error_mm"]), "_", color="tab:red", ms=8,
+                        label="worst ground error over the checked frames (mm)")
+        err_ax.set_ylabel("ground error (mm)", color="tab:red")
+        top = max(1.0, float(summary["worst_ground_error_mm"]) * 1.2)
+        err_ax.set_ylim(0, top)
+        lines = ax_ground.get_legend_handles_labels()
+        more = err_ax.get_legend_handles_labels()
+        ax_ground.legend(lines[0] + more[0], lines[1] + more[1], loc="upper right", fontsize="small")
+    else:
+        ax_ground.legend(loc="upper right", fontsize="small")
+    for ax in (ax_slope, ax_weight, ax_ground):
+        ax.grid(True, color="0.9")
+    fig.savefig(filepath, format="png")

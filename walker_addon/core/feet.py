@@ -102,15 +102,14 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, aligner):
             vertical = np.broadcast_to(edge_in_body.T @ [0.0, 0.0, 1.0], (len(frames), 3))
             swing = rotation_between(vertical, np.einsum("fij,fj->fi", rel, vertical))
             d[frames] = d[edge] @ rot[edge] @ swing @ np.transpose(rot[frames], (0, 2, 1))
-            prev, pivot = edge, 0  # the heel: the foot lands on it, and leaves the flat run on it
+            pivot = 0  # the heel: the foot lands on it, and leaves the flat run on it
             held = d[edge] @ (points[edge, pivot] - ankle[edge]) + ankle[edge] + t[edge]
             for f in frames:
-                moved = np.einsum("ij,kj->ki", d[f], points[f] - ankle[f]) + ankle[f] + t[prev]
-                low = int(np.argmin(moved[:, 2] - ground_z[f]))
-                if edge == fe and low != pivot:  # heel-off: the toe is the lower now; hold it where it is
-                    pivot, held = low, moved[low]
                 t[f] = held - ankle[f] - d[f] @ (points[f, pivot] - ankle[f])
-                prev = f
+                placed = np.einsum("ij,kj->ki", d[f], points[f] - ankle[f]) + ankle[f] + t[f]
+                low = int(np.argmin(placed[:, 2] - ground_z[f]))
+                if edge == fe and low != pivot:  # heel-off: the toe is the lower now; hold it from here
+                    pivot, held = low, placed[low]
         before = s - (stances[k - 1][1] + 1) if k else s
         after = (stances[k + 1][0] if k + 1 < len(stances) else n) - e - 1
         into = min(release, before // 2 if k else before)

@@ -22,18 +22,19 @@ def stride(grid, contacts, root_head, forward):
     right heel, right toe) in the upright rig frame; root_head: (n, 3) or None when no bone over
     both feet has its location keyed; forward: (3,) unit.
     A walk whose root travels forward over the cycle uses that travel; an in-place walk uses the
-    backward speed of its support foot (the foot whose lowest point is lower), as a median so the
-    frames where the support changes do not count.
+    backward speed of its lowest contact point (the support foot's heel or toe, whichever is on
+    the ground as the foot rolls), as a median over the frames where it stays the same point.
     """
     travel = 0.0 if root_head is None else float((root_head[-1] - root_head[0]) @ forward)
     if travel > ROOT_MOTION_MIN:
         return travel, True
-    low = contacts[:, :, 2].reshape(len(grid), 2, 2).min(axis=2)
-    support = np.argmin(low, axis=1)
-    foot = contacts.reshape(len(grid), 2, 2, 3).mean(axis=2) @ forward  # (n, 2) along forward
-    speed = -np.diff(foot, axis=0) / np.diff(grid)[:, None]
-    steady = support[:-1] == support[1:]
-    value = float(np.median(speed[steady, support[:-1][steady]])) if steady.any() else 0.0
+    n = len(grid)
+    z = contacts[:, :, 2]
+    lowest = np.argmin(z, axis=1)  # the contact point on the ground: heel or toe of the support foot
+    along = contacts @ forward  # (n, 4)
+    speed = -(along[1:, lowest[:-1]].diagonal() - along[np.arange(n - 1), lowest[:-1]]) / np.diff(grid)
+    steady = lowest[:-1] == lowest[1:]  # not where the support passes to another point
+    value = float(np.median(speed[steady])) if steady.any() else 0.0
     return (value if value > 1e-3 else None), False
 
 
@@ -59,7 +60,8 @@ FLAT_HEIGHT = 0.01     # metres: a planted foot is flat while both its heel and 
 
 
 def planted(grid, contacts, forward, travel, stride_value, normal):
-    """(n, 2) whether each foot is planted, and whether it is flat, at each grid phase of one base walk.
+    """(n, 2) whether each foot is planted, whether it is flat, and how high its lowest point is over
+    the walk's own ground, at each grid phase of one base walk.
 
     A foot is planted when its lowest point is near the walk's own ground (its height over the
     cycle's lowest, along the walk's ground normal) and it is not moving forward relative to the
@@ -72,4 +74,4 @@ def planted(grid, contacts, forward, travel, stride_value, normal):
     speed = np.gradient(foot, grid, axis=0)  # metres per cycle, backward is negative
     still = speed < 0.25 * (stride_value or 0.0)
     down = (heights.min(axis=2) < PLANTED_HEIGHT) & still
-    return down, down & (heights.max(axis=2) < FLAT_HEIGHT)
+    return down, down & (heights.max(axis=2) < FLAT_HEIGHT), heights.min(axis=2)

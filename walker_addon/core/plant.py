@@ -62,12 +62,13 @@ def local_rotation(rig, layout, pose, bone, parent_matrix, matrix):
     return basis / scale[:, None, :]
 
 
-def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, flat, body_rot, position,
-          normal_assumed, uses, fps):
+def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, flat, clearance, body_rot,
+          position, normal_assumed, uses, fps):
     """(pose, body height (F,), hyperextended (F, 2)) of full mode.
 
     points0: (F, 4, 3) world heel/toe points with the body at height 0; body_rot: (F, 3, 3) object
-    rotation and scale; position: (F, 2) route XY; planted, flat: (F, 2); normal_assumed: (F, 3) world
+    rotation and scale; position: (F, 2) route XY; planted, flat: (F, 2); clearance: (F, 2) how high
+    each foot's lowest point is over the blended walk's own ground; normal_assumed: (F, 3) world
     normal of the ground the blended walk was made for.
     """
     n = len(pose)
@@ -132,11 +133,12 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
         return pose, z, np.zeros((n, 2), dtype=bool)
 
     def targets(z):
-        """World ankle targets: planted feet onto the ground, the others kept above it."""
+        """World ankle targets: planted feet onto the ground, swinging ones at least as high over the
+        terrain as the walk swings them over its own ground."""
         out = []
         for j in range(2):
             land = clear[:, j] - z
-            lift = weights[j] * land + (1 - weights[j]) * np.maximum(land, 0.0)
+            lift = weights[j] * land + (1 - weights[j]) * np.maximum(land + clearance[:, j], 0.0)
             out.append(moved[j][1] + np.column_stack([np.zeros((n, 2)), z + lift]))  # carried, then moved
         return np.stack(out, axis=1)
 

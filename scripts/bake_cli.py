@@ -52,6 +52,12 @@ def parser():
     p.add_argument("--action-name", help="name of the new Action (default: <armature>_walk)")
     p.add_argument("--replace", action="store_true", help="replace an existing Action of that name")
     p.add_argument("--paper", action="store_true", help="the paper's method only: blend and body height")
+    for feature, what in (("foot-ik", "leg IK (and with it stance locking)"), ("foot-align", "foot alignment"),
+                          ("foot-lock", "stance locking"), ("smoothing", "footprint slope smoothing")):
+        p.add_argument(f"--no-{feature}", dest=feature.replace("-", "_"), action="store_false", default=None,
+                       help=f"switch off {what}")
+    p.add_argument("--smoothing-window", type=float, metavar="M",
+                   help="length of the footprint slopes are taken over, metres along the path (default: a stride)")
     p.add_argument("--trust-scripts", action="store_true", help="let the input .blend run its own Python")
     p.add_argument("--report", metavar="FILE.json", help="write the per-frame report and summary as JSON")
     p.add_argument("--preview", metavar="OUT.png", help="render a contact sheet of the bake with Workbench")
@@ -163,7 +169,9 @@ def bake_one(args, armature, terrain, path, walks, saved):
 
     given = dict(frame_start=args.frame_start, frame_end=args.frame_end, speed=args.speed,
                  forward_axis=args.forward_axis, contacts=parse_contacts(args.contacts),
-                 action_name=args.action_name, replace=args.replace or None, paper=args.paper or None)
+                 action_name=args.action_name, replace=args.replace or None, paper=args.paper or None,
+                 foot_ik=args.foot_ik, foot_align=args.foot_align, foot_lock=args.foot_lock,
+                 smoothing=args.smoothing, smoothing_window=args.smoothing_window)
     settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
     result = bake_recorded(armature, terrain, path, walks, settings)
     if not args.contacts:

@@ -163,7 +163,8 @@ def test_settings_survive_save_and_reload(scene, tmp_path):
         "terrain": mesh, "path": curve, "use_scene_start": False, "frame_start": 7, "to_path_end": False,
         "frame_end": 99, "speed_mode": "FIXED", "speed": 2.25, "forward_axis": "X", "paper": True,
         "action_name": "HeroBake", "replace": True, "baked_action": extra[0], "previous_action": extra[1],
-        "last_summary": '{"action": "old_bake"}',
+        "last_summary": '{"action": "old_bake"}', "foot_ik": False, "foot_align": False, "foot_lock": False,
+        "smoothing": False, "smoothing_window": 0.75,
     }
     points = {"left_heel": ("foot.L", "tail"), "left_toe": ("chest", "tail"),
               "right_heel": ("foot.R", "tail"), "right_toe": ("hips", "tail")}
@@ -569,7 +570,8 @@ def test_panels_draw_for_a_baked_demo(scene):
     assert labels[0] == f"Last bake: {ob.name}_walk"
     assert labels[1] == f"Frames {s['frame_range'][0]}-{s['frame_range'][1]} ({s['frames']})"
     assert labels[2].startswith("θ ") and labels[3].startswith("φ ")
-    assert labels[4].startswith("Worst ground error ") and labels[5].startswith("Baked in ")
+    assert labels[4].startswith("Worst ground error ") and labels[5].startswith("Penetration ")
+    assert labels[6].startswith("Stance drift ") and labels[7].startswith("Baked in ")
     assert output.operators() == ["walker.bake", "walker.clear_bake"]
 
 

@@ -46,9 +46,15 @@ def two_bone(hip, knee, ankle, target, reach=0.999):
     direction = unit(to)
     longest = (l1 + l2) * reach
     dc = np.clip(d, np.abs(l1 - l2) + 1e-6, longest)
-    bend = (knee - hip) - np.sum((knee - hip) * direction, axis=-1, keepdims=True) * direction
+    # The knee bends in the plane the pose bends it in, turned to hold the new hip-ankle line, and
+    # to the same side of that line as in the pose (so it never folds backward).
+    posed = unit(ankle - hip)
+    posed_bend = (knee - hip) - np.sum((knee - hip) * posed, axis=-1, keepdims=True) * posed
+    normal = np.cross(posed, posed_bend)
+    bend = np.cross(normal, direction)
+    bend *= np.where(np.sum(bend * posed_bend, axis=-1, keepdims=True) < 0, -1.0, 1.0)
     fallback = unit(np.cross(direction, [1.0, 0.0, 0.0]))  # a straight posed leg: bend it forward-ish
-    bend = np.where(np.linalg.norm(bend, axis=-1, keepdims=True) > 1e-9, unit(bend), fallback)
+    bend = np.where(np.linalg.norm(bend, axis=-1, keepdims=True) > 1e-12, unit(bend), fallback)
     a = (l1 ** 2 - l2 ** 2 + dc ** 2) / (2 * dc)
     h = np.sqrt(np.maximum(l1 ** 2 - a ** 2, 0.0))
     new_knee = hip + direction * a[..., None] + bend * h[..., None]

@@ -105,6 +105,15 @@ class WALKER_PT_feet(_ArmaturePanel, bpy.types.Panel):
             row.prop(point, "end", text="")
         layout.operator("walker.detect_contacts", icon="BONE_DATA")
         layout.prop(st, "paper")
+        col = layout.column(heading="Beyond the Paper")
+        col.active = not st.paper
+        for name in ("foot_ik", "foot_lock", "foot_align", "smoothing"):
+            row = col.row()
+            row.active = name != "foot_lock" or st.foot_ik
+            row.prop(st, name)
+        sub = col.row()
+        sub.active = st.smoothing
+        sub.prop(st, "smoothing_window")
 
 
 class WALKER_PT_output(_ArmaturePanel, bpy.types.Panel):
@@ -127,6 +136,10 @@ class WALKER_PT_output(_ArmaturePanel, bpy.types.Panel):
             box.label(text="θ {:.1f}° to {:.1f}°".format(*s["theta_range_deg"]))
             box.label(text="φ {:.1f}° to {:.1f}°".format(*s["phi_range_deg"]))
             box.label(text=f"Worst ground error {s['worst_ground_error_mm']:.3f} mm")
+            q = s.get("quality", {}).get(s.get("mode", "paper"))
+            if q:
+                box.label(text=f"Penetration {q['penetration_max_mm']:.1f} mm, float {q['stance_float_max_mm']:.1f} mm")
+                box.label(text=f"Stance drift {q['stance_drift_max_mm']:.1f} mm, skating {q['skating_ratio']:.0%}")
             box.label(text=f"Baked in {s['bake_seconds']:.2f} s")
 
 

@@ -70,6 +70,16 @@ class WalkerSettings(bpy.types.PropertyGroup):
     right_toe: PointerProperty(type=WalkerPoint, name="Right Toe")
     paper: BoolProperty(name="Paper Mode", default=False,
                         description="The paper's method only: the blend and the body-height correction")
+    foot_ik: BoolProperty(name="Leg IK", default=True,
+                          description="Plant the feet by two-bone leg IK (stance locking needs it)")
+    foot_align: BoolProperty(name="Align Feet", default=True,
+                             description="Pitch and roll planted feet to the surface, at most 45°")
+    foot_lock: BoolProperty(name="Lock Stance", default=True,
+                            description="Keep planted feet fixed in the world for their whole stance")
+    smoothing: BoolProperty(name="Smooth Slopes", default=True,
+                            description="Take the slopes from the terrain under the whole footprint")
+    smoothing_window: FloatProperty(name="Window", default=0.0, min=0.0, soft_max=5.0, unit="LENGTH",
+                                    description="Footprint length along the path (0: one stride of the flat walk)")
 
     action_name: StringProperty(name="Action Name", description="Name of the baked Action (empty: <armature>_walk)")
     replace: BoolProperty(name="Replace Existing", default=False,
@@ -118,6 +128,11 @@ def bake_settings(st):
         action_name=st.action_name or None,
         replace=st.replace,
         paper=st.paper,
+        foot_ik=st.foot_ik,
+        foot_align=st.foot_align,
+        foot_lock=st.foot_lock,
+        smoothing=st.smoothing,
+        smoothing_window=st.smoothing_window or None,
     )
 
 
@@ -147,7 +162,8 @@ def bake_recorded(ob, terrain, path, walks, settings, scene=None, progress=None)
     st.baked_action = result.action
     s = result.report["summary"]
     st.last_summary = json.dumps({k: s[k] for k in ("action", "frames", "frame_range", "theta_range_deg",
-                                                     "phi_range_deg", "worst_ground_error_mm", "bake_seconds")})
+                                                     "phi_range_deg", "worst_ground_error_mm", "bake_seconds",
+                                                     "mode", "quality")})
     return result
 
 

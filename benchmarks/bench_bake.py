@@ -1,0 +1,151 @@
+"""Bake speed: Walker (paper and full mode) against Blender's own NLA bake of the same five walks.
+
+    .venv/bpy-5.0.1/bin/python -u benchmarks/bench_bake.py
+
+A 60-bone rig (the demo rig's legs, spine and arms, plus hands, fingers, extra spine segments, jaw,
+eyes, all quaternion bones, every one keyed in all five walks), a terrain of 500 x 500 quads
+(500,000 triangles) of smooth hills, and a spiral path long enough for the longest bake. Each size
+is baked by Walker in paper mode and in full mode (whole `bake()` calls: reading the rig, walks,
+terrain and path included), and by `bpy.ops.nla.bake` of the five walks stacked as Replace strips
+whose influences are keyed, frame by frame, from Walker's own weights and sides. Then a 100k-frame
+paper bake measures peak memory above the loaded scene.
+
+Memory: `tracemalloc` for Python allocations (numpy's included) and the rise of the process's peak
+resident size (`resource.getrusage(RUSAGE_SELF).ru_maxrss`) over the bake, which also counts what
+Blender allocates (the keys of the new Action).
+"""
+
+import math
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+import bpy  # noqa: E402
+import numpy as np  # noqa: E402
+
+from walker_addon import demo  # noqa: E402
+from walker_addon.blender import actions  # noqa: E402
+from walker_addon.core.pose import ROLES  # noqa: E402
+
+CONTACTS = {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
+            "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}
+FPS = 25
+SPEED = 1.4  # m/s, about the flat walk's: the path length needed for a number of frames
+
+
+# ------------------------------------------------------------------------------------------ scene
+
+def extra_bones(count):
+    """(name, parent, head, tail) of `count` bones beyond the demo rig's 19: hands and fingers first,
+    then spine segments, jaw, eyes, tail."""
+    out = []
+    for side, x in (("L", 1.0), ("R", -1.0)):
+        out.append((f"hand.{side}", f"forearm.{side}", (0.45 * x, 0.0, 1.0), (0.52 * x, 0.0, 0.95)))
+        for k, finger in enumerate(("thumb", "index", "middle", "ring", "pinky")):
+            parent = f"hand.{side}"
+            for j in range(3):
+                name = f"{finger}.{j + 1:02d}.{side}"
+                y = -0.04 + 0.02 * k
+                head = (0.52 * x + 0.025 * j * x, y, 0.95 - 0.02 * j)
+                out.append((name, parent, head, (head[0] + 0.025 * x, y, head[2] - 0.02)))
+                parent = name
+    out += [("spine.001", "spine", (0.0, 0.0, 1.15), (0.0, 0.0, 1.2)),
+            ("spine.002", "spine.001", (0.0, 0.0, 1.2), (0.0, 0.0, 1.25)),
+            ("jaw", "head", (0.0, -0.05, 1.6), (0.0, -0.1, 1.55)),
+            ("eye.L", "head", (0.03, -0.08, 1.65), (0.03, -0.1, 1.65)),
+            ("eye.R", "head", (-0.03, -0.08, 1.65), (-0.03, -0.1, 1.65)),
+            ("tail", "hips", (0.0, 0.1, 0.95), (0.0, 0.3, 0.9))]
+    for k in range(max(0, count - len(out))):
+        out.append((f"extra.{k:03d}", "chest", (0.0, 0.05, 1.3 + 0.01 * k), (0.0, 0.1, 1.3 + 0.01 * k)))
+    return out[:count]
+
+
+def build_rig(scene, bones):
+    """The demo rig and its five walks, grown to `bones` bones, each extra one keyed in every walk."""
+    rig = demo.build_rig(scene)
+    walks = demo.build_walks(rig)
+    extra = extra_bones(bones - len(rig.data.bones))
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="EDIT")
+    eb = rig.data.edit_bones
+    for name, parent, head, tail in extra:
+        b = eb.new(name)
+        b.head, b.tail, b.parent = head, tail, eb[parent]
+    bpy.ops.object.mode_set(mode="OBJECT")
+    for pb in rig.pose.bones:
+        pb.rotation_mode = "QUATERNION"
+    for k, role in enumerate(ROLES):
+        action = walks[role]
+        fs, fe = (int(round(x)) for x in action.frame_range)
+        frames = np.arange(fs, fe + 1, dtype=float)
+        phase = (frames - fs) / (fe - fs)
+        bag = actions.channelbag(action, action.slots[0])
+        for i, (name, *_rest) in enumerate(extra):
+            rng = np.random.default_rng(i)
+            axis = rng.normal(size=3)
+            axis /= np.linalg.norm(axis)
+            angle = 0.15 + 0.1 * k + 0.2 * np.sin(2 * math.pi * phase + rng.uniform(0, 6))
+            q = np.column_stack([np.cos(angle / 2), np.sin(angle / 2)[:, None] * axis])
+            for c in range(4):
+                actions.write_fcurve(bag, f'pose.bones["{name}"].rotation_quaternion', c, frames, q[:, c], name)
+    return rig, walks
+
+
+def build_terrain(scene, quads, size):
+    """A `quads` x `quads` grid of `size` metres, smooth hills up to about 20 degrees."""
+    c = np.linspace(-size / 2, size / 2, quads + 1)
+    x, y = np.meshgrid(c, c)
+    k = 2 * math.pi / 60.0
+    z = 3.0 * np.sin(k * x) * np.cos(0.8 * k * y) + 1.5 * np.sin(0.45 * k * (x + y) + 1.0)
+    n = quads + 1
+    verts = np.column_stack([x.ravel(), y.ravel(), z.ravel()]).astype(np.float32)
+    j, i = np.meshgrid(np.arange(quads), np.arange(quads), indexing="ij")
+    v0 = (j * n + i).ravel()
+    loops = np.column_stack([v0, v0 + 1, v0 + 1 + n, v0 + n]).astype(np.int32)
+    me = bpy.data.meshes.new("Terrain")
+    me.vertices.add(len(verts))
+    me.vertices.foreach_set("co", verts.ravel())
+    me.loops.add(loops.size)
+    me.loops.foreach_set("vertex_index", loops.ravel())
+    me.polygons.add(len(loops))
+    me.polygons.foreach_set("loop_start", np.arange(0, loops.size, 4, dtype=np.int32))
+    me.polygons.foreach_set("loop_total", np.full(len(loops), 4, dtype=np.int32))
+    me.update(calc_edges=True)
+    ob = bpy.data.objects.new("Terrain", me)
+    scene.collection.objects.link(ob)
+    return ob
+
+
+def build_path(scene, length, size):
+    """An Archimedean spiral of at least `length` metres inside the terrain, as a Bezier curve."""
+    r0, r1 = 0.05 * size, 0.42 * size
+    turns = max(length * 1.1 / (math.pi * (r0 + r1)), 0.25)
+    t = np.linspace(0.0, 1.0, max(int(turns * 36), 8) + 1)  # a point every 10 degrees
+    r, a = r0 + (r1 - r0) * t, 2 * math.pi * turns * t
+    cu = bpy.data.curves.new("Path", "CURVE")
+    cu.dimensions = "3D"
+    sp = cu.splines.new("BEZIER")
+    sp.bezier_points.add(len(t) - 1)
+    for bp, x, y in zip(sp.bezier_points, r * np.cos(a), r * np.sin(a)):
+        bp.co = (x, y, 0.0)
+        bp.handle_left_type = bp.handle_right_type = "AUTO"
+    ob = bpy.data.objects.new("Path", cu)
+    scene.collection.objects.link(ob)
+    return ob
+
+
+def build_scene(bones=60, tris=500_000, frames=16_000):
+    """Reset bpy and build the rig, its walks, the terrain and a path for `frames` frames."""
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base, scene.frame_start = FPS, 1.0, 1
+    quads = max(int(round(math.sqrt(tris / 2))), 2)
+    length = frames / FPS * SPEED
+    size = max(100.0, 1.1 * math.sqrt(length / 0.0546))  # spiral rings about 10 m apart at most
+    rig, walks = build_rig(scene, bones)
+    terrain = build_terrain(scene, quads, size)
+    path = build_path(scene, length, size)
+    return dict(armature=rig, walks=walks, terrain=terrain, path=path, triangles=2 * quads * quads, size=size)

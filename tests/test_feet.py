@@ -1,0 +1,144 @@
+"""Beyond the paper: planted feet reach the ground, never sink, stay put, and each switch works."""
+
+import math
+
+import bpy
+import builders as B
+import numpy as np
+import pytest
+from evaluate import contact_points, ground_height
+
+from walker_addon import demo
+from walker_addon.bake import Settings, bake
+
+DEMO_CONTACTS = {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
+                 "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}
+
+
+def harsh_terrain():
+    """Noisy bumps, a 40° ridge across the way and a 15 cm step, as a fine height field."""
+    xs = np.linspace(-15, 15, 301)
+    x, y = np.meshgrid(xs, xs)
+    rng = np.random.default_rng(7)
+    z = 0.03 * rng.standard_normal(x.shape)  # noise of a few centimetres
+    z += np.clip(0.84 * (0.6 - np.abs(x - 3.0)), 0, None)  # a ridge with 40° flanks
+    z += np.where(x < -3.0, 0.15, 0.0)  # a 15 cm step down
+    return B.grid_mesh("Harsh", (xs, z))
+
+
+def demo_bake(**settings):
+    built = demo.build_demo(bpy.context.scene)
+    result = bake(built["armature"], built["terrain"], built["path"], built["walks"],
+                  Settings(action_name=f"w{len(bpy.data.actions)}", **settings))
+    return built, result
+
+
+def planted_gaps(ob, terrain, result):
+    """(frames, planted (F, 2), lowest gap per foot (F, 2)) as Blender plays the bake."""
+    frames = np.array([r["frame"] for r in result.report["frames"]])
+    planted = np.array([r["planted"] for r in result.report["frames"]])
+    pts = contact_points(ob, DEMO_CONTACTS, frames)
+    gaps = pts[..., 2] - ground_height(terrain, pts[..., :2].reshape(-1, 2)).reshape(len(frames), 4)
+    return frames, planted, gaps.reshape(len(frames), 2, 2)
+
+
+def test_demo_full_mode_figures(clean_bpy):
+    built, result = demo_bake()
+    q = result.report["summary"]["quality"]
+    full, paper = q["full"], q["paper"]
+    assert full["penetration_max_mm"] <= 2.0
+    assert full["stance_float_max_mm"] <= 5.0
+    assert full["knee_hyperextension_frames"] == 0
+    assert full["stance_drift_median_mm"] <= 5.0
+    # Beyond the paper is better than the paper on every figure it works on.
+    assert full["stance_drift_max_mm"] < paper["stance_drift_max_mm"] / 3
+    assert full["stance_float_max_mm"] < paper["stance_float_max_mm"] / 10
+    assert full["pelvis_jerk_max_m_s3"] < paper["pelvis_jerk_max_m_s3"] / 3
+    # As Blender plays it: each planted foot's lowest point on the surface, no contact point below it.
+    frames, planted, gaps = planted_gaps(built["armature"], built["terrain"], result)
+    lowest = gaps.min(axis=2)
+    assert np.abs(lowest[planted]).max() < 2e-3
+    assert gaps.min() > -2e-3
+
+
+@pytest.mark.parametrize("curve", ["tight", "straight"])
+def test_harsh_terrain(clean_bpy, curve):
+    terrain = harsh_terrain()
+    built = demo.build_demo(bpy.context.scene)
+    bpy.data.objects.remove(built["terrain"])
+    if curve == "tight":  # a 2.5 m radius turn over the ridge and the step
+        pts = [(6.0, -4.0, 0), (6.0, 0.0, 0), (3.5, 2.5, 0), (0.0, 1.0, 0), (-6.0, 1.0, 0)]
+    else:
+        pts = [(8.0, 0.0, 0), (-8.0, 0.0, 0)]
+    path = B.curve("HarshPath", pts, "BEZIER")
+    result = bake(built["armature"], terrain, path, built["walks"], Settings())
+    full = result.report["summary"]["quality"]["full"]
+    assert full["penetration_max_mm"] <= 2.0, full
+    assert full["stance_float_max_mm"] <= 5.0, full
+    assert full["knee_hyperextension_frames"] == 0, full
+    from walker_addon.blender import actions
+    bag = actions.channelbag(result.action, result.action.slots[0])
+    for fc in bag.fcurves:
+        values = np.empty(2 * len(fc.keyframe_points))
+        fc.keyframe_points.foreach_get("co", values)
+        assert np.isfinite(values).all(), fc.data_path
+
+
+def test_unreachable_ground_lowers_the_body(clean_bpy):
+    """A planted foot on a 60 cm ledge beside the path: the leg cannot reach the other foot's
+    ground without the body coming down, and nothing goes NaN."""
+    xs = np.linspace(-10, 10, 201)
+    x, y = np.meshgrid(xs, xs)
+    z = np.where(y > 0.02, 0.0, -0.6)  # the walker's right foot walks beside a 60 cm drop
+    terrain = B.grid_mesh("Ledge", (xs, z))
+    built = demo.build_demo(bpy.context.scene)
+    bpy.data.objects.remove(built["terrain"])
+    path = B.curve("Edge", [(-6.0, 0.0, 0), (6.0, 0.0, 0)], "POLY")
+    paper = bake(built["armature"], terrain, path, built["walks"], Settings(paper=True, action_name="p"))
+    full = bake(built["armature"], terrain, path, built["walks"], Settings(action_name="f"))
+    zp = np.array([r["body_offset"] + r["ground"][2] for r in paper.report["frames"]])
+    zf = np.array([r["body_offset"] + r["ground"][2] for r in full.report["frames"]])
+    assert np.isfinite(zf).all()
+    assert np.median(zp - zf) > 0.1  # the body comes down to let the feet reach
+    assert full.report["summary"]["quality"]["full"]["knee_hyperextension_frames"] == 0
+
+
+def test_each_switch_switches_its_feature_off(clean_bpy):
+    built, full = demo_bake()
+    q = full.report["summary"]["quality"]["full"]
+    no_lock = demo_bake(foot_lock=False)[1].report["summary"]["quality"]["full"]
+    assert no_lock["stance_drift_median_mm"] > 3 * q["stance_drift_median_mm"]
+    no_ik = demo_bake(foot_ik=False)[1].report["summary"]["quality"]["full"]
+    assert no_ik["stance_float_max_mm"] > 10 * max(q["stance_float_max_mm"], 1.0)
+    assert demo_bake(paper=True)[1].report["summary"]["mode"] == "paper"
+
+    def tilt(result):
+        """Mean gap of the higher end of a foot in mid-stance, where the walks hold it flat:
+        alignment lays the sole on the ground."""
+        ob = bpy.data.objects[result.action.slots[0].name_display]
+        frames, planted, gaps = planted_gaps(ob, bpy.data.objects[built["terrain"].name], result)
+        mid = []
+        for j in range(2):
+            edges = np.flatnonzero(np.diff(np.r_[0, planted[:, j].astype(int), 0]))
+            for s, e in zip(edges[::2], edges[1::2]):
+                third = (e - s) // 3
+                mid += [gaps[f, j].max() for f in range(s + third, e - third)]
+        return np.mean(mid)
+
+    aligned = tilt(demo_bake()[1])
+    unaligned = tilt(demo_bake(foot_align=False)[1])
+    assert unaligned > 2 * aligned
+
+    def jitter(result):
+        w = np.array([r["w_fb"] for r in result.report["frames"]])
+        return np.abs(np.diff(w, 2)).mean()
+
+    xs = np.linspace(-12, 12, 241)
+    terrain = B.grid_mesh("Noisy", (xs, 0.03 * np.random.default_rng(3).standard_normal((241, 241))))
+    bpy.context.view_layer.objects.active = None
+    ob, walks = built["armature"], built["walks"]
+    path = B.line("Across", start=(-8, -1, 0), length=16.0)
+    smooth = bake(ob, terrain, path, walks, Settings(action_name="s"))
+    rough = bake(ob, terrain, path, walks, Settings(smoothing=False, action_name="r"))
+    assert jitter(rough) > 3 * jitter(smooth)
+    assert math.isclose(smooth.report["summary"]["distance_m"], 16.0, abs_tol=0.1)

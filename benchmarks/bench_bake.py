@@ -15,9 +15,14 @@ resident size (`resource.getrusage(RUSAGE_SELF).ru_maxrss`) over the bake, which
 Blender allocates (the keys of the new Action).
 """
 
+import argparse
+import gc
 import math
 import os
+import resource
 import sys
+import time
+import tracemalloc
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
@@ -27,6 +32,7 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 from walker_addon import demo  # noqa: E402
+from walker_addon.bake import Settings, bake  # noqa: E402
 from walker_addon.blender import actions  # noqa: E402
 from walker_addon.core.pose import ROLES  # noqa: E402
 
@@ -149,3 +155,157 @@ def build_scene(bones=60, tris=500_000, frames=16_000):
     terrain = build_terrain(scene, quads, size)
     path = build_path(scene, length, size)
     return dict(armature=rig, walks=walks, terrain=terrain, path=path, triangles=2 * quads * quads, size=size)
+
+
+# ------------------------------------------------------------------------------------------- NLA
+
+def nla_rig(rig, walks, rows, f0):
+    """A copy of the rig playing the five walks as Replace strips, influences keyed on every frame from
+    Walker's own report rows: flat 1, the side walk w_lr (left_high where φ >= 0, else right_high),
+    the along walk w_fb (uphill where θ >= 0, else downhill), the others 0 — eq. 2-3 as an NLA stack."""
+    ob = rig.copy()
+    ob.data = rig.data.copy()
+    bpy.context.scene.collection.objects.link(ob)
+    ob.animation_data.action = None
+    for pb in ob.pose.bones:
+        pb.location, pb.rotation_quaternion, pb.scale = (0, 0, 0), (1, 0, 0, 0), (1, 1, 1)
+    frames = np.array([r["frame"] for r in rows], dtype=float)
+    w_fb, w_lr = np.array([r["w_fb"] for r in rows]), np.array([r["w_lr"] for r in rows])
+    up, left = np.array([r["theta"] >= 0 for r in rows]), np.array([r["phi"] >= 0 for r in rows])
+    influence = {"flat": np.ones(len(rows)), "cross_left_high": np.where(left, w_lr, 0.0),
+                 "cross_right_high": np.where(left, 0.0, w_lr), "uphill": np.where(up, w_fb, 0.0),
+                 "downhill": np.where(up, 0.0, w_fb)}
+    cycle = walks["flat"].frame_range[1] - walks["flat"].frame_range[0]
+    for role in ("flat", "cross_left_high", "cross_right_high", "uphill", "downhill"):  # bottom to top
+        action = walks[role]
+        track = ob.animation_data.nla_tracks.new()
+        track.name = role
+        strip = track.strips.new(role, f0, action)
+        if strip.action_slot is None or strip.action_slot.handle != action.slots[0].handle:
+            strip.action_slot = action.slots[0]
+        strip.blend_type = "REPLACE"
+        strip.extrapolation = "HOLD" if role == "flat" else "HOLD_FORWARD"
+        strip.scale = cycle / (action.frame_range[1] - action.frame_range[0])
+        strip.repeat = math.ceil(len(rows) / cycle) + 2
+        strip.use_animated_influence = True
+        strip.keyframe_insert("influence", frame=f0)
+        fc = strip.fcurves.find("influence")
+        fc.keyframe_points.clear()
+        fc.keyframe_points.add(len(rows))
+        fc.keyframe_points.foreach_set("co", np.column_stack([frames, influence[role]]).astype(np.float32).ravel())
+        fc.keyframe_points.foreach_set("interpolation", np.full(len(rows), 1, dtype=np.int32))  # LINEAR
+        fc.update()
+    return ob
+
+
+def nla_bake(ob, f0, f1):
+    """bpy.ops.nla.bake of the pose over frames f0..f1, the object selected and active."""
+    view_layer = bpy.context.view_layer
+    for other in view_layer.objects:
+        other.select_set(False)
+    ob.select_set(True)
+    view_layer.objects.active = ob
+    with bpy.context.temp_override(active_object=ob, object=ob, selected_objects=[ob],
+                                   selected_editable_objects=[ob]):
+        bpy.ops.nla.bake(frame_start=f0, frame_end=f1, step=1, only_selected=False, visual_keying=False,
+                         use_current_action=False, bake_types={"POSE"})
+    return ob.animation_data.action
+
+
+# ------------------------------------------------------------------------------------------- runs
+
+def walker_bake(scene, frames, paper, **extra):
+    s = Settings(contacts=CONTACTS, frame_end=frames, paper=paper, replace=True,
+                 action_name=f"bench_{'paper' if paper else 'full'}", **extra)
+    t0 = time.perf_counter()
+    result = bake(scene["armature"], scene["terrain"], scene["path"], scene["walks"], s)
+    return time.perf_counter() - t0, result
+
+
+def rss_mb():
+    """The process's peak resident size so far, MB (ru_maxrss is in kB on Linux, bytes on macOS)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1 << 20) if sys.platform == "darwin" else peak / 1024
+
+
+def memory_run(scene, frames):
+    """Peak memory of one paper bake of `frames` frames above the loaded scene: (tracemalloc MB, RSS MB)."""
+    gc.collect()
+    before = rss_mb()
+    tracemalloc.start()
+    try:
+        seconds, result = walker_bake(scene, frames, True)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    n = result.report["summary"]["frames"]
+    bpy.data.actions.remove(result.action)
+    return n, seconds, peak / 2 ** 20, rss_mb() - before
+
+
+def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_000, quick=False, out=print):
+    """Run the benchmark; returns its rows. `quick` leaves out the memory run."""
+    longest = max(list(frames) + ([] if quick or not memory_frames else [memory_frames]))
+    t0 = time.perf_counter()
+    scene = build_scene(bones, tris, longest + 200)
+    out(f"scene: {len(scene['armature'].data.bones)} bones, {scene['triangles']} triangles, "
+        f"terrain {scene['size']:.0f} m square, built in {time.perf_counter() - t0:.1f} s")
+    walker_bake(scene, 50, True)  # warm-up: first-call costs (imports, Python caches) out of the figures
+    rows = []
+    for n in frames:
+        row = {"frames": n}
+        for paper in (True, False):
+            seconds, result = walker_bake(scene, n, paper)
+            summary = result.report["summary"]
+            mode = "paper" if paper else "full"
+            assert summary["frames"] == n, f"the path is too short: {summary['frames']} frames of {n}"
+            row[mode] = seconds
+            row[mode + "_casts"] = summary["ray_casts_per_frame"]
+            if paper:
+                rows_ = result.report["frames"]
+        ob = nla_rig(scene["armature"], scene["walks"], rows_, rows_[0]["frame"])
+        t0 = time.perf_counter()
+        action = nla_bake(ob, rows_[0]["frame"], rows_[-1]["frame"])
+        row["nla"] = time.perf_counter() - t0
+        bpy.data.actions.remove(action)
+        bpy.data.objects.remove(ob)
+        rows.append(row)
+        out(f"{n} frames: paper {n / row['paper']:.0f} frames/s, full {n / row['full']:.0f} frames/s, "
+            f"nla.bake {n / row['nla']:.0f} frames/s")
+    memory = None if quick or not memory_frames else memory_run(scene, memory_frames)
+    out("")
+    out(table(rows, memory))
+    return rows, memory
+
+
+def table(rows, memory):
+    lines = ["| frames | Walker paper (frames/s) | Walker full (frames/s) | nla.bake (frames/s) | paper / nla "
+             "| full / nla | ray casts per frame (paper, full) |",
+             "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        n = r["frames"]
+        lines.append(f"| {n} | {n / r['paper']:,.0f} | {n / r['full']:,.0f} | {n / r['nla']:,.0f} | "
+                     f"{r['nla'] / r['paper']:.1f}× | {r['nla'] / r['full']:.1f}× | "
+                     f"{r['paper_casts']:.2f}, {r['full_casts']:.2f} |")
+    if len(rows) > 1:
+        a, b = rows[0], rows[-1]
+        lines.append("")
+        lines.append(f"{b['frames']} frames take {b['paper'] / a['paper']:.1f}× (paper) and "
+                     f"{b['full'] / a['full']:.1f}× (full) the time of {a['frames']} frames.")
+    if memory:
+        n, seconds, traced, rss = memory
+        lines.append("")
+        lines.append(f"{n:,} frames, paper mode: {seconds:.1f} s, peak {traced:.0f} MB of Python allocations "
+                     f"(tracemalloc) and {rss:.0f} MB rise of the peak resident size (ru_maxrss) above the "
+                     f"loaded scene.")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, nargs="+", default=[1000, 4000, 16000])
+    ap.add_argument("--bones", type=int, default=60)
+    ap.add_argument("--tris", type=int, default=500_000)
+    ap.add_argument("--memory-frames", type=int, default=100_000, help="0: no memory run")
+    a = ap.parse_args()
+    main(a.frames, a.bones, a.tris, a.memory_frames)

@@ -158,7 +158,22 @@ def run(args):
         print(f"walker: baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
               f"φ {s['phi_range_deg']}°, worst ground error {s['worst_ground_error_mm']} mm, "
               f"{s['bake_seconds']} s -> {args.out}")
+        print_quality(s["quality"])
     return 0
+
+
+QUALITY_COLUMNS = (("penetration_max_mm", "penetration max mm"), ("stance_float_max_mm", "float max mm"),
+                   ("stance_float_median_mm", "float median mm"), ("stance_drift_max_mm", "drift max mm"),
+                   ("stance_drift_median_mm", "drift median mm"), ("skating_ratio", "skating"),
+                   ("knee_hyperextension_frames", "knee hyperext."), ("pelvis_jerk_max_m_s3", "pelvis jerk m/s³"))
+
+
+def print_quality(quality):
+    """The quality figures as a small markdown table, paper mode beside full mode."""
+    modes = [m for m in ("paper", "full") if m in quality]
+    print("| figure | " + " | ".join(modes) + " |\n|---|" + "---|" * len(modes))
+    for key, label in QUALITY_COLUMNS:
+        print(f"| {label} | " + " | ".join(str(quality[m][key]) for m in modes) + " |")
 
 
 def bake_one(args, armature, terrain, path, walks, saved):

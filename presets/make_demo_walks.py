@@ -186,20 +186,19 @@ STYLE = {
     # off (deg, heel up); lift: lowest point of the swing foot at mid-swing (m); arm: arm swing (deg);
     # ahead: how far the heel lands ahead of the hip joint (m, horizontal; less puts the centre of mass
     # further back); width: ankle half-width; reach: the straightest a leg gets, as a fraction of
-    # thigh + shin; bob, peak: pelvis bob (m) and the phase of its top; lag, land: how much of the
-    # stance sliding speed the swing foot keeps as it leaves and as it lands
-    "flat": dict(stride=1.4, lean=4.0, pitch=2.0, roll=0.0, strike=16.0, push=50.0, lift=0.05,
-                 arm=22.0, ahead=0.28, width=0.1, reach=0.998, bob=0.025, peak=0.25, lag=0.5, land=0.2),
-    "uphill": dict(stride=0.7, lean=20.0, pitch=8.0, roll=0.0, strike=6.0, push=30.0, lift=0.06,
-                   arm=16.0, ahead=0.40, width=0.1, reach=0.99, bob=0.02, peak=0.25, lag=0.5, land=0.2),
-    "downhill": dict(stride=0.8, lean=-12.0, pitch=-4.0, roll=0.0, strike=10.0, push=25.0, lift=0.06,
-                     arm=14.0, ahead=0.05, width=0.1, reach=0.99, bob=0.02, peak=0.25, lag=0.5, land=0.2),
+    # thigh + shin; bob, peak: pelvis bob (m) and the phase of its top
+    "flat": dict(stride=1.4, lean=4.0, pitch=2.0, roll=0.0, strike=16.0, push=50.0, lift=0.13,
+                 arm=22.0, ahead=0.28, width=0.1, reach=0.998, bob=0.025, peak=0.25),
+    "uphill": dict(stride=0.7, lean=20.0, pitch=8.0, roll=0.0, strike=6.0, push=30.0, lift=0.13,
+                   arm=16.0, ahead=0.40, width=0.1, reach=0.99, bob=0.02, peak=0.25),
+    "downhill": dict(stride=0.8, lean=-12.0, pitch=-4.0, roll=0.0, strike=10.0, push=25.0, lift=0.13,
+                     arm=14.0, ahead=0.05, width=0.1, reach=0.99, bob=0.02, peak=0.25),
     "cross_left_high": dict(stride=1.1, lean=2.0, pitch=1.0, roll=15.0, strike=12.0, push=40.0,
-                            lift=0.06, arm=18.0, ahead=0.22, width=0.11, reach=0.995, bob=0.02,
-                            peak=0.25, lag=0.5, land=0.2),
+                            lift=0.13, arm=18.0, ahead=0.22, width=0.11, reach=0.995, bob=0.02,
+                            peak=0.25),
     "cross_right_high": dict(stride=1.1, lean=2.0, pitch=1.0, roll=-15.0, strike=12.0, push=40.0,
-                             lift=0.06, arm=18.0, ahead=0.22, width=0.11, reach=0.995, bob=0.02,
-                             peak=0.25, lag=0.5, land=0.2),
+                             lift=0.13, arm=18.0, ahead=0.22, width=0.11, reach=0.995, bob=0.02,
+                             peak=0.25),
 }
 
 LEG_L1 = float(np.linalg.norm(tail("thigh.L") - head("thigh.L")))
@@ -231,6 +230,60 @@ def hermite(u, p0, m0, p1, m1):
     h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
     h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
     return h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
+
+
+def pchip(xk, yk, x, m0=None, m1=None):
+    """Monotone piecewise-cubic (Fritsch-Carlson) interpolation of knots (xk, yk) at x; m0, m1 fix the
+    end slopes."""
+    xk, yk = np.asarray(xk, float), np.asarray(yk, float)
+    h = np.diff(xk)
+    delta = np.diff(yk) / h
+    m = np.zeros(len(xk))
+    for k in range(1, len(xk) - 1):
+        if delta[k - 1] * delta[k] > 0:
+            w1, w2 = 2 * h[k] + h[k - 1], h[k] + 2 * h[k - 1]
+            m[k] = (w1 + w2) / (w1 / delta[k - 1] + w2 / delta[k])
+    for k, (d0, d1, hh0, hh1) in ((0, (delta[0], delta[1], h[0], h[1])),
+                                 (-1, (delta[-1], delta[-2], h[-1], h[-2]))):
+        e = ((2 * hh0 + hh1) * d0 - hh0 * d1) / (hh0 + hh1)
+        m[k] = 0.0 if e * d0 <= 0 else (3 * d0 if d0 * d1 < 0 and abs(e) > 3 * abs(d0) else e)
+    if m0 is not None:
+        m[0] = m0
+    if m1 is not None:
+        m[-1] = m1
+    i = np.clip(np.searchsorted(xk, x, side="right") - 1, 0, len(xk) - 2)
+    u = (x - xk[i]) / h[i]
+    return hermite(u, yk[i], m[i] * h[i], yk[i + 1], m[i + 1] * h[i])
+
+
+# The swing, as fractions u of it (toe off at 0, heel strike at 1).  Speed: the foot's horizontal speed
+# relative to the ground (the mean of heel and toe tip), in units of its mean speed.  It leaves the
+# toe-off spot slowly while it lifts, is fast only while high, and brakes to a slow landing (terminal
+# swing) over the last two frames of the ten, as it comes down.
+SWING_SPEED = ((0.0, 0.0), (0.1, 0.12), (0.2, 1.3), (0.3, 1.9), (0.6, 1.9), (0.72, 0.9), (0.8, 0.08),
+               (1.0, 0.03))
+# Clearance: the lowest of heel, ball and toe tip over the walk's ground, as a fraction of st["lift"]:
+# up quickly after toe off, high through the fast part, down steeply in the last two frames.
+SWING_LIFT = ((0.0, 0.0), (0.05, 0.25), (0.1, 0.48), (0.15, 0.65), (0.2, 0.76), (0.3, 0.9), (0.5, 1.0),
+              (0.7, 0.98), (0.85, 0.88), (0.9, 0.62), (0.95, 0.3), (1.0, 0.0))
+# Pitch: knots at these swing fractions: toe off; just after it, where the foot has kept turning heel-up
+# at this fraction of its toe-off rate; then fractions of the way from the toe-off pitch to the
+# heel-strike one; heel strike.
+SWING_PITCH = ((0.0, 0.1, 0.4, 0.75, 1.0), (0.4, 0.72, 0.98))
+_U = np.linspace(0.0, 1.0, 4001)
+_V = pchip(*zip(*SWING_SPEED), _U)
+_TRAVEL = np.r_[0.0, np.cumsum(0.5 * (_V[1:] + _V[:-1]) * np.diff(_U))]
+_TRAVEL /= _TRAVEL[-1]
+
+
+def swing_travel(u):
+    """Fraction 0..1 of the swing's ground-relative travel done at swing fraction u."""
+    return float(np.interp(u, _U, _TRAVEL))
+
+
+def swing_clearance(u):
+    """Fraction of st["lift"] the swing foot's lowest point clears the walk's ground by."""
+    return float(pchip(*zip(*SWING_LIFT), np.array([u]))[0])
 
 
 def stance_pitch(p, st):
@@ -269,30 +322,42 @@ def foot_pose(role, side, p, st):
 
     if p <= STANCE:
         return stance(p)[:3]
-    # swing: pitch and the heel's in-plane path by Hermite curves matching stance at both ends,
-    # the height along the normal such that the lowest of heel, ball and toe tip clears the plane
+    # swing: the pitch by a Hermite curve matching stance at both ends; the mean of heel and toe tip
+    # moves horizontally, relative to the ground, along the straight line from where it left to where
+    # it lands, on the SWING_SPEED profile; the foot is raised vertically (no horizontal motion from
+    # it, on any slope) until its lowest point clears the plane by the SWING_LIFT profile
     u = (p - STANCE) / (1.0 - STANCE)
     eps = 1e-4
     span = 1.0 - STANCE
-    d0, _, h0, a0 = stance(STANCE)
-    _, _, h0m, a0m = stance(STANCE - eps)
-    _, _, h1, a1 = stance(0.0)
-    _, _, h1p, a1p = stance(eps)
+    d0, t0, h0, a0 = stance(STANCE)
+    _, _, _, a0m = stance(STANCE - eps)
+    d1, t1, h1, a1 = stance(0.0)
+    _, _, _, a1p = stance(eps)
     da0, da1 = (a0 - a0m) / eps * span, (a1p - a1) / eps * span
-    a = hermite(u, a0, da0, a1, da1)
+    # the foot keeps turning heel-up for a moment after toe off, swings level by mid-swing and is
+    # turned toe-up, ready to land, for the descent
+    k = SWING_PITCH
+    a = float(pchip(k[0], [a0, a0 + k[1][0] * da0 * k[0][1], a0 + k[1][1] * (a1 - a0),
+                           a0 + k[1][2] * (a1 - a0), a1], np.array([u]), da0, da1)[0])
     b0 = -a0  # the toe's bend against the foot at toe off (it lay flat on the plane)
     bend = b0 * (1.0 - smooth01(u / 0.6))
     d = axis_angle(axis, -a) @ rp
     t = axis_angle(axis, -(a + bend)) @ rp
-    # leaving the ground the foot turns forward sooner than a full-speed tangent would let it
-    # and lands moving forward a little (no terminal-swing retraction past the strike point)
-    al = hermite(u, h0 @ f, st["lag"] * (h0 - h0m) @ f / eps * span,
-                 h1 @ f, st["land"] * (h1p - h1) @ f / eps * span)
-    be = h0 @ left
-    offs = [np.zeros(3), d @ (ball_r - heel_r), d @ (ball_r - heel_r) + t @ (tip_r - ball_r)]
+
+    def offsets(d, t):  # heel, ball and toe tip relative to the heel
+        return [np.zeros(3), d @ (ball_r - heel_r), d @ (ball_r - heel_r) + t @ (tip_r - ball_r)]
+
+    m0 = h0 + 0.5 * offsets(d0, t0)[2]  # heel-toe mean at toe off ...
+    m1 = h1 + 0.5 * offsets(d1, t1)[2]  # ... and at heel strike
+    ground = np.array([0.0, stride * span, 0.0])  # the ground's motion over the swing (in place)
+    r0, r1 = m0, m1 - ground
+    mean = r0 + (r1 - r0) * swing_travel(u) + ground * u
+    offs = offsets(d, t)
+    xy = mean - 0.5 * offs[2]
+    base = on_plane(n, xy[0], xy[1])
     lowest = min(o @ n for o in offs)
-    clear = st["lift"] * math.sin(math.pi * u) ** 2
-    heel = al * f + be * left + (clear - lowest) * n
+    clear = st["lift"] * swing_clearance(u)
+    heel = base + np.array([0.0, 0.0, (clear - lowest) / n[2]])
     return d, t, heel
 
 

@@ -58,6 +58,8 @@ def parser():
                        help=f"switch off {what}")
     p.add_argument("--smoothing-window", type=float, metavar="M",
                    help="length of the footprint slopes are taken over, metres along the path (default: a stride)")
+    p.add_argument("--simplify", type=float, metavar="TOL",
+                   help="write fewer keys, every curve within TOL of the dense bake on every frame")
     p.add_argument("--trust-scripts", action="store_true", help="let the input .blend run its own Python")
     p.add_argument("--report", metavar="FILE.json", help="write the per-frame report and summary as JSON")
     p.add_argument("--preview", metavar="OUT.png", help="render a contact sheet of the bake with Workbench")
@@ -158,6 +160,11 @@ def run(args):
         print(f"walker: baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
               f"φ {s['phi_range_deg']}°, worst ground error {s['worst_ground_error_mm']} mm, "
               f"{s['bake_seconds']} s -> {args.out}")
+        if "simplify" in s:
+            k = s["simplify"]
+            print(f"walker: simplified to {k['keys']} of {k['dense_keys']} keys "
+                  f"({k['keys'] / k['dense_keys']:.1%}), at most {k['max_error']:.3g} from the dense bake "
+                  f"(tolerance {k['tolerance']:g})")
         print_quality(s["quality"])
     return 0
 
@@ -188,6 +195,7 @@ def bake_one(args, armature, terrain, path, walks, saved):
                  foot_ik=args.foot_ik, foot_align=args.foot_align, foot_lock=args.foot_lock,
                  smoothing=args.smoothing, smoothing_window=args.smoothing_window)
     settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
+    settings.simplify = args.simplify
     result = bake_recorded(armature, terrain, path, walks, settings)
     if not args.contacts:
         print(f"walker: heel and toe points: the {result.report['summary']['contacts']} bone names")

@@ -9,13 +9,13 @@ import numpy as np
 from mathutils import Euler
 
 from .blender import read, write
-from .core import course, gait, names, plant, quality
+from .core import course, gait, names, plant, quality, simplify
 from .core.contact import CONTACT_ROLES, ground_offsets
 from .core.errors import WalkerError, frame_ranges
 from .core.fk import armature_matrices, bone_point
 from .core.ik import rotation_about_z
 from .core.ik import unit as feet_unit
-from .core.pose import PROPS, ROLES, Layout, blend_pose
+from .core.pose import PROPS, ROLES, Layout, blend_pose_at
 from .core.report import build_report
 from .core.rotations import matrix_to_euler, matrix_to_quat, quat_multiply, quat_to_axis_angle, quat_to_matrix
 from .core.slopes import weights
@@ -39,6 +39,7 @@ class Settings:
     foot_lock: bool = True           # keep planted feet fixed in the world for their stance
     smoothing: bool = True           # slopes from the footprint, not one point
     smoothing_window: float | None = None  # metres along the path; default: the flat walk's stride
+    simplify: float | None = None    # fewer keys, each curve within this of the dense bake; None: every frame
 
     def uses(self, feature):
         """Whether a feature beyond the paper is on: its own switch, unless paper mode is."""
@@ -100,6 +101,8 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     if armature.parent is not None:
         raise WalkerError(f"armature '{armature.name}' is parented to '{armature.parent.name}'; clear its parent first")
     names.check_roles(walks, "Action")
+    if settings.simplify is not None and not (settings.simplify > 0 and math.isfinite(settings.simplify)):
+        raise WalkerError(f"--simplify {settings.simplify} must be a positive tolerance")
     if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
         raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
     tilt = _tilt(armature, settings.forward_axis)
@@ -183,7 +186,11 @@ def plan(job, stride_values):
     window = settings.smoothing_window or stride_values[0] or 1.0
     if window <= 0 or not math.isfinite(window):
         raise WalkerError(f"--smoothing-window {window} must be a positive number of metres")
-    grid = course.along(job.route, job.ground) if step is None or smooth else None
+    reach = None  # how far the walker can get in n_max frames: the grid need not go further
+    if n_max is not None:
+        reach = (n_max * step if step else n_max * max(stride_values) / job.cycle) + 2 * course.GRID
+        reach += window if smooth else 0.0  # the footprints at the grid's end and at the last frame's
+    grid = course.along(job.route, job.ground, reach) if step is None or smooth else None
     if smooth:
         _smooth(grid, course.footprint_slopes(grid, grid["s"], grid["heading"], window))
     s = course.arc_lengths(job.route, grid, stride_values, job.cycle, step, min(n_max or MAX_FRAMES + 1,
@@ -235,8 +242,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     phase_u, phase_idx = np.unique(np.round(gait.phases(n, job.cycle), 9), return_inverse=True)
     samples, has = job.sample(phase_u)
     samples -= phase_u[None, :, None] * drift[:, None, :]
-    pose = blend_pose(samples[:, phase_idx.ravel()], has, job.layout, c["w_fb"], c["w_lr"],
-                      c["theta"] >= 0, c["phi"] >= 0)
+    pose = blend_pose_at(samples, phase_idx, has, job.layout, c["w_fb"], c["w_lr"], c["theta"] >= 0, c["phi"] >= 0)
 
     # Grounding: contact points in the world with the body at height 0, then the offset that lands them.
     progress(0.6, "Grounding the feet")
@@ -283,6 +289,15 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         sl = job.layout.slices[(bone, prop)]
         data_path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
         channels += [(data_path, i, bone, pose[:, sl.start + i]) for i in range(sl.stop - sl.start)]
+    simplified = None
+    if settings.simplify is not None:  # each curve's own key frames, within the tolerance of the dense bake
+        dense = np.column_stack([ch[3] for ch in channels])
+        keys = simplify.reduce(frames, dense, settings.simplify)
+        simplified = {"tolerance": settings.simplify, "dense_keys": dense.size,
+                      "keys": int(sum(len(kf) for kf, _ in keys)),
+                      "max_error": float(simplify.max_error(frames, dense, keys).max())}
+        del dense
+        channels = [(path_, i, group, kv, kf) for (path_, i, group, _), (kf, kv) in zip(channels, keys)]
     action = write.write_bake(armature, out_name, frames, channels, set(walks.values()))
     check_frames, error = _check_grounding(job, frames)
     if error.max() > GROUND_TOLERANCE:
@@ -296,6 +311,8 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         check_error=error, s=c["s"], fps=job.fps,
         strides=dict(zip(ROLES, stride_values)), seconds=time.perf_counter() - t0, casts=job.ground.casts,
         contacts_preset=job.preset, action=action.name, warnings=job.warnings, planted=planted, figures=figures)
+    if simplified:
+        report["summary"]["simplify"] = simplified
     return Result(action, report, job.warnings)
 
 

@@ -1,4 +1,4 @@
-"""Slotted-Action helpers (Blender 4.4+): channelbags, bulk key writing, assignment."""
+"""Slotted-Action helpers (Blender 4.5+): channelbags, bulk key writing, assignment."""
 
 import numpy as np
 from bpy_extras import anim_utils
@@ -30,13 +30,24 @@ def object_slot(action, ob):
 
 def channelbag(action, slot, create=False):
     if create:
-        return anim_utils.action_ensure_channelbag_for_slot(action, slot)
+        return _ensure_channelbag(action, slot)
     return anim_utils.action_get_channelbag_for_slot(action, slot)
+
+
+def _ensure_channelbag(action, slot):
+    """anim_utils.action_ensure_channelbag_for_slot, which Blender 4.5 lacks: the first layer's first
+    keyframe strip (each made if missing), and that strip's channelbag for `slot`."""
+    ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
+    if ensure is not None:
+        return ensure(action, slot)
+    layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+    strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+    return strip.channelbag(slot, ensure=True)
 
 
 def write_fcurve(bag, data_path, index, frames, values, group=""):
     """One F-curve keyed at every frame, written in bulk with LINEAR interpolation."""
-    fc = bag.fcurves.new(data_path, index=index, group_name=group)
+    fc = _new_fcurve(bag, data_path, index, group)
     n = len(frames)
     co = np.empty(2 * n, dtype=np.float32)
     co[0::2] = frames
@@ -45,6 +56,16 @@ def write_fcurve(bag, data_path, index, frames, values, group=""):
     fc.keyframe_points.foreach_set("co", co)
     fc.keyframe_points.foreach_set("interpolation", np.full(n, _LINEAR, dtype=np.int32))
     fc.update()
+    return fc
+
+
+def _new_fcurve(bag, data_path, index, group):
+    """bag.fcurves.new with its group; Blender 4.5's new() takes no group_name, so the group is set after."""
+    if "group_name" in bag.fcurves.bl_rna.functions["new"].parameters:
+        return bag.fcurves.new(data_path, index=index, group_name=group)
+    fc = bag.fcurves.new(data_path, index=index)
+    if group:
+        fc.group = bag.groups.get(group) or bag.groups.new(group)
     return fc
 
 

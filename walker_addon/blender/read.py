@@ -22,8 +22,8 @@ def check_object(ob, kind, role):
     if ob is None:
         raise WalkerError(f"no {role} object given")
     if ob.type != kind:
-        kind_ = kind.lower()
-        raise WalkerError(f"{role} '{ob.name}' is a {ob.type.lower()}, not a {kind_}; pick a {kind_} object")
+        raise WalkerError(f"{role} '{ob.name}' is {_a(ob.type.lower())}, not {_a(kind.lower())}; "
+                          f"pick {_a(kind.lower())} object")
     m = np.array(ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world)
     if not np.isfinite(m).all():
         raise WalkerError(f"{role} '{ob.name}' has NaN or infinite values in its transform; "
@@ -37,6 +37,11 @@ def check_object(ob, kind, role):
                               f"or make it positive")
     elif np.linalg.svd(m[:2, :3], compute_uv=False).min() < 1e-9:  # flat in Z is fine, not in X or Y
         raise WalkerError(f"{role} '{ob.name}' is scaled to zero in X or Y; give it a non-zero scale")
+
+
+def _a(noun):
+    """'a mesh', 'an armature'."""
+    return f"{'an' if noun[:1] in 'aeiou' else 'a'} {noun}"
 
 
 def rig(ob):
@@ -112,6 +117,9 @@ def walk_curves(action, ob, role):
             found[(bone, prop, fc.array_index)] = fc
         else:
             foreign.add(bone)
+    if not any(len(fc.keyframe_points) for fc in (bag.fcurves if bag else ())):
+        raise WalkerError(f"Action '{action.name}' ({role} walk) has no keys; key a walk cycle in it "
+                          f"or pick another Action")
     if not found:
         raise WalkerError(
             f"Action '{action.name}' ({role} walk) has no keyed channels for the bones of armature "

@@ -18,7 +18,8 @@ def check_action_name(name, replace, base_actions):
 
 
 def write_bake(ob, name, frames, channels, base_actions):
-    """A new Action `name` keyed at `frames` with `channels` [(data_path, index, group, values)].
+    """A new Action `name` keyed at `frames` with `channels` [(data_path, index, group, values)]; a
+    channel given as (data_path, index, group, values, its own frames) is keyed at those instead.
 
     It is built under a free name and only renamed over an Action it replaces once complete, so a
     failure leaves the file as it was.
@@ -26,8 +27,8 @@ def write_bake(ob, name, frames, channels, base_actions):
     action, slot = actions.new_action(name + ".walker", ob)
     try:
         bag = actions.channelbag(action, slot, create=True)
-        for path, index, group, values in channels:
-            actions.write_fcurve(bag, path, index, frames, values, group)
+        for path, index, group, values, *own in channels:
+            actions.write_fcurve(bag, path, index, own[0] if own else frames, values, group)
     except BaseException:
         bpy.data.actions.remove(action)
         raise

@@ -20,9 +20,12 @@ def sample(route, ground, s):
                 w_fb=w_fb, w_lr=w_lr)
 
 
-def along(route, ground):
-    """The course sampled every GRID metres along the whole route, whatever the walker's speed."""
+def along(route, ground, s_max=None):
+    """The course sampled every GRID metres along the whole route, whatever the walker's speed; with
+    `s_max`, only as far as the first of those samples at or past it (the same samples, fewer casts)."""
     s = np.linspace(0.0, route.length, max(int(math.ceil(route.length / GRID)), 1) + 1)
+    if s_max is not None:
+        s = s[:max(int(np.searchsorted(s, s_max, side="left")) + 1, 2)]
     c = sample(route, ground, s)
     c["s"] = s
     return c

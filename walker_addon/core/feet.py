@@ -84,7 +84,7 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, aligner):
     t = np.zeros((n, 3))
     stances = intervals(planted)
     for k, (s, e) in enumerate(stances):
-        fs, fe = _runs(flat, s, e) or ((s + e) // 2, (s + e) // 2)
+        fs, fe = _runs(flat, s, e) or (s, s)  # a stance never flat (cut by the bake's start): from its first frame
         pivot = points[fs, int(np.argmin(points[fs, :, 2] - ground_z[fs]))]
         q = aligner(fs)
         span = np.arange(fs, fe + 1)

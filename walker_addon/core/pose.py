@@ -81,18 +81,46 @@ def blend(samples, has, w_fb, w_lr, uphill, left_high):
     return np.where(up, samples[UPHILL], samples[DOWNHILL]) * wf + a_lr * (1 - wf)
 
 
-def blend_pose(samples, has, layout, w_fb, w_lr, uphill, left_high):
-    """The blended pose (frames, width): linear columns as they are, rotations per method.md."""
+def _aligned(samples, layout):
+    """A copy of (5, n, width) samples with axis-angle turned into quaternions and every quaternion
+    in the flat walk's hemisphere; the quaternion and axis-angle columns."""
     samples = samples.copy()
     aa = layout.columns("rotation_axis_angle")
     if aa.size:
         samples[:, :, aa] = axis_angle_to_quat(samples[:, :, aa])
     quats = np.concatenate([layout.columns("rotation_quaternion"), aa])
     align_hemispheres(samples, quats)
-    pose = blend(samples, has, w_fb, w_lr, uphill, left_high)
+    return samples, quats, aa
+
+
+def _finish(pose, quats, aa):
+    """Normalise the blended quaternions and turn axis-angle columns back, in place."""
     if quats.size:
         q = pose[:, quats]
         pose[:, quats] = q / np.linalg.norm(q, axis=-1, keepdims=True)
     if aa.size:
         pose[:, aa] = quat_to_axis_angle(pose[:, aa])
+    return pose
+
+
+def blend_pose(samples, has, layout, w_fb, w_lr, uphill, left_high):
+    """The blended pose (frames, width): linear columns as they are, rotations per method.md."""
+    samples, quats, aa = _aligned(samples, layout)
+    return _finish(blend(samples, has, w_fb, w_lr, uphill, left_high), quats, aa)
+
+
+CHUNK = 4096  # frames blended at a time by blend_pose_at
+
+
+def blend_pose_at(samples, index, has, layout, w_fb, w_lr, uphill, left_high, chunk=CHUNK):
+    """blend_pose of samples[:, index] without building that (5, frames, width) array: `samples` are
+    the walks at each distinct phase, `index` (frames,) each frame's phase. The hemisphere alignment
+    (per sample) is done once per phase and the blend CHUNK frames at a time; the result is the same."""
+    samples, quats, aa = _aligned(samples, layout)
+    index = np.asarray(index).ravel()
+    pose = np.empty((len(index), samples.shape[2]))
+    for a in range(0, len(index), chunk):
+        b = min(a + chunk, len(index))
+        pose[a:b] = _finish(blend(samples[:, index[a:b]], has, w_fb[a:b], w_lr[a:b], uphill[a:b],
+                                  left_high[a:b]), quats, aa)
     return pose

@@ -6,6 +6,8 @@ from mathutils.bvhtree import BVHTree
 
 from .errors import WalkerError
 
+REUSE = 0.001  # metres: the cell within which a point already cast answers for others in its triangle
+
 
 class Ground:
     """World-space triangles; `cast` drops rays from above the terrain's bounds.
@@ -28,25 +30,84 @@ class Ground:
         self.top = float(verts[:, 2].max()) + 1.0
         self.depth = self.top - float(verts[:, 2].min()) + 1.0
         self.casts = 0
+        self.reused = 0
+        self._keys = np.zeros(0, dtype=np.int64)  # sorted cells of points cast, and the triangle hit there
+        self._tris = np.zeros(0, dtype=np.int64)
+        self._pending = []
 
     def cast(self, xy):
-        """Ground points (N, 3), upward unit normals (N, 3) and a hit mask (N,) under points `xy`."""
+        """Ground points (N, 3), upward unit normals (N, 3) and a hit mask (N,) under points `xy`.
+
+        A point within the same REUSE-metre cell as one already cast, and inside the triangle that
+        ray hit, is answered from that triangle's plane without a ray: the same answer, since a
+        vertical ray there meets that triangle (a terrain has no second layer within a millimetre).
+        `casts` counts the rays, `reused` the points answered so.
+        """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         pts = np.full((len(xy), 3), np.nan)
         nrm = np.full((len(xy), 3), np.nan)
         tri = np.zeros(len(xy), dtype=int)
+        keys = self._cells(xy)
+        known = self._known(xy, keys, pts, nrm, tri)
         down = Vector((0.0, 0.0, -1.0))
         ray = self.tree.ray_cast
-        for k, (x, y) in enumerate(xy):
-            loc, n, index, _ = ray(Vector((x, y, self.top)), down, self.depth)
+        todo = np.flatnonzero(~known)
+        for k in todo:
+            loc, n, index, _ = ray(Vector((xy[k, 0], xy[k, 1], self.top)), down, self.depth)
             if loc is not None:
                 pts[k], nrm[k], tri[k] = loc, n, index
-        self.casts += len(xy)
+        self.casts += len(todo)
+        self.reused += len(xy) - len(todo)
         hit = ~np.isnan(pts[:, 0])
+        self._remember(keys[todo[hit[todo]]], tri[todo[hit[todo]]])
         if self.vertex_normals is not None and hit.any():
             nrm[hit] = self._interpolated(pts[hit], tri[hit], np.sign(nrm[hit, 2:3]))
         nrm[hit] *= np.where(nrm[hit, 2:3] < 0, -1.0, 1.0)
         return pts, nrm, hit
+
+    def _cells(self, xy):
+        """int64 keys of the REUSE-metre cells points fall in."""
+        c = np.floor(xy / REUSE).astype(np.int64)
+        return (c[:, 0] << 32) ^ (c[:, 1] & 0xFFFFFFFF)
+
+    def _remember(self, keys, tris):
+        """Cache the triangles rays hit in their cells; small batches wait for a big one."""
+        self._pending.append((keys, tris))
+        if sum(len(k) for k, _ in self._pending) < 64:
+            return
+        keys = np.concatenate([self._keys] + [k for k, _ in self._pending])
+        tris = np.concatenate([self._tris] + [t for _, t in self._pending])
+        self._pending = []
+        keys, first = np.unique(keys[::-1], return_index=True)  # the latest triangle of each cell
+        self._keys, self._tris = keys, tris[::-1][first]
+
+    def _known(self, xy, keys, pts, nrm, tri):
+        """Fill in the points inside a cached triangle of their cell; their mask."""
+        known = np.zeros(len(xy), dtype=bool)
+        if not len(self._keys) or not len(xy):
+            return known
+        at = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
+        cand = np.flatnonzero(self._keys[at] == keys)
+        if not len(cand):
+            return known
+        t = self._tris[at[cand]]
+        a, b, c = (self.verts[self.tris[t, i]] for i in range(3))
+        p = xy[cand]
+        e1, e2, d = b[:, :2] - a[:, :2], c[:, :2] - a[:, :2], p - a[:, :2]
+        den = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w1 = (d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]) / den
+            w2 = (e1[:, 0] * d[:, 1] - e1[:, 1] * d[:, 0]) / den
+        inside = (np.abs(den) > 1e-12) & (w1 >= 1e-9) & (w2 >= 1e-9) & (w1 + w2 <= 1 - 1e-9)
+        cand, t, w1, w2 = cand[inside], t[inside], w1[inside], w2[inside]
+        a, b, c = a[inside], b[inside], c[inside]
+        pts[cand, :2] = xy[cand]
+        pts[cand, 2] = a[:, 2] + w1 * (b[:, 2] - a[:, 2]) + w2 * (c[:, 2] - a[:, 2])
+        n = np.cross(b - a, c - a)
+        nrm[cand] = n / np.linalg.norm(n, axis=1, keepdims=True)
+        tri[cand] = t
+        known[cand] = True
+        return known
 
     def _interpolated(self, pts, tri, face_up):
         """Vertex normals blended by the barycentric weights of each point in its triangle."""

@@ -12,8 +12,11 @@ Per frame (phase s = (f - 1) / 25) we choose, in armature space (Z up, forward -
 * the pelvis position (bob / sway) and orientation (yaw, roll, pitch),
 * the world orientation of the trunk, neck, head and arms,
 * for each foot a rigid placement on the walk's ground plane: in stance it lies flat on the plane
-  and slides backward (+Y) at exactly stride / 25 m per frame; in swing it is lifted along the plane
-  normal and pitched (heel-up after toe-off, toe-up before heel strike).
+  and slides backward (+Y) at exactly stride / 25 m per frame; in swing it is raised vertically and
+  pitched (heel-up after toe-off, level by mid-swing, toe-up for the landing).  The swing is shaped
+  against foot skating as GMD counts it (a foot within 5 cm of the ground moving faster than 0.5 m/s):
+  the foot lifts off slowly (relative to the ground) while it rises above 6 cm, moves fast only while
+  high (10..13 cm), and brakes to a slow landing before it comes down in the last two frames.
 
 The ankle target follows from the foot placement; an analytic two-bone IK (knee pointing forward)
 gives the thigh and shin; the foot rotation follows from its placement.  The pelvis height is
@@ -183,12 +186,12 @@ HEEL_OFF = 0.30    # foot flat FOOT_FLAT .. HEEL_OFF; then the toe rocker: it tu
 STYLE = {
     # stride: m per cycle (horizontal); lean: trunk pitch (deg, + forward); pitch, roll: pelvis (deg,
     # roll + = left side up); strike: foot pitch at heel strike (deg, toe up); push: foot pitch at toe
-    # off (deg, heel up); lift: lowest point of the swing foot at mid-swing (m); arm: arm swing (deg);
+    # off (deg, heel up); lift: the top clearance of the swing foot's lowest point (m); arm: arm swing (deg);
     # ahead: how far the heel lands ahead of the hip joint (m, horizontal; less puts the centre of mass
     # further back); width: ankle half-width; reach: the straightest a leg gets, as a fraction of
     # thigh + shin; bob, peak: pelvis bob (m) and the phase of its top
-    "flat": dict(stride=1.4, lean=4.0, pitch=2.0, roll=0.0, strike=16.0, push=50.0, lift=0.13,
-                 arm=22.0, ahead=0.28, width=0.1, reach=0.998, bob=0.025, peak=0.25),
+    "flat": dict(stride=1.4, lean=4.0, pitch=2.0, roll=0.0, strike=16.0, push=60.0, lift=0.13,
+                 arm=22.0, ahead=0.28, width=0.1, reach=0.998, bob=0.025, peak=0.31),
     "uphill": dict(stride=0.7, lean=20.0, pitch=8.0, roll=0.0, strike=6.0, push=30.0, lift=0.13,
                    arm=16.0, ahead=0.40, width=0.1, reach=0.99, bob=0.02, peak=0.25),
     "downhill": dict(stride=0.8, lean=-12.0, pitch=-4.0, roll=0.0, strike=10.0, push=25.0, lift=0.13,
@@ -257,7 +260,7 @@ def pchip(xk, yk, x, m0=None, m1=None):
 
 
 # The swing, as fractions u of it (toe off at 0, heel strike at 1).  Speed: the foot's horizontal speed
-# relative to the ground (the mean of heel and toe tip), in units of its mean speed.  It leaves the
+# relative to the ground (the mean of heel and toe tip), as a shape (normalised to the travel).  It leaves the
 # toe-off spot slowly while it lifts, is fast only while high, and brakes to a slow landing (terminal
 # swing) over the last two frames of the ten, as it comes down.
 SWING_SPEED = ((0.0, 0.0), (0.1, 0.12), (0.2, 1.3), (0.3, 1.9), (0.6, 1.9), (0.72, 0.9), (0.8, 0.08),

@@ -9,6 +9,7 @@ Exit codes: 0 baked, 2 bad input (one line on stderr), 1 unexpected failure; bat
 """
 
 import argparse
+import atexit
 import json
 import os
 import sys
@@ -58,6 +59,8 @@ def parser():
                        help=f"switch off {what}")
     p.add_argument("--smoothing-window", type=float, metavar="M",
                    help="length of the footprint slopes are taken over, metres along the path (default: a stride)")
+    p.add_argument("--holes", choices=["error", "hold"],
+                   help="no ground under the path: stop with an error (default), or hold the last ground over it")
     p.add_argument("--simplify", type=float, metavar="TOL",
                    help="write fewer keys, every curve within TOL of the dense bake on every frame")
     p.add_argument("--trust-scripts", action="store_true", help="let the input .blend run its own Python")
@@ -103,6 +106,8 @@ def run(args):
         folder = os.path.dirname(os.path.abspath(path))
         if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
             raise InputError(f"cannot write '{path}': folder '{folder}' does not exist or is not writable")
+        if os.path.isdir(path):
+            raise InputError(f"cannot write '{path}': it is a folder; give a file name")
     try:
         import bpy
     except ImportError:
@@ -118,6 +123,7 @@ def run(args):
 
     if not hasattr(bpy.types.Object, "walker"):  # not installed as an extension: read saved settings anyway
         walker_addon.register()
+        atexit.register(walker_addon.unregister)  # pip bpy 4.5 hangs on exit with a poll callback registered
     if args.demo:
         if args.walkers:
             raise InputError("--walkers needs a --blend file, not --demo")
@@ -193,7 +199,7 @@ def bake_one(args, armature, terrain, path, walks, saved):
                  forward_axis=args.forward_axis, contacts=parse_contacts(args.contacts),
                  action_name=args.action_name, replace=args.replace or None, paper=args.paper or None,
                  foot_ik=args.foot_ik, foot_align=args.foot_align, foot_lock=args.foot_lock,
-                 smoothing=args.smoothing, smoothing_window=args.smoothing_window)
+                 smoothing=args.smoothing, smoothing_window=args.smoothing_window, holes=args.holes)
     settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
     settings.simplify = args.simplify
     result = bake_recorded(armature, terrain, path, walks, settings)
@@ -309,14 +315,17 @@ def parse_contacts(text):
 def atomic_write(path, write):
     """Write through a temporary file in the target folder, then rename, so no partial file remains."""
     folder, base = os.path.split(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=os.path.splitext(base)[1], dir=folder)
-    os.close(fd)
-    os.remove(tmp)  # only the unique name is wanted: Blender leaves a .blend1 backup of a file it saves over
+    tmp = None
     try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=os.path.splitext(base)[1], dir=folder)
+        os.close(fd)
+        os.remove(tmp)  # only the unique name is wanted: Blender leaves a .blend1 backup of a file it saves over
         write(tmp)  # a new file, with an ordinary file's mode
         os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
+    except OSError as exc:  # the folder went away, the disk is full, ...: one line, and nothing left behind
+        raise InputError(f"cannot write '{path}': {exc.strerror or exc}") from None
+    finally:  # an interruption (Ctrl-C) included
+        if tmp is not None and os.path.exists(tmp):
             os.remove(tmp)
 
 

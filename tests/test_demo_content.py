@@ -201,6 +201,25 @@ def test_swing_clears_plane(sampled, role):
             assert _dist(role, rec[key]).min() >= -ON_PLANE
 
 
+@pytest.mark.parametrize("role", ROLES)
+def test_swing_foot_high_while_fast(sampled, role):
+    """No foot skating in the GMD sense (a foot within 5 cm of the ground moving faster than 0.5 m/s):
+    whenever a foot has moved faster than 0.5 m/s relative to the ground since the previous frame, its
+    lowest point is more than 5 cm over the walk's plane. The walks are in place, so the ground-relative
+    velocity is the foot's own plus the body's (stride / 25 per frame forward, -Y)."""
+    rec = sampled[role]
+    for side in "LR":
+        low = np.minimum(_dist(role, rec[f"heel_{side}"]), _dist(role, rec[f"toe_{side}"]))
+        xy = (rec[f"heel_{side}"][:, :2] + rec[f"toe_{side}"][:, :2]) / 2
+        rel = np.diff(xy, axis=0) * 25.0 + np.array([0.0, -STRIDES[role]])
+        speed = np.linalg.norm(rel, axis=1)  # m/s from frame i to i + 1
+        fast = np.flatnonzero(speed > 0.5) + 1
+        assert len(fast) >= 5, (role, side)  # the swing itself
+        assert low[fast].min() > 0.05, (role, side, [(int(f) + 1, round(float(low[f]), 3)) for f in fast])
+        # and the foot is high through the fast part: the highest clearance is 10..14 cm
+        assert 0.10 <= low.max() <= 0.14, (role, side, low.max())
+
+
 def test_contact_frames_agree(sampled):
     strikes = {role: {s: _strikes(_stance(role, sampled[role], s)) for s in "LR"} for role in ROLES}
     for side in "LR":
@@ -228,15 +247,24 @@ def test_trunk_pitch_order(sampled):
 
 def test_flat_walk_is_natural(sampled):
     """Pelvis at a natural height for the 0.86 m leg, the knee nearly straight at heel strike,
-    moderately flexed in stance and well flexed in swing."""
+    moderately flexed in stance while the heel is down, flexing to about 35-40 degrees by toe off
+    (pre-swing) and well flexed in swing."""
     rec = sampled["flat"]
     z = rec["hips"][:25, 2]
     assert 0.89 <= z.mean() <= 0.95 and 0.015 <= np.ptp(z) <= 0.06
-    for side, strike in (("L", 0), ("R", 12)):
+    # the left heel strikes on a key (frame 1); the right one at phase 0.5, between keys 13 and 14,
+    # where the leg is half a frame from straight: descending (13) or already loading (14)
+    assert rec["knee_L"][0] <= 12.0, rec["knee_L"][0]
+    assert min(rec["knee_R"][12], rec["knee_R"][13]) <= 25.0, rec["knee_R"][12:14]
+    for side in "LR":
         knee = rec[f"knee_{side}"][:25]
         on = _stance("flat", rec, side)[:25]
-        assert knee[strike] <= 12.0, (side, knee[strike])
-        assert knee[on].max() <= 35.0
+        heel_down = on & (np.abs(_dist("flat", rec[f"heel_{side}"][:25])) <= ON_PLANE)
+        toe_off = [i for i in range(25) if on[i] and not on[(i + 1) % 25]]
+        assert len(toe_off) == 1
+        assert knee[heel_down].max() <= 35.0
+        assert 33.0 <= knee[toe_off[0]] <= 45.0, (side, knee[toe_off[0]])
+        assert knee[on].max() <= 45.0
         assert 55.0 <= knee[~on].max() <= 75.0
 
 

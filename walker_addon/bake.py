@@ -9,7 +9,7 @@ import numpy as np
 from mathutils import Euler
 
 from .blender import read, write
-from .core import course, gait, names, plant, quality, simplify
+from .core import course, gait, holes, names, plant, quality, simplify
 from .core.contact import CONTACT_ROLES, ground_offsets
 from .core.errors import WalkerError, frame_ranges
 from .core.fk import armature_matrices, bone_point
@@ -21,7 +21,12 @@ from .core.rotations import matrix_to_euler, matrix_to_quat, quat_multiply, quat
 from .core.slopes import weights
 
 AXES = {"X": (1, 0, 0), "-X": (-1, 0, 0), "Y": (0, 1, 0), "-Y": (0, -1, 0), "Z": (0, 0, 1), "-Z": (0, 0, -1)}
-MAX_FRAMES = 1_000_000
+MAX_FRAMES = 1_000_000  # a bake of this many frames or more is refused
+HOLES = ("error", "hold")  # what a bake does over a hole in the terrain under the path
+CLIFF_SLOPE = math.tan(math.radians(80))  # ground rising or falling steeper than this is a cliff
+CYCLIC_TOLERANCE = 1e-3  # a walk's last frame may differ from its first by this (metres, radians)
+LENGTH_RATIO = 1.25  # walks whose cycle lengths differ by more than this factor are warned of
+PHASE_TOLERANCE = 0.1  # of a cycle: walks whose feet land further apart than this are warned of
 
 
 @dataclass
@@ -40,6 +45,7 @@ class Settings:
     smoothing: bool = True           # slopes from the footprint, not one point
     smoothing_window: float | None = None  # metres along the path; default: the flat walk's stride
     simplify: float | None = None    # fewer keys, each curve within this of the dense bake; None: every frame
+    holes: str = "error"             # no ground under the path: "error", or "hold" the last ground over it
 
     def uses(self, feature):
         """Whether a feature beyond the paper is on: its own switch, unless paper mode is."""
@@ -103,6 +109,8 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     names.check_roles(walks, "Action")
     if settings.simplify is not None and not (settings.simplify > 0 and math.isfinite(settings.simplify)):
         raise WalkerError(f"--simplify {settings.simplify} must be a positive tolerance")
+    if settings.holes not in HOLES:
+        raise WalkerError(f"--holes {settings.holes!r} must be one of {', '.join(HOLES)}")
     if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
         raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
     tilt = _tilt(armature, settings.forward_axis)
@@ -186,6 +194,9 @@ def plan(job, stride_values):
     window = settings.smoothing_window or stride_values[0] or 1.0
     if window <= 0 or not math.isfinite(window):
         raise WalkerError(f"--smoothing-window {window} must be a positive number of metres")
+    fewest = job.route.length / (step if step else max(stride_values) / job.cycle)  # frames the path takes
+    if fewest >= MAX_FRAMES and (n_max is None or n_max >= MAX_FRAMES):  # refused before it is sampled
+        raise _too_long()
     reach = None  # how far the walker can get in n_max frames: the grid need not go further
     if n_max is not None:
         reach = (n_max * step if step else n_max * max(stride_values) / job.cycle) + 2 * course.GRID
@@ -195,13 +206,17 @@ def plan(job, stride_values):
         _smooth(grid, course.footprint_slopes(grid, grid["s"], grid["heading"], window))
     s = course.arc_lengths(job.route, grid, stride_values, job.cycle, step, min(n_max or MAX_FRAMES + 1,
                                                                                   MAX_FRAMES + 1))
-    if len(s) > MAX_FRAMES:
-        raise WalkerError(f"the bake would run more than {MAX_FRAMES} frames; give a shorter path or --frame-end")
+    if len(s) >= MAX_FRAMES:
+        raise _too_long()
+    last, limit = job.f0 + len(s) - 1, bpy.types.Scene.bl_rna.properties["frame_current"].hard_max
+    if last > limit:
+        raise WalkerError(f"the bake would key frames {job.f0}-{last}, past Blender's last frame {limit}; "
+                          f"give an earlier --frame-start or an earlier --frame-end")
     if n_max is not None and len(s) < n_max:
         job.warnings.append(f"the walker reaches the end of path '{job.route.name}' at frame "
                             f"{job.f0 + len(s) - 1}, before frame {settings.frame_end}")
     c = course.sample(job.route, job.ground, s)
-    c["s"], c["frames"] = s, job.f0 + np.arange(len(s))
+    c["s"], c["frames"], c["grid"] = s, job.f0 + np.arange(len(s)), grid
     if smooth:
         _smooth(c, course.footprint_slopes(grid, s, c["heading"], window))
     steep = np.degrees(np.maximum(np.abs(c["theta"]), np.abs(c["phi"]))) > 45
@@ -209,6 +224,11 @@ def plan(job, stride_values):
         job.warnings.append(f"slopes past 45° at frames {frame_ranges(c['frames'][steep])}: "
                             f"the weights are clamped to 1")
     return c
+
+
+def _too_long():
+    return WalkerError(f"the bake would run {MAX_FRAMES:,} frames or more, and Walker bakes at most "
+                       f"{MAX_FRAMES - 1:,}; give a shorter path, a faster --speed or an earlier --frame-end")
 
 
 def _smooth(c, slopes_):
@@ -231,11 +251,20 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     job = prepare(armature, terrain, path, walks, settings, scene)
     progress(0.2, "Sampling the course")
     stride_values, drift, planted_grid = strides(job)
+    job.warnings += walk_warnings(job, drift)
+    if settings.holes == "hold":
+        job.ground = holes.HeldGround(job.ground, course.along(job.route, job.ground), job.route.name)
     c = plan(job, stride_values)
     frames, n = c["frames"], len(c["frames"])
     if not c["hit"].all():
         raise WalkerError(f"terrain '{job.ground.name}' has no ground under path '{job.route.name}' at frames "
-                          f"{frame_ranges(frames[~c['hit']])}; fill the holes or keep the path over the terrain")
+                          f"{frame_ranges(frames[~c['hit']])}; fill the holes, keep the path over the terrain, "
+                          f"or pass --holes hold to walk on over them")
+    if settings.holes == "hold" and job.ground.holes(c["pos"]).any():
+        job.warnings.append(f"terrain '{job.ground.name}' has no ground under path '{job.route.name}' at frames "
+                            f"{frame_ranges(frames[job.ground.holes(c['pos'])])}: the walker holds the last "
+                            f"ground before them (--holes hold)")
+    _check_cliffs(job, c)
 
     # The pose: every walk sampled once per distinct phase, blended per frame.
     progress(0.4, f"Blending {n} frames")
@@ -298,13 +327,20 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
                       "max_error": float(simplify.max_error(frames, dense, keys).max())}
         del dense
         channels = [(path_, i, group, kv, kf) for (path_, i, group, _), (kf, kv) in zip(channels, keys)]
-    action = write.write_bake(armature, out_name, frames, channels, set(walks.values()))
-    check_frames, error = _check_grounding(job, frames)
+    checked = []
+
+    def check():  # with the Action assigned, before it takes its name: an interruption here leaves none
+        progress(0.9, "Checking the grounding as Blender plays the bake")
+        checked.extend(_check_grounding(job, frames))
+
+    action = write.write_bake(armature, out_name, frames, channels, set(walks.values()), check)
+    check_frames, error = checked
     if error.max() > GROUND_TOLERANCE:
         job.warnings.append(
             f"as Blender plays the bake, the lowest contact point is {error.max() * 1000:.1f} mm off the ground "
             f"on frame {check_frames[error.argmax()]}: the rig does something Walker's FK does not model")
 
+    del channels, pose, mats, up_pts  # the report's rows, one dict a frame, are built without them
     report = build_report(
         frames=frames, theta=c["theta"], phi=c["phi"], w_fb=c["w_fb"], w_lr=c["w_lr"], ground=c["ground"],
         position=pos, heading=c["heading"], offset=offset, support=support, check_frames=check_frames,
@@ -351,8 +387,104 @@ def _ground_under(job, world, frames):
     hit = hit.reshape(world.shape[:2])
     if not hit.all():
         raise WalkerError(f"terrain '{job.ground.name}' has no ground under the feet at frames "
-                          f"{frame_ranges(frames[~hit.all(axis=1)])}; extend the terrain or keep the path inside it")
+                          f"{frame_ranges(frames[~hit.all(axis=1)])}; extend the terrain, keep the path inside it, "
+                          f"or pass --holes hold to walk on over the gaps")
     return under[:, 2].reshape(world.shape[:2])
+
+
+def walk_warnings(job, drift):
+    """Warnings about base walks that blend badly: a walk whose last frame is not its first, cycle
+    lengths far apart, and feet landing at phases far apart (each walk's contact frames given)."""
+    out = []
+    ends, has = job.sample(np.array([0.0, 1.0]))
+    gap = np.abs(ends[:, 1] - ends[:, 0] - drift)
+    for (_, prop), sl in job.layout.slices.items():
+        if prop == "rotation_quaternion":  # q and -q are one rotation
+            gap[:, sl] = np.minimum(gap[:, sl], np.abs(ends[:, 1, sl] + ends[:, 0, sl]))
+    names_ = {i: f"{b} {p}[{i - sl.start}]" for (b, p), sl in job.layout.slices.items()
+              for i in range(sl.start, sl.stop)}
+    for k, role in enumerate(ROLES):
+        worst = int(np.argmax(np.where(has[k], gap[k], 0.0)))
+        if has[k, worst] and gap[k, worst] > CYCLIC_TOLERANCE:
+            (fs, fe), walk = job.ranges[k], job.walks[role].name
+            out.append(f"walk '{walk}' is not cyclic: its last frame {fe:g} differs from its first {fs:g} "
+                       f"({names_[worst]} by {gap[k, worst]:.3g}), so the bake jumps at every cycle; "
+                       f"key its last frame as its first")
+    lengths = [fe - fs for fs, fe in job.ranges]
+    if max(lengths) > LENGTH_RATIO * min(lengths):
+        listed = ", ".join(f"'{job.walks[r].name}' {n:g}" for r, n in zip(ROLES, lengths))
+        out.append(f"the walks' cycle lengths differ a lot (frames: {listed}); each plays at the flat walk's "
+                   f"{lengths[0]:g} frames a cycle, the others sped up or slowed down: make them one length")
+    lands = _landings(job, drift)
+    for side, foot in (("left", 0), ("right", 1)):
+        p0 = lands[0][foot]
+        if p0 is None:
+            continue
+        far = [k for k in range(1, len(ROLES)) if lands[k][foot] is not None
+               and abs((lands[k][foot] - p0 + 0.5) % 1.0 - 0.5) > PHASE_TOLERANCE]
+        if far:
+            at = [f"frame {_frame_at(job, k, lands[k][foot])} of '{job.walks[ROLES[k]].name}'" for k in [0, *far]]
+            out.append(f"the walks' contact frames differ a lot: the {side} foot lands on {', '.join(at)}; "
+                       f"blended out of step the feet slip: shift the cycles so the feet land together")
+    return out
+
+
+def _landings(job, drift):
+    """Per walk, per foot, the phase at which the foot lands: where, with any root travel taken out, it
+    starts its longest run of moving backward (stance); None if it never changes direction. Speed
+    alone tells it, whatever ground the walk was made on."""
+    grid = gait.stride_grid(job.cycle)
+    samples, _ = job.sample(grid)
+    samples -= grid[None, :, None] * drift[:, None, :]
+    out = []
+    for k in range(len(ROLES)):
+        pts, _ = job.contact_points(samples[k])
+        foot = pts.reshape(len(grid), 2, 2, 3).mean(axis=2)[..., 0]  # forward is +X in the upright frame
+        back = np.gradient(foot, grid, axis=0)[:-1] < 0  # phase 1 is phase 0 again
+        out.append([_run_start(back[:, f]) for f in range(2)])
+    return [[None if i is None else i / (len(grid) - 1) for i in walk] for walk in out]
+
+
+def _run_start(mask):
+    """Index at which the longest circular run of True in `mask` starts; None if all or none are True."""
+    if mask.all() or not mask.any():
+        return None
+    shift = int(np.flatnonzero(~mask)[0])  # start the count on a False, so no run wraps
+    rolled = np.roll(mask, -shift)
+    edges = np.flatnonzero(np.diff(np.r_[0, rolled.astype(np.int8), 0]))
+    starts, ends = edges[::2], edges[1::2]
+    return int((starts[np.argmax(ends - starts)] + shift) % len(mask))
+
+
+def _frame_at(job, k, phase):
+    fs, fe = job.ranges[k]
+    return f"{fs + phase * (fe - fs):.0f}"
+
+
+def _check_cliffs(job, c):
+    """Refuse ground under the path that rises or falls at once: a wall, or a face whose normal is level."""
+    grid = c["grid"] if c["grid"] is not None else course.along(job.route, job.ground, c["s"][-1] + course.GRID)
+    s, z, hit = grid["s"], grid["ground"][:, 2], grid["hit"]
+    if isinstance(job.ground, holes.HeldGround):  # only the terrain's own ground: holds are warned of
+        hit = hit & ~job.ground.holes(grid["pos"])
+    inside = s <= c["s"][-1] + course.GRID
+    both = hit[:-1] & hit[1:] & inside[1:]
+    rise = np.where(both, np.diff(np.where(hit, z, 0.0)), 0.0)
+    steep = np.abs(rise) > CLIFF_SLOPE * np.diff(s)
+    level = hit & inside & (np.abs(np.where(hit, grid["normal"][:, 2], 1.0)) < math.cos(math.radians(80)))
+    spots = np.flatnonzero(steep | level[1:] | level[:-1])
+    if not len(spots):
+        return
+    i = spots[0]
+    frames = c["frames"][(c["s"] >= s[i] - course.GRID) & (c["s"] <= s[i + 1] + course.GRID)]
+    if not len(frames):
+        frames = c["frames"][[int(np.argmin(np.abs(c["s"] - s[i])))]]
+    rises = f"rises {rise[i]:.2f} m" if rise[i] > 0 else f"drops {-rise[i]:.2f} m"
+    how = f"the ground {rises} within {s[i + 1] - s[i]:.2f} m" if steep[i] else "the ground's normal is level"
+    raise WalkerError(f"terrain '{job.ground.name}' has a vertical cliff under path '{job.route.name}' "
+                      f"{s[i]:.2f} m along it, at frame{'s' if len(frames) > 1 else ''} {frame_ranges(frames)} "
+                      f"({how}); Walker cannot walk up or "
+                      f"down a wall: route the path around it or give the terrain a slope there")
 
 
 def _pelvis(job):

@@ -14,6 +14,7 @@ from ..core.terrain import Ground
 from . import actions
 
 _POSE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)$')
+MAX_TRANSFORM = 1e8  # metres (or a scale): larger world matrix entries are refused
 BEZIER_RESOLUTION = 64  # points per Bezier segment: keeps the route within a millimetre of the curve
 
 
@@ -28,6 +29,9 @@ def check_object(ob, kind, role):
     if not np.isfinite(m).all():
         raise WalkerError(f"{role} '{ob.name}' has NaN or infinite values in its transform; "
                           f"fix its location, rotation and scale")
+    if np.abs(m).max() > MAX_TRANSFORM:
+        raise WalkerError(f"{role} '{ob.name}' has values past {MAX_TRANSFORM:g} in its transform (Blender keeps "
+                          f"an infinite value as ±3.4e+38); fix its location, rotation and scale")
     if kind == "ARMATURE":
         det = np.linalg.det(m[:3, :3])
         if abs(det) < 1e-12:
@@ -157,19 +161,29 @@ def ground(ob, depsgraph):
     me = ob_eval.to_mesh()
     try:
         me.calc_loop_triangles()
-        verts = np.empty(len(me.vertices) * 3)
+        verts = np.empty(len(me.vertices) * 3, dtype=np.float32)  # Blender's own type: read in bulk
         me.vertices.foreach_get("co", verts)
         tris = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
         me.loop_triangles.foreach_get("vertices", tris)
-        normals = np.empty(len(me.vertices) * 3)
+        normals = np.empty(len(me.vertices) * 3, dtype=np.float32)
         me.vertex_normals.foreach_get("vector", normals)
     finally:
         ob_eval.to_mesh_clear()
     m = np.array(ob_eval.matrix_world)
-    verts = verts.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
-    normals = normals.reshape(-1, 3) @ np.linalg.inv(m[:3, :3])  # by the inverse transpose
+    cached = _GROUND.get("last")
+    if cached is not None and cached[0] == ob.name and all(
+            np.array_equal(a, b) for a, b in zip(cached[1:5], (verts, tris, normals, m))):
+        return cached[5].fresh()  # the very same triangles: the tree is reused, nothing counted
+    raw = verts, normals
+    verts = verts.astype(float).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+    normals = normals.astype(float).reshape(-1, 3) @ np.linalg.inv(m[:3, :3])  # by the inverse transpose
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    return Ground(verts, tris.reshape(-1, 3), ob.name, normals)
+    result = Ground(verts, tris.reshape(-1, 3), ob.name, normals)
+    _GROUND["last"] = (ob.name, raw[0], tris, raw[1], m, result)
+    return result.fresh()
+
+
+_GROUND = {}  # the last terrain read: (name, vertices, triangles, normals, matrix, Ground); re-bakes skip the tree
 
 
 def route(ob, depsgraph, warnings):

@@ -17,30 +17,50 @@ def check_action_name(name, replace, base_actions):
         raise WalkerError(f"an Action named '{name}' already exists; pass --replace or choose another --action-name")
 
 
-def write_bake(ob, name, frames, channels, base_actions):
+def write_bake(ob, name, frames, channels, base_actions, check=None):
     """A new Action `name` keyed at `frames` with `channels` [(data_path, index, group, values)]; a
     channel given as (data_path, index, group, values, its own frames) is keyed at those instead.
 
-    It is built under a free name and only renamed over an Action it replaces once complete, so a
-    failure leaves the file as it was.
+    It is built under a free name and assigned, `check()` (if given) runs with it playing, and only
+    then does it take its name over an Action it replaces. Any failure or interruption before that
+    (KeyboardInterrupt included) removes it and gives the armature back the Action it had, so the
+    file is left as it was.
     """
+    ad = ob.animation_data
+    before = (ad.action, ad.action_slot) if ad else None
+    keep = [a for a in base_actions if a.users == 1 and not a.use_fake_user and before and before[0] == a]
     action, slot = actions.new_action(name + ".walker", ob)
     try:
         bag = actions.channelbag(action, slot, create=True)
         for path, index, group, values, *own in channels:
             actions.write_fcurve(bag, path, index, own[0] if own else frames, values, group)
+        actions.assign(ob, action, slot)
+        if check is not None:
+            check()
     except BaseException:
+        _give_back(ob, before)
         bpy.data.actions.remove(action)
         raise
     old = bpy.data.actions.get(name)
-    if old is not None:
+    if old is not None and old != action:
         bpy.data.actions.remove(old)
     action.name = name
-    keep = [a for a in base_actions if a.users == 1 and not a.use_fake_user and ob.animation_data
-            and ob.animation_data.action == a]
     for a in keep:  # the armature was its only user; keep it from being dropped on save
         a.use_fake_user = True
-    actions.assign(ob, action, slot)
     if action.name != name:
         raise WalkerError(f"could not name the output Action '{name}'")
     return action
+
+
+def _give_back(ob, before):
+    """Put back the armature's animation data as it was before a bake: (Action, slot), or none at all."""
+    if before is None:
+        ob.animation_data_clear()
+        return
+    action, slot = before
+    if action is None:
+        ob.animation_data.action = None
+    elif slot is None:
+        ob.animation_data.action = action
+    else:
+        actions.assign(ob, action, slot)

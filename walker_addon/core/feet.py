@@ -41,11 +41,10 @@ def ramps(mask, length):
     w = mask.astype(float)
     if length < 1:
         return w
-    idx = np.arange(len(mask))
     for s, e in intervals(mask):
-        for side, edge in ((idx < s, s), (idx > e, e)):
-            t = np.clip(1 - np.abs(idx - edge) / (length + 1), 0, 1)
-            w = np.where(side, np.maximum(w, t * t * (3 - 2 * t)), w)
+        for frames, edge in ((np.arange(max(s - length, 0), s), s), (np.arange(e + 1, min(e + 1 + length, len(w))), e)):
+            t = 1 - np.abs(frames - edge) / (length + 1)
+            w[frames] = np.maximum(w[frames], t * t * (3 - 2 * t))
     return w
 
 

@@ -31,6 +31,8 @@ class Route:
         seam = d[:1] + d[-1:]  # a closed curve's two ends meet: its heading turns across the seam
         first, last = (seam, seam) if closed else (d[:1], d[-1:])
         tang = np.vstack([first, d[:-1] + d[1:], last])
+        cusp = np.linalg.norm(tang, axis=1) < 1e-9  # the path turns right back: the way it goes on
+        tang[cusp] = np.vstack([d, d[-1:]])[cusp]
         self.tangents = tang / np.linalg.norm(tang, axis=1, keepdims=True)
 
     def sample(self, s):
@@ -42,4 +44,7 @@ class Route:
         if not self.smooth:
             return pos, self.directions[i]
         head = self.tangents[i] * (1 - t) + self.tangents[i + 1] * t
-        return pos, head / np.linalg.norm(head, axis=1, keepdims=True)
+        norm = np.linalg.norm(head, axis=1, keepdims=True)
+        turn = norm[:, 0] < 1e-9  # halfway round a turn back: the segment's own direction
+        head[turn], norm[turn] = self.directions[i[turn]], 1.0
+        return pos, head / norm

@@ -90,18 +90,19 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
         ankle = to_world(mats[legs[j].foot][:, :3, 3]) if legs[j] else pts.mean(axis=1)
         w = feet.ramps(planted[:, j], release)
 
-        def aligner(f, pts=pts):
-            """The turn that puts the flat foot on the ground under it at frame f."""
-            if not uses("foot_align"):
-                return np.eye(3)
-            under, normal, _ = ground.cast(pts[f, :, :2])
-            return feet.sole_align(pts[f, :1], pts[f, 1:], under[:1], under[1:], normal_assumed[f:f + 1],
-                                   feet.unit(normal.mean(axis=0))[None])[0]
-
         if uses("foot_lock") and ik:
             rot = feet.unit_columns(body_rot @ mats[legs[j].foot][:, :3, :3])
-            under, _, _ = ground.cast(pts[..., :2].reshape(-1, 2))
-            d, t = feet.lock(pts, ankle, rot, feet.unit_columns(body_rot), under[:, 2].reshape(n, 2), planted[:, j],
+            under, normal, _ = ground.cast(pts[..., :2].reshape(-1, 2))
+            under, normal = under.reshape(n, 2, 3), normal.reshape(n, 2, 3)
+
+            def aligner(f, pts=pts, under=under, normal=normal):
+                """The turn that puts the flat foot on the ground under it at frame f."""
+                if not uses("foot_align"):
+                    return np.eye(3)
+                return feet.sole_align(pts[f, :1], pts[f, 1:], under[f, :1], under[f, 1:], normal_assumed[f:f + 1],
+                                       feet.unit(normal[f].mean(axis=0))[None])[0]
+
+            d, t = feet.lock(pts, ankle, rot, feet.unit_columns(body_rot), under[..., 2], planted[:, j],
                              flat[:, j], release, aligner)
         elif uses("foot_align"):  # no lock: turn each frame's foot about its lowest point
             under, normal, hit = ground.cast(pts[..., :2].reshape(-1, 2))

@@ -117,10 +117,17 @@ def blend_pose_at(samples, index, has, layout, w_fb, w_lr, uphill, left_high, ch
     the walks at each distinct phase, `index` (frames,) each frame's phase. The hemisphere alignment
     (per sample) is done once per phase and the blend CHUNK frames at a time; the result is the same."""
     samples, quats, aa = _aligned(samples, layout)
+    n_phases, width = samples.shape[1:]
+    rows = samples.reshape(-1, width)  # walk k at phase p is row k * n_phases + p
     index = np.asarray(index).ravel()
-    pose = np.empty((len(index), samples.shape[2]))
+    pose = np.empty((len(index), width))
     for a in range(0, len(index), chunk):
         b = min(a + chunk, len(index))
-        pose[a:b] = _finish(blend(samples[:, index[a:b]], has, w_fb[a:b], w_lr[a:b], uphill[a:b],
-                                  left_high[a:b]), quats, aa)
+        at = index[a:b]
+        side = np.where(left_high[a:b], LEFT_HIGH, RIGHT_HIGH)  # blend()'s np.where choices, as rows
+        along = np.where(uphill[a:b], UPHILL, DOWNHILL)
+        wl = w_lr[a:b, None] * has[side]
+        a_lr = rows[side * n_phases + at] * wl + rows[FLAT * n_phases + at] * (1 - wl)
+        wf = w_fb[a:b, None] * has[along]
+        pose[a:b] = _finish(rows[along * n_phases + at] * wf + a_lr * (1 - wf), quats, aa)
     return pose

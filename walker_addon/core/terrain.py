@@ -1,12 +1,14 @@
 """Vertical ray casts against the terrain, built as a BVH tree in world space."""
 
+import copy
+
 import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
 from .errors import WalkerError
 
-REUSE = 0.001  # metres: the cell within which a point already cast answers for others in its triangle
+REUSE = 0.01  # metres: the cell within which a point already cast answers for others in its triangle
 
 
 class Ground:
@@ -33,14 +35,14 @@ class Ground:
         self.reused = 0
         self._keys = np.zeros(0, dtype=np.int64)  # sorted cells of points cast, and the triangle hit there
         self._tris = np.zeros(0, dtype=np.int64)
-        self._pending = []
+        self._pending, self._waiting = [], 0
 
     def cast(self, xy):
         """Ground points (N, 3), upward unit normals (N, 3) and a hit mask (N,) under points `xy`.
 
         A point within the same REUSE-metre cell as one already cast, and inside the triangle that
         ray hit, is answered from that triangle's plane without a ray: the same answer, since a
-        vertical ray there meets that triangle (a terrain has no second layer within a millimetre).
+        vertical ray there meets that triangle (a terrain has no second layer within a centimetre).
         `casts` counts the rays, `reused` the points answered so.
         """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
@@ -65,19 +67,28 @@ class Ground:
         nrm[hit] *= np.where(nrm[hit, 2:3] < 0, -1.0, 1.0)
         return pts, nrm, hit
 
+    def fresh(self):
+        """The same terrain and tree with no casts counted or remembered: for another bake."""
+        other = copy.copy(self)
+        other.casts, other.reused = 0, 0
+        other._keys, other._tris, other._pending, other._waiting = self._keys[:0], self._tris[:0], [], 0
+        return other
+
     def _cells(self, xy):
         """int64 keys of the REUSE-metre cells points fall in."""
         c = np.floor(xy / REUSE).astype(np.int64)
         return (c[:, 0] << 32) ^ (c[:, 1] & 0xFFFFFFFF)
 
     def _remember(self, keys, tris):
-        """Cache the triangles rays hit in their cells; small batches wait for a big one."""
+        """Cache the triangles rays hit in their cells; small batches wait until they are worth a merge
+        (an eighth of what is cached), so merging stays linear in the casts."""
         self._pending.append((keys, tris))
-        if sum(len(k) for k, _ in self._pending) < 64:
+        self._waiting += len(keys)
+        if self._waiting < max(64, len(self._keys) // 8):
             return
         keys = np.concatenate([self._keys] + [k for k, _ in self._pending])
         tris = np.concatenate([self._tris] + [t for _, t in self._pending])
-        self._pending = []
+        self._pending, self._waiting = [], 0
         keys, first = np.unique(keys[::-1], return_index=True)  # the latest triangle of each cell
         self._keys, self._tris = keys, tris[::-1][first]
 

@@ -1,0 +1,435 @@
+"""docs/errors.md, entry by entry: every bad input gets the message the catalogue gives, on real bpy.
+
+Each test is named in the catalogue. Errors are WalkerError (the CLI prints them as one line and exits
+2, the panel reports them and changes nothing); warnings are in the result and the report.
+"""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import bpy
+import builders as B
+import numpy as np
+import pytest
+from mathutils import Matrix
+
+from walker_addon.bake import MAX_FRAMES, Settings, bake
+from walker_addon.blender import actions
+from walker_addon.core.errors import WalkerError
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
+CONTACTS = ",".join(f"{k}={v}" for k, v in B.CONTACTS.items())
+
+
+def settings(**kw):
+    return Settings(**{"contacts": B.CONTACTS, **kw})
+
+
+@pytest.fixture
+def hero(clean_bpy):
+    """The builders' rig 'Hero' and its five walks."""
+    ob = B.rig("Hero")
+    return ob, B.five_walks(ob)
+
+
+def refused(ob, terrain, path, walks, message, **kw):
+    """The bake raises WalkerError with `message` in it, and adds no Action."""
+    before = sorted(a.name for a in bpy.data.actions)
+    with pytest.raises(WalkerError) as exc:
+        bake(ob, terrain, path, walks, settings(**kw))
+    assert message in str(exc.value), str(exc.value)
+    assert sorted(a.name for a in bpy.data.actions) == before
+    return str(exc.value)
+
+
+def warned(result, message):
+    hits = [w for w in result.warnings if message in w]
+    assert hits, result.warnings
+    assert hits[0] in result.report["summary"]["warnings"]
+    return hits[0]
+
+
+def holed_plane(name="Holed", hole=(2.0, 3.5)):
+    """A 20 m grid with a hole from x = hole[0] to hole[1] across y = -1..1."""
+    xs = np.linspace(-10, 10, 41)
+    x, y = np.meshgrid(xs, xs)
+    verts = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    idx = np.arange(x.size).reshape(x.shape)
+    quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 4)
+    centres = verts[quads].mean(axis=1)
+    keep = ~((centres[:, 0] > hole[0]) & (centres[:, 0] < hole[1]) & (np.abs(centres[:, 1]) < 1.0))
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(verts.tolist(), [], quads[keep].tolist())
+    return B.link(bpy.data.objects.new(name, me))
+
+
+# ------------------------------------------------------------------------------------- the armature
+def test_armature_not_an_armature(hero):
+    ob, walks = hero
+    body = B.plane("Body")
+    refused(body, B.plane(), B.line(length=3.0), walks, "armature 'Body' is a mesh, not an armature; "
+                                                       "pick an armature object")
+
+
+def test_armature_lacks_bones_the_walks_key(hero):
+    """Bones the walks key and the armature lacks are ignored, with a warning naming them."""
+    ob, walks = hero
+    walks["flat"] = B.walk(ob, "walk_flat_chest", chest_euler=(0.1, 0.0, 0.0))
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    ob.data.edit_bones.remove(ob.data.edit_bones["chest"])
+    bpy.ops.object.mode_set(mode="OBJECT")
+    result = bake(ob, B.plane(), B.line(length=3.0), walks, settings())
+    warned(result, "Action 'walk_flat_chest' keys bones armature 'Hero' lacks, ignored: chest")
+
+
+def test_armature_lacks_heel_and_toe_bones(hero):
+    ob, walks = hero
+    refused(ob, B.plane(), B.line(length=3.0), walks, "no bone 'heel.L'",
+            contacts={**B.CONTACTS, "left_heel": "heel.L:head"})
+    with pytest.raises(WalkerError, match="cannot find heel and toe bones"):
+        bake(ob, B.plane(), B.line(length=3.0), walks, Settings())  # none given, none found by name
+
+
+# ------------------------------------------------------------------------------------- the base walks
+def test_walk_missing(hero):
+    ob, walks = hero
+    refused(ob, B.plane(), B.line(length=3.0), {**walks, "uphill": None}, "no Action for the uphill walk")
+
+
+def test_walk_without_keys(hero):
+    ob, walks = hero
+    empty = bpy.data.actions.new("empty_walk")
+    refused(ob, B.plane(), B.line(length=3.0), {**walks, "uphill": empty},
+            "Action 'empty_walk' (uphill walk) has no keys; key a walk cycle in it or pick another Action")
+
+
+def test_walk_for_another_rig(hero):
+    ob, walks = hero
+    other, slot = actions.new_action("walk_for_another_rig", ob)
+    actions.write_fcurve(actions.channelbag(other, slot, create=True), 'pose.bones["tail"].location', 0,
+                         [1, 2], [0.0, 1.0])
+    refused(ob, B.plane(), B.line(length=3.0), {**walks, "downhill": other},
+            "Action 'walk_for_another_rig' (downhill walk) has no keyed channels for the bones of armature "
+            "'Hero'; pick a walk made for this rig")
+
+
+def test_walk_not_cyclic(hero):
+    ob, walks = hero
+    fc = actions.channelbag(walks["downhill"], walks["downhill"].slots[0]).fcurves.find(
+        'pose.bones["hips"].location', index=1)
+    fc.keyframe_points[-1].co.y = 0.2
+    fc.update()
+    result = bake(ob, B.plane(), B.line(length=3.0), walks, settings())
+    warned(result, "walk 'walk_downhill' is not cyclic: its last frame 25 differs from its first 1 "
+                   "(hips location[1] by 0.2), so the bake jumps at every cycle; key its last frame as its first")
+    assert not any("not cyclic" in w for w in bake(ob, B.plane("P2"), B.line("L2", length=3.0), B.five_walks(ob),
+                                                   settings(action_name="clean")).warnings)
+
+
+def test_walk_lengths_differ(clean_bpy):
+    ob = B.rig("Hero")
+    walks = B.five_walks(ob, lengths=(24, 24, 40, 24, 24))
+    result = bake(ob, B.plane(), B.line(length=3.0), walks, settings())
+    warned(result, "the walks' cycle lengths differ a lot (frames: 'walk_flat' 24, 'walk_uphill' 24, "
+                   "'walk_downhill' 40, 'walk_cross_left_high' 24, 'walk_cross_right_high' 24)")
+    assert not any("contact frames" in w for w in result.warnings)  # phases scale with the length
+
+
+def test_walk_contact_frames_differ(hero):
+    """The uphill walk's feet are shifted by 8 of its 24 frames: the warning gives each walk's frame."""
+    ob, walks = hero
+    for fc in actions.channelbag(walks["uphill"], walks["uphill"].slots[0]).fcurves:
+        if "foot" in fc.data_path:
+            co = np.empty(2 * len(fc.keyframe_points))
+            fc.keyframe_points.foreach_get("co", co)
+            v = np.roll(co[1::2][:-1], 8)
+            co[1::2] = np.r_[v, v[0]]
+            fc.keyframe_points.foreach_set("co", co)
+            fc.update()
+    result = bake(ob, B.plane(), B.line(length=3.0), walks, settings())
+    warned(result, "the walks' contact frames differ a lot: the left foot lands on frame 1 of 'walk_flat', "
+                   "frame 10 of 'walk_uphill'")
+    warned(result, "the right foot lands on frame 13 of 'walk_flat', frame 22 of 'walk_uphill'")
+
+
+# ------------------------------------------------------------------------------------- the terrain
+def test_terrain_not_a_mesh(hero):
+    ob, walks = hero
+    refused(ob, B.line("Route", length=3.0), B.line(length=3.0), walks,
+            "terrain 'Route' is a curve, not a mesh; pick a mesh object")
+
+
+def test_terrain_without_faces(hero):
+    ob, walks = hero
+    me = bpy.data.meshes.new("Edges")
+    me.from_pydata([(0, 0, 0), (1, 0, 0)], [(0, 1)], [])
+    refused(ob, B.link(bpy.data.objects.new("Edges", me)), B.line(length=3.0), walks,
+            "terrain 'Edges' has no faces; give it a mesh with faces")
+
+
+def test_terrain_holes_error_or_hold(hero):
+    ob, walks = hero
+    terrain, path = holed_plane(), B.line(length=6.0)
+    message = refused(ob, terrain, path, walks, "terrain 'Holed' has no ground under path 'Path' at frames ")
+    assert message.endswith("; fill the holes, keep the path over the terrain, or pass --holes hold to walk on "
+                            "over them")
+    result = bake(ob, terrain, path, walks, settings(holes="hold"))
+    text = warned(result, "terrain 'Holed' has no ground under path 'Path' at frames ")
+    assert text.endswith(": the walker holds the last ground before them (--holes hold)")
+    frames = [r for r in result.report["frames"]]
+    over = [r for r in frames if 2.0 < r["position"][0] < 3.5]
+    assert over and all(abs(r["ground"][2]) < 1e-6 for r in over)  # the plane before the hole, held
+    assert result.report["summary"]["worst_ground_error_mm"] < 1.0
+    refused(ob, terrain, path, walks, "--holes 'skip' must be one of error, hold", holes="skip", action_name="x")
+
+
+def test_terrain_holes_option_on_the_command_line(clean_bpy, tmp_path):
+    ob = B.rig("Hero")
+    B.five_walks(ob)
+    holed_plane("Ground")
+    B.line("Route", length=6.0)
+    blend = str(tmp_path / "holed.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    args = [sys.executable, CLI, "--blend", blend, "--contacts", CONTACTS]
+    p = subprocess.run([*args, "--out", str(tmp_path / "a.blend")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "or pass --holes hold" in p.stderr, p.stderr
+    p = subprocess.run([*args, "--out", str(tmp_path / "b.blend"), "--holes", "hold"], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "walker: warning: terrain 'Ground' has no ground under path 'Route' at frames" in p.stderr
+
+
+def step_mesh(name, height):
+    """Flat ground with a vertical step `height` up at x = 2: a face whose normal is level."""
+    h = height
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([(-10, -10, 0), (2, -10, 0), (2, 10, 0), (-10, 10, 0), (2, -10, h), (2, 10, h), (10, -10, h),
+                    (10, 10, h)], [], [(0, 1, 2, 3), (1, 4, 5, 2), (4, 6, 7, 5)])
+    return B.link(bpy.data.objects.new(name, me))
+
+
+def test_terrain_vertical_cliff(hero):
+    ob, walks = hero
+    cliff = step_mesh("Cliff", 1.0)
+    message = refused(ob, cliff, B.line(length=6.0), walks,
+                      "terrain 'Cliff' has a vertical cliff under path 'Path' 1.95 m along it, at frames ")
+    assert "(the ground rises 1.00 m within 0.05 m); Walker cannot walk up or down a wall: route the path " \
+           "around it or give the terrain a slope there" in message
+    refused(ob, cliff, B.line("Back", start=(6, 0, 0), heading_deg=180, length=6.0), walks, "drops 1.00 m",
+            action_name="back")
+    # A kerb is not a cliff: a vertical step of 15 cm is walked up.
+    bake(ob, step_mesh("Kerb", 0.15), B.line("Over", length=6.0), walks, settings(action_name="kerb"))
+
+
+def test_terrain_slopes_past_45(hero):
+    ob, walks = hero
+    result = bake(ob, B.tilted_plane(55.0), B.line(length=2.0), walks, settings())
+    warned(result, "slopes past 45° at frames 1-")
+    assert "the weights are clamped to 1" in warned(result, "slopes past 45°")
+    assert max(r["w_fb"] for r in result.report["frames"]) == 1.0
+
+
+# ------------------------------------------------------------------------------------- the path
+def test_path_not_a_curve(hero):
+    ob, walks = hero
+    refused(ob, B.plane(), B.plane("Floor"), walks, "path 'Floor' is a mesh, not a curve; pick a curve object")
+
+
+def test_path_of_zero_length(hero):
+    ob, walks = hero
+    refused(ob, B.plane(), B.curve("Dot", [(1, 1, 0), (1, 1, 3)]), walks,
+            "path 'Dot' has zero length in XY; give it at least two distinct points")
+
+
+def test_path_leaves_the_terrain(hero):
+    ob, walks = hero
+    refused(ob, B.plane(size=4.0), B.line("OffEdge", length=6.0), walks,
+            "terrain 'Ground' has no ground under path 'OffEdge' at frames ")
+    result = bake(ob, B.plane("Small", size=4.0), B.line("OffEdge2", length=6.0), walks, settings(holes="hold"))
+    warned(result, "terrain 'Small' has no ground under path 'OffEdge2' at frames ")
+
+
+# ------------------------------------------------------------------------------------- the numbers
+@pytest.mark.parametrize("who", ["armature", "terrain", "path"])
+def test_scaled_to_zero(hero, who):
+    ob, walks = hero
+    objects = {"armature": ob, "terrain": B.plane(), "path": B.line(length=3.0)}
+    objects[who].scale = (0.0, 0.0, 0.0)
+    name = objects[who].name
+    message = {"armature": f"armature '{name}' is scaled to zero; give it a non-zero scale"}.get(
+        who, f"{who} '{name}' is scaled to zero in X or Y; give it a non-zero scale")
+    refused(objects["armature"], objects["terrain"], objects["path"], walks, message)
+
+
+@pytest.mark.parametrize("who", ["armature", "terrain", "path"])
+def test_nan_or_inf_in_a_transform(hero, who):
+    ob, walks = hero
+    objects = {"armature": ob, "terrain": B.plane(), "path": B.line(length=3.0)}
+    target, name = objects[who], objects[who].name
+    target.location.x = math.nan
+    refused(ob, objects["terrain"], objects["path"], walks,
+            f"{who} '{name}' has NaN or infinite values in its transform; fix its location, rotation and scale")
+    target.location.x = 0.0
+    m = Matrix()
+    m[1][3] = math.inf
+    target.matrix_world = m  # a script's matrix keeps the infinity
+    refused(ob, objects["terrain"], objects["path"], walks, f"{who} '{name}' has NaN or infinite values")
+    target.matrix_world = Matrix()
+    target.scale.x = math.inf  # typed or set as a property, Blender keeps ±3.4e38
+    refused(ob, objects["terrain"], objects["path"], walks,
+            f"{who} '{name}' has values past 1e+08 in its transform (Blender keeps an infinite value as ±3.4e+38)")
+
+
+def test_nan_or_inf_in_a_number(hero):
+    ob, walks = hero
+    for value in (math.nan, math.inf, -1.0):
+        refused(ob, B.plane(), B.line(length=3.0), walks, f"--speed {value} must be a positive number", speed=value)
+    refused(ob, B.plane(), B.line(length=3.0), walks, "--smoothing-window nan must be a positive number",
+            smoothing_window=math.nan)
+
+
+def test_frame_range_empty_or_reversed(hero):
+    ob, walks = hero
+    refused(ob, B.plane(), B.line(length=3.0), walks,
+            "the frame range 5-4 is empty or reversed; give an end after the start", frame_start=5, frame_end=4)
+
+
+def test_frame_range_of_a_million_frames(hero):
+    ob, walks = hero
+    t0 = time.perf_counter()
+    refused(ob, B.plane(), B.line(length=3.0), walks, "the bake would run 1,000,000 frames or more, and Walker "
+            "bakes at most 999,999; give a shorter path, a faster --speed or an earlier --frame-end",
+            speed=1e-6)  # 72 million frames at 24 fps
+    exactly_a_million = 3.0 * bpy.context.scene.render.fps / MAX_FRAMES
+    refused(ob, B.plane(), B.line(length=3.0), walks, "frames or more", speed=exactly_a_million)
+    assert time.perf_counter() - t0 < 5.0  # refused before anything is sampled: no memory spent
+    # A million frames asked for on a short path: the path ends first, and the bake is an ordinary one.
+    result = bake(ob, B.plane(), B.line(length=3.0), walks, settings(frame_end=2_000_000))
+    assert result.report["summary"]["frames"] < 100
+    refused(ob, B.plane(), B.line(length=3.0), walks, "past Blender's last frame 1048574",
+            frame_start=1_048_570, action_name="late")
+
+
+# ------------------------------------------------------------------------------------- the output
+def test_action_name_taken(hero):
+    ob, walks = hero
+    bpy.data.actions.new("Hero_walk").use_fake_user = True
+    refused(ob, B.plane(), B.line(length=3.0), walks,
+            "an Action named 'Hero_walk' already exists; pass --replace or choose another --action-name")
+    refused(ob, B.plane(), B.line(length=3.0), walks,
+            "output Action 'walk_flat' is one of the base walks; choose another --action-name",
+            action_name="walk_flat", replace=True)
+    assert bake(ob, B.plane(), B.line(length=3.0), walks, settings(replace=True)).action.name == "Hero_walk"
+
+
+@pytest.fixture
+def saved(clean_bpy, tmp_path):
+    ob = B.rig("Hero")
+    B.five_walks(ob)
+    B.plane("Ground", size=60.0)
+    B.curve("Route", [(-8, -4, 0), (-2, 3, 0), (3, -3, 0), (8, 4, 0)], "BEZIER")
+    path = str(tmp_path / "shot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    return path
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, CLI, *args], capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+def one_line_error(p, message):
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("walker: error: "), p.stderr
+    assert message in lines[0]
+
+
+def test_output_path_cannot_be_written(saved, tmp_path):
+    base = ["--blend", saved, "--contacts", CONTACTS]
+    missing = str(tmp_path / "no_such_folder" / "x.blend")
+    one_line_error(cli(*base, "--out", missing), f"cannot write '{missing}': folder '{os.path.dirname(missing)}' "
+                                                  f"does not exist or is not writable")
+    folder = tmp_path / "a_folder.blend"
+    folder.mkdir()
+    one_line_error(cli(*base, "--out", str(folder)), f"cannot write '{folder}': it is a folder; give a file name")
+    under_a_file = str(tmp_path / "shot.blend" / "x.json")
+    one_line_error(cli(*base, "--out", str(tmp_path / "o.blend"), "--report", under_a_file), "cannot write")
+    assert sorted(os.listdir(tmp_path)) == ["a_folder.blend", "shot.blend"]
+
+
+@pytest.mark.parametrize("stage", [0.0, 0.2, 0.4, 0.6, 0.8, 0.9])
+def test_interrupted_bake_leaves_the_file_as_it_was(hero, stage):
+    """Ctrl-C (KeyboardInterrupt) at any stage of a bake, the last while Blender checks the written
+    Action: no half-made Action is left, the Action it was to replace is still there, and the armature
+    plays what it played before."""
+    ob, walks = hero
+    old = bake(ob, B.plane(), B.line(length=3.0), walks, settings()).action
+    ob.animation_data.action = walks["flat"]
+    before = sorted((a.name, a.users) for a in bpy.data.actions)
+    seen = []
+
+    def progress(fraction, text):
+        seen.append(fraction)
+        if fraction >= stage:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        bake(ob, B.plane("G2"), B.line("P2", length=3.0), walks, settings(replace=True), progress=progress)
+    assert seen[-1] == stage
+    assert sorted((a.name, a.users) for a in bpy.data.actions) == before
+    assert bpy.data.actions["Hero_walk"] == old and len(actions.channelbag(old, old.slots[0]).fcurves) > 0
+    assert ob.animation_data.action == walks["flat"]
+
+
+SIGINT_RUN = """
+import os, sys, time
+sys.path.insert(0, {scripts!r})
+import bake_cli
+stage = {stage!r}
+if stage == "bake":
+    import walker_addon.bake as wb
+    real = wb._check_grounding
+    def slow(*a):  # with the new Action written and assigned, before it is named
+        print("READY", flush=True); time.sleep(60); return real(*a)
+    wb._check_grounding = slow
+else:
+    real_write = bake_cli.atomic_write
+    def atomic_write(path, write):
+        def slow(tmp):  # the whole temporary file written, not yet renamed into place
+            write(tmp); print("READY", flush=True); time.sleep(60)
+        return real_write(path, slow)
+    bake_cli.atomic_write = atomic_write
+sys.exit(bake_cli.main(["bake_cli.py", *{args!r}]))
+"""
+
+
+@pytest.mark.parametrize("stage", ["bake", "save"])
+def test_ctrl_c_leaves_no_partial_output(saved, tmp_path, stage):
+    """SIGINT to a CLI bake, while the Action is being checked or while the output is being saved:
+    exit 130, and no output file, temporary or final, is left."""
+    out = str(tmp_path / "out.blend")
+    code = SIGINT_RUN.format(scripts=os.path.join(ROOT, "scripts"), stage=stage,
+                             args=["--blend", saved, "--out", out, "--contacts", CONTACTS])
+    p = subprocess.Popen([sys.executable, "-u", "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, cwd=ROOT)
+    try:
+        for line in p.stdout:
+            if line.startswith("READY"):
+                break
+        assert p.poll() is None, p.stderr.read()
+        if stage == "save":
+            assert [n for n in os.listdir(tmp_path) if n.startswith(".out.blend.")]  # it was being written
+        p.send_signal(signal.SIGINT)
+        stdout, stderr = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, stderr
+    assert "walker: interrupted; nothing was written" in stderr
+    assert sorted(os.listdir(tmp_path)) == ["shot.blend"]

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # Make (or reuse) a venv with pip bpy of one Blender version, and print its python's path.
+#   scripts/setup_env.sh 4.5.15    # Blender 4.5 LTS needs Python 3.11
 #   scripts/setup_env.sh 5.0.1     # Blender 5.0.1 needs Python 3.11
 #   scripts/setup_env.sh 5.3.0     # Blender 5.1 and later need Python 3.13
 set -euo pipefail

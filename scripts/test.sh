@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Run Walker's tests on each supported pip bpy, setting each one up first (default: 5.0.1 and 5.3.0).
+# Run Walker's tests on each supported pip bpy, setting each one up first (default: 4.5.15 LTS, 5.0.1, 5.3.0).
 #   ./scripts/test.sh                 # every version
 #   ./scripts/test.sh 5.0.1 -- -k cli # one version, extra pytest arguments after --
 set -euo pipefail
@@ -7,7 +7,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 versions=()
 while [ $# -gt 0 ] && [ "$1" != "--" ]; do versions+=("$1"); shift; done
 [ "${1:-}" = "--" ] && shift
-[ ${#versions[@]} -gt 0 ] || versions=(5.0.1 5.3.0)
+[ ${#versions[@]} -gt 0 ] || versions=(4.5.15 5.0.1 5.3.0)
 
 cd "$root"
 status=0

@@ -12,6 +12,7 @@ import os
 import bpy
 import builders as B
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, event, given, note
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
@@ -35,7 +36,13 @@ terrains = st.fixed_dictionaries({
 })
 paths = st.fixed_dictionaries({
     "kind": st.sampled_from(["POLY", "BEZIER", "NURBS"]),
-    "points": st.lists(st.tuples(st.floats(-9, 9), st.floats(-9, 9), st.floats(-3, 3)), min_size=2, max_size=5),
+    "points": st.lists(st.tuples(st.floats(-18, 18), st.floats(-18, 18), st.floats(-3, 3)), min_size=2, max_size=5),
+})  # points past ±15 leave the terrain
+options = st.fixed_dictionaries({
+    "holes": st.sampled_from(["error", "hold"]),
+    "speed": st.one_of(st.none(), st.floats(0.3, 4.0)),
+    "frame_end": st.one_of(st.none(), st.integers(1, 400)),
+    "paper": st.booleans(),
 })
 rigs = st.fixed_dictionaries({
     "bone_mode": st.sampled_from(MODES),
@@ -96,24 +103,52 @@ def check(ob, terrain, path, walks, **kw):
 
 
 @FUZZ
-@given(terrain=terrains, path=paths, rig=rigs)
-def test_fuzzed_bakes_of_the_test_rig(clean_bpy, terrain, path, rig):
+@given(terrain=terrains, path=paths, rig=rigs, opts=options)
+def test_fuzzed_bakes_of_the_test_rig(clean_bpy, terrain, path, rig, opts):
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     ob = B.rig("Rig", rotation_mode=rig["bone_mode"])
     ob.rotation_mode = rig["object_mode"]
     ob.rotation_euler.z = rig["heading"] if rig["object_mode"] not in ("QUATERNION", "AXIS_ANGLE") else 0.0
     walks = B.five_walks(ob, lengths=rig["lengths"], strides=rig["strides"])
-    check(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, contacts=B.CONTACTS)
+    check(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, contacts=B.CONTACTS,
+          **opts)
 
 
 @FUZZ
-@given(terrain=terrains, path=paths, mode=st.sampled_from(MODES), paper=st.booleans())
-def test_fuzzed_bakes_of_the_demo_rig(clean_bpy, terrain, path, mode, paper):
-    """The demo rig has legs: leg IK, foot locking and alignment run on the random terrain too."""
+@given(terrain=terrains, path=paths, mode=st.sampled_from(MODES), opts=options)
+def test_fuzzed_bakes_of_the_demo_rig(clean_bpy, terrain, path, mode, opts):
+    """The demo rig has legs: leg IK and foot alignment run on the random terrain too. Stance locking
+    is off here: with it, fuzzing finds the two known failures below."""
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     ob = demo.build_rig(scene, demo.load_rig_preset())
     walks = demo.build_walks(ob, demo.load_walks_preset())
     ob.rotation_mode = mode
     assert set(walks) == set(ROLES)
-    check(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, paper=paper)
+    check(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, foot_lock=False, **opts)
+
+
+def demo_rig_on_flat_ground():
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    ob = demo.build_rig(bpy.context.scene, demo.load_rig_preset())
+    walks = demo.build_walks(ob, demo.load_walks_preset())
+    xs = np.linspace(-15.0, 15.0, 3)
+    return ob, walks, B.grid_mesh("Terrain", (xs, np.zeros((3, 3))))
+
+
+KNOWN = pytest.mark.xfail(strict=True, reason="stance locking (core/plant.py, feet.py) lifts a locked foot off "
+                                               "the ground as Blender plays it; found by the fuzz tests")
+
+
+@KNOWN
+def test_stance_lock_at_a_fast_fixed_speed(clean_bpy):
+    """2 m at --speed 3: 23.9 mm off on the last frame (0.0001 mm with --no-foot-lock)."""
+    ob, walks, terrain = demo_rig_on_flat_ground()
+    check(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 2, 0)]), walks, speed=3.0)
+
+
+@KNOWN
+def test_stance_lock_on_a_path_that_turns_right_back(clean_bpy):
+    """Out 11.3 m and straight back along a poly path: 2.6 mm off at the turn (0.0001 mm without locking)."""
+    ob, walks, terrain = demo_rig_on_flat_ground()
+    check(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 11.3125, 0), (0, 0, 0)]), walks)

@@ -57,13 +57,13 @@ def test_frame_range(clean_bpy):
 def test_heel_and_toe_found_on_the_rigify_metarig(clean_bpy):
     import addon_utils  # importable once bpy is
 
-    addon_utils.enable("rigify")
+    addon_utils.enable("rigify", default_set=True)  # as retarget.py does; without it pip bpy 4.5 hangs on exit
     try:
         bpy.ops.object.armature_human_metarig_add()
         names = read.rig(bpy.context.object).names
         preset, points = resolve_contacts(names)
     finally:
-        addon_utils.disable("rigify")
+        addon_utils.disable("rigify", default_set=True)
     assert preset == "Rigify metarig"
     assert points["left_heel"] == ("heel.02.L", "head") and points["right_toe"] == ("toe.R", "tail")
 

@@ -12,8 +12,7 @@ import os
 import bpy
 import builders as B
 import numpy as np
-import pytest
-from hypothesis import HealthCheck, event, given, note
+from hypothesis import HealthCheck, currently_in_test_context, event, given, note
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 
@@ -24,7 +23,10 @@ from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
 
 EXAMPLES = int(os.environ.get("WALKER_FUZZ_EXAMPLES", "15"))
+# In CI the examples are the same every run (derandomize), so a red run is a regression, not luck;
+# WALKER_FUZZ_EXAMPLES=N explores new ones.
 FUZZ = hsettings(max_examples=EXAMPLES, deadline=None, database=None,
+                 derandomize="WALKER_FUZZ_EXAMPLES" not in os.environ,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 MODES = ["QUATERNION", "XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "AXIS_ANGLE"]
 
@@ -81,8 +83,9 @@ def check(ob, terrain, path, walks, **kw):
     try:
         result = bake(ob, terrain, path, walks, Settings(**kw))
     except WalkerError as exc:
-        note(f"refused: {exc}")
-        event(f"refused: {str(exc).split(';')[0].split(' at ')[0][:60]}")
+        if currently_in_test_context():
+            note(f"refused: {exc}")
+            event(f"refused: {str(exc).split(';')[0].split(' at ')[0][:60]}")
         assert snapshot(walks).keys() == before.keys()
         return exc
     after = snapshot(walks)
@@ -96,8 +99,9 @@ def check(ob, terrain, path, walks, **kw):
         fc.keyframe_points.foreach_get("co", co)
         assert np.isfinite(co).all(), f"NaN or inf keyed in {fc.data_path}[{fc.array_index}]"
     s = result.report["summary"]
-    note(f"{s['frames']} frames, warnings: {result.warnings}")
-    event("baked")
+    if currently_in_test_context():
+        note(f"{s['frames']} frames, warnings: {result.warnings}")
+        event("baked")
     assert s["worst_ground_error_mm"] < 1.0, (s["worst_ground_error_mm"], result.warnings)
     return result
 
@@ -125,6 +129,8 @@ def test_fuzzed_bakes_of_the_demo_rig(clean_bpy, terrain, path, mode, opts):
     walks = demo.build_walks(ob, demo.load_walks_preset())
     ob.rotation_mode = mode
     assert set(walks) == set(ROLES)
+    # Stance locking is fuzzed apart (below): on these rough random terrains a locked foot lands
+    # within a millimetre or two of the surface, past this test's 1 mm.
     check(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, foot_lock=False, **opts)
 
 
@@ -136,19 +142,14 @@ def demo_rig_on_flat_ground():
     return ob, walks, B.grid_mesh("Terrain", (xs, np.zeros((3, 3))))
 
 
-KNOWN = pytest.mark.xfail(strict=True, reason="stance locking (core/plant.py, feet.py) lifts a locked foot off "
-                                               "the ground as Blender plays it; found by the fuzz tests")
-
-
-@KNOWN
 def test_stance_lock_at_a_fast_fixed_speed(clean_bpy):
-    """2 m at --speed 3: 23.9 mm off on the last frame (0.0001 mm with --no-foot-lock)."""
+    """2 m at --speed 3, twice the walk's own speed: a locked foot the leg cannot hold slides
+    (found by fuzzing: it was left 23.9 mm off the ground)."""
     ob, walks, terrain = demo_rig_on_flat_ground()
     check(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 2, 0)]), walks, speed=3.0)
 
 
-@KNOWN
 def test_stance_lock_on_a_path_that_turns_right_back(clean_bpy):
-    """Out 11.3 m and straight back along a poly path: 2.6 mm off at the turn (0.0001 mm without locking)."""
+    """Out 11.3 m and straight back along a poly path (found by fuzzing: 2.6 mm off at the turn)."""
     ob, walks, terrain = demo_rig_on_flat_ground()
     check(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 11.3125, 0), (0, 0, 0)]), walks)

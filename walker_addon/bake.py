@@ -292,6 +292,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     figures = {"paper": quality.figures(paper_pts, ground_z, planted, job.fps,
                                         (mats[pelvis][:, :3, 3] @ job.upright.T)[:, 2] + offset,
                                         np.zeros((n, 2), dtype=bool))}
+    final, held = paper_pts, None  # where Walker puts the contact points, and the feet it plants
     if job.legs[0] is not None:
         normal = np.stack([gait.blend_scalar(gait.WALK_NORMALS[:, k], c["w_fb"], c["w_lr"], c["theta"] >= 0,
                                              c["phi"] >= 0) for k in range(3)], axis=1)
@@ -305,6 +306,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         world = _world(up_pts, yaw, pos) + np.array([0, 0, 1.0]) * offset[:, None, None]
         ground_z = _ground_under(job, world, frames)
         support = np.argmin(world[..., 2] - ground_z, axis=1)
+        final, held = world, planted
         figures["full"] = quality.figures(world, ground_z, planted, job.fps,
                                           (mats[pelvis][:, :3, 3] @ job.upright.T)[:, 2] + offset, hyper)
 
@@ -331,14 +333,15 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
 
     def check():  # with the Action assigned, before it takes its name: an interruption here leaves none
         progress(0.9, "Checking the grounding as Blender plays the bake")
-        checked.extend(_check_grounding(job, frames))
+        checked.extend(_check_grounding(job, frames, final, held))
 
     action = write.write_bake(armature, out_name, frames, channels, set(walks.values()), check)
-    check_frames, error = checked
-    if error.max() > GROUND_TOLERANCE:
+    check_frames, error, model = checked
+    if model.max() > GROUND_TOLERANCE:
         job.warnings.append(
-            f"as Blender plays the bake, the lowest contact point is {error.max() * 1000:.1f} mm off the ground "
-            f"on frame {check_frames[error.argmax()]}: the rig does something Walker's FK does not model")
+            f"as Blender plays the bake, a contact point is {model.max() * 1000:.1f} mm from where Walker put it "
+            f"on frame {check_frames[model.argmax()]}, and the support {error.max() * 1000:.1f} mm off the "
+            f"ground: the rig does something Walker's FK does not model")
 
     del channels, pose, mats, up_pts  # the report's rows, one dict a frame, are built without them
     report = build_report(
@@ -498,16 +501,25 @@ CHECK_FRAMES = 16
 GROUND_TOLERANCE = 0.001  # metres
 
 
-def _check_grounding(job, frames):
-    """Blender's own evaluation of the baked Action on a few frames spread over the bake: the frames,
-    and how far the lowest contact point is from the surface on each. It catches whatever the numpy
-    pipeline does not model the way Blender plays it."""
+def _check_grounding(job, frames, predicted, planted):
+    """Blender's own evaluation of the baked Action on a few frames spread over the bake.
+
+    Returns the frames, how far the support is from the surface on each as Blender plays it (the
+    lowest contact point; in full mode the lowest point of each planted foot, where a foot is
+    planted), and how far Blender puts any contact point from where Walker's pipeline put it, which
+    catches whatever the numpy pipeline does not model the way Blender plays it.
+    """
     check = np.unique(np.linspace(frames[0], frames[-1], min(CHECK_FRAMES, len(frames))).round().astype(int))
     points = [(job.rig.names[b], end) for b, end in (job.contacts[r] for r in CONTACT_ROLES)]
     pts = read.evaluated_points(job.armature, points, check)
     under, _, hit = job.ground.cast(pts[..., :2].reshape(-1, 2))
     gap = np.where(hit, pts[..., 2].ravel() - under[:, 2], np.inf).reshape(pts.shape[:2])
-    return check, np.abs(gap.min(axis=1))
+    rows = check - frames[0]
+    error = np.abs(gap.min(axis=1))
+    if planted is not None:
+        feet = np.where(planted[rows], np.abs(gap.reshape(len(rows), 2, 2).min(axis=2)), 0.0)
+        error = np.where(planted[rows].any(axis=1), feet.max(axis=1), error)
+    return check, error, np.linalg.norm(pts - predicted[rows], axis=2).max(axis=1)
 
 
 def _tilt(ob, axis):

@@ -15,6 +15,8 @@ from .ik import rotation_between, two_bone, unit
 
 ALIGN_LIMIT = np.radians(45.0)  # planted feet pitch and roll to the surface by at most this much
 REACH = 0.999                   # never straighten a leg past this fraction of its length
+LOWEST = 0.3                    # the body crouches by at most this fraction of the leg to reach a foot
+SLIDE = 0.001                   # metres a leg may fall short of a locked foot before the lock gives way
 
 
 @dataclass
@@ -183,6 +185,22 @@ def reach_excess(hip, targets, lengths, planted):
     dz_max = np.sqrt(np.maximum(longest ** 2 - dxy ** 2, 0.0))
     excess = (hip[..., 2] - targets[..., 2]) - dz_max
     return np.where(planted, np.maximum(excess, 0.0), 0.0).max(axis=1)
+
+
+def within_reach(hip, targets, lengths, planted):
+    """Ankle targets (F, 2, 3) with each planted one a leg falls more than SLIDE short of slid toward
+    its hip until it can reach it: a lock the leg cannot hold gives way as a slide, the foot kept
+    down (on level ground; a shorter miss is left to the IK, which stretches the leg toward it)."""
+    longest = lengths * REACH * 0.999
+    rise = hip[..., 2] - targets[..., 2]
+    flat = targets[..., :2] - hip[..., :2]
+    dxy = np.linalg.norm(flat, axis=-1)
+    allowed = np.sqrt(np.maximum(longest ** 2 - rise ** 2, 0.0))
+    slide = planted & (dxy > allowed + SLIDE)
+    out = targets.copy()
+    scale = np.where(slide, allowed / np.maximum(dxy, 1e-9), 1.0)
+    out[..., :2] = hip[..., :2] + flat * scale[..., None]
+    return out
 
 
 def solve_leg(mats, leg, ankle_target, foot_rot):

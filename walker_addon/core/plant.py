@@ -148,9 +148,19 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
                         + np.linalg.norm(mats[leg.foot][:, :3, 3] - mats[leg.shin][:, :3, 3], axis=1)
                         for leg in legs], axis=1)
     excess = feet.reach_excess(hips + np.array([0, 0, 1.0]) * z[:, None, None], targets(z), lengths, planted)
-    if excess.any():
-        z = feet.body_height(need, excess, sigma)
-    goal = targets(z)
+    if excess.any():  # come down to reach, but crouch by at most LOWEST of the leg
+        z = feet.body_height(need, np.minimum(excess, feet.LOWEST * lengths.min(axis=1)), sigma)
+    wanted = targets(z)
+    goal = feet.within_reach(hips + np.array([0, 0, 1.0]) * z[:, None, None], wanted, lengths, planted)
+    for j in range(2):  # a slid foot is put down again on the ground where it slid to
+        slid = np.any(goal[:, j, :2] != wanted[:, j, :2], axis=-1)
+        if slid.any():
+            shift = np.column_stack([goal[slid, j, :2] - wanted[slid, j, :2], np.zeros(slid.sum())])
+            pts = moved[j][0][slid] + shift[:, None]
+            under, _, hit = ground.cast(pts[..., :2].reshape(-1, 2))
+            top = (goal[slid, j, 2] - moved[j][1][slid, 2])[:, None]  # how far the foot was raised
+            drop = np.where(hit, under[:, 2], -np.inf).reshape(-1, 2) - (pts[..., 2] + top)
+            goal[slid, j, 2] += np.where(np.isfinite(drop.max(axis=1)), drop.max(axis=1), 0.0)
     inverse = np.linalg.inv(body_rot)
     hyper = np.zeros((n, 2), dtype=bool)
     for j, leg in enumerate(legs):

@@ -164,7 +164,7 @@ def test_settings_survive_save_and_reload(scene, tmp_path):
         "frame_end": 99, "speed_mode": "FIXED", "speed": 2.25, "forward_axis": "X", "paper": True,
         "action_name": "HeroBake", "replace": True, "baked_action": extra[0], "previous_action": extra[1],
         "last_summary": '{"action": "old_bake"}', "foot_ik": False, "foot_align": False, "foot_lock": False,
-        "smoothing": False, "smoothing_window": 0.75,
+        "smoothing": False, "smoothing_window": 0.75, "holes": "hold",
     }
     points = {"left_heel": ("foot.L", "tail"), "left_toe": ("chest", "tail"),
               "right_heel": ("foot.R", "tail"), "right_toe": ("hips", "tail")}
@@ -559,7 +559,7 @@ def test_panels_draw_for_a_baked_demo(scene):
     assert walks.operators() == ["walker.assign_walks"]
     p = draw(panels.WALKER_PT_course).props()
     assert set(p) == {"terrain", "path", "use_scene_start", "frame_start", "to_path_end", "frame_end",
-                      "speed_mode", "speed", "forward_axis"}
+                      "speed_mode", "speed", "forward_axis", "holes"}
     assert not p["terrain"].alert and not p["path"].alert and p["frame_start"].active
     feet = draw(panels.WALKER_PT_feet)
     assert feet.labels() == []

@@ -86,6 +86,7 @@ class WALKER_PT_course(_ArmaturePanel, bpy.types.Panel):
         if st.speed_mode == "FIXED":
             layout.prop(st, "speed")
         layout.prop(st, "forward_axis")
+        layout.prop(st, "holes")
         layout.operator("walker.analyze_course", icon="VIEWZOOM")
 
 

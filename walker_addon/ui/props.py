@@ -61,6 +61,10 @@ class WalkerSettings(bpy.types.PropertyGroup):
         ("FIXED", "Fixed", "Walk at a fixed speed")])
     speed: FloatProperty(name="Speed", default=1.3, min=0.01, soft_max=5.0, unit="VELOCITY",
                          description="Walking speed in metres per second")
+    holes: EnumProperty(name="Holes", default="error", items=[
+        ("error", "Stop", "Stop with an error naming the frames where the path has no ground under it"),
+        ("hold", "Hold Last Ground", "Walk on over holes on the last ground before them, with a warning")],
+        description="What to do where the terrain has no ground under the path")
     forward_axis: EnumProperty(name="Forward Axis", items=AXIS_ITEMS, default="-Y",
                                description="The armature's local axis its character faces")
 
@@ -133,6 +137,7 @@ def bake_settings(st):
         foot_lock=st.foot_lock,
         smoothing=st.smoothing,
         smoothing_window=st.smoothing_window or None,
+        holes=st.holes,
     )
 
 

@@ -106,23 +106,7 @@ def build_terrain(scene, quads, size):
     x, y = np.meshgrid(c, c)
     k = 2 * math.pi / 60.0
     z = 3.0 * np.sin(k * x) * np.cos(0.8 * k * y) + 1.5 * np.sin(0.45 * k * (x + y) + 1.0)
-    n = quads + 1
-    verts = np.column_stack([x.ravel(), y.ravel(), z.ravel()]).astype(np.float32)
-    j, i = np.meshgrid(np.arange(quads), np.arange(quads), indexing="ij")
-    v0 = (j * n + i).ravel()
-    loops = np.column_stack([v0, v0 + 1, v0 + 1 + n, v0 + n]).astype(np.int32)
-    me = bpy.data.meshes.new("Terrain")
-    me.vertices.add(len(verts))
-    me.vertices.foreach_set("co", verts.ravel())
-    me.loops.add(loops.size)
-    me.loops.foreach_set("vertex_index", loops.ravel())
-    me.polygons.add(len(loops))
-    me.polygons.foreach_set("loop_start", np.arange(0, loops.size, 4, dtype=np.int32))
-    me.polygons.foreach_set("loop_total", np.full(len(loops), 4, dtype=np.int32))
-    me.update(calc_edges=True)
-    ob = bpy.data.objects.new("Terrain", me)
-    scene.collection.objects.link(ob)
-    return ob
+    return demo.height_field(scene, "Terrain", c, z)
 
 
 def build_path(scene, length, size):

@@ -204,10 +204,11 @@ def terrain_height_at(x, y):
     return h * scale
 
 
-def build_terrain(scene, name="Terrain"):
-    c, z, _ = terrain_heights()
-    n = len(c)
-    xx, yy = np.meshgrid(c, c, indexing="xy")
+def height_field(scene, name, coords, z):
+    """A mesh object of quads over the square grid coords x coords, z[j, i] at (coords[i], coords[j]),
+    written in bulk."""
+    n = len(coords)
+    xx, yy = np.meshgrid(coords, coords, indexing="xy")
     verts = np.column_stack([xx.ravel(), yy.ravel(), z.ravel()]).astype(np.float32)
     j, i = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
     v0 = (j * n + i).ravel()
@@ -223,6 +224,11 @@ def build_terrain(scene, name="Terrain"):
     mesh.update(calc_edges=True)
     mesh.validate()
     return _link(scene, bpy.data.objects.new(name, mesh))
+
+
+def build_terrain(scene, name="Terrain"):
+    c, z, _ = terrain_heights()
+    return height_field(scene, name, c, z)
 
 
 # --------------------------------------------------------------------------------------- path

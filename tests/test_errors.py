@@ -393,11 +393,11 @@ sys.path.insert(0, {scripts!r})
 import bake_cli
 stage = {stage!r}
 if stage == "bake":
-    import walker_addon.bake as wb
-    real = wb._check_grounding
+    import walker_addon.checks as wc
+    real = wc.grounding
     def slow(*a):  # with the new Action written and assigned, before it is named
         print("READY", flush=True); time.sleep(60); return real(*a)
-    wb._check_grounding = slow
+    wc.grounding = slow
 else:
     real_write = bake_cli.atomic_write
     def atomic_write(path, write):

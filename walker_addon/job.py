@@ -1,0 +1,267 @@
+"""One bake's inputs: the settings, and the rig, walks, terrain and path checked and read into arrays."""
+
+
+import math
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+
+from .blender import read
+from .core import gait, names, plant
+from .core.contact import CONTACT_ROLES
+from .core.errors import WalkerError
+from .core.fk import armature_matrices, bone_point
+from .core.pose import PROPS, ROLES, Layout
+
+AXES = {"X": (1, 0, 0), "-X": (-1, 0, 0), "Y": (0, 1, 0), "-Y": (0, -1, 0), "Z": (0, 0, 1), "-Z": (0, 0, -1)}
+
+
+HOLES = ("error", "hold")  # what a bake does over a hole in the terrain under the path
+
+
+CYCLIC_TOLERANCE = 1e-3  # a walk's last frame may differ from its first by this (metres, radians)
+
+
+LENGTH_RATIO = 1.25  # walks whose cycle lengths differ by more than this factor are warned of
+
+
+PHASE_TOLERANCE = 0.1  # of a cycle: walks whose feet land further apart than this are warned of
+
+
+@dataclass
+class Settings:
+    frame_start: int | None = None   # default: the scene's start
+    frame_end: int | None = None     # default: where the walker reaches the end of the path
+    speed: float | None = None       # m/s; default: stride-matched
+    forward_axis: str = "-Y"         # the armature's local axis its character faces
+    contacts: dict | None = None     # {role: "BONE:head|tail"}; default: found from bone names
+    action_name: str | None = None   # default: "<armature>_walk"
+    replace: bool = False
+    paper: bool = False              # the paper's method only: switches off everything below
+    foot_ik: bool = True             # plant the feet by two-bone leg IK
+    foot_align: bool = True          # pitch and roll planted feet to the surface
+    foot_lock: bool = True           # keep planted feet fixed in the world for their stance
+    smoothing: bool = True           # slopes from the footprint, not one point
+    smoothing_window: float | None = None  # metres along the path; default: the flat walk's stride
+    simplify: float | None = None    # fewer keys, each curve within this of the dense bake; None: every frame
+    holes: str = "error"             # no ground under the path: "error", or "hold" the last ground over it
+
+    def uses(self, feature):
+        """Whether a feature beyond the paper is on: its own switch, unless paper mode is."""
+        return not self.paper and getattr(self, feature)
+
+
+@dataclass
+class Result:
+    action: object
+    report: dict
+    warnings: list = field(default_factory=list)
+
+
+@dataclass
+class Job:
+    """One bake's inputs, checked and read into arrays."""
+
+    armature: object
+    walks: dict
+    settings: Settings
+    rig: object
+    preset: str
+    contacts: dict        # role -> (bone index, "head" | "tail")
+    curves: dict          # role -> {(bone, prop, index): F-curve}
+    layout: Layout
+    ranges: list          # each walk's (frame_start, frame_end), in ROLES order
+    tilt: np.ndarray      # the object's rotation without its heading
+    upright: np.ndarray   # tilt and scale: armature space into the world's orientation at heading 0
+    legs: list            # per foot, its thigh, shin and foot bones for leg IK (None: none found)
+    ground: object
+    route: object
+    fps: float
+    f0: int
+    warnings: list
+
+    @property
+    def cycle(self):
+        return self.ranges[0][1] - self.ranges[0][0]
+
+    def sample(self, phase):
+        """(5, n, width) walk samples at the given phases and the (5, width) keyed masks."""
+        out = [self.layout.assemble(read.sample_curves(self.curves[r], fs + phase * (fe - fs)), len(phase))
+               for r, (fs, fe) in zip(ROLES, self.ranges)]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+    def contact_points(self, pose):
+        """(F, 4, 3) heel and toe points of poses, in the upright frame (armature origin at 0)."""
+        mats = armature_matrices(self.rig, self.layout, pose, [b for b, _ in self.contacts.values()])
+        pts = np.stack([bone_point(self.rig, mats, *self.contacts[r]) for r in CONTACT_ROLES], 1)
+        return pts @ self.upright.T, mats
+
+
+def prepare(armature, terrain, path, walks, settings=None, scene=None):
+    """Check the inputs and read them from Blender."""
+    settings = settings or Settings()
+    scene = scene or bpy.context.scene
+    warnings = []
+    read.check_object(armature, "ARMATURE", "armature")
+    if armature.parent is not None:
+        raise WalkerError(f"armature '{armature.name}' is parented to '{armature.parent.name}'; clear its parent first")
+    names.check_roles(walks, "Action")
+    if settings.simplify is not None and not (settings.simplify > 0 and math.isfinite(settings.simplify)):
+        raise WalkerError(f"--simplify {settings.simplify} must be a positive tolerance")
+    if settings.holes not in HOLES:
+        raise WalkerError(f"--holes {settings.holes!r} must be one of {', '.join(HOLES)}")
+    if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
+        raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
+    tilt = _tilt(armature, settings.forward_axis)
+
+    rig = read.rig(armature)
+    preset, points = names.resolve_contacts(rig.names, settings.contacts)
+    read.check_chain(armature, rig, [rig.index(bone) for bone, _ in points.values()])
+    curves = {}
+    for role in ROLES:
+        curves[role], foreign = read.walk_curves(walks[role], armature, role)
+        if foreign:
+            warnings.append(f"Action '{walks[role].name}' keys bones armature '{armature.name}' lacks, "
+                            f"ignored: {', '.join(foreign)}")
+    keyed = {(b, p) for c in curves.values() for b, p, _ in c}
+    contacts = {r: (rig.index(b), end) for r, (b, end) in points.items()}
+    legs, fill = [None, None], {}
+    if any(settings.uses(f) for f in ("foot_ik", "foot_align", "foot_lock")):
+        legs = plant.find_legs(rig, contacts)
+        for side, leg in zip(("left", "right"), legs):
+            if leg is None:
+                warnings.append(f"armature '{armature.name}' has no thigh and shin above the {side} foot's "
+                                f"heel and toe bones: leg IK, foot locking and alignment are off")
+        for b in ([] if None in legs else [b for leg in legs for b in (leg.thigh, leg.shin, leg.foot)]):
+            group = (rig.names[b], plant.rotation_prop(rig.modes[b]))
+            if group not in keyed:  # IK writes it: give it channels, playing its current pose elsewhere
+                keyed.add(group)
+                fill[group] = rig.current[group[1]][b]
+    layout = Layout(sorted(keyed, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
+    ranges = [tuple(walks[r].frame_range) for r in ROLES]
+    for role, (fs, fe) in zip(ROLES, ranges):
+        if fe - fs < 1:
+            raise WalkerError(f"Action '{walks[role].name}' ({role} walk) spans {fe - fs:g} frames; "
+                              f"a cycle needs more than one")
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    return Job(
+        armature=armature, walks=walks, settings=settings, rig=rig, preset=preset,
+        contacts=contacts, curves=curves, layout=layout, legs=legs if None not in legs else [None, None],
+        ranges=ranges, tilt=tilt, upright=tilt @ np.diag(np.array(armature.matrix_basis.to_scale())),
+        ground=read.ground(terrain, depsgraph), route=read.route(path, depsgraph, warnings),
+        fps=scene.render.fps / scene.render.fps_base,
+        f0=scene.frame_start if settings.frame_start is None else settings.frame_start, warnings=warnings)
+
+
+def strides(job):
+    """Each walk's stride in metres per cycle, and the root drift to take out of walks not in place."""
+    grid = gait.stride_grid(job.cycle)
+    samples, _ = job.sample(grid)
+    # Root motion is carried by the topmost bone over both feet whose location is keyed.
+    chains = [set(job.rig.chain([b])) for b, _ in job.contacts.values()]
+    carriers = [b for b in sorted(set.intersection(*chains)) if (job.rig.names[b], "location") in job.layout.slices]
+    root = carriers[0] if carriers else None
+    root_loc = job.layout.slices.get((job.rig.names[root], "location")) if root is not None else None
+    values, drift, planted = [], np.zeros((5, job.layout.width)), []
+    for k, role in enumerate(ROLES):
+        pts, mats = job.contact_points(samples[k])
+        root_head = None if root is None else mats[root][:, :3, 3] @ job.upright.T
+        value, moves = gait.stride(grid, pts, root_head, np.array([1.0, 0.0, 0.0]))
+        planted.append(gait.planted(grid, pts, np.array([1.0, 0.0, 0.0]), value if moves else 0.0, value,
+                                    gait.WALK_NORMALS[k]))
+        if value is None and job.settings.speed is None:
+            raise WalkerError(
+                f"walk '{job.walks[role].name}': its stance foot does not travel backward and its root does "
+                f"not move forward, so no stride can be derived; give --speed M/S or check --forward-axis")
+        values.append(value)
+        if moves:
+            drift[k, root_loc] = samples[k][-1, root_loc] - samples[k][0, root_loc]
+    return values, drift, np.array(planted).transpose(1, 0, 2, 3)  # (planted, flat, height; walk, phase, foot)
+
+
+def walk_warnings(job, drift):
+    """Warnings about base walks that blend badly: a walk whose last frame is not its first, cycle
+    lengths far apart, and feet landing at phases far apart (each walk's contact frames given)."""
+    out = []
+    ends, has = job.sample(np.array([0.0, 1.0]))
+    gap = np.abs(ends[:, 1] - ends[:, 0] - drift)
+    for (_, prop), sl in job.layout.slices.items():
+        if prop == "rotation_quaternion":  # q and -q are one rotation
+            gap[:, sl] = np.minimum(gap[:, sl], np.abs(ends[:, 1, sl] + ends[:, 0, sl]))
+    names_ = {i: f"{b} {p}[{i - sl.start}]" for (b, p), sl in job.layout.slices.items()
+              for i in range(sl.start, sl.stop)}
+    for k, role in enumerate(ROLES):
+        worst = int(np.argmax(np.where(has[k], gap[k], 0.0)))
+        if has[k, worst] and gap[k, worst] > CYCLIC_TOLERANCE:
+            (fs, fe), walk = job.ranges[k], job.walks[role].name
+            out.append(f"walk '{walk}' is not cyclic: its last frame {fe:g} differs from its first {fs:g} "
+                       f"({names_[worst]} by {gap[k, worst]:.3g}), so the bake jumps at every cycle; "
+                       f"key its last frame as its first")
+    lengths = [fe - fs for fs, fe in job.ranges]
+    if max(lengths) > LENGTH_RATIO * min(lengths):
+        listed = ", ".join(f"'{job.walks[r].name}' {n:g}" for r, n in zip(ROLES, lengths))
+        out.append(f"the walks' cycle lengths differ a lot (frames: {listed}); each plays at the flat walk's "
+                   f"{lengths[0]:g} frames a cycle, the others sped up or slowed down: make them one length")
+    lands = _landings(job, drift)
+    for side, foot in (("left", 0), ("right", 1)):
+        p0 = lands[0][foot]
+        if p0 is None:
+            continue
+        far = [k for k in range(1, len(ROLES)) if lands[k][foot] is not None
+               and abs((lands[k][foot] - p0 + 0.5) % 1.0 - 0.5) > PHASE_TOLERANCE]
+        if far:
+            at = [f"frame {_frame_at(job, k, lands[k][foot])} of '{job.walks[ROLES[k]].name}'" for k in [0, *far]]
+            out.append(f"the walks' contact frames differ a lot: the {side} foot lands on {', '.join(at)}; "
+                       f"blended out of step the feet slip: shift the cycles so the feet land together")
+    return out
+
+
+def _landings(job, drift):
+    """Per walk, per foot, the phase at which the foot lands: where, with any root travel taken out, it
+    starts its longest run of moving backward (stance); None if it never changes direction. Speed
+    alone tells it, whatever ground the walk was made on."""
+    grid = gait.stride_grid(job.cycle)
+    samples, _ = job.sample(grid)
+    samples -= grid[None, :, None] * drift[:, None, :]
+    out = []
+    for k in range(len(ROLES)):
+        pts, _ = job.contact_points(samples[k])
+        foot = pts.reshape(len(grid), 2, 2, 3).mean(axis=2)[..., 0]  # forward is +X in the upright frame
+        back = np.gradient(foot, grid, axis=0)[:-1] < 0  # phase 1 is phase 0 again
+        out.append([_run_start(back[:, f]) for f in range(2)])
+    return [[None if i is None else i / (len(grid) - 1) for i in walk] for walk in out]
+
+
+def _run_start(mask):
+    """Index at which the longest circular run of True in `mask` starts; None if all or none are True."""
+    if mask.all() or not mask.any():
+        return None
+    shift = int(np.flatnonzero(~mask)[0])  # start the count on a False, so no run wraps
+    rolled = np.roll(mask, -shift)
+    edges = np.flatnonzero(np.diff(np.r_[0, rolled.astype(np.int8), 0]))
+    starts, ends = edges[::2], edges[1::2]
+    return int((starts[np.argmax(ends - starts)] + shift) % len(mask))
+
+
+def _frame_at(job, k, phase):
+    fs, fe = job.ranges[k]
+    return f"{fs + phase * (fe - fs):.0f}"
+
+
+def _tilt(ob, axis):
+    """The object's rotation with its heading taken out: `axis` (its local facing) turned onto +X.
+
+    What is left is only its tilt (say, a Y-up import rotated upright), so a bake starts from the
+    same pose whatever heading the object has, a previous bake's included.
+    """
+    if axis not in AXES:
+        raise WalkerError(f"--forward-axis {axis!r} must be one of {', '.join(AXES)}")
+    rot = np.array(ob.matrix_basis.to_quaternion().to_matrix())
+    f = rot @ np.array(AXES[axis], dtype=float)
+    if math.hypot(f[0], f[1]) < 1e-3:
+        raise WalkerError(f"armature '{ob.name}': its forward axis {axis} points straight up or down; "
+                          f"pass the --forward-axis its character faces")
+    psi = math.atan2(f[1], f[0])
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) @ rot

@@ -102,27 +102,36 @@ def build_rig(scene, rig_data=None):
 
 
 # -------------------------------------------------------------------------------------- walks
+def cycle_action(ob, name, walk, channels):
+    """A cyclic walk Action for `ob` with a fake user, keyed on every frame from the preset walk's
+    frame_start with `channels` [(bone, prop, index, values)]."""
+    action, slot = actions.new_action(name, ob)
+    action.use_fake_user = True
+    bag = actions.channelbag(action, slot, create=True)
+    for bone, prop, index, values in channels:
+        frames = np.arange(walk["frame_start"], walk["frame_start"] + len(values), dtype=np.float64)
+        path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
+        actions.write_fcurve(bag, path, index, frames, values, group=bone)
+    action.frame_range = (walk["frame_start"], walk["frame_end"])
+    action.use_frame_range = True
+    action.use_cyclic = True
+    return action
+
+
+def assign_flat(ob, walks):
+    """Give `ob` its flat walk to play, so the file opens with the rig walking in place."""
+    flat = walks["flat"]
+    actions.assign(ob, flat, actions.object_slot(flat, ob) or flat.slots[0])
+    return walks
+
+
 def build_walks(ob, walks_data=None):
     """One Action per role (one OBJECT slot each); the flat walk is assigned to `ob`."""
     walks_data = walks_data or load_walks_preset()
-    result = {}
-    for role in ROLES:
-        w = walks_data["walks"][role]
-        action, slot = actions.new_action(w["name"], ob)
-        action.use_fake_user = True
-        bag = actions.channelbag(action, slot, create=True)
-        for ch in w["channels"]:
-            values = np.asarray(ch["values"], dtype=np.float64)
-            frames = np.arange(w["frame_start"], w["frame_start"] + len(values), dtype=np.float64)
-            path = f'pose.bones["{ch["bone"]}"].{ch["path"]}'
-            actions.write_fcurve(bag, path, ch["index"], frames, values, group=ch["bone"])
-        action.frame_range = (w["frame_start"], w["frame_end"])
-        action.use_frame_range = True
-        action.use_cyclic = True
-        result[role] = action
-    flat = result["flat"]
-    actions.assign(ob, flat, actions.object_slot(flat, ob) or flat.slots[0])
-    return result
+    return assign_flat(ob, {
+        role: cycle_action(ob, w["name"], w, [(ch["bone"], ch["path"], ch["index"], np.asarray(ch["values"], float))
+                                              for ch in w["channels"]])
+        for role, w in ((r, walks_data["walks"][r]) for r in ROLES)})
 
 
 # ------------------------------------------------------------------------------------ terrain

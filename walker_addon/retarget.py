@@ -21,7 +21,7 @@ import bpy
 import numpy as np
 
 from . import demo
-from .blender import actions, read
+from .blender import read
 from .core import names
 from .core.fk import armature_matrices, parent_transform
 from .core.pose import ROLES, Layout
@@ -290,24 +290,14 @@ def apply_demo_walks(target, scene, walks_data=None):
     for role in ROLES:
         w = walks_data["walks"][role]
         values = retarget_walk(src, src_map, src_pts, dst, dst_map, dst_pts, w, PLANES[role])
-        action, slot = actions.new_action(f"{target.name}_{w['name']}", target)
-        action.use_fake_user = True
-        bag = actions.channelbag(action, slot, create=True)
+        channels = []
         for bone in dst.names:
             for prop, vals in values.get(bone, {}).items():
-                frames = np.arange(w["frame_start"], w["frame_start"] + len(vals), dtype=np.float64)
                 vals = np.round(vals, 6)
                 vals[-1] = vals[0]  # first key == last key
-                path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
-                for i in range(vals.shape[1]):
-                    actions.write_fcurve(bag, path, i, frames, vals[:, i], group=bone)
-        action.frame_range = (w["frame_start"], w["frame_end"])
-        action.use_frame_range = True
-        action.use_cyclic = True
-        result[role] = action
-    flat = result["flat"]
-    actions.assign(target, flat, actions.object_slot(flat, target) or flat.slots[0])
-    return result
+                channels += [(bone, prop, i, vals[:, i]) for i in range(vals.shape[1])]
+        result[role] = demo.cycle_action(target, f"{target.name}_{w['name']}", w, channels)
+    return demo.assign_flat(target, result)
 
 
 def build_demo(scene=None, rig="walker"):

@@ -20,14 +20,7 @@ DATA = ("objects", "meshes", "cameras", "images", "materials", "worlds", "action
 
 
 def pixels(path):
-    img = bpy.data.images.load(path, check_existing=False)
-    try:
-        w, h = img.size
-        px = np.empty(w * h * 4, dtype=np.float32)
-        img.pixels.foreach_get(px)
-    finally:
-        bpy.data.images.remove(img)
-    return px.reshape(h, w, 4)[..., :3]
+    return preview.read_png(path)[..., :3]
 
 
 @pytest.fixture

@@ -104,7 +104,7 @@ def render_frames(armature, frames, scene, size=FRAME_SIZE):
             path = os.path.join(folder, f"frame_{k:03d}.png")
             result = next(i for i in bpy.data.images if i.type == "RENDER_RESULT")
             result.save_render(path, scene=scene)
-            tiles.append(_over_sky(_read_png(path, size)))
+            tiles.append(_over_sky(read_png(path, size)))
         return tiles
     finally:
         _remove(temp)
@@ -271,7 +271,8 @@ def _over_sky(tile):
     return tile
 
 
-def _read_png(path, size):
+def read_png(path, size=None):
+    """(h, w, 4) float pixels of a PNG, top row first; `size`, if given, is checked."""
     img = bpy.data.images.load(path, check_existing=False)
     try:
         w, h = img.size
@@ -279,7 +280,7 @@ def _read_png(path, size):
         img.pixels.foreach_get(px)
     finally:
         bpy.data.images.remove(img)
-    if (w, h) != tuple(size):
+    if size is not None and (w, h) != tuple(size):
         raise WalkerError(f"the preview render came out {w}x{h}, not {size[0]}x{size[1]}")
     return px.reshape(h, w, 4)[::-1].copy()  # Blender's rows run bottom to top
 

@@ -50,12 +50,7 @@ def bone_map(preset, bone_names):
     role that matches exactly one bone (case-insensitive)."""
     names = set(bone_names)
     out = {role: bone for role, bone in preset.get("bones", {}).items() if bone in names}
-    for role, patterns in preset.get("patterns", {}).items():
-        for pat in patterns:
-            hits = [n for n in bone_names if re.search(pat, n, re.IGNORECASE)]
-            if len(hits) == 1:
-                out[role] = hits[0]
-                break
+    out.update(_unique_matches(bone_names, preset.get("patterns", {})))
     return out
 
 
@@ -87,10 +82,15 @@ def match_rig(bone_names):
 
 def guess_walks(action_names):
     """{role: action name} for the roles whose patterns pick out exactly one name."""
+    return _unique_matches(action_names, WALK_PATTERNS)
+
+
+def _unique_matches(names, patterns_by_role):
+    """{role: name} where one of the role's patterns, tried in order, matches exactly one name."""
     found = {}
-    for role, patterns in WALK_PATTERNS.items():
+    for role, patterns in patterns_by_role.items():
         for pat in patterns:
-            hits = [n for n in action_names if re.search(pat, n, re.IGNORECASE)]
+            hits = [n for n in names if re.search(pat, n, re.IGNORECASE)]
             if len(hits) == 1:
                 found[role] = hits[0]
                 break

@@ -49,7 +49,8 @@ def test_demo_full_mode_figures(clean_bpy):
     assert full["penetration_max_mm"] <= 2.0
     assert full["stance_float_max_mm"] <= 5.0
     assert full["knee_hyperextension_frames"] == 0
-    assert full["stance_drift_median_mm"] <= 5.0
+    assert full["stance_drift_max_mm"] <= 5.0  # on every stance
+    assert full["skating_ratio"] == 0.0
     # Beyond the paper is better than the paper on every figure it works on.
     assert full["stance_drift_max_mm"] < paper["stance_drift_max_mm"] / 3
     assert full["stance_float_max_mm"] < paper["stance_float_max_mm"] / 10

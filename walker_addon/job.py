@@ -177,7 +177,7 @@ def strides(job):
         values.append(value)
         if moves:
             drift[k, root_loc] = samples[k][-1, root_loc] - samples[k][0, root_loc]
-    return values, drift, np.array(planted).transpose(1, 0, 2, 3)  # (planted, flat, height; walk, phase, foot)
+    return values, drift, np.array(planted).transpose(1, 0, 2, 3)  # (planted, flat, height, rolled; walk, phase, foot)
 
 
 def walk_warnings(job, drift):

@@ -65,18 +65,19 @@ def _ease(frames, edge, d_edge, t_edge, d, t):
     t[frames] = t_edge * x[:, None]
 
 
-def lock(points, ankle, rot, body, ground_z, planted, flat, release, aligner):
+def lock(points, ankle, rot, body, ground_z, planted, flat, rolled, release, aligner):
     """Corrections that hold one foot still in the world while it is planted: per frame a rotation
     D (F, 3, 3) about the animated ankle and a translation T (F, 3), so a foot point p goes to
     D (p - ankle) + ankle + T, and the foot's rotation to D rot.
 
     points: (F, 2, 3) world heel and toe as animated; ankle: (F, 3); rot: (F, 3, 3) the foot's
-    world rotation; body: (F, 3, 3) the body's; ground_z: (F, 2) the terrain under heel and toe.
+    world rotation; body: (F, 3, 3) the body's; ground_z: (F, 2) the terrain under heel and toe;
+    rolled: (F,) whether the walk has the heel higher than the toe over its own ground.
     While the foot is flat (the longest flat run of
     each stance) it is held rigid, heel and toe, at the place and yaw it has on the run's first
-    frame, turned onto the ground by `aligner(frame) -> (3, 3)`. Before that it rolls about its
-    heel, and after it about its toe, as the walk rolls it relative to the body (not as the body
-    turns along a curve), with that end held where the flat foot put it. The correction eases in
+    frame, turned onto the ground by `aligner(frame) -> (3, 3)`. Before and after that it rolls as
+    the walk rolls it relative to the body (not as the body turns along a curve), about the end the
+    walk keeps lower (the heel as it lands, the toe as it leaves), that end held where it was. The correction eases in
     before touch-down and out into the swing over at most `release` frames (half the swing when it
     is shorter), so nothing pops.
     """
@@ -103,14 +104,15 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, aligner):
             vertical = np.broadcast_to(edge_in_body.T @ [0.0, 0.0, 1.0], (len(frames), 3))
             swing = rotation_between(vertical, np.einsum("fij,fj->fi", rel, vertical))
             d[frames] = d[edge] @ rot[edge] @ swing @ np.transpose(rot[frames], (0, 2, 1))
-            pivot = 0  # the heel: the foot lands on it, and leaves the flat run on it
+            pivot = int(rolled[edge])
             held = d[edge] @ (points[edge, pivot] - ankle[edge]) + ankle[edge] + t[edge]
+            prev = edge
             for f in frames:
+                if rolled[f] != pivot:  # the other end is the lower now: hold it from where it was
+                    pivot = int(rolled[f])
+                    held = d[prev] @ (points[prev, pivot] - ankle[prev]) + ankle[prev] + t[prev]
                 t[f] = held - ankle[f] - d[f] @ (points[f, pivot] - ankle[f])
-                placed = np.einsum("ij,kj->ki", d[f], points[f] - ankle[f]) + ankle[f] + t[f]
-                low = int(np.argmin(placed[:, 2] - ground_z[f]))
-                if edge == fe and low != pivot:  # heel-off: the toe is the lower now; hold it from here
-                    pivot, held = low, placed[low]
+                prev = f
         before = s - (stances[k - 1][1] + 1) if k else s
         after = (stances[k + 1][0] if k + 1 < len(stances) else n) - e - 1
         into = min(release, before // 2 if k else before)
@@ -170,8 +172,8 @@ def body_height(planted_gap, reach_excess, sigma):
     need = np.interp(frames, frames[known], need[known])
     z = smooth(need, sigma)
     if reach_excess is not None:
-        half = int(np.ceil(2 * sigma))
-        z -= smooth(running_max(reach_excess, half), sigma)
+        # A running max as wide as the smoothing kernel, so the smoothed lowering meets every frame's need.
+        z -= smooth(running_max(reach_excess, int(np.ceil(3 * sigma))), sigma)
     return z
 
 
@@ -189,18 +191,17 @@ def reach_excess(hip, targets, lengths, planted):
 
 def within_reach(hip, targets, lengths, planted):
     """Ankle targets (F, 2, 3) with each planted one a leg falls more than SLIDE short of slid toward
-    its hip until it can reach it: a lock the leg cannot hold gives way as a slide, the foot kept
-    down (on level ground; a shorter miss is left to the IK, which stretches the leg toward it)."""
-    longest = lengths * REACH * 0.999
+    its hip until it can reach it, and the (F, 2) mask of those slid: a lock the leg cannot hold gives
+    way as a slide (a shorter miss is left to the IK, which stretches the leg toward it)."""
+    longest = lengths * REACH
     rise = hip[..., 2] - targets[..., 2]
     flat = targets[..., :2] - hip[..., :2]
     dxy = np.linalg.norm(flat, axis=-1)
     allowed = np.sqrt(np.maximum(longest ** 2 - rise ** 2, 0.0))
-    slide = planted & (dxy > allowed + SLIDE)
+    slide = planted & (np.hypot(dxy, rise) > longest + SLIDE)
     out = targets.copy()
-    scale = np.where(slide, allowed / np.maximum(dxy, 1e-9), 1.0)
-    out[..., :2] = hip[..., :2] + flat * scale[..., None]
-    return out
+    out[slide, :2] = hip[slide, :2] + flat[slide] * (allowed[slide] / np.maximum(dxy[slide], 1e-9))[:, None]
+    return out, slide
 
 
 def solve_leg(mats, leg, ankle_target, foot_rot):

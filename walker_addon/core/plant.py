@@ -62,12 +62,12 @@ def local_rotation(rig, layout, pose, bone, parent_matrix, matrix):
     return basis / scale[:, None, :]
 
 
-def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, flat, clearance, body_rot,
+def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, flat, rolled, clearance, body_rot,
           position, normal_assumed, uses, fps):
     """(pose, body height (F,), hyperextended (F, 2)) of full mode.
 
     points0: (F, 4, 3) world heel/toe points with the body at height 0; body_rot: (F, 3, 3) object
-    rotation and scale; position: (F, 2) route XY; planted, flat: (F, 2); clearance: (F, 2) how high
+    rotation and scale; position: (F, 2) route XY; planted, flat, rolled (heel up): (F, 2); clearance: (F, 2) how high
     each foot's lowest point is over the blended walk's own ground; normal_assumed: (F, 3) world
     normal of the ground the blended walk was made for.
     """
@@ -103,7 +103,7 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
                                        feet.unit(normal[f].mean(axis=0))[None])[0]
 
             d, t = feet.lock(pts, ankle, rot, feet.unit_columns(body_rot), under[..., 2], planted[:, j],
-                             flat[:, j], release, aligner)
+                             flat[:, j], rolled[:, j], release, aligner)
         elif uses("foot_align"):  # no lock: turn each frame's foot about its lowest point
             under, normal, hit = ground.cast(pts[..., :2].reshape(-1, 2))
             gap = pts[..., 2] - np.where(hit, under[:, 2], pts[..., 2].ravel()).reshape(n, 2)
@@ -135,11 +135,14 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
 
     def targets(z):
         """World ankle targets: planted feet onto the ground, swinging ones at least as high over the
-        terrain as the walk swings them over its own ground."""
+        terrain as the walk swings them over its own ground, and eased from the ground to where the
+        body carries them as the stance's correction eases out (never below that clearance, so a
+        foot leaving the ground does not drag along it)."""
         out = []
         for j in range(2):
-            land = clear[:, j] - z
-            lift = weights[j] * land + (1 - weights[j]) * np.maximum(land + clearance[:, j], 0.0)
+            land = clear[:, j] - z  # moves the foot's lowest point onto the ground
+            gap = np.maximum(clearance[:, j], (1 - weights[j]) * -land)
+            lift = land + np.where(planted[:, j], 0.0, gap)
             out.append(moved[j][1] + np.column_stack([np.zeros((n, 2)), z + lift]))  # carried, then moved
         return np.stack(out, axis=1)
 
@@ -151,9 +154,9 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
     if excess.any():  # come down to reach, but crouch by at most LOWEST of the leg
         z = feet.body_height(need, np.minimum(excess, feet.LOWEST * lengths.min(axis=1)), sigma)
     wanted = targets(z)
-    goal = feet.within_reach(hips + np.array([0, 0, 1.0]) * z[:, None, None], wanted, lengths, planted)
+    goal, slides = feet.within_reach(hips + np.array([0, 0, 1.0]) * z[:, None, None], wanted, lengths, planted)
     for j in range(2):  # a slid foot is put down again on the ground where it slid to
-        slid = np.any(goal[:, j, :2] != wanted[:, j, :2], axis=-1)
+        slid = slides[:, j]
         if slid.any():
             shift = np.column_stack([goal[slid, j, :2] - wanted[slid, j, :2], np.zeros(slid.sum())])
             pts = moved[j][0][slid] + shift[:, None]

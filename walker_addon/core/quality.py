@@ -5,7 +5,7 @@ import numpy as np
 CONTACT_HEIGHT = 0.05   # GMD: a foot is in contact within 5 cm of the ground on two consecutive frames
 SKATE_SPEED = 0.5       # GMD: m/s of horizontal speed above which a foot in contact skates
 SKATE_WINDOW = 5        # frames
-TOUCHING = 0.01         # metres: a contact point this near the ground counts toward stance drift
+TOUCHING = 0.005        # metres: nearer the ground than the stance float target, a point is on it (drift)
 
 
 def _intervals(mask):

@@ -58,8 +58,8 @@ def test_demo_full_mode_figures(clean_bpy):
     # As Blender plays it: each planted foot's lowest point on the surface, no contact point below it.
     frames, planted, gaps = planted_gaps(built["armature"], built["terrain"], result)
     lowest = gaps.min(axis=2)
-    assert np.abs(lowest[planted]).max() < 2e-3
-    assert gaps.min() > -2e-3
+    assert np.abs(lowest[planted]).max() < 1e-3  # the issue: planted feet reach the surface within 1 mm
+    assert gaps.min() > -1e-3
 
 
 @pytest.mark.parametrize("curve", ["tight", "straight"])
@@ -76,6 +76,8 @@ def test_harsh_terrain(clean_bpy, curve):
     full = result.report["summary"]["quality"]["full"]
     assert full["penetration_max_mm"] <= 2.0, full
     assert full["stance_float_max_mm"] <= 5.0, full
+    assert full["stance_drift_max_mm"] <= 5.0, full
+    assert full["skating_ratio"] == 0.0, full
     assert full["knee_hyperextension_frames"] == 0, full
     from walker_addon.blender import actions
     bag = actions.channelbag(result.action, result.action.slots[0])

@@ -127,10 +127,10 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     offset, support = ground_offsets(world, ground_z)
     pelvis = _pelvis(job)
     at = np.round(gait.phases(n, job.cycle) * (planted_grid.shape[2] - 1)).astype(int)
-    planted, flat, height, rolled = (gait.blend_scalar(list(g[:, at]), c["w_fb"][:, None], c["w_lr"][:, None],
+    planted, flat, height, roll = (gait.blend_scalar(list(g[:, at]), c["w_fb"][:, None], c["w_lr"][:, None],
                                                (c["theta"] >= 0)[:, None], (c["phi"] >= 0)[:, None])
                              for g in planted_grid)  # each walk's contact phases, blended as its pose is
-    planted, flat, rolled = planted > 0.5, flat > 0.5, rolled > 0.5
+    planted, flat = planted > 0.5, flat > 0.5
     paper_pts = world + np.array([0, 0, 1.0]) * offset[:, None, None]
     figures = {"paper": quality.figures(paper_pts, ground_z, planted, job.fps,
                                         (mats[pelvis][:, :3, 3] @ job.upright.T)[:, 2] + offset,
@@ -142,7 +142,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         pose, offset, hyper = plant.plant(
             rig=job.rig, layout=job.layout, pose=pose, legs=job.legs,
             contact_bones=[b for b, _ in job.contacts.values()], points0=world, ground=job.ground,
-            planted=planted, flat=flat, rolled=rolled, clearance=height, body_rot=body_rot, position=pos,
+            planted=planted, flat=flat, roll=roll, clearance=height, body_rot=body_rot, position=pos,
             normal_assumed=feet_unit(np.einsum("fij,fj->fi", rotation_about_z(yaw), normal)),
             uses=settings.uses, fps=job.fps)
         up_pts, mats = job.contact_points(pose)

@@ -80,16 +80,23 @@ class Job:
     fps: float
     f0: int
     warnings: list
+    sampled: dict = field(default_factory=dict, repr=False)  # phases' bytes -> job.sample's arrays
 
     @property
     def cycle(self):
         return self.ranges[0][1] - self.ranges[0][0]
 
     def sample(self, phase):
-        """(5, n, width) walk samples at the given phases and the (5, width) keyed masks."""
-        out = [self.layout.assemble(read.sample_curves(self.curves[r], fs + phase * (fe - fs)), len(phase))
-               for r, (fs, fe) in zip(ROLES, self.ranges)]
-        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+        """(5, n, width) walk samples at the given phases and the (5, width) keyed masks (fresh copies:
+        the walks are evaluated once per set of phases, as strides and warnings ask for the same ones)."""
+        phase = np.asarray(phase, dtype=float)
+        key = phase.tobytes()
+        if key not in self.sampled:
+            out = [self.layout.assemble(read.sample_curves(self.curves[r], fs + phase * (fe - fs)), len(phase))
+                   for r, (fs, fe) in zip(ROLES, self.ranges)]
+            self.sampled[key] = np.array([o[0] for o in out]), np.array([o[1] for o in out])
+        samples, has = self.sampled[key]
+        return samples.copy(), has.copy()
 
     def contact_points(self, pose):
         """(F, 4, 3) heel and toe points of poses, in the upright frame (armature origin at 0)."""
@@ -177,7 +184,7 @@ def strides(job):
         values.append(value)
         if moves:
             drift[k, root_loc] = samples[k][-1, root_loc] - samples[k][0, root_loc]
-    return values, drift, np.array(planted).transpose(1, 0, 2, 3)  # (planted, flat, height, rolled; walk, phase, foot)
+    return values, drift, np.array(planted).transpose(1, 0, 2, 3)  # (planted, flat, height, roll; walk, phase, foot)
 
 
 def walk_warnings(job, drift):

@@ -65,19 +65,20 @@ def _ease(frames, edge, d_edge, t_edge, d, t):
     t[frames] = t_edge * x[:, None]
 
 
-def lock(points, ankle, rot, body, ground_z, planted, flat, rolled, release, aligner):
+def lock(points, ankle, rot, body, ground_z, planted, flat, roll, release, settle):
     """Corrections that hold one foot still in the world while it is planted: per frame a rotation
     D (F, 3, 3) about the animated ankle and a translation T (F, 3), so a foot point p goes to
     D (p - ankle) + ankle + T, and the foot's rotation to D rot.
 
     points: (F, 2, 3) world heel and toe as animated; ankle: (F, 3); rot: (F, 3, 3) the foot's
     world rotation; body: (F, 3, 3) the body's; ground_z: (F, 2) the terrain under heel and toe;
-    rolled: (F,) whether the walk has the heel higher than the toe over its own ground.
-    While the foot is flat (the longest flat run of
-    each stance) it is held rigid, heel and toe, at the place and yaw it has on the run's first
-    frame, turned onto the ground by `aligner(frame) -> (3, 3)`. Before and after that it rolls as
-    the walk rolls it relative to the body (not as the body turns along a curve), about the end the
-    walk keeps lower (the heel as it lands, the toe as it leaves), that end held where it was. The correction eases in
+    roll: (F,) how much higher the walk has the heel than the toe over its own ground.
+    While the foot is flat (the longest flat run of each stance) it is held rigid, heel and toe, at
+    the place and yaw it has on the run's first frame, turned onto the ground about its lowest end by
+    `settle(frame, pivot) -> (turn (3, 3), ground height under heel and toe (2,))`. Before and after
+    that it rolls as the walk rolls it relative to the body (not as the body turns along a curve),
+    about the end that is lower (the heel as it lands, the toe as it leaves, but later where the
+    flat foot could not reach the ground with both), that end held where it was. The correction eases in
     before touch-down and out into the swing over at most `release` frames (half the swing when it
     is shorter), so nothing pops.
     """
@@ -87,11 +88,13 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, rolled, release, ali
     stances = intervals(planted)
     for k, (s, e) in enumerate(stances):
         fs, fe = _runs(flat, s, e) or (s, s)  # a stance never flat (cut by the bake's start): from its first frame
-        pivot = points[fs, int(np.argmin(points[fs, :, 2] - ground_z[fs]))]
-        q = aligner(fs)
+        anchor = points[fs, int(np.argmin(points[fs, :, 2] - ground_z[fs]))]
+        q, under = settle(fs, anchor)
+        gap = np.einsum("ij,kj->ki", q, points[fs] - anchor)[:, 2] + anchor[2] - under
+        toe_up = gap[1] - gap[0]  # how much higher the flat foot's toe is off the ground than its heel
         span = np.arange(fs, fe + 1)
         d[span] = q @ rot[fs] @ np.transpose(rot[span], (0, 2, 1))
-        t[span] = q @ (ankle[fs] - pivot) + pivot - ankle[span]
+        t[span] = q @ (ankle[fs] - anchor) + anchor - ankle[span]
         for frames, edge in ((np.arange(fs - 1, s - 1, -1), fs), (np.arange(fe + 1, e + 1), fe)):
             if not len(frames):
                 continue
@@ -104,12 +107,14 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, rolled, release, ali
             vertical = np.broadcast_to(edge_in_body.T @ [0.0, 0.0, 1.0], (len(frames), 3))
             swing = rotation_between(vertical, np.einsum("fij,fj->fi", rel, vertical))
             d[frames] = d[edge] @ rot[edge] @ swing @ np.transpose(rot[frames], (0, 2, 1))
-            pivot = int(rolled[edge])
+            # The walk rolling the foot heel-up by r takes its toe about r nearer the ground than its heel.
+            lower = (toe_up - (roll[frames] - roll[edge]) < 0).astype(int)  # 1: the toe, 0: the heel
+            pivot = lower[0]
             held = d[edge] @ (points[edge, pivot] - ankle[edge]) + ankle[edge] + t[edge]
             prev = edge
-            for f in frames:
-                if rolled[f] != pivot:  # the other end is the lower now: hold it from where it was
-                    pivot = int(rolled[f])
+            for f, end in zip(frames, lower):
+                if end != pivot:  # the other end is the lower now: hold it from where it was
+                    pivot = end
                     held = d[prev] @ (points[prev, pivot] - ankle[prev]) + ankle[prev] + t[prev]
                 t[f] = held - ankle[f] - d[f] @ (points[f, pivot] - ankle[f])
                 prev = f

@@ -62,12 +62,13 @@ def local_rotation(rig, layout, pose, bone, parent_matrix, matrix):
     return basis / scale[:, None, :]
 
 
-def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, flat, rolled, clearance, body_rot,
+def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, flat, roll, clearance, body_rot,
           position, normal_assumed, uses, fps):
     """(pose, body height (F,), hyperextended (F, 2)) of full mode.
 
     points0: (F, 4, 3) world heel/toe points with the body at height 0; body_rot: (F, 3, 3) object
-    rotation and scale; position: (F, 2) route XY; planted, flat, rolled (heel up): (F, 2); clearance: (F, 2) how high
+    rotation and scale; position: (F, 2) route XY; planted, flat: (F, 2); roll: (F, 2) how much higher
+    each heel is than its toe in the blended walk; clearance: (F, 2) how high
     each foot's lowest point is over the blended walk's own ground; normal_assumed: (F, 3) world
     normal of the ground the blended walk was made for.
     """
@@ -80,7 +81,7 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
     def to_world(p):
         return np.einsum("fij,fj->fi", body_rot, p) + offset0
 
-    release = max(2, int(round(0.12 * fps)))
+    release = max(2, int(round(0.2 * fps)))
     sigma = max(1.0, 0.1 * fps)
     need = np.full((n, 2), np.nan)      # body offset landing each planted foot
     clear = np.zeros((n, 2))            # body offset keeping each foot above the ground
@@ -95,15 +96,27 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
             under, normal, _ = ground.cast(pts[..., :2].reshape(-1, 2))
             under, normal = under.reshape(n, 2, 3), normal.reshape(n, 2, 3)
 
-            def aligner(f, pts=pts, under=under, normal=normal):
-                """The turn that puts the flat foot on the ground under it at frame f."""
-                if not uses("foot_align"):
-                    return np.eye(3)
-                return feet.sole_align(pts[f, :1], pts[f, 1:], under[f, :1], under[f, 1:], normal_assumed[f:f + 1],
-                                       feet.unit(normal[f].mean(axis=0))[None])[0]
+            def settle(f, pivot, pts=pts, under=under, normal=normal):
+                """The turn about `pivot` that lays frame f's flat foot on the ground (none without foot
+                alignment), and the ground's height under its heel and toe once turned. The ground is
+                found again under where a first turn puts them, since on rough ground the two differ."""
+                def placed(q):
+                    return (np.einsum("ij,kj->ki", q, pts[f] - pivot) + pivot)[:, :2]
+
+                def onto(g, nrm):
+                    return feet.sole_align(pts[f, :1], pts[f, 1:], g[:1], g[1:], normal_assumed[f:f + 1],
+                                           feet.unit(nrm.mean(axis=0))[None])[0]
+
+                q = np.eye(3)
+                if uses("foot_align"):
+                    q = onto(under[f], normal[f])
+                    g, nrm, hit = ground.cast(placed(q))
+                    q = onto(g, nrm) if hit.all() else q
+                g, _, hit = ground.cast(placed(q))
+                return q, np.where(hit, g[:, 2], under[f, :, 2])
 
             d, t = feet.lock(pts, ankle, rot, feet.unit_columns(body_rot), under[..., 2], planted[:, j],
-                             flat[:, j], rolled[:, j], release, aligner)
+                             flat[:, j], roll[:, j], release, settle)
         elif uses("foot_align"):  # no lock: turn each frame's foot about its lowest point
             under, normal, hit = ground.cast(pts[..., :2].reshape(-1, 2))
             gap = pts[..., 2] - np.where(hit, under[:, 2], pts[..., 2].ravel()).reshape(n, 2)

@@ -145,3 +145,42 @@ def test_each_switch_switches_its_feature_off(clean_bpy):
     rough = bake(ob, terrain, path, walks, Settings(smoothing=False, action_name="r"))
     assert jitter(rough) > 3 * jitter(smooth)
     assert math.isclose(smooth.report["summary"]["distance_m"], 16.0, abs_tol=0.1)
+
+
+def test_toe_bends_over_crests_and_hollows(clean_bpy):
+    """Ridges and hollows 30 cm apart (15° facets, so a toe bends by up to 30°), walked across: the
+    flat foot lays its sole along the ground under its heel and ball and bends its toe onto the ground
+    under the tip, so heel, ball and tip all keep their flat-ground heights over the terrain, and the
+    toe bone turns against the foot where the facets differ. Without the toe bend the heel-tip line
+    cuts through a crest, and the ball sits 13 mm over the ground instead of 20."""
+    xs = np.linspace(-6, 6, 241)  # 5 cm: every crest and hollow is a vertex row
+    x, _ = np.meshgrid(xs, xs)
+    z = 0.04 * (1 - np.abs(np.mod(x, 0.6) / 0.15 - 2)) + 0.04  # a triangle wave: slopes ±0.27
+    terrain = B.grid_mesh("Corrugated", (xs, z))
+    built = demo.build_demo(bpy.context.scene)
+    bpy.data.objects.remove(built["terrain"])
+    path = B.curve("Across", [(-4.0, 0.0, 0), (4.0, 0.0, 0)], "POLY")
+    result = bake(built["armature"], terrain, path, built["walks"], Settings())
+    ob = built["armature"]
+    frames = np.array([r["frame"] for r in result.report["frames"]])
+    planted = np.array([r["planted"] for r in result.report["frames"]])
+    balls = {"left_heel": "heel.L:head", "left_toe": "toe.L:head", "right_heel": "heel.R:head",
+             "right_toe": "toe.R:head"}
+    tips = contact_points(ob, DEMO_CONTACTS, frames)
+    ball = contact_points(ob, balls, frames)[:, 1::2]
+    under = ground_height(terrain, np.concatenate([tips, ball], 1)[..., :2].reshape(-1, 2)).reshape(len(frames), 6)
+    gap, ball_gap = tips[..., 2] - under[:, :4], ball[..., 2] - under[:, 4:]
+    bends = []
+    for j, side in enumerate("LR"):
+        edges = np.flatnonzero(np.diff(np.r_[0, planted[:, j].astype(int), 0]))
+        for s, e in zip(edges[::2], edges[1::2]):
+            if s == 0 or e == len(frames):
+                continue  # a stance the bake cuts
+            mid = np.arange(s + 3, s + 7)  # the demo walks' foot flat: 10-30 % of the cycle from heel strike
+            for f in mid:
+                assert np.abs(gap[f, 2 * j:2 * j + 2]).max() < 1e-3, (frames[f], side, gap[f])
+                assert abs(ball_gap[f, j] - 0.02) < 3e-3, (frames[f], side, ball_gap[f, j])  # 2 cm up, as on the level
+            bpy.context.scene.frame_set(int(frames[mid[len(mid) // 2]]))
+            foot, toe = ob.pose.bones[f"foot.{side}"].matrix, ob.pose.bones[f"toe.{side}"].matrix
+            bends.append(foot.to_3x3().col[1].angle(toe.to_3x3().col[1]))
+    assert np.ptp(np.degrees(bends)) > 10  # the toe turns against the foot by what the ground asks

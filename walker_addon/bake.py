@@ -127,14 +127,14 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     offset, support = ground_offsets(world, ground_z)
     pelvis = _pelvis(job)
     at = np.round(gait.phases(n, job.cycle) * (planted_grid.shape[2] - 1)).astype(int)
-    planted, flat, height, roll = (gait.blend_scalar(list(g[:, at]), c["w_fb"][:, None], c["w_lr"][:, None],
+    planted, flat, height = (gait.blend_scalar(list(g[:, at]), c["w_fb"][:, None], c["w_lr"][:, None],
                                                (c["theta"] >= 0)[:, None], (c["phi"] >= 0)[:, None])
                              for g in planted_grid)  # each walk's contact phases, blended as its pose is
     planted, flat = planted > 0.5, flat > 0.5
     paper_pts = world + np.array([0, 0, 1.0]) * offset[:, None, None]
     figures = {"paper": quality.figures(paper_pts, ground_z, planted, job.fps,
                                         (mats[pelvis][:, :3, 3] @ job.upright.T)[:, 2] + offset,
-                                        np.zeros((n, 2), dtype=bool))}
+                                        np.zeros((n, 2), dtype=bool), _balls(job, mats, yaw, pos, offset))}
     final, held = paper_pts, None  # where Walker puts the contact points, and the feet it plants
     if job.legs[0] is not None:
         normal = np.stack([gait.blend_scalar(gait.WALK_NORMALS[:, k], c["w_fb"], c["w_lr"], c["theta"] >= 0,
@@ -142,7 +142,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         pose, offset, hyper = plant.plant(
             rig=job.rig, layout=job.layout, pose=pose, legs=job.legs,
             contact_bones=[b for b, _ in job.contacts.values()], points0=world, ground=job.ground,
-            planted=planted, flat=flat, roll=roll, clearance=height, body_rot=body_rot, position=pos,
+            planted=planted, flat=flat, clearance=height, body_rot=body_rot, position=pos,
             normal_assumed=feet_unit(np.einsum("fij,fj->fi", rotation_about_z(yaw), normal)),
             uses=settings.uses, fps=job.fps)
         up_pts, mats = job.contact_points(pose)
@@ -151,7 +151,8 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         support = np.argmin(world[..., 2] - ground_z, axis=1)
         final, held = world, planted
         figures["full"] = quality.figures(world, ground_z, planted, job.fps,
-                                          (mats[pelvis][:, :3, 3] @ job.upright.T)[:, 2] + offset, hyper)
+                                          (mats[pelvis][:, :3, 3] @ job.upright.T)[:, 2] + offset, hyper,
+                                          _balls(job, mats, yaw, pos, offset))
 
     # Output: the route and heading on the object, every keyed pose channel, one key per frame.
     progress(0.8, "Writing the Action")
@@ -225,6 +226,11 @@ def _world(up_pts, yaw, pos):
     cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     return np.stack([cos * up_pts[..., 0] - sin * up_pts[..., 1] + pos[:, :1],
                      sin * up_pts[..., 0] + cos * up_pts[..., 1] + pos[:, 1:], up_pts[..., 2]], axis=-1)
+
+
+def _balls(job, mats, yaw, pos, offset):
+    """(F, 2, 3) world balls of the feet, with the body at height `offset`."""
+    return _world(job.balls(mats), yaw, pos) + np.array([0, 0, 1.0]) * offset[:, None, None]
 
 
 def _ground_under(job, world, frames):

@@ -104,6 +104,12 @@ class Job:
         pts = np.stack([bone_point(self.rig, mats, *self.contacts[r]) for r in CONTACT_ROLES], 1)
         return pts @ self.upright.T, mats
 
+    def balls(self, mats):
+        """(F, 2, 3) each foot's ball, in the upright frame: the head of the bone its toe point is on
+        (the point itself when it is a head), the joint where GMD measures a foot's skating."""
+        return np.stack([bone_point(self.rig, mats, self.contacts[r][0], "head")
+                         for r in ("left_toe", "right_toe")], 1) @ self.upright.T
+
 
 def prepare(armature, terrain, path, walks, settings=None, scene=None):
     """Check the inputs and read them from Blender."""
@@ -140,7 +146,8 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
             if leg is None:
                 warnings.append(f"armature '{armature.name}' has no thigh and shin above the {side} foot's "
                                 f"heel and toe bones: leg IK, foot locking and alignment are off")
-        for b in ([] if None in legs else [b for leg in legs for b in (leg.thigh, leg.shin, leg.foot)]):
+        for b in ([] if None in legs else [b for leg in legs for b in (leg.thigh, leg.shin, leg.foot, leg.toe)
+                                           if b is not None]):
             group = (rig.names[b], plant.rotation_prop(rig.modes[b]))
             if group not in keyed:  # IK writes it: give it channels, playing its current pose elsewhere
                 keyed.add(group)
@@ -184,7 +191,7 @@ def strides(job):
         values.append(value)
         if moves:
             drift[k, root_loc] = samples[k][-1, root_loc] - samples[k][0, root_loc]
-    return values, drift, np.array(planted).transpose(1, 0, 2, 3)  # (planted, flat, height, roll; walk, phase, foot)
+    return values, drift, np.array(planted).transpose(1, 0, 2, 3)  # (planted, flat, height; walk, phase, foot)
 
 
 def walk_warnings(job, drift):

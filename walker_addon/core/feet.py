@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ik import rotation_between, two_bone, unit
+from . import toes
+from .ik import axis_angle_matrix, rotation_axis_angle, rotation_between, two_bone, unit
 
 ALIGN_LIMIT = np.radians(45.0)  # planted feet pitch and roll to the surface by at most this much
 REACH = 0.999                   # never straighten a leg past this fraction of its length
@@ -24,6 +25,7 @@ class Leg:
     thigh: int
     shin: int
     foot: int
+    toe: int | None = None  # the foot's child that carries the toe point, if it has one
 
 
 def unit_columns(m):
@@ -65,17 +67,18 @@ def _ease(frames, edge, d_edge, t_edge, d, t):
     t[frames] = t_edge * x[:, None]
 
 
-def lock(points, ankle, rot, body, ground_z, planted, flat, roll, release, settle):
+def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, balls=None):
     """Corrections that hold one foot still in the world while it is planted: per frame a rotation
     D (F, 3, 3) about the animated ankle and a translation T (F, 3), so a foot point p goes to
-    D (p - ankle) + ankle + T, and the foot's rotation to D rot.
+    D (p - ankle) + ankle + T, and the foot's rotation to D rot; and the toe bone's bend (F, 3, 3) in
+    the foot's own frame (None without `balls` (F, 3), the toe bone's head).
 
     points: (F, 2, 3) world heel and toe as animated; ankle: (F, 3); rot: (F, 3, 3) the foot's
-    world rotation; body: (F, 3, 3) the body's; ground_z: (F, 2) the terrain under heel and toe;
-    roll: (F,) how much higher the walk has the heel than the toe over its own ground.
+    world rotation; body: (F, 3, 3) the body's; ground_z: (F, 2) the terrain under heel and toe.
     While the foot is flat (the longest flat run of each stance) it is held rigid, heel and toe, at
     the place and yaw it has on the run's first frame, turned onto the ground about its lowest end by
-    `settle(frame, pivot) -> (turn (3, 3), ground height under heel and toe (2,))`. Before and after
+    `settle(frame, pivot) -> (turn (3, 3), toe bend (axis, angle) or None, heel and toe gaps (2,))`,
+    the toe bent so through the stance, easing from the walk's at touch-down and back by toe-off. Before and after
     that it rolls as the walk rolls it relative to the body (not as the body turns along a curve),
     about the end that is lower (the heel as it lands, the toe as it leaves, but later where the
     flat foot could not reach the ground with both), that end held where it was. The correction eases in
@@ -85,13 +88,28 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, roll, release, settl
     n = len(ankle)
     d = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
     t = np.zeros((n, 3))
+    bend = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    points = points.copy()
     stances = intervals(planted)
     for k, (s, e) in enumerate(stances):
         fs, fe = _runs(flat, s, e) or (s, s)  # a stance never flat (cut by the bake's start): from its first frame
-        anchor = points[fs, int(np.argmin(points[fs, :, 2] - ground_z[fs]))]
-        q, under = settle(fs, anchor)
-        gap = np.einsum("ij,kj->ki", q, points[fs] - anchor)[:, 2] + anchor[2] - under
+        before = s - (stances[k - 1][1] + 1) if k else s
+        after = (stances[k + 1][0] if k + 1 < len(stances) else n) - e - 1
+        into = min(release, before // 2 if k else before)
+        out = min(release, after // 2 if k + 1 < len(stances) else after)
+        anchor = points[fs, int(np.argmin(points[fs, :, 2] - ground_z[fs]))].copy()  # not a view: the toe bends
+        q, turn, gap = settle(fs, anchor)
         toe_up = gap[1] - gap[0]  # how much higher the flat foot's toe is off the ground than its heel
+        if turn is not None and balls is not None:
+            # The bend, in the foot's frame: eased in as the foot lands, kept while it rolls off its toe
+            # (the toe stays on the ground as the foot turns about the same axis), eased out into the swing.
+            axis = (q @ rot[fs]).T @ turn[0]
+            x = np.ones(e + out - s + 1)
+            x[:fs - s] = np.arange(1, fs - s + 1) / (fs - s + 1)
+            x[e - s + 1:] = np.arange(out, 0, -1) / (out + 1)
+            span = np.arange(s, e + out + 1)
+            bend[span] = axis_angle_matrix(np.broadcast_to(axis, (len(span), 3)), turn[1] * x * x * (3 - 2 * x))
+            points[span, 1] = toes.bent(points[span, 1], balls[span], rot[span], bend[span])
         span = np.arange(fs, fe + 1)
         d[span] = q @ rot[fs] @ np.transpose(rot[span], (0, 2, 1))
         t[span] = q @ (ankle[fs] - anchor) + anchor - ankle[span]
@@ -107,8 +125,10 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, roll, release, settl
             vertical = np.broadcast_to(edge_in_body.T @ [0.0, 0.0, 1.0], (len(frames), 3))
             swing = rotation_between(vertical, np.einsum("fij,fj->fi", rel, vertical))
             d[frames] = d[edge] @ rot[edge] @ swing @ np.transpose(rot[frames], (0, 2, 1))
-            # The walk rolling the foot heel-up by r takes its toe about r nearer the ground than its heel.
-            lower = (toe_up - (roll[frames] - roll[edge]) < 0).astype(int)  # 1: the toe, 0: the heel
+            # The end nearer the ground: the toe once the foot, turned, has its toe lower against its
+            # heel than when flat by more than the flat toe was up (the ground as under the flat foot).
+            rise = np.einsum("fij,fj->fi", d[frames], points[frames, 1] - points[frames, 0])[:, 2]
+            lower = (toe_up + rise - (d[fs] @ (points[fs, 1] - points[fs, 0]))[2] < 0).astype(int)  # 1: toe
             pivot = lower[0]
             held = d[edge] @ (points[edge, pivot] - ankle[edge]) + ankle[edge] + t[edge]
             prev = edge
@@ -118,30 +138,11 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, roll, release, settl
                     held = d[prev] @ (points[prev, pivot] - ankle[prev]) + ankle[prev] + t[prev]
                 t[f] = held - ankle[f] - d[f] @ (points[f, pivot] - ankle[f])
                 prev = f
-        before = s - (stances[k - 1][1] + 1) if k else s
-        after = (stances[k + 1][0] if k + 1 < len(stances) else n) - e - 1
-        into = min(release, before // 2 if k else before)
-        out = min(release, after // 2 if k + 1 < len(stances) else after)
         if into:
             _ease(np.arange(s - into, s), s, d[s], t[s], d, t)
         if out:
             _ease(np.arange(e + 1, e + 1 + out), e, d[e], t[e], d, t)
-    return d, t
-
-
-def rotation_axis_angle(r):
-    """Unit axes (F, 3) and angles (F,) of rotation matrices (F, 3, 3)."""
-    angle = np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1, 1))
-    axis = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
-    return unit(axis), angle
-
-
-def axis_angle_matrix(axis, angle):
-    k = np.zeros(axis.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
-    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = axis[..., 2], -axis[..., 1], axis[..., 0]
-    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
-    return np.eye(3) + s * k + (1 - c) * (k @ k)
+    return d, t, (bend if balls is not None else None)
 
 
 def smooth(values, sigma):

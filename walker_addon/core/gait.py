@@ -60,9 +60,8 @@ FLAT_HEIGHT = 0.01     # metres: a planted foot is flat while both its heel and 
 
 
 def planted(grid, contacts, forward, travel, stride_value, normal):
-    """(n, 2) whether each foot is planted, whether it is flat, how high its lowest point is over
-    the walk's own ground, and how much higher its heel is than its toe, at each grid phase of one
-    base walk.
+    """(n, 2) whether each foot is planted, whether it is flat, and how high its lowest point is over
+    the walk's own ground, at each grid phase of one base walk.
 
     A foot is planted when its lowest point is near the walk's own ground (its height over the
     cycle's lowest, along the walk's ground normal) and it is not moving forward relative to the
@@ -75,5 +74,4 @@ def planted(grid, contacts, forward, travel, stride_value, normal):
     speed = np.gradient(foot, grid, axis=0)  # metres per cycle, backward is negative
     still = speed < 0.25 * (stride_value or 0.0)
     down = (heights.min(axis=2) < PLANTED_HEIGHT) & still
-    return (down, down & (heights.max(axis=2) < FLAT_HEIGHT), heights.min(axis=2),
-            heights[..., 0] - heights[..., 1])
+    return down, down & (heights.max(axis=2) < FLAT_HEIGHT), heights.min(axis=2)

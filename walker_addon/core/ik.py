@@ -59,3 +59,19 @@ def two_bone(hip, knee, ankle, target, reach=0.999):
     h = np.sqrt(np.maximum(l1 ** 2 - a ** 2, 0.0))
     new_knee = hip + direction * a[..., None] + bend * h[..., None]
     return new_knee, hip + direction * dc[..., None], d > longest
+
+
+def rotation_axis_angle(r):
+    """Unit axes (F, 3) and angles (F,) of rotation matrices (F, 3, 3)."""
+    angle = np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    axis = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
+    return unit(axis), angle
+
+
+def axis_angle_matrix(axis, angle):
+    """Rotations (..., 3, 3) by `angle` (...) about unit `axis` (..., 3) (Rodrigues)."""
+    k = np.zeros(axis.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
+    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = axis[..., 2], -axis[..., 1], axis[..., 0]
+    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
+    return np.eye(3) + s * k + (1 - c) * (k @ k)

@@ -9,7 +9,7 @@ follows the lowest planted foot, damped, and lowered where a leg would otherwise
 
 import numpy as np
 
-from . import feet
+from . import feet, toes
 from .fk import armature_matrices, parent_transform
 from .rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle
 
@@ -21,7 +21,7 @@ def rotation_prop(mode):
 
 
 def find_legs(rig, contacts):
-    """Per foot, its (thigh, shin, foot) bones: the foot carries both its heel and toe points, the
+    """Per foot, its (thigh, shin, foot, toe) bones: the foot carries both its heel and toe points, the
     shin is its parent and the thigh the shin's, and the two legs share none of them. None where the
     rig has no such chain."""
     legs = []
@@ -31,7 +31,8 @@ def find_legs(rig, contacts):
         foot = shared[-1] if shared else -1
         shin = int(rig.parents[foot]) if foot >= 0 else -1
         thigh = int(rig.parents[shin]) if shin >= 0 else -1
-        legs.append(feet.Leg(thigh, shin, foot) if thigh >= 0 else None)
+        tip = contacts[toe][0]  # the bone carrying the toe point: a toe bone when it is the foot's child
+        legs.append(feet.Leg(thigh, shin, foot, tip if rig.parents[tip] == foot else None) if thigh >= 0 else None)
     if all(legs) and {legs[0].thigh, legs[0].shin} & {legs[1].thigh, legs[1].shin}:
         return [None, None]  # the "legs" meet below the pelvis: these are not two two-bone legs
     return legs
@@ -62,13 +63,12 @@ def local_rotation(rig, layout, pose, bone, parent_matrix, matrix):
     return basis / scale[:, None, :]
 
 
-def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, flat, roll, clearance, body_rot,
+def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, flat, clearance, body_rot,
           position, normal_assumed, uses, fps):
     """(pose, body height (F,), hyperextended (F, 2)) of full mode.
 
     points0: (F, 4, 3) world heel/toe points with the body at height 0; body_rot: (F, 3, 3) object
-    rotation and scale; position: (F, 2) route XY; planted, flat: (F, 2); roll: (F, 2) how much higher
-    each heel is than its toe in the blended walk; clearance: (F, 2) how high
+    rotation and scale; position: (F, 2) route XY; planted, flat: (F, 2); clearance: (F, 2) how high
     each foot's lowest point is over the blended walk's own ground; normal_assumed: (F, 3) world
     normal of the ground the blended walk was made for.
     """
@@ -85,38 +85,59 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
     sigma = max(1.0, 0.1 * fps)
     need = np.full((n, 2), np.nan)      # body offset landing each planted foot
     clear = np.zeros((n, 2))            # body offset keeping each foot above the ground
-    moved, foot_world, weights = [], [], []
+    moved, foot_world, weights, toe_bends = [], [], [], []
     for j in range(2):
         pts = points0[:, 2 * j:2 * j + 2]
         ankle = to_world(mats[legs[j].foot][:, :3, 3]) if legs[j] else pts.mean(axis=1)
         w = feet.ramps(planted[:, j], release)
 
+        bend = None  # the toe bone's turn in the foot's own frame (F, 3, 3), where the rig has one
         if uses("foot_lock") and ik:
             rot = feet.unit_columns(body_rot @ mats[legs[j].foot][:, :3, :3])
-            under, normal, _ = ground.cast(pts[..., :2].reshape(-1, 2))
-            under, normal = under.reshape(n, 2, 3), normal.reshape(n, 2, 3)
+            under = ground.cast(pts[..., :2].reshape(-1, 2))[0][:, 2].reshape(n, 2)
+            toe = legs[j].toe
+            balls = to_world(mats[toe][:, :3, 3]) if toe is not None else None
 
-            def settle(f, pivot, pts=pts, under=under, normal=normal):
-                """The turn about `pivot` that lays frame f's flat foot on the ground (none without foot
-                alignment), and the ground's height under its heel and toe once turned. The ground is
-                found again under where a first turn puts them, since on rough ground the two differ."""
-                def placed(q):
-                    return (np.einsum("ij,kj->ki", q, pts[f] - pivot) + pivot)[:, :2]
+            def settle(f, pivot, pts=pts, balls=balls):
+                """Lay frame f's flat foot on the ground: (its turn about `pivot` (none without foot
+                alignment), the toe's bend (axis, angle) in the world or None, and the heel's and the
+                toe's gaps over the ground once placed). The sole is laid along its heel and the point
+                of it under the ball where it has a toe bone, which then bends its tip onto the ground,
+                and on rough ground a second time under where the first turn puts it."""
+                heel, tip = pts[f]
+                along = feet.unit(tip - heel)
+                sole = np.stack([heel, tip if balls is None else heel + ((balls[f] - heel) @ along) * along])
+
+                def placed(q, p):
+                    return np.einsum("ij,kj->ki", q, p - pivot) + pivot
 
                 def onto(g, nrm):
-                    return feet.sole_align(pts[f, :1], pts[f, 1:], g[:1], g[1:], normal_assumed[f:f + 1],
+                    return feet.sole_align(sole[:1], sole[1:], g[:1], g[1:], normal_assumed[f:f + 1],
                                            feet.unit(nrm.mean(axis=0))[None])[0]
 
                 q = np.eye(3)
                 if uses("foot_align"):
-                    q = onto(under[f], normal[f])
-                    g, nrm, hit = ground.cast(placed(q))
+                    g, nrm, hit = ground.cast(sole[:, :2])
                     q = onto(g, nrm) if hit.all() else q
-                g, _, hit = ground.cast(placed(q))
-                return q, np.where(hit, g[:, 2], under[f, :, 2])
+                    g, nrm, hit = ground.cast(placed(q, sole)[:, :2])
+                    q = onto(g, nrm) if hit.all() else q
+                heel, tip = placed(q, pts[f])
+                turn = None
+                if balls is not None and uses("foot_align"):
+                    ball, unbent = placed(q, balls[f:f + 1])[0], tip
+                    for _ in range(2):  # again under where the first bend puts the tip
+                        g, _, hit = ground.cast(np.stack([heel, tip])[:, :2])
+                        if not hit.all():
+                            break
+                        turn = toes.bend_to(ball, unbent, g[1, 2] + heel[2] - g[0, 2])  # as high as the heel
+                        tip = ball + feet.axis_angle_matrix(turn[0], np.array(turn[1])) @ (unbent - ball)
+                g, _, hit = ground.cast(np.stack([heel, tip])[:, :2])
+                return q, turn, np.where(hit, np.stack([heel, tip])[:, 2] - g[:, 2], 0.0)
 
-            d, t = feet.lock(pts, ankle, rot, feet.unit_columns(body_rot), under[..., 2], planted[:, j],
-                             flat[:, j], roll[:, j], release, settle)
+            d, t, bend = feet.lock(pts, ankle, rot, feet.unit_columns(body_rot), under, planted[:, j],
+                                   flat[:, j], release, settle, balls)
+            if bend is not None:
+                pts = np.stack([pts[:, 0], toes.bent(pts[:, 1], balls, rot, bend)], axis=1)
         elif uses("foot_align"):  # no lock: turn each frame's foot about its lowest point
             under, normal, hit = ground.cast(pts[..., :2].reshape(-1, 2))
             gap = pts[..., 2] - np.where(hit, under[:, 2], pts[..., 2].ravel()).reshape(n, 2)
@@ -133,6 +154,7 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
         clear[:, j] = lowest
         moved.append((pts, ankle))
         foot_world.append(d)
+        toe_bends.append(bend)
         weights.append(w)
 
     z = feet.body_height(need, None, sigma)
@@ -186,6 +208,13 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
         solved, _ = feet.solve_leg(mats, leg, local_goal, foot_rot)
         hyper[:, j] = feet.hyperextended({**mats, **solved}, leg, bend)
         parent = mats[int(rig.parents[leg.thigh])] if rig.parents[leg.thigh] >= 0 else None
-        for bone, up in ((leg.thigh, parent), (leg.shin, solved[leg.thigh]), (leg.foot, solved[leg.shin])):
-            write_rotation(rig, layout, pose, bone, local_rotation(rig, layout, pose, bone, up, solved[bone]))
+        if toe_bends[j] is not None:  # the toe turned in the foot's frame: unit(new foot) B unit(old foot)^T
+            solved[leg.toe] = mats[leg.toe].copy()
+            solved[leg.toe][:, :3, :3] = (feet.unit_columns(solved[leg.foot][:, :3, :3]) @ toe_bends[j]
+                                          @ np.transpose(feet.unit_columns(mats[leg.foot][:, :3, :3]), (0, 2, 1))
+                                          @ mats[leg.toe][:, :3, :3])
+        for bone, up in ((leg.thigh, parent), (leg.shin, solved[leg.thigh]), (leg.foot, solved[leg.shin]),
+                         (leg.toe, solved[leg.foot])):
+            if bone in solved:
+                write_rotation(rig, layout, pose, bone, local_rotation(rig, layout, pose, bone, up, solved[bone]))
     return pose, z, hyper

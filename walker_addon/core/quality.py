@@ -5,7 +5,7 @@ import numpy as np
 CONTACT_HEIGHT = 0.05   # GMD: a foot is in contact within 5 cm of the ground on two consecutive frames
 SKATE_SPEED = 0.5       # GMD: m/s of horizontal speed above which a foot in contact skates
 SKATE_WINDOW = 5        # frames
-TOUCHING = 0.005        # metres: nearer the ground than the stance float target, a point is on it (drift)
+TOUCHING = 0.002        # metres: a point this near the ground (the penetration tolerance) is on it, for drift
 
 
 def _intervals(mask):
@@ -17,12 +17,23 @@ def _mm(value):
     return round(float(value) * 1000, 3)
 
 
-def figures(points, ground_z, planted, fps, pelvis_z, hyperextended):
+def _height_over(balls, points, ground_z):
+    """(F, 2) height of each ball over the ground, taken as the line from the ground under the heel
+    to the ground under the toe (the ball lies between them), so that it costs no ray."""
+    heel, toe = points[:, 0::2, :2], points[:, 1::2, :2]
+    along = toe - heel
+    u = np.sum((balls[..., :2] - heel) * along, axis=-1) / np.maximum(np.sum(along * along, axis=-1), 1e-12)
+    u = np.clip(u, 0.0, 1.0)
+    return balls[..., 2] - (ground_z[:, 0::2] + u * (ground_z[:, 1::2] - ground_z[:, 0::2]))
+
+
+def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls):
     """The report's quality figures.
 
     points: (F, 4, 3) world heel/toe points (left heel, left toe, right heel, right toe);
     ground_z: (F, 4) terrain height under each; planted: (F, 2) bool per foot; pelvis_z: (F,) world
-    height of the pelvis; hyperextended: (F, 2) bool per leg.
+    height of the pelvis; hyperextended: (F, 2) bool per leg; balls: (F, 2, 3) world ball of each
+    foot, the joint whose height and speed GMD's skating ratio follows.
     """
     n = len(points)
     gap = points[..., 2] - ground_z
@@ -40,13 +51,12 @@ def figures(points, ground_z, planted, fps, pelvis_z, hyperextended):
                     worst = max(worst, float(np.linalg.norm(xy - xy[0], axis=1).max()))
             drifts.append(worst)
 
-    feet_xy = points[..., :2].reshape(n, 2, 2, 2).mean(axis=2)
     speed = np.zeros((n, 2))
-    speed[1:] = np.linalg.norm(np.diff(feet_xy, axis=0), axis=2) * fps
+    speed[1:] = np.linalg.norm(np.diff(balls[..., :2], axis=0), axis=2) * fps
     kernel = np.ones(SKATE_WINDOW) / SKATE_WINDOW
     window = np.stack([np.convolve(np.pad(speed[:, j], SKATE_WINDOW // 2, mode="edge"), kernel, mode="valid")
                        for j in range(2)], axis=1)
-    low = foot_gap < CONTACT_HEIGHT
+    low = _height_over(balls, points, ground_z) < CONTACT_HEIGHT
     contact = low & np.vstack([low[1:], low[-1:]])
     skating = (contact & (speed > SKATE_SPEED) & (window > SKATE_SPEED)).any(axis=1)
 

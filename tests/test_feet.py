@@ -184,3 +184,32 @@ def test_toe_bends_over_crests_and_hollows(clean_bpy):
             foot, toe = ob.pose.bones[f"foot.{side}"].matrix, ob.pose.bones[f"toe.{side}"].matrix
             bends.append(foot.to_3x3().col[1].angle(toe.to_3x3().col[1]))
     assert np.ptp(np.degrees(bends)) > 10  # the toe turns against the foot by what the ground asks
+
+
+def test_two_bone_ik_meets_reachable_targets_and_stops_short_of_the_others():
+    """Random bent legs and ankle targets up to 15 cm from the posed ankle: a reachable one is met
+    exactly, bone lengths are kept and the knee bends to the side the pose bends it; an unreachable
+    one is met as nearly as a leg straight to REACH of its length allows, and flagged."""
+    from walker_addon.core.feet import REACH
+    from walker_addon.core.ik import two_bone, unit
+
+    rng = np.random.default_rng(5)
+    n = 5000
+    hip = rng.normal(size=(n, 3))
+    down = unit(np.array([0.0, 0.0, -1.0]) + 0.3 * rng.normal(size=(n, 3)))
+    forward = unit(np.cross(down, rng.normal(size=(n, 3))))
+    knee = hip + 0.45 * unit(down + 0.2 * forward)
+    ankle = knee + 0.43 * unit(down - 0.2 * forward)  # the knee bent forward, about 23°
+    target = ankle + rng.uniform(-0.15, 0.15, (n, 3))
+    new_knee, reached, beyond = two_bone(hip, knee, ankle, target, REACH)
+    longest = (0.45 + 0.43) * REACH
+    far = np.linalg.norm(target - hip, axis=1) > longest
+    assert 0.1 < far.mean() < 0.6  # both kinds are tried
+    np.testing.assert_array_equal(beyond, far)
+    np.testing.assert_allclose(reached[~far], target[~far], atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(reached[far] - hip[far], axis=1), longest, rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(new_knee - hip, axis=1), 0.45, rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(reached - new_knee, axis=1), 0.43, rtol=1e-9)
+    axis = unit(reached - hip)
+    off = (new_knee - hip) - np.sum((new_knee - hip) * axis, axis=1, keepdims=True) * axis
+    assert (np.sum(off * forward, axis=1) > 0).all()  # never folds backward

@@ -62,6 +62,26 @@ def test_demo_full_mode_figures(clean_bpy):
     assert gaps.min() > -1e-3
 
 
+def test_released_feet_blend_into_the_swing_without_a_pop(clean_bpy):
+    """Kovar et al.: a lock let go in one frame pops the foot. Against the same course baked with the
+    feet as the walk moves them (no IK, alignment or lock), Walker's correction to a swinging foot's
+    heel and toe grows and fades gently: under 1 m/s and 25 m/s² horizontally (a 5 cm correction
+    dropped in one frame would be 1.25 m/s and 31 m/s²)."""
+    built, full = demo_bake()
+    free, plain = demo_bake(foot_ik=False, foot_align=False, foot_lock=False)
+    frames = np.array([r["frame"] for r in full.report["frames"]])
+    assert len(plain.report["frames"]) == len(frames)
+    swing = ~np.array([r["planted"] for r in full.report["frames"]])
+    correction = (contact_points(built["armature"], DEMO_CONTACTS, frames)
+                  - contact_points(free["armature"], DEMO_CONTACTS, frames))[..., :2]
+    velocity = np.linalg.norm(np.diff(correction, axis=0), axis=2) * 25.0
+    acceleration = np.linalg.norm(np.diff(correction, 2, axis=0), axis=2) * 25.0 ** 2
+    feet = np.repeat(swing, 2, axis=1)  # heel and toe of each foot
+    assert velocity[feet[1:]].max() < 1.0
+    assert acceleration[feet[1:-1]].max() < 25.0
+    assert velocity[feet[1:]].max() > 0.2  # the lock did correct the swinging feet
+
+
 @pytest.mark.parametrize("curve", ["tight", "straight"])
 def test_harsh_terrain(clean_bpy, curve):
     terrain = harsh_terrain()

@@ -13,8 +13,8 @@ import numpy as np
 
 from . import toes
 from .ik import axis_angle_matrix, rotation_axis_angle, rotation_between, two_bone, unit
+from .sole import ALIGN_LIMIT
 
-ALIGN_LIMIT = np.radians(45.0)  # planted feet pitch and roll to the surface by at most this much
 REACH = 0.999                   # never straighten a leg past this fraction of its length
 LOWEST = 0.3                    # the body crouches by at most this fraction of the leg to reach a foot
 SLIDE = 0.001                   # metres a leg may fall short of a locked foot before the lock gives way
@@ -77,7 +77,7 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
     world rotation; body: (F, 3, 3) the body's; ground_z: (F, 2) the terrain under heel and toe.
     While the foot is flat (the longest flat run of each stance) it is held rigid, heel and toe, at
     the place and yaw it has on the run's first frame, turned onto the ground about its lowest end by
-    `settle(frame, pivot) -> (turn (3, 3), toe bend (axis, angle) or None, heel and toe gaps (2,))`,
+    `settle(frames (K,), pivots (K, 3))`, which gives sole.lay's turns, toe bends and gaps for them;
     the toe bent so through the stance, easing from the walk's at touch-down and back by toe-off. Before and after
     that it rolls as the walk rolls it relative to the body (not as the body turns along a curve),
     about the end that is lower (the heel as it lands, the toe as it leaves, but later where the
@@ -91,24 +91,27 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
     bend = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
     points = points.copy()
     stances = intervals(planted)
-    for k, (s, e) in enumerate(stances):
-        fs, fe = _runs(flat, s, e) or (s, s)  # a stance never flat (cut by the bake's start): from its first frame
+    runs = [_runs(flat, s, e) or (s, s) for s, e in stances]  # a stance never flat (cut by the bake): its first frame
+    if stances:  # every flat foot laid on the ground at once, about its lowest end
+        first = np.array([fs for fs, _ in runs])
+        anchors = points[first, np.argmin(points[first, :, 2] - ground_z[first], axis=1)]
+        turns, axes, angles, gaps = settle(first, anchors)
+    for k, ((s, e), (fs, fe)) in enumerate(zip(stances, runs)):
         before = s - (stances[k - 1][1] + 1) if k else s
         after = (stances[k + 1][0] if k + 1 < len(stances) else n) - e - 1
         into = min(release, before // 2 if k else before)
         out = min(release, after // 2 if k + 1 < len(stances) else after)
-        anchor = points[fs, int(np.argmin(points[fs, :, 2] - ground_z[fs]))].copy()  # not a view: the toe bends
-        q, turn, gap = settle(fs, anchor)
-        toe_up = gap[1] - gap[0]  # how much higher the flat foot's toe is off the ground than its heel
-        if turn is not None and balls is not None:
+        anchor, q = anchors[k], turns[k]
+        toe_up = gaps[k, 1] - gaps[k, 0]  # how much higher the flat foot's toe is off the ground than its heel
+        if balls is not None:
             # The bend, in the foot's frame: eased in as the foot lands, kept while it rolls off its toe
             # (the toe stays on the ground as the foot turns about the same axis), eased out into the swing.
-            axis = (q @ rot[fs]).T @ turn[0]
+            axis = (q @ rot[fs]).T @ axes[k]
             x = np.ones(e + out - s + 1)
             x[:fs - s] = np.arange(1, fs - s + 1) / (fs - s + 1)
             x[e - s + 1:] = np.arange(out, 0, -1) / (out + 1)
             span = np.arange(s, e + out + 1)
-            bend[span] = axis_angle_matrix(np.broadcast_to(axis, (len(span), 3)), turn[1] * x * x * (3 - 2 * x))
+            bend[span] = axis_angle_matrix(np.broadcast_to(axis, (len(span), 3)), angles[k] * x * x * (3 - 2 * x))
             points[span, 1] = toes.bent(points[span, 1], balls[span], rot[span], bend[span])
         span = np.arange(fs, fe + 1)
         d[span] = q @ rot[fs] @ np.transpose(rot[span], (0, 2, 1))
@@ -244,22 +247,6 @@ def knee_bend(mats, leg):
     hip, knee, ankle = (mats[b][:, :3, 3] for b in (leg.thigh, leg.shin, leg.foot))
     axis = unit(ankle - hip)
     return unit((knee - hip) - np.sum((knee - hip) * axis, axis=1, keepdims=True) * axis)
-
-
-def sole_align(heel, toe, ground_heel, ground_toe, normal_assumed, normal_ground):
-    """(N, 3, 3) rotations that lay a flat foot on the ground: its heel-toe line onto the line between
-    the ground under its heel and under its toe, then rolled about that line from the ground the walk
-    was made for onto the terrain's, at most ALIGN_LIMIT in all. All arguments (N, 3)."""
-    line = unit(ground_toe - ground_heel)
-    q1 = rotation_between(toe - heel, line)
-    def across(v):
-        return unit(v - np.sum(v * line, axis=1, keepdims=True) * line)
-
-    n1, n2 = across(np.einsum("nij,nj->ni", q1, normal_assumed)), across(normal_ground)
-    roll = np.arctan2(np.sum(np.cross(n1, n2) * line, axis=1), np.sum(n1 * n2, axis=1))
-    q = axis_angle_matrix(line, roll) @ q1
-    axis, angle = rotation_axis_angle(q)
-    return axis_angle_matrix(axis, np.minimum(angle, ALIGN_LIMIT))
 
 
 def align(normal_assumed, normal_ground, weight):

@@ -9,7 +9,7 @@ follows the lowest planted foot, damped, and lowered where a leg would otherwise
 
 import numpy as np
 
-from . import feet, toes
+from . import feet, sole, toes
 from .fk import armature_matrices, parent_transform
 from .rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle
 
@@ -98,41 +98,9 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
             toe = legs[j].toe
             balls = to_world(mats[toe][:, :3, 3]) if toe is not None else None
 
-            def settle(f, pivot, pts=pts, balls=balls):
-                """Lay frame f's flat foot on the ground: (its turn about `pivot` (none without foot
-                alignment), the toe's bend (axis, angle) in the world or None, and the heel's and the
-                toe's gaps over the ground once placed). The sole is laid along its heel and the point
-                of it under the ball where it has a toe bone, which then bends its tip onto the ground,
-                and on rough ground a second time under where the first turn puts it."""
-                heel, tip = pts[f]
-                along = feet.unit(tip - heel)
-                sole = np.stack([heel, tip if balls is None else heel + ((balls[f] - heel) @ along) * along])
-
-                def placed(q, p):
-                    return np.einsum("ij,kj->ki", q, p - pivot) + pivot
-
-                def onto(g, nrm):
-                    return feet.sole_align(sole[:1], sole[1:], g[:1], g[1:], normal_assumed[f:f + 1],
-                                           feet.unit(nrm.mean(axis=0))[None])[0]
-
-                q = np.eye(3)
-                if uses("foot_align"):
-                    g, nrm, hit = ground.cast(sole[:, :2])
-                    q = onto(g, nrm) if hit.all() else q
-                    g, nrm, hit = ground.cast(placed(q, sole)[:, :2])
-                    q = onto(g, nrm) if hit.all() else q
-                heel, tip = placed(q, pts[f])
-                turn = None
-                if balls is not None and uses("foot_align"):
-                    ball, unbent = placed(q, balls[f:f + 1])[0], tip
-                    for _ in range(2):  # again under where the first bend puts the tip
-                        g, _, hit = ground.cast(np.stack([heel, tip])[:, :2])
-                        if not hit.all():
-                            break
-                        turn = toes.bend_to(ball, unbent, g[1, 2] + heel[2] - g[0, 2])  # as high as the heel
-                        tip = ball + feet.axis_angle_matrix(turn[0], np.array(turn[1])) @ (unbent - ball)
-                g, _, hit = ground.cast(np.stack([heel, tip])[:, :2])
-                return q, turn, np.where(hit, np.stack([heel, tip])[:, 2] - g[:, 2], 0.0)
+            def settle(frames, pivots, pts=pts, balls=balls):
+                return sole.lay(ground, pts[frames], None if balls is None else balls[frames], pivots,
+                                normal_assumed[frames], uses("foot_align"))
 
             d, t, bend = feet.lock(pts, ankle, rot, feet.unit_columns(body_rot), under, planted[:, j],
                                    flat[:, j], release, settle, balls)

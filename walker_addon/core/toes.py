@@ -9,12 +9,12 @@ TOE_LIMIT = np.radians(45.0)  # the toe bends up or down from the walk's by at m
 
 
 def bend_to(ball, tip, height):
-    """(axis (3,), angle) in the world that pitch the toe (ball to tip, (3,) each) about the ball so
-    that its tip is at `height`, by at most TOE_LIMIT; + raises the tip."""
+    """World axes (N, 3) and angles (N,) that pitch each toe (ball to tip, (N, 3) each) about its
+    ball so that its tip is at `height` (N,), by at most TOE_LIMIT; + raises the tip."""
     v = tip - ball
-    pitch = np.arctan2(v[2], np.linalg.norm(v[:2]))
-    want = np.arcsin(np.clip((height - ball[2]) / np.linalg.norm(v), -1.0, 1.0))
-    return unit(np.cross(v, [0.0, 0.0, 1.0])), float(np.clip(want - pitch, -TOE_LIMIT, TOE_LIMIT))
+    pitch = np.arctan2(v[:, 2], np.linalg.norm(v[:, :2], axis=1))
+    want = np.arcsin(np.clip((height - ball[:, 2]) / np.linalg.norm(v, axis=1), -1.0, 1.0))
+    return unit(np.cross(v, [0.0, 0.0, 1.0])), np.clip(want - pitch, -TOE_LIMIT, TOE_LIMIT)
 
 
 def bent(tips, balls, rot, bend):

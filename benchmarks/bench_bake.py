@@ -7,12 +7,14 @@ eyes, all quaternion bones, every one keyed in all five walks), a terrain of 500
 (500,000 triangles) of smooth hills, and a spiral path long enough for the longest bake. Each size
 is baked by Walker in paper mode and in full mode (whole `bake()` calls: reading the rig, walks,
 terrain and path included), and by `bpy.ops.nla.bake` of the five walks stacked as Replace strips
-whose influences are keyed, frame by frame, from Walker's own weights and sides. Then a 100k-frame
-paper bake measures peak memory above the loaded scene.
+whose influences are keyed, frame by frame, from Walker's own weights and sides. Each bake is timed
+three times (--repeat) and the fastest kept, Walker's and Blender's alike. Then a 100k-frame paper
+bake measures peak memory above the loaded scene.
 
-Memory: `tracemalloc` for Python allocations (numpy's included) and the rise of the process's peak
-resident size (`resource.getrusage(RUSAGE_SELF).ru_maxrss`) over the bake, which also counts what
-Blender allocates (the keys of the new Action).
+Memory: `tracemalloc` for Python allocations (numpy's included: Walker's own working memory) and the
+rise of the process's peak resident size over the bake (on Linux the peak is reset to the loaded scene
+first, through /proc/self/clear_refs; elsewhere `ru_maxrss`, a peak since the process began), which
+also counts what Blender allocates: the keys of the new Action, and the copy of them Blender evaluates.
 """
 
 import argparse
@@ -212,10 +214,39 @@ def rss_mb():
     return peak / (1 << 20) if sys.platform == "darwin" else peak / 1024
 
 
+def _status_mb(field):
+    """A /proc/self/status figure (VmRSS, VmHWM) in MB; None where there is none (not Linux)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
+
+
+def rss_start():
+    """The resident size now, with the peak reset to it where Linux allows (writing 5 to clear_refs),
+    so the rise is measured from the loaded scene and not from an earlier, larger bake's peak."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        return rss_mb()
+    now = _status_mb("VmRSS")
+    return rss_mb() if now is None else now
+
+
+def rss_peak():
+    hwm = _status_mb("VmHWM")
+    return rss_mb() if hwm is None else hwm
+
+
 def memory_run(scene, frames):
     """Peak memory of one paper bake of `frames` frames above the loaded scene: (tracemalloc MB, RSS MB)."""
     gc.collect()
-    before = rss_mb()
+    before = rss_start()
     tracemalloc.start()
     try:
         seconds, result = walker_bake(scene, frames, True)
@@ -223,12 +254,18 @@ def memory_run(scene, frames):
     finally:
         tracemalloc.stop()
     n = result.report["summary"]["frames"]
+    rise = rss_peak() - before
+    bag = actions.channelbag(result.action, result.action.slots[0])
+    keys = sum(len(fc.keyframe_points) for fc in bag.fcurves)
     bpy.data.actions.remove(result.action)
-    return n, seconds, peak / 2 ** 20, rss_mb() - before
+    return n, seconds, peak / 2 ** 20, rise, keys
 
 
-def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_000, quick=False, out=print):
-    """Run the benchmark; returns its rows. `quick` leaves out the memory run."""
+def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_000, quick=False, out=print,
+         repeat=3):
+    """Run the benchmark; returns its rows. `quick` leaves out the memory run. Every bake, Walker's and
+    Blender's alike, is timed `repeat` times and the fastest kept (on a shared machine the slower runs
+    measure the other work)."""
     longest = max(list(frames) + ([] if quick or not memory_frames else [memory_frames]))
     t0 = time.perf_counter()
     scene = build_scene(bones, tris, longest + 200)
@@ -239,23 +276,25 @@ def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_0
     for n in frames:
         row = {"frames": n}
         for paper in (True, False):
-            seconds, result = walker_bake(scene, n, paper)
-            summary = result.report["summary"]
             mode = "paper" if paper else "full"
-            assert summary["frames"] == n, f"the path is too short: {summary['frames']} frames of {n}"
-            row[mode] = seconds
+            for _ in range(repeat):
+                seconds, result = walker_bake(scene, n, paper)
+                summary = result.report["summary"]
+                assert summary["frames"] == n, f"the path is too short: {summary['frames']} frames of {n}"
+                row[mode] = min(row.get(mode, math.inf), seconds)
             row[mode + "_casts"] = summary["ray_casts_per_frame"]
             if paper:
                 rows_ = result.report["frames"]
-        ob = nla_rig(scene["armature"], scene["walks"], rows_, rows_[0]["frame"])
-        t0 = time.perf_counter()
-        action = nla_bake(ob, rows_[0]["frame"], rows_[-1]["frame"])
-        row["nla"] = time.perf_counter() - t0
-        bpy.data.actions.remove(action)
-        bpy.data.objects.remove(ob)
+        for _ in range(repeat):
+            ob = nla_rig(scene["armature"], scene["walks"], rows_, rows_[0]["frame"])
+            t0 = time.perf_counter()
+            action = nla_bake(ob, rows_[0]["frame"], rows_[-1]["frame"])
+            row["nla"] = min(row.get("nla", math.inf), time.perf_counter() - t0)
+            bpy.data.actions.remove(action)
+            bpy.data.objects.remove(ob)
         rows.append(row)
         out(f"{n} frames: paper {n / row['paper']:.0f} frames/s, full {n / row['full']:.0f} frames/s, "
-            f"nla.bake {n / row['nla']:.0f} frames/s")
+            f"nla.bake {n / row['nla']:.0f} frames/s (the fastest of {repeat})")
     memory = None if quick or not memory_frames else memory_run(scene, memory_frames)
     out("")
     out(table(rows, memory))
@@ -277,11 +316,11 @@ def table(rows, memory):
         lines.append(f"{b['frames']} frames take {b['paper'] / a['paper']:.1f}× (paper) and "
                      f"{b['full'] / a['full']:.1f}× (full) the time of {a['frames']} frames.")
     if memory:
-        n, seconds, traced, rss = memory
+        n, seconds, traced, rss, keys = memory
         lines.append("")
-        lines.append(f"{n:,} frames, paper mode: {seconds:.1f} s, peak {traced:.0f} MB of Python allocations "
-                     f"(tracemalloc) and {rss:.0f} MB rise of the peak resident size (ru_maxrss) above the "
-                     f"loaded scene.")
+        lines.append(f"{n:,} frames, paper mode: {seconds:.1f} s (under tracemalloc), peak {traced:.0f} MB of "
+                     f"Python allocations (tracemalloc) and {rss:.0f} MB rise of the peak resident size above the "
+                     f"loaded scene, which holds Blender's {keys:,} keys and its evaluated copy of them.")
     return "\n".join(lines)
 
 
@@ -291,5 +330,6 @@ if __name__ == "__main__":
     ap.add_argument("--bones", type=int, default=60)
     ap.add_argument("--tris", type=int, default=500_000)
     ap.add_argument("--memory-frames", type=int, default=100_000, help="0: no memory run")
+    ap.add_argument("--repeat", type=int, default=3, help="times each bake is timed; the fastest is kept")
     a = ap.parse_args()
-    main(a.frames, a.bones, a.tris, a.memory_frames)
+    main(a.frames, a.bones, a.tris, a.memory_frames, repeat=max(1, a.repeat))

@@ -178,9 +178,11 @@ def strides(job):
     root = carriers[0] if carriers else None
     root_loc = job.layout.slices.get((job.rig.names[root], "location")) if root is not None else None
     values, drift, planted = [], np.zeros((5, job.layout.width)), []
+    m = len(grid)
+    all_pts, all_mats = job.contact_points(samples.reshape(-1, job.layout.width))  # the five walks in one FK
     for k, role in enumerate(ROLES):
-        pts, mats = job.contact_points(samples[k])
-        root_head = None if root is None else mats[root][:, :3, 3] @ job.upright.T
+        pts = all_pts[k * m:(k + 1) * m]
+        root_head = None if root is None else all_mats[root][k * m:(k + 1) * m, :3, 3] @ job.upright.T
         value, moves = gait.stride(grid, pts, root_head, np.array([1.0, 0.0, 0.0]))
         planted.append(gait.planted(grid, pts, np.array([1.0, 0.0, 0.0]), value if moves else 0.0, value,
                                     gait.WALK_NORMALS[k]))
@@ -239,8 +241,9 @@ def _landings(job, drift):
     samples, _ = job.sample(grid)
     samples -= grid[None, :, None] * drift[:, None, :]
     out = []
+    all_pts, _ = job.contact_points(samples.reshape(-1, job.layout.width))  # the five walks in one FK
     for k in range(len(ROLES)):
-        pts, _ = job.contact_points(samples[k])
+        pts = all_pts[k * len(grid):(k + 1) * len(grid)]
         foot = pts.reshape(len(grid), 2, 2, 3).mean(axis=2)[..., 0]  # forward is +X in the upright frame
         back = np.gradient(foot, grid, axis=0)[:-1] < 0  # phase 1 is phase 0 again
         out.append([_run_start(back[:, f]) for f in range(2)])

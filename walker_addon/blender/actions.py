@@ -47,16 +47,47 @@ def _ensure_channelbag(action, slot):
 
 def write_fcurve(bag, data_path, index, frames, values, group=""):
     """One F-curve keyed at every frame, written in bulk with LINEAR interpolation."""
-    fc = _new_fcurve(bag, data_path, index, group)
-    n = len(frames)
-    co = np.empty(2 * n, dtype=np.float32)
-    co[0::2] = frames
-    co[1::2] = values
-    fc.keyframe_points.add(n)
-    fc.keyframe_points.foreach_set("co", co)
-    fc.keyframe_points.foreach_set("interpolation", np.full(n, _LINEAR, dtype=np.int32))
-    fc.update()
-    return fc
+    return CurveWriter(bag).write(data_path, index, frames, values, group)
+
+
+class CurveWriter:
+    """F-curves keyed in bulk into one channelbag, every key LINEAR.
+
+    On Blender 5.0+ a curve with as many keys and the same array index as one already written starts
+    as a copy of it (`fcurves.new_from_fcurve`), its keys already LINEAR, so only their values are set:
+    setting a million keys' interpolation one by one costs more than copying them. Keys in strictly
+    increasing frames are written as Blender's own bake (`bpy_extras.anim_utils`) writes them: without
+    `fc.update()`, which would only sort and de-duplicate keys that need neither and compute Bezier
+    handles that a LINEAR key never reads (evaluation, drawing and playback go by the keys alone; an
+    edit that makes a key Bezier computes its handles then). Other keys get the whole `fc.update()`.
+    """
+
+    def __init__(self, bag):
+        self.bag = bag
+        self.copy = getattr(bag.fcurves, "new_from_fcurve", None)
+        self.written = {}  # (keys, array index) -> an F-curve written here: the next one's template
+
+    def write(self, data_path, index, frames, values, group=""):
+        n = len(frames)
+        co = np.empty(2 * n, dtype=np.float32)
+        co[0::2] = frames
+        co[1::2] = values
+        like = self.written.get((n, index)) if self.copy else None
+        if like is not None:
+            fc = self.copy(like, data_path=data_path)
+            if group:
+                fc.group = self.bag.groups.get(group) or self.bag.groups.new(group)
+        else:
+            fc = _new_fcurve(self.bag, data_path, index, group)
+            fc.keyframe_points.add(n)
+            fc.keyframe_points.foreach_set("interpolation", np.full(n, _LINEAR, dtype=np.int32))
+        fc.keyframe_points.foreach_set("co", co)
+        if (co[2::2] > co[0:-2:2]).all():
+            fc.id_data.update_tag()  # what fc.update() would tag: the Action's animation changed
+            self.written.setdefault((n, index), fc)
+        else:
+            fc.update()
+        return fc
 
 
 def _new_fcurve(bag, data_path, index, group):

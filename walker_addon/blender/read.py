@@ -151,39 +151,67 @@ def _pose_channel(fc):
 
 def sample_curves(curves, times):
     """{key: (len(times),) values} of each F-curve evaluated at the given frames."""
-    return {k: np.array([fc.evaluate(t) for t in times]) for k, fc in curves.items()}
+    times = np.asarray(times, dtype=float).tolist()  # Python floats: evaluate() takes them fastest
+    return {k: np.array(list(map(fc.evaluate, times)), dtype=float) for k, fc in curves.items()}
 
 
 def ground(ob, depsgraph):
-    """The terrain as a BVH tree of its evaluated (modifiers applied) world-space triangles."""
+    """The terrain as a BVH tree of its evaluated (modifiers applied) world-space triangles.
+
+    The tree of the last terrain read is kept: when the evaluated mesh has the very same vertex
+    positions, face corners and face starts (all its triangles follow from those) and the same world
+    matrix, it is reused. Those three are read as whole arrays, far faster than the triangles.
+    """
     check_object(ob, "MESH", "terrain")
     ob_eval = ob.evaluated_get(depsgraph)
     me = ob_eval.to_mesh()
     try:
+        key = (ob.name, np.array(ob_eval.matrix_world), *_mesh_fingerprint(me))
+        cached = _GROUND.get("last")
+        if cached is not None and len(cached[0]) == len(key) and all(
+                a == b if isinstance(a, str) else np.array_equal(a, b) for a, b in zip(cached[0], key)):
+            return cached[1].fresh()  # the very same triangles: the tree is reused, nothing counted
         me.calc_loop_triangles()
-        verts = np.empty(len(me.vertices) * 3, dtype=np.float32)  # Blender's own type: read in bulk
-        me.vertices.foreach_get("co", verts)
         tris = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
         me.loop_triangles.foreach_get("vertices", tris)
         normals = np.empty(len(me.vertices) * 3, dtype=np.float32)
         me.vertex_normals.foreach_get("vector", normals)
     finally:
         ob_eval.to_mesh_clear()
-    m = np.array(ob_eval.matrix_world)
-    cached = _GROUND.get("last")
-    if cached is not None and cached[0] == ob.name and all(
-            np.array_equal(a, b) for a, b in zip(cached[1:5], (verts, tris, normals, m))):
-        return cached[5].fresh()  # the very same triangles: the tree is reused, nothing counted
-    raw = verts, normals
+    m, verts = key[1], key[2]
     verts = verts.astype(float).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
     normals = normals.astype(float).reshape(-1, 3) @ np.linalg.inv(m[:3, :3])  # by the inverse transpose
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     result = Ground(verts, tris.reshape(-1, 3), ob.name, normals)
-    _GROUND["last"] = (ob.name, raw[0], tris, raw[1], m, result)
+    _GROUND["last"] = (key, result)
     return result.fresh()
 
 
-_GROUND = {}  # the last terrain read: (name, vertices, triangles, normals, matrix, Ground); re-bakes skip the tree
+_GROUND = {}  # the last terrain read: (its fingerprint, its Ground); re-bakes of the same triangles skip the tree
+
+
+def _mesh_fingerprint(me):
+    """(vertex positions, face corners' vertices, face starts) of a mesh, as float32 and int32 arrays.
+
+    Positions and corners are attributes, read whole; a mesh without them (none Walker supports) is
+    read through its vertices and loops instead.
+    """
+    attrs = me.attributes
+    pos = np.empty(len(me.vertices) * 3, dtype=np.float32)  # Blender's own types: read in bulk
+    position = attrs.get("position")
+    if position is not None and position.data_type == "FLOAT_VECTOR" and position.domain == "POINT":
+        position.data.foreach_get("vector", pos)
+    else:
+        me.vertices.foreach_get("co", pos)
+    corners = np.empty(len(me.loops), dtype=np.int32)
+    corner_vert = attrs.get(".corner_vert")
+    if corner_vert is not None and corner_vert.data_type == "INT" and corner_vert.domain == "CORNER":
+        corner_vert.data.foreach_get("value", corners)
+    else:
+        me.loops.foreach_get("vertex_index", corners)
+    starts = np.empty(len(me.polygons), dtype=np.int32)
+    me.polygons.foreach_get("loop_start", starts)
+    return pos, corners, starts
 
 
 def route(ob, depsgraph, warnings):
@@ -201,18 +229,39 @@ def route(ob, depsgraph, warnings):
         pts = [p.co.xyz for p in spline.points] + ([spline.points[0].co.xyz] if spline.use_cyclic_u else [])
     else:
         pts = _tessellated_points(ob, depsgraph)
-    pts = np.array([tuple(p) for p in pts], dtype=float).reshape(-1, 3)
+    if not isinstance(pts, np.ndarray):
+        pts = np.array([c for p in pts for c in p], dtype=float).reshape(-1, 3)
     m = np.array(ob.matrix_world)
     return Route(pts @ m[:3, :3].T + m[:3, 3], ob.name, smooth=spline.type != "POLY", closed=spline.use_cyclic_u)
 
 
 def _bezier_points(spline):
+    """(n, 3) points along a Bezier spline, BEZIER_RESOLUTION a segment, in the curve's own space.
+
+    The points of the last spline read are kept: a spline with the very same control points gives
+    them again without tessellating it anew (a long path is most of a short bake's reading).
+    """
+    n = len(spline.bezier_points)
+    key = [spline.use_cyclic_u]
+    for prop in ("co", "handle_left", "handle_right"):
+        a = np.empty(3 * n, dtype=np.float32)
+        spline.bezier_points.foreach_get(prop, a)
+        key.append(a)
+    cached = _BEZIER.get("last")
+    if cached is not None and cached[0][0] == key[0] and all(
+            np.array_equal(a, b) for a, b in zip(cached[0][1:], key[1:])):
+        return cached[1].copy()
     bp = list(spline.bezier_points)
     pairs = list(zip(bp[:-1], bp[1:])) + ([(bp[-1], bp[0])] if spline.use_cyclic_u else [])
     pts = [bp[0].co.copy()] if bp else []
     for a, b in pairs:
         pts += geometry.interpolate_bezier(a.co, a.handle_right, b.handle_left, b.co, BEZIER_RESOLUTION + 1)[1:]
-    return pts
+    pts = np.array([c for p in pts for c in p], dtype=float).reshape(-1, 3)
+    _BEZIER["last"] = (key, pts)
+    return pts.copy()
+
+
+_BEZIER = {}  # the last Bezier spline read: (its cyclic flag and control points, its points)
 
 
 def _tessellated_points(ob, depsgraph):

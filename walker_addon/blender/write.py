@@ -21,35 +21,49 @@ def write_bake(ob, name, frames, channels, base_actions, check=None):
     """A new Action `name` keyed at `frames` with `channels` [(data_path, index, group, values)]; a
     channel given as (data_path, index, group, values, its own frames) is keyed at those instead.
 
-    It is built under a free name and assigned, `check()` (if given) runs with it playing, and only
-    then does it take its name over an Action it replaces. Any failure or interruption before that
-    (KeyboardInterrupt included) removes it and gives the armature back the Action it had, so the
-    file is left as it was.
+    The Action it replaces, if any, steps aside under a free name; the new one is built under `name`
+    and assigned, and `check()` (if given) runs with it playing. Only then is the old one removed. Any
+    failure or interruption before that (KeyboardInterrupt included) removes the new Action, gives the
+    old one its name back and the armature the Action it had, so the file is left as it was. (Building
+    under the final name spares Blender copying a million keys again for a rename after they play.)
     """
     ad = ob.animation_data
     before = (ad.action, ad.action_slot) if ad else None
     keep = [a for a in base_actions if a.users == 1 and not a.use_fake_user and before and before[0] == a]
-    action, slot = actions.new_action(name + ".walker", ob)
+    old, action = bpy.data.actions.get(name), None
     try:
-        bag = actions.channelbag(action, slot, create=True)
+        if old is not None:
+            old.name = _free_name(name + ".walker")
+        action, slot = actions.new_action(name, ob)
+        curves = actions.CurveWriter(actions.channelbag(action, slot, create=True))
         for path, index, group, values, *own in channels:
-            actions.write_fcurve(bag, path, index, own[0] if own else frames, values, group)
+            curves.write(path, index, own[0] if own else frames, values, group)
         actions.assign(ob, action, slot)
         if check is not None:
             check()
     except BaseException:
         _give_back(ob, before)
-        bpy.data.actions.remove(action)
+        if action is not None:
+            bpy.data.actions.remove(action)
+        if old is not None:
+            old.name = name
         raise
-    old = bpy.data.actions.get(name)
-    if old is not None and old != action:
+    if old is not None:
         bpy.data.actions.remove(old)
-    action.name = name
     for a in keep:  # the armature was its only user; keep it from being dropped on save
         a.use_fake_user = True
     if action.name != name:
         raise WalkerError(f"could not name the output Action '{name}'")
     return action
+
+
+def _free_name(base):
+    """`base`, or `base.001`, `base.002` ...: the first name no Action has."""
+    name, k = base, 0
+    while bpy.data.actions.get(name) is not None:
+        k += 1
+        name = f"{base}.{k:03d}"
+    return name
 
 
 def _give_back(ob, before):

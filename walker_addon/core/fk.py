@@ -104,10 +104,29 @@ def parent_transform(rig, b, parent_pose):
     return rotscale, loc
 
 
-def armature_matrices(rig, layout, pose, bones):
-    """{bone: (frames, 4, 4) pose matrix in armature space} for `bones` and their ancestors."""
+CHUNK = 8192  # frames whose matrices armature_matrices works out at a time
+
+
+def armature_matrices(rig, layout, pose, bones, chunk=CHUNK):
+    """{bone: (frames, 4, 4) pose matrix in armature space} for `bones` and their ancestors.
+
+    A frame's matrices follow from its own pose alone, so long bakes are worked out `chunk` frames at
+    a time into the result: the same numbers, without a dozen temporaries the size of the result.
+    """
+    chain = rig.chain(bones)
+    n = len(pose)
+    if n <= chunk:
+        return _chain_matrices(rig, layout, pose, chain)
+    out = {b: np.empty((n, 4, 4)) for b in chain}
+    for a in range(0, n, chunk):
+        for b, m in _chain_matrices(rig, layout, pose[a:a + chunk], chain).items():
+            out[b][a:a + chunk] = m
+    return out
+
+
+def _chain_matrices(rig, layout, pose, chain):
     out = {}
-    for b in rig.chain(bones):
+    for b in chain:
         p = int(rig.parents[b])
         rotscale, loc = parent_transform(rig, b, out[p] if p >= 0 else None)
         basis = basis_matrices(rig, layout, pose, b)

@@ -109,7 +109,7 @@ def blend_pose(samples, has, layout, w_fb, w_lr, uphill, left_high):
     return _finish(blend(samples, has, w_fb, w_lr, uphill, left_high), quats, aa)
 
 
-CHUNK = 4096  # frames blended at a time by blend_pose_at
+CHUNK = 256  # frames blended at a time by blend_pose_at: small enough for the CPU cache
 
 
 def blend_pose_at(samples, index, has, layout, w_fb, w_lr, uphill, left_high, chunk=CHUNK):

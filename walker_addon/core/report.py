@@ -9,26 +9,35 @@ def _range(a):
     return [round(float(np.min(a)), 3), round(float(np.max(a)), 3)]
 
 
+def rounded(a, digits):
+    """`a` as (nested) lists of Python floats, each exactly `round(float(v), digits)`.
+
+    numpy rounds by scaling, which can land the other side of a half where the scaled value is not
+    exact; those few values (within a hair of a half) are rounded by Python itself.
+    """
+    a = np.asarray(a, dtype=float)
+    out = np.round(a, digits)
+    scaled = a * 10.0 ** digits
+    with np.errstate(invalid="ignore"):
+        near = np.abs(np.abs(scaled - np.floor(scaled)) - 0.5) <= 1e-9 * np.maximum(1.0, np.abs(scaled))
+    for i in zip(*np.nonzero(near)):
+        out[i] = round(float(a[i]), digits)
+    return out.tolist()
+
+
 def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, offset, support, check_frames,
                  check_error, s,
                  fps, strides, seconds, casts, contacts_preset, action, warnings, planted, figures):
     th, ph = np.degrees(theta), np.degrees(phi)
     heading_deg = np.degrees(np.arctan2(heading[:, 1], heading[:, 0]))
+    columns = zip(np.asarray(frames).tolist(), rounded(th, 4), rounded(ph, 4), rounded(w_fb, 5), rounded(w_lr, 5),
+                  rounded(position, 5), rounded(heading_deg, 3), rounded(ground, 5),
+                  rounded(offset - ground[:, 2], 5), np.asarray(support).tolist(),
+                  np.asarray(planted[:, :2], dtype=bool).tolist())
     rows = [
-        {
-            "frame": int(f),
-            "theta": round(float(th[i]), 4),
-            "phi": round(float(ph[i]), 4),
-            "w_fb": round(float(w_fb[i]), 5),
-            "w_lr": round(float(w_lr[i]), 5),
-            "position": [round(float(v), 5) for v in position[i]],
-            "heading": round(float(heading_deg[i]), 3),
-            "ground": [round(float(v), 5) for v in ground[i]],
-            "body_offset": round(float(offset[i] - ground[i, 2]), 5),
-            "support": CONTACT_ROLES[int(support[i])],
-            "planted": [bool(planted[i, 0]), bool(planted[i, 1])],
-        }
-        for i, f in enumerate(frames)
+        {"frame": int(f), "theta": t, "phi": p, "w_fb": wf, "w_lr": wl, "position": xyz, "heading": h, "ground": g,
+         "body_offset": b, "support": CONTACT_ROLES[int(k)], "planted": pl}
+        for f, t, p, wf, wl, xyz, h, g, b, k, pl in columns
     ]
     distance = float(s[-1] - s[0])
     duration = (len(frames) - 1) / fps

@@ -9,6 +9,8 @@ from mathutils.bvhtree import BVHTree
 from .errors import WalkerError
 
 REUSE = 0.01  # metres: the cell within which a point already cast answers for others in its triangle
+RAYS = 8192  # rays cast per batch
+POINTS = 65536  # points answered per batch
 
 
 class Ground:
@@ -50,22 +52,35 @@ class Ground:
         nrm = np.full((len(xy), 3), np.nan)
         tri = np.zeros(len(xy), dtype=int)
         keys = self._cells(xy)
-        known = self._known(xy, keys, pts, nrm, tri)
-        down = Vector((0.0, 0.0, -1.0))
-        ray = self.tree.ray_cast
+        # Each point's answer depends on it alone (and on what was cast before this call), so the work
+        # goes a batch of points at a time: the same numbers, without temporaries the size of a long bake.
+        batches = [slice(a, a + POINTS) for a in range(0, len(xy), POINTS)]
+        known = np.zeros(len(xy), dtype=bool)
+        for b in batches:
+            known[b] = self._known(xy[b], keys[b], pts[b], nrm[b], tri[b])
         todo = np.flatnonzero(~known)
-        for k in todo:
-            loc, n, index, _ = ray(Vector((xy[k, 0], xy[k, 1], self.top)), down, self.depth)
-            if loc is not None:
-                pts[k], nrm[k], tri[k] = loc, n, index
+        for a in range(0, len(todo), RAYS):  # the rays' answers are Python objects: a batch at a time
+            self._rays(xy, todo[a:a + RAYS], pts, nrm, tri)
         self.casts += len(todo)
         self.reused += len(xy) - len(todo)
         hit = ~np.isnan(pts[:, 0])
         self._remember(keys[todo[hit[todo]]], tri[todo[hit[todo]]])
-        if self.vertex_normals is not None and hit.any():
-            nrm[hit] = self._interpolated(pts[hit], tri[hit], np.sign(nrm[hit, 2:3]))
-        nrm[hit] *= np.where(nrm[hit, 2:3] < 0, -1.0, 1.0)
+        for b in batches:
+            h, n = hit[b], nrm[b]
+            if self.vertex_normals is not None and h.any():
+                n[h] = self._interpolated(pts[b][h], tri[b][h], np.sign(n[h, 2:3]))
+            n[h] *= np.where(n[h, 2:3] < 0, -1.0, 1.0)
         return pts, nrm, hit
+
+    def _rays(self, xy, rows, pts, nrm, tri):
+        """Cast the rays under xy[rows] into pts, nrm and tri (rows with no hit are left as they are)."""
+        down, top, depth, ray = Vector((0.0, 0.0, -1.0)), self.top, self.depth, self.tree.ray_cast
+        found = [ray((x, y, top), down, depth) for x, y in xy[rows].tolist()]
+        got = [i for i, r in enumerate(found) if r[0] is not None]  # (location, normal, index, distance)
+        if got:
+            pts[rows[got]] = np.array([c for i in got for c in found[i][0]]).reshape(-1, 3)
+            nrm[rows[got]] = np.array([c for i in got for c in found[i][1]]).reshape(-1, 3)
+            tri[rows[got]] = [found[i][2] for i in got]
 
     def fresh(self):
         """The same terrain and tree with no casts counted or remembered: for another bake."""
@@ -114,7 +129,9 @@ class Ground:
         a, b, c = a[inside], b[inside], c[inside]
         pts[cand, :2] = xy[cand]
         pts[cand, 2] = a[:, 2] + w1 * (b[:, 2] - a[:, 2]) + w2 * (c[:, 2] - a[:, 2])
-        n = np.cross(b - a, c - a)
+        u, v = b - a, c - a  # their cross product, as np.cross works it out, without its overhead
+        n = np.column_stack([u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1], u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+                             u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]])
         nrm[cand] = n / np.linalg.norm(n, axis=1, keepdims=True)
         tri[cand] = t
         known[cand] = True

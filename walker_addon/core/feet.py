@@ -58,13 +58,22 @@ def _runs(mask, s, e):
     return max(runs, key=lambda r: r[1] - r[0]) if runs else None
 
 
-def _ease(frames, edge, d_edge, t_edge, d, t):
-    """Ease a correction from its value at `edge` to none over `frames` (moving away from edge)."""
-    x = 1 - np.abs(frames - edge) / (len(frames) + 1)
-    x = x * x * (3 - 2 * x)
-    axis, angle = rotation_axis_angle(d_edge[None])
-    d[frames] = axis_angle_matrix(np.repeat(axis, len(frames), 0), angle * x)
-    t[frames] = t_edge * x[:, None]
+def _spans(starts, ends):
+    """(frames, owner) of the inclusive ranges starts[i]..ends[i] laid end to end (empty where
+    ends[i] < starts[i]): every frame of every range, and which range it is of."""
+    lengths = np.maximum(ends - starts + 1, 0)
+    owner = np.repeat(np.arange(len(starts)), lengths)
+    offset = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    return np.repeat(starts, lengths) + offset, owner
+
+
+def _smoothstep(x):
+    return x * x * (3 - 2 * x)
+
+
+def _place(d, t, points, ankle, frames, end):
+    """World positions (N, 3) of points[frames, end] under the corrections of those frames."""
+    return np.einsum("fij,fj->fi", d[frames], points[frames, end] - ankle[frames]) + ankle[frames] + t[frames]
 
 
 def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, balls=None):
@@ -78,12 +87,12 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
     While the foot is flat (the longest flat run of each stance) it is held rigid, heel and toe, at
     the place and yaw it has on the run's first frame, turned onto the ground about its lowest end by
     `settle(frames (K,), pivots (K, 3))`, which gives sole.lay's turns, toe bends and gaps for them;
-    the toe bent so through the stance, easing from the walk's at touch-down and back by toe-off. Before and after
-    that it rolls as the walk rolls it relative to the body (not as the body turns along a curve),
-    about the end that is lower (the heel as it lands, the toe as it leaves, but later where the
-    flat foot could not reach the ground with both), that end held where it was. The correction eases in
-    before touch-down and out into the swing over at most `release` frames (half the swing when it
-    is shorter), so nothing pops.
+    the toe bent so through the stance, easing from the walk's at touch-down and back by toe-off.
+    Before and after that it rolls as the walk rolls it relative to the body (not as the body turns
+    along a curve), about the end that is lower (the heel as it lands, the toe as it leaves, but
+    later where the flat foot could not reach the ground with both), that end held where it was. The
+    correction eases in before touch-down and out into the swing over at most `release` frames (half
+    the swing when it is shorter), so nothing pops. All stances are worked out at once.
     """
     n = len(ankle)
     d = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
@@ -91,60 +100,71 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
     bend = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
     points = points.copy()
     stances = intervals(planted)
-    runs = [_runs(flat, s, e) or (s, s) for s, e in stances]  # a stance never flat (cut by the bake): its first frame
-    if stances:  # every flat foot laid on the ground at once, about its lowest end
-        first = np.array([fs for fs, _ in runs])
-        anchors = points[first, np.argmin(points[first, :, 2] - ground_z[first], axis=1)]
-        turns, axes, angles, gaps = settle(first, anchors)
-    for k, ((s, e), (fs, fe)) in enumerate(zip(stances, runs)):
-        before = s - (stances[k - 1][1] + 1) if k else s
-        after = (stances[k + 1][0] if k + 1 < len(stances) else n) - e - 1
-        into = min(release, before // 2 if k else before)
-        out = min(release, after // 2 if k + 1 < len(stances) else after)
-        anchor, q = anchors[k], turns[k]
-        toe_up = gaps[k, 1] - gaps[k, 0]  # how much higher the flat foot's toe is off the ground than its heel
-        if balls is not None:
-            # The bend, in the foot's frame: eased in as the foot lands, kept while it rolls off its toe
-            # (the toe stays on the ground as the foot turns about the same axis), eased out into the swing.
-            axis = (q @ rot[fs]).T @ axes[k]
-            x = np.ones(e + out - s + 1)
-            x[:fs - s] = np.arange(1, fs - s + 1) / (fs - s + 1)
-            x[e - s + 1:] = np.arange(out, 0, -1) / (out + 1)
-            span = np.arange(s, e + out + 1)
-            bend[span] = axis_angle_matrix(np.broadcast_to(axis, (len(span), 3)), angles[k] * x * x * (3 - 2 * x))
-            points[span, 1] = toes.bent(points[span, 1], balls[span], rot[span], bend[span])
-        span = np.arange(fs, fe + 1)
-        d[span] = q @ rot[fs] @ np.transpose(rot[span], (0, 2, 1))
-        t[span] = q @ (ankle[fs] - anchor) + anchor - ankle[span]
-        for frames, edge in ((np.arange(fs - 1, s - 1, -1), fs), (np.arange(fe + 1, e + 1), fe)):
-            if not len(frames):
-                continue
-            # Off the flat run the foot pitches and rolls as the walk rolls it relative to the body,
-            # but keeps its yaw (the swing of a swing-twist split about the body's vertical), about
-            # whichever end is on the ground, that end held still.
-            in_body = np.transpose(body[frames], (0, 2, 1)) @ rot[frames]
-            edge_in_body = body[edge].T @ rot[edge]
-            rel = edge_in_body.T @ in_body  # the foot's own turn since the edge, in its own frame
-            vertical = np.broadcast_to(edge_in_body.T @ [0.0, 0.0, 1.0], (len(frames), 3))
-            swing = rotation_between(vertical, np.einsum("fij,fj->fi", rel, vertical))
-            d[frames] = d[edge] @ rot[edge] @ swing @ np.transpose(rot[frames], (0, 2, 1))
-            # The end nearer the ground: the toe once the foot, turned, has its toe lower against its
-            # heel than when flat by more than the flat toe was up (the ground as under the flat foot).
-            rise = np.einsum("fij,fj->fi", d[frames], points[frames, 1] - points[frames, 0])[:, 2]
-            lower = (toe_up + rise - (d[fs] @ (points[fs, 1] - points[fs, 0]))[2] < 0).astype(int)  # 1: toe
-            pivot = lower[0]
-            held = d[edge] @ (points[edge, pivot] - ankle[edge]) + ankle[edge] + t[edge]
-            prev = edge
-            for f, end in zip(frames, lower):
-                if end != pivot:  # the other end is the lower now: hold it from where it was
-                    pivot = end
-                    held = d[prev] @ (points[prev, pivot] - ankle[prev]) + ankle[prev] + t[prev]
-                t[f] = held - ankle[f] - d[f] @ (points[f, pivot] - ankle[f])
-                prev = f
-        if into:
-            _ease(np.arange(s - into, s), s, d[s], t[s], d, t)
-        if out:
-            _ease(np.arange(e + 1, e + 1 + out), e, d[e], t[e], d, t)
+    if not stances:
+        return d, t, (bend if balls is not None else None)
+    s, e = (np.array(x) for x in zip(*stances))
+    fs, fe = (np.array(x) for x in zip(*[_runs(flat, a, b) or (a, a) for a, b in stances]))  # cut: first frame
+    last = np.arange(len(s)) == len(s) - 1
+    into = np.minimum(release, np.where(np.arange(len(s)) > 0, (s - np.r_[0, e[:-1] + 1]) // 2, s))
+    out = np.minimum(release, np.where(last, n - e - 1, (np.r_[s[1:], n] - e - 1) // 2))
+
+    # Every flat foot laid on the ground at once, about its lowest end.
+    anchors = points[fs, np.argmin(points[fs, :, 2] - ground_z[fs], axis=1)]
+    turns, axes, angles, gaps = settle(fs, anchors)
+    toe_up = gaps[:, 1] - gaps[:, 0]  # how much higher the flat foot's toe is off the ground than its heel
+    placed = turns @ rot[fs]  # the flat foot's world rotation
+    if balls is not None:
+        # The bend, in the foot's frame: eased in as the foot lands, kept while it rolls off its toe
+        # (the toe stays on the ground as the foot turns about the same axis), eased out into the swing.
+        f, k = _spans(s, e + out)
+        x = np.ones(len(f))
+        x = np.where(f < fs[k], (f - s[k] + 1) / (fs[k] - s[k] + 1), x)
+        x = np.where(f > e[k], (e[k] + out[k] + 1 - f) / (out[k] + 1), x)
+        bend[f] = axis_angle_matrix(np.einsum("kji,kj->ki", placed, axes)[k], angles[k] * _smoothstep(x))
+        points[f, 1] = toes.bent(points[f, 1], balls[f], rot[f], bend[f])
+    f, k = _spans(fs, fe)
+    d[f] = placed[k] @ np.transpose(rot[f], (0, 2, 1))
+    t[f] = (np.einsum("kij,kj->ki", turns, ankle[fs] - anchors) + anchors)[k] - ankle[f]
+
+    # Off the flat run the foot pitches and rolls as the walk rolls it relative to the body, but keeps
+    # its yaw (the swing of a swing-twist split about the body's vertical), about whichever end is on
+    # the ground, that end held still: before the run frames fs-1 down to s, after it fe+1 up to e.
+    fb, kb = _spans(s, fs - 1)
+    fa, ka = _spans(fe + 1, e)
+    f, k = np.r_[fb, fa], np.r_[kb, ka]
+    edge, step = np.r_[fs[kb], fe[ka]], np.r_[np.ones(len(fb), int), -np.ones(len(fa), int)]  # step: toward the edge
+    in_body = np.transpose(body[f], (0, 2, 1)) @ rot[f]
+    edge_in_body = np.transpose(body[edge], (0, 2, 1)) @ rot[edge]
+    rel = np.transpose(edge_in_body, (0, 2, 1)) @ in_body  # the foot's own turn since the edge, in its own frame
+    vertical = edge_in_body[:, 2, :]  # the body's vertical in the foot's frame at the edge
+    swing = rotation_between(vertical, np.einsum("fij,fj->fi", rel, vertical))
+    d[f] = d[edge] @ rot[edge] @ swing @ np.transpose(rot[f], (0, 2, 1))
+    # The end nearer the ground: the toe once the foot, turned, has its toe lower against its heel
+    # than when flat by more than the flat toe was up (the ground as under the flat foot).
+    def rise(frames):
+        return np.einsum("fij,fj->fi", d[frames], points[frames, 1] - points[frames, 0])[:, 2]
+
+    lower = (toe_up[k] + rise(f) - rise(fs)[k] < 0).astype(int)  # 1: the toe, 0: the heel
+    # Each run in order from its edge; where the lower end changes, it is held from where it was on the
+    # frame before. The holds are worked out segment by segment: all runs' first segments, then second ...
+    order = np.lexsort((np.abs(f - edge), 2 * k + (step < 0)))
+    f, edge, step, lower, run = f[order], edge[order], step[order], lower[order], (2 * k + (step < 0))[order]
+    starts = np.r_[True, (run[1:] != run[:-1]) | (lower[1:] != lower[:-1])]
+    first = np.r_[True, run[1:] != run[:-1]]
+    segment = np.cumsum(starts) - np.maximum.accumulate(np.where(first, np.cumsum(starts), 0))
+    begin = np.maximum.accumulate(np.where(starts, np.arange(len(f)), 0))
+    source = np.where(segment == 0, edge, f[begin] + step[begin])  # the frame each hold is taken from
+    for r in range(int(segment.max()) + 1 if len(f) else 0):
+        m = segment == r
+        held = _place(d, t, points, ankle, source[m], lower[m])
+        t[f[m]] = held - ankle[f[m]] - np.einsum("fij,fj->fi", d[f[m]], points[f[m], lower[m]] - ankle[f[m]])
+
+    # The correction eases in before touch-down and out into the swing.
+    for frames, stance, edges, length in (_spans(s - into, s - 1) + (s, into), _spans(e + 1, e + out) + (e, out)):
+        x = _smoothstep(1 - np.abs(frames - edges[stance]) / (length[stance] + 1))
+        axis, angle = rotation_axis_angle(d[edges])
+        d[frames] = axis_angle_matrix(axis[stance], angle[stance] * x)
+        t[frames] = t[edges][stance] * x[:, None]
     return d, t, (bend if balls is not None else None)
 
 

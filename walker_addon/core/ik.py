@@ -75,3 +75,11 @@ def axis_angle_matrix(axis, angle):
     k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = axis[..., 2], -axis[..., 1], axis[..., 0]
     s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
     return np.eye(3) + s * k + (1 - c) * (k @ k)
+
+
+def inverse3(m):
+    """Inverses of 3x3 matrices (..., 3, 3), by their adjugates: far quicker than np.linalg.inv on
+    a stack of small matrices."""
+    c0, c1, c2 = m[..., :, 0], m[..., :, 1], m[..., :, 2]
+    rows = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=-2)
+    return rows / np.sum(c0 * rows[..., 0, :], axis=-1)[..., None, None]

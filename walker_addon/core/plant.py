@@ -11,6 +11,7 @@ import numpy as np
 
 from . import feet, sole, toes
 from .fk import armature_matrices, parent_transform
+from .ik import inverse3
 from .rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle
 
 ROTATION_PROP = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
@@ -57,7 +58,7 @@ def write_rotation(rig, layout, pose, bone, rot):
 def local_rotation(rig, layout, pose, bone, parent_matrix, matrix):
     """The basis rotation that gives `bone` the armature-space `matrix` under `parent_matrix`."""
     rotscale, _ = parent_transform(rig, bone, parent_matrix)
-    basis = np.linalg.inv(rotscale[..., :3, :3]) @ matrix[:, :3, :3]
+    basis = inverse3(rotscale[..., :3, :3]) @ matrix[:, :3, :3]
     sl = layout.slices.get((rig.names[bone], "scale"))
     scale = pose[:, sl] if sl is not None else np.broadcast_to(rig.current["scale"][bone], (len(pose), 3))
     return basis / scale[:, None, :]
@@ -129,7 +130,7 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
     if not ik:  # alignment alone turns the foot bones about their ankles
         for j, leg in enumerate(legs):
             if leg and uses("foot_align"):
-                rot = np.linalg.inv(body_rot) @ foot_world[j] @ body_rot @ mats[leg.foot][:, :3, :3]
+                rot = inverse3(body_rot) @ foot_world[j] @ body_rot @ mats[leg.foot][:, :3, :3]
                 m = mats[leg.foot].copy()
                 m[:, :3, :3] = rot
                 write_rotation(rig, layout, pose, leg.foot, local_rotation(rig, layout, pose, leg.foot,
@@ -167,7 +168,7 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
             top = (goal[slid, j, 2] - moved[j][1][slid, 2])[:, None]  # how far the foot was raised
             drop = np.where(hit, under[:, 2], -np.inf).reshape(-1, 2) - (pts[..., 2] + top)
             goal[slid, j, 2] += np.where(np.isfinite(drop.max(axis=1)), drop.max(axis=1), 0.0)
-    inverse = np.linalg.inv(body_rot)
+    inverse = inverse3(body_rot)
     hyper = np.zeros((n, 2), dtype=bool)
     for j, leg in enumerate(legs):
         bend = feet.knee_bend(mats, leg)

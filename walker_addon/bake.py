@@ -140,8 +140,8 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         normal = np.stack([gait.blend_scalar(gait.WALK_NORMALS[:, k], c["w_fb"], c["w_lr"], c["theta"] >= 0,
                                              c["phi"] >= 0) for k in range(3)], axis=1)
         pose, offset, hyper = plant.plant(
-            rig=job.rig, layout=job.layout, pose=pose, legs=job.legs,
-            contact_bones=[b for b, _ in job.contacts.values()], points0=world, ground=job.ground,
+            rig=job.rig, layout=job.layout, pose=pose, mats=mats, legs=job.legs, points0=world, ground_z=ground_z,
+            ground=job.ground,
             planted=planted, flat=flat, clearance=height, body_rot=body_rot, position=pos,
             normal_assumed=feet_unit(np.einsum("fij,fj->fi", rotation_about_z(yaw), normal)),
             uses=settings.uses, fps=job.fps)

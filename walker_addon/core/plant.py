@@ -10,7 +10,7 @@ follows the lowest planted foot, damped, and lowered where a leg would otherwise
 import numpy as np
 
 from . import feet, sole, toes
-from .fk import armature_matrices, parent_transform
+from .fk import parent_transform
 from .ik import inverse3
 from .rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle
 
@@ -64,19 +64,20 @@ def local_rotation(rig, layout, pose, bone, parent_matrix, matrix):
     return basis / scale[:, None, :]
 
 
-def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, flat, clearance, body_rot,
+def plant(*, rig, layout, pose, mats, legs, points0, ground_z, ground, planted, flat, clearance, body_rot,
           position, normal_assumed, uses, fps):
     """(pose, body height (F,), hyperextended (F, 2)) of full mode.
 
-    points0: (F, 4, 3) world heel/toe points with the body at height 0; body_rot: (F, 3, 3) object
-    rotation and scale; position: (F, 2) route XY; planted, flat: (F, 2); clearance: (F, 2) how high
-    each foot's lowest point is over the blended walk's own ground; normal_assumed: (F, 3) world
-    normal of the ground the blended walk was made for.
+    mats: the pose's armature-space matrices of the bones over the heel and toe points (fk);
+    points0: (F, 4, 3) world heel/toe points with the body at height 0, and ground_z (F, 4) the
+    terrain's height under them; body_rot: (F, 3, 3) object rotation and scale; position: (F, 2)
+    route XY; planted, flat: (F, 2); clearance: (F, 2) how high each foot's lowest point is over the
+    blended walk's own ground; normal_assumed: (F, 3) world normal of the ground the blended walk was
+    made for.
     """
     n = len(pose)
     pose = pose.copy()
     ik = uses("foot_ik") and all(legs)
-    mats = armature_matrices(rig, layout, pose, contact_bones + [leg.foot for leg in legs if leg])
     offset0 = np.column_stack([position, np.zeros(n)])
 
     def to_world(p):
@@ -95,7 +96,7 @@ def plant(*, rig, layout, pose, legs, contact_bones, points0, ground, planted, f
         bend = None  # the toe bone's turn in the foot's own frame (F, 3, 3), where the rig has one
         if uses("foot_lock") and ik:
             rot = feet.unit_columns(body_rot @ mats[legs[j].foot][:, :3, :3])
-            under = ground.cast(pts[..., :2].reshape(-1, 2))[0][:, 2].reshape(n, 2)
+            under = ground_z[:, 2 * j:2 * j + 2]
             toe = legs[j].toe
             balls = to_world(mats[toe][:, :3, 3]) if toe is not None else None
 

@@ -18,7 +18,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def test_chunked_blend_is_the_blend():
-    """blend_pose_at (phases indexed lazily, CHUNK frames at a time) gives blend_pose's very numbers."""
+    """blend_pose_at (phases indexed lazily, CHUNK frames at a time) gives blend_pose's very numbers,
+    kept in float32 (the precision Blender keys them in)."""
     layout = Layout([("a", "location"), ("b", "rotation_quaternion"), ("c", "rotation_axis_angle"),
                      ("d", "rotation_euler"), ("e", "scale")])
     rng = np.random.default_rng(1)
@@ -30,7 +31,8 @@ def test_chunked_blend_is_the_blend():
     up, left = rng.uniform(size=frames) > 0.5, rng.uniform(size=frames) > 0.5
     want = blend_pose(samples[:, index], has, layout, w_fb, w_lr, up, left)
     got = blend_pose_at(samples, index, has, layout, w_fb, w_lr, up, left, chunk=77)
-    assert np.array_equal(want, got)
+    assert got.dtype == np.float32
+    assert np.array_equal(want.astype(np.float32), got)
 
 
 def test_reused_casts_answer_as_rays_do(clean_bpy):

@@ -145,6 +145,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
             planted=planted, flat=flat, clearance=height, body_rot=body_rot, position=pos,
             normal_assumed=feet_unit(np.einsum("fij,fj->fi", rotation_about_z(yaw), normal)),
             uses=settings.uses, fps=job.fps)
+        del mats  # let the paper pose's matrices go before the planted pose's are worked out
         up_pts, mats = job.contact_points(pose)
         world = _world(up_pts, yaw, pos) + np.array([0, 0, 1.0]) * offset[:, None, None]
         ground_z = _ground_under(job, world, frames)
@@ -235,7 +236,7 @@ def _balls(job, mats, yaw, pos, offset):
 
 def _ground_under(job, world, frames):
     """(F, k) terrain height under world points; an error names the frames with no ground there."""
-    under, _, hit = job.ground.cast(world[..., :2].reshape(-1, 2))
+    under, _, hit = job.ground.cast(world[..., :2].reshape(-1, 2), normals=False)
     hit = hit.reshape(world.shape[:2])
     if not hit.all():
         raise WalkerError(f"terrain '{job.ground.name}' has no ground under the feet at frames "

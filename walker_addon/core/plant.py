@@ -66,7 +66,8 @@ def local_rotation(rig, layout, pose, bone, parent_matrix, matrix):
 
 def plant(*, rig, layout, pose, mats, legs, points0, ground_z, ground, planted, flat, clearance, body_rot,
           position, normal_assumed, uses, fps):
-    """(pose, body height (F,), hyperextended (F, 2)) of full mode.
+    """(pose, body height (F,), hyperextended (F, 2)) of full mode; `pose` is changed in place (a long
+    bake's pose is the largest array it has).
 
     mats: the pose's armature-space matrices of the bones over the heel and toe points (fk);
     points0: (F, 4, 3) world heel/toe points with the body at height 0, and ground_z (F, 4) the
@@ -76,7 +77,6 @@ def plant(*, rig, layout, pose, mats, legs, points0, ground_z, ground, planted, 
     made for.
     """
     n = len(pose)
-    pose = pose.copy()
     ik = uses("foot_ik") and all(legs)
     offset0 = np.column_stack([position, np.zeros(n)])
 
@@ -169,11 +169,26 @@ def plant(*, rig, layout, pose, mats, legs, points0, ground_z, ground, planted, 
             top = (goal[slid, j, 2] - moved[j][1][slid, 2])[:, None]  # how far the foot was raised
             drop = np.where(hit, under[:, 2], -np.inf).reshape(-1, 2) - (pts[..., 2] + top)
             goal[slid, j, 2] += np.where(np.isfinite(drop.max(axis=1)), drop.max(axis=1), 0.0)
-    inverse = inverse3(body_rot)
     hyper = np.zeros((n, 2), dtype=bool)
+    for a in range(0, n, IK_CHUNK):  # each frame's legs follow from its own goals: a chunk at a time
+        f = slice(a, a + IK_CHUNK)
+        hyper[f] = _solve_legs(rig, layout, pose[f], {b: m[f] for b, m in mats.items()}, legs, goal[f],
+                               [w[f] for w in foot_world], [None if b is None else b[f] for b in toe_bends],
+                               body_rot[f], np.column_stack([position[f], z[f]]))
+    return pose, z, hyper
+
+
+IK_CHUNK = 16384  # frames whose legs are solved at a time: a long bake's temporaries stay small
+
+
+def _solve_legs(rig, layout, pose, mats, legs, goal, foot_world, toe_bends, body_rot, origin):
+    """Solve both legs to their world ankle goals (F, 2, 3) and write the thigh, shin, foot and toe
+    rotations into `pose` (in place); the (F, 2) frames where a knee bends the wrong way."""
+    inverse = inverse3(body_rot)
+    hyper = np.zeros((len(pose), 2), dtype=bool)
     for j, leg in enumerate(legs):
         bend = feet.knee_bend(mats, leg)
-        local_goal = np.einsum("fij,fj->fi", inverse, goal[:, j] - np.column_stack([position, z]))
+        local_goal = np.einsum("fij,fj->fi", inverse, goal[:, j] - origin)
         foot_rot = inverse @ foot_world[j] @ body_rot @ mats[leg.foot][:, :3, :3]
         solved, _ = feet.solve_leg(mats, leg, local_goal, foot_rot)
         hyper[:, j] = feet.hyperextended({**mats, **solved}, leg, bend)
@@ -187,4 +202,4 @@ def plant(*, rig, layout, pose, mats, legs, points0, ground_z, ground, planted, 
                          (leg.toe, solved[leg.foot])):
             if bone in solved:
                 write_rotation(rig, layout, pose, bone, local_rotation(rig, layout, pose, bone, up, solved[bone]))
-    return pose, z, hyper
+    return hyper

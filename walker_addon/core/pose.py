@@ -115,12 +115,13 @@ CHUNK = 256  # frames blended at a time by blend_pose_at: small enough for the C
 def blend_pose_at(samples, index, has, layout, w_fb, w_lr, uphill, left_high, chunk=CHUNK):
     """blend_pose of samples[:, index] without building that (5, frames, width) array: `samples` are
     the walks at each distinct phase, `index` (frames,) each frame's phase. The hemisphere alignment
-    (per sample) is done once per phase and the blend CHUNK frames at a time; the result is the same."""
+    (per sample) is done once per phase and the blend CHUNK frames at a time; the result is the same,
+    kept in float32: Blender keys it in that precision, and a long bake's pose is its largest array."""
     samples, quats, aa = _aligned(samples, layout)
     n_phases, width = samples.shape[1:]
     rows = samples.reshape(-1, width)  # walk k at phase p is row k * n_phases + p
     index = np.asarray(index).ravel()
-    pose = np.empty((len(index), width))
+    pose = np.empty((len(index), width), dtype=np.float32)  # the precision Blender keys it in
     for a in range(0, len(index), chunk):
         b = min(a + chunk, len(index))
         at = index[a:b]

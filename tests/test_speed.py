@@ -280,3 +280,52 @@ def test_batched_casts_answer_as_one_batch(clean_bpy, monkeypatch):
     got = many.cast(near)
     assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(want, got))
     assert (one.casts, one.reused) == (many.casts, many.reused) and many.reused > 1000
+
+
+def test_curve_sampler_is_fcurve_evaluate(clean_bpy):
+    """read.CurveSampler (key values read in bulk at key frames) gives fc.evaluate's very numbers on real
+    F-curves: every interpolation and extrapolation, fractional and close keys, duplicate key frames,
+    a single key, modifiers, muted curves, frames on, near, between and outside the keys."""
+    from walker_addon.blender import read
+
+    bpy = clean_bpy
+    action = bpy.data.actions.new("Curves")
+    slot = action.slots.new(id_type="OBJECT", name="Rig")
+    bag = actions.channelbag(action, slot, create=True)
+    rng = np.random.default_rng(11)
+    kinds = ["CONSTANT", "LINEAR", "BEZIER", "SINE", "QUAD", "CUBIC", "QUART", "QUINT", "EXPO", "CIRC", "BACK",
+             "BOUNCE", "ELASTIC"]
+    frame_sets = {"whole": np.arange(1.0, 26.0), "fractional": np.array([1.0, 2.5, 3.25, 7.0, 9.75, 12.0]),
+                  "close": np.array([1.0, 2.0, 2.00005, 3.0, 3.0005, 5.0]), "twice": np.array([1.0, 2.0, 2.0, 4.0]),
+                  "one": np.array([4.0]), "wide": np.arange(-10.0, 40.0, 3.0)}
+    curves, k = {}, 0
+    for name, frames in frame_sets.items():
+        for variant in range(6):
+            fc = bag.fcurves.new(f'pose.bones["b{k}"].location', index=0)
+            fc.keyframe_points.add(len(frames))  # as they are: insert() would merge close keys
+            fc.keyframe_points.foreach_set("co", np.column_stack([frames, rng.normal(size=len(frames))]).ravel())
+            for kp in fc.keyframe_points:
+                kp.interpolation = kinds[int(rng.integers(len(kinds)))]
+                kp.handle_left_type = kp.handle_right_type = ("AUTO_CLAMPED", "VECTOR", "FREE")[variant % 3]
+            fc.extrapolation = "LINEAR" if variant % 2 else "CONSTANT"
+            if variant == 4:
+                fc.modifiers.new("CYCLES")
+            elif variant == 5:
+                fc.modifiers.new("NOISE")
+            fc.mute = variant == 3
+            if name not in ("close", "twice"):  # update() would merge keys that close
+                fc.update()
+            curves[(f"b{k}", "location", 0)] = fc
+            k += 1
+    keyed = np.unique(np.concatenate(list(frame_sets.values())))
+    times = np.concatenate([keyed, keyed + 1e-12, keyed - 1e-9, keyed + 0.3, keyed - 0.00005, [-50.0, 0.0, 100.0],
+                            1 + np.round(np.arange(25) / 25, 9) * 25, 1 + np.linspace(0.0, 1.0, 49) * 24])
+    sampler = read.CurveSampler(curves)
+    assert sampler.groups  # most curves are answered from their keys
+    for t in (times, times[::-1], keyed, np.array([2.0])):
+        got = sampler(t)
+        assert list(got) == list(curves)
+        for key, fc in curves.items():
+            want = np.array([fc.evaluate(x) for x in t.tolist()])
+            assert np.array_equal(got[key], want), (key, fc.keyframe_points[0].interpolation)
+    assert all(np.array_equal(a, read.sample_curves(curves, times)[k]) for k, a in sampler(times).items())

@@ -236,7 +236,7 @@ def _balls(job, mats, yaw, pos, offset):
 
 def _ground_under(job, world, frames):
     """(F, k) terrain height under world points; an error names the frames with no ground there."""
-    under, _, hit = job.ground.cast(world[..., :2].reshape(-1, 2))
+    under, _, hit = job.ground.cast(world[..., :2].reshape(-1, 2), normals=False)
     hit = hit.reshape(world.shape[:2])
     if not hit.all():
         raise WalkerError(f"terrain '{job.ground.name}' has no ground under the feet at frames "

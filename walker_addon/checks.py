@@ -56,7 +56,7 @@ def grounding(job, frames, predicted, planted):
     check = np.unique(np.linspace(frames[0], frames[-1], min(CHECK_FRAMES, len(frames))).round().astype(int))
     points = [(job.rig.names[b], end) for b, end in (job.contacts[r] for r in CONTACT_ROLES)]
     pts = read.evaluated_points(job.armature, points, check)
-    under, _, hit = job.ground.cast(pts[..., :2].reshape(-1, 2))
+    under, _, hit = job.ground.cast(pts[..., :2].reshape(-1, 2), normals=False)
     gap = np.where(hit, pts[..., 2].ravel() - under[:, 2], np.inf).reshape(pts.shape[:2])
     rows = check - frames[0]
     error = np.abs(gap.min(axis=1))

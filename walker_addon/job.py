@@ -81,6 +81,7 @@ class Job:
     f0: int
     warnings: list
     sampled: dict = field(default_factory=dict, repr=False)  # phases' bytes -> job.sample's arrays
+    samplers: dict = field(default_factory=dict, repr=False)  # role -> its walk's read.CurveSampler
 
     @property
     def cycle(self):
@@ -92,7 +93,10 @@ class Job:
         phase = np.asarray(phase, dtype=float)
         key = phase.tobytes()
         if key not in self.sampled:
-            out = [self.layout.assemble(read.sample_curves(self.curves[r], fs + phase * (fe - fs)), len(phase))
+            for r in ROLES:
+                if r not in self.samplers:
+                    self.samplers[r] = read.CurveSampler(self.curves[r])
+            out = [self.layout.assemble(self.samplers[r](fs + phase * (fe - fs)), len(phase))
                    for r, (fs, fe) in zip(ROLES, self.ranges)]
             self.sampled[key] = np.array([o[0] for o in out]), np.array([o[1] for o in out])
         samples, has = self.sampled[key]

@@ -151,8 +151,57 @@ def _pose_channel(fc):
 
 def sample_curves(curves, times):
     """{key: (len(times),) values} of each F-curve evaluated at the given frames."""
-    times = np.asarray(times, dtype=float).tolist()  # Python floats: evaluate() takes them fastest
-    return {k: np.array(list(map(fc.evaluate, times)), dtype=float) for k, fc in curves.items()}
+    return CurveSampler(curves)(times)
+
+
+KEY_GAP = 0.001  # frames: keys at least this far apart are told apart by Blender's search (0.0001)
+
+
+class CurveSampler:
+    """F-curves {key: F-curve} evaluated at any frames as `fc.evaluate` evaluates them.
+
+    Blender evaluates at a single-precision frame, and at a key's own frame returns the key's value
+    itself, whatever the interpolation (its search for the segment stops on a key within 0.0001
+    frames; an end key extrapolates by nothing). So at frames that round to a key's, the values are
+    the keys' own, read in bulk once; elsewhere, and on any curve whose modifiers could change them
+    or whose keys are not strictly KEY_GAP apart, `fc.evaluate` gives them. A walk sampled at its
+    own key frames (the flat walk, whose cycle the bake plays) needs no evaluation at all.
+    """
+
+    def __init__(self, curves):
+        self.curves, by_frames = curves, {}
+        for k, fc in curves.items():
+            n = len(fc.keyframe_points)
+            if n == 0 or len(fc.modifiers):
+                continue
+            co = np.empty(2 * n, dtype=np.float32)
+            fc.keyframe_points.foreach_get("co", co)
+            group = by_frames.setdefault(co[0::2].tobytes(), (co[0::2], [], []))
+            group[1].append(k)
+            group[2].append(co[1::2])
+        self.groups = [(frames, ks, np.array(vs, dtype=float)) for frames, ks, vs in by_frames.values()
+                       if len(frames) == 1 or (frames[1:] - frames[:-1]).min() >= KEY_GAP]
+
+    def __call__(self, times):
+        times = np.asarray(times, dtype=float)
+        at32 = times.astype(np.float32)  # the frames Blender evaluates at
+        out = {}
+        for frames, ks, values in self.groups:
+            at = np.minimum(np.searchsorted(frames, at32), len(frames) - 1)
+            exact = frames[at] == at32
+            got = np.empty((len(ks), len(times)))
+            got[:, exact] = values[:, at[exact]]
+            rest = times[~exact].tolist()  # Python floats: evaluate() takes them fastest
+            for k, row in zip(ks, got):
+                if rest:
+                    row[~exact] = list(map(self.curves[k].evaluate, rest))
+                out[k] = row
+        if len(out) < len(self.curves):
+            listed = times.tolist()
+            for k, fc in self.curves.items():
+                if k not in out:
+                    out[k] = np.array(list(map(fc.evaluate, listed)), dtype=float)
+        return {k: out[k] for k in self.curves}
 
 
 def ground(ob, depsgraph):

@@ -39,15 +39,16 @@ class HeldGround:
 
     def holes(self, xy):
         """Whether the real terrain has no ground under each of points `xy`."""
-        return ~self.base.cast(xy)[2]
+        return ~self.base.cast(xy, normals=False)[2]
 
-    def cast(self, xy):
-        pts, nrm, hit = self.base.cast(xy)
+    def cast(self, xy, normals=True):
+        pts, nrm, hit = self.base.cast(xy, normals)
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         for k in np.flatnonzero(~hit):
             x, y = xy[k]
             j = self.held[self._near.find(Vector((x, y, 0.0)))[1]]
             p, n = self.point[j], self.normal[j]
             pts[k] = x, y, p[2] - (n[0] * (x - p[0]) + n[1] * (y - p[1])) / n[2]
-            nrm[k] = n
+            if nrm is not None:
+                nrm[k] = n
         return pts, nrm, np.ones(len(hit), dtype=bool)

@@ -39,13 +39,16 @@ class Ground:
         self._tris = np.zeros(0, dtype=np.int64)
         self._pending, self._waiting = [], 0
 
-    def cast(self, xy):
-        """Ground points (N, 3), upward unit normals (N, 3) and a hit mask (N,) under points `xy`.
+    def cast(self, xy, normals=True):
+        """Ground points (N, 3), upward unit normals (N, 3) and a hit mask (N,) under points `xy`;
+        with normals=False, None for the normals, which are then not worked out.
 
         A point within the same REUSE-metre cell as one already cast, and inside the triangle that
         ray hit, is answered from that triangle's plane without a ray: the same answer, since a
         vertical ray there meets that triangle (a terrain has no second layer within a centimetre).
-        `casts` counts the rays, `reused` the points answered so.
+        Points of one call that share a cell count as well: the first of them is cast and answers the
+        others (a planted foot's points, frame after frame). `casts` counts the rays, `reused` the
+        points answered so.
         """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         pts = np.full((len(xy), 3), np.nan)
@@ -57,20 +60,42 @@ class Ground:
         batches = [slice(a, a + POINTS) for a in range(0, len(xy), POINTS)]
         known = np.zeros(len(xy), dtype=bool)
         for b in batches:
-            known[b] = self._known(xy[b], keys[b], pts[b], nrm[b], tri[b])
+            at = self._cached(keys[b])
+            cand = np.flatnonzero(at >= 0)
+            known[b] = self._planes(xy[b], cand, self._tris[at[cand]], pts[b], nrm[b], tri[b])
         todo = np.flatnonzero(~known)
-        for a in range(0, len(todo), RAYS):  # the rays' answers are Python objects: a batch at a time
-            self._rays(xy, todo[a:a + RAYS], pts, nrm, tri)
-        self.casts += len(todo)
-        self.reused += len(xy) - len(todo)
+        _, first, which = np.unique(keys[todo], return_index=True, return_inverse=True)
+        leads = todo[first]  # the first point of each cell left: cast
+        self._cast(xy, leads, pts, nrm, tri)
+        others = np.ones(len(todo), dtype=bool)
+        others[first] = False
+        follow, by = todo[others], leads[which.ravel()[others]]  # the rest, and their cell's first point
+        answered = np.zeros(len(follow), dtype=bool)
+        for a in range(0, len(follow), POINTS):
+            f, lead = follow[a:a + POINTS], by[a:a + POINTS]
+            cand = np.flatnonzero(~np.isnan(pts[lead, 0]))
+            p, n, t = pts[f], nrm[f], tri[f]
+            answered[a:a + POINTS] = self._planes(xy[f], cand, tri[lead[cand]], p, n, t)
+            pts[f], nrm[f], tri[f] = p, n, t
+        again = follow[~answered]  # outside their cell's first triangle, or under a miss: cast too
+        self._cast(xy, again, pts, nrm, tri)
+        rays = np.concatenate([leads, again])
+        self.casts += len(rays)
+        self.reused += len(xy) - len(rays)
         hit = ~np.isnan(pts[:, 0])
-        self._remember(keys[todo[hit[todo]]], tri[todo[hit[todo]]])
+        self._remember(keys[rays[hit[rays]]], tri[rays[hit[rays]]])
+        if not normals:
+            return pts, None, hit
         for b in batches:
             h, n = hit[b], nrm[b]
             if self.vertex_normals is not None and h.any():
                 n[h] = self._interpolated(pts[b][h], tri[b][h], np.sign(n[h, 2:3]))
             n[h] *= np.where(n[h, 2:3] < 0, -1.0, 1.0)
         return pts, nrm, hit
+
+    def _cast(self, xy, rows, pts, nrm, tri):
+        for a in range(0, len(rows), RAYS):  # the rays' answers are Python objects: a batch at a time
+            self._rays(xy, rows[a:a + RAYS], pts, nrm, tri)
 
     def _rays(self, xy, rows, pts, nrm, tri):
         """Cast the rays under xy[rows] into pts, nrm and tri (rows with no hit are left as they are)."""
@@ -107,16 +132,19 @@ class Ground:
         keys, first = np.unique(keys[::-1], return_index=True)  # the latest triangle of each cell
         self._keys, self._tris = keys, tris[::-1][first]
 
-    def _known(self, xy, keys, pts, nrm, tri):
-        """Fill in the points inside a cached triangle of their cell; their mask."""
-        known = np.zeros(len(xy), dtype=bool)
-        if not len(self._keys) or not len(xy):
-            return known
+    def _cached(self, keys):
+        """Each key's index among the cached cells; -1 where its cell is not cached."""
+        if not len(self._keys):
+            return np.full(len(keys), -1, dtype=np.int64)
         at = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
-        cand = np.flatnonzero(self._keys[at] == keys)
+        return np.where(self._keys[at] == keys, at, -1)
+
+    def _planes(self, xy, cand, t, pts, nrm, tri):
+        """Fill in the points xy[cand] that lie inside triangles `t` from those triangles' planes; the
+        (len(xy),) mask of the points so answered."""
+        known = np.zeros(len(xy), dtype=bool)
         if not len(cand):
             return known
-        t = self._tris[at[cand]]
         a, b, c = (self.verts[self.tris[t, i]] for i in range(3))
         p = xy[cand]
         e1, e2, d = b[:, :2] - a[:, :2], c[:, :2] - a[:, :2], p - a[:, :2]

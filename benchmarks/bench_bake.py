@@ -9,7 +9,7 @@ is baked by Walker in paper mode and in full mode (whole `bake()` calls: reading
 terrain and path included), and by `bpy.ops.nla.bake` of the five walks stacked as Replace strips
 whose influences are keyed, frame by frame, from Walker's own weights and sides. Each bake is timed
 three times (--repeat) and the fastest kept, Walker's and Blender's alike. Then a 100k-frame paper
-bake measures peak memory above the loaded scene.
+bake and a 100k-frame full bake measure peak memory above the loaded scene.
 
 Memory: `tracemalloc` for Python allocations (numpy's included: Walker's own working memory) and the
 rise of the process's peak resident size over the bake (on Linux the peak is reset to the loaded scene
@@ -19,9 +19,11 @@ also counts what Blender allocates: the keys of the new Action, and the copy of 
 
 import argparse
 import gc
+import json
 import math
 import os
 import resource
+import subprocess
 import sys
 import time
 import tracemalloc
@@ -243,13 +245,14 @@ def rss_peak():
     return rss_mb() if hwm is None else hwm
 
 
-def memory_run(scene, frames):
-    """Peak memory of one paper bake of `frames` frames above the loaded scene: (tracemalloc MB, RSS MB)."""
+def memory_run(scene, frames, paper):
+    """Peak memory of one bake of `frames` frames above the loaded scene: (mode, frames, seconds,
+    tracemalloc MB, RSS MB, keys)."""
     gc.collect()
     before = rss_start()
     tracemalloc.start()
     try:
-        seconds, result = walker_bake(scene, frames, True)
+        seconds, result = walker_bake(scene, frames, paper)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
@@ -258,7 +261,15 @@ def memory_run(scene, frames):
     bag = actions.channelbag(result.action, result.action.slots[0])
     keys = sum(len(fc.keyframe_points) for fc in bag.fcurves)
     bpy.data.actions.remove(result.action)
-    return n, seconds, peak / 2 ** 20, rise, keys
+    return "paper" if paper else "full", n, seconds, peak / 2 ** 20, rise, keys
+
+
+def _memory_process(mode, frames, bones, tris):
+    """memory_run in a process of its own: pages an earlier bake freed but kept would hide the rise."""
+    done = subprocess.run([sys.executable, "-u", os.path.abspath(__file__), "--memory-run", mode,
+                           "--memory-frames", str(frames), "--bones", str(bones), "--tris", str(tris)],
+                          capture_output=True, text=True, check=True)
+    return tuple(json.loads(done.stdout.strip().splitlines()[-1]))
 
 
 def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_000, quick=False, out=print,
@@ -295,7 +306,8 @@ def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_0
         rows.append(row)
         out(f"{n} frames: paper {n / row['paper']:.0f} frames/s, full {n / row['full']:.0f} frames/s, "
             f"nla.bake {n / row['nla']:.0f} frames/s (the fastest of {repeat})")
-    memory = None if quick or not memory_frames else memory_run(scene, memory_frames)
+    memory = None if quick or not memory_frames else [_memory_process(m, memory_frames, bones, tris)
+                                                      for m in ("paper", "full")]
     out("")
     out(table(rows, memory))
     return rows, memory
@@ -315,10 +327,9 @@ def table(rows, memory):
         lines.append("")
         lines.append(f"{b['frames']} frames take {b['paper'] / a['paper']:.1f}× (paper) and "
                      f"{b['full'] / a['full']:.1f}× (full) the time of {a['frames']} frames.")
-    if memory:
-        n, seconds, traced, rss, keys = memory
+    for mode, n, seconds, traced, rss, keys in memory or []:
         lines.append("")
-        lines.append(f"{n:,} frames, paper mode: {seconds:.1f} s (under tracemalloc), peak {traced:.0f} MB of "
+        lines.append(f"{n:,} frames, {mode} mode: {seconds:.1f} s (under tracemalloc), peak {traced:.0f} MB of "
                      f"Python allocations (tracemalloc) and {rss:.0f} MB rise of the peak resident size above the "
                      f"loaded scene, which holds Blender's {keys:,} keys and its evaluated copy of them.")
     return "\n".join(lines)
@@ -331,5 +342,10 @@ if __name__ == "__main__":
     ap.add_argument("--tris", type=int, default=500_000)
     ap.add_argument("--memory-frames", type=int, default=100_000, help="0: no memory run")
     ap.add_argument("--repeat", type=int, default=3, help="times each bake is timed; the fastest is kept")
+    ap.add_argument("--memory-run", choices=("paper", "full"), help=argparse.SUPPRESS)  # one memory run, as JSON
     a = ap.parse_args()
-    main(a.frames, a.bones, a.tris, a.memory_frames, repeat=max(1, a.repeat))
+    if a.memory_run:
+        built = build_scene(a.bones, a.tris, a.memory_frames + 200)
+        print(json.dumps(memory_run(built, a.memory_frames, a.memory_run == "paper")))
+    else:
+        main(a.frames, a.bones, a.tris, a.memory_frames, repeat=max(1, a.repeat))

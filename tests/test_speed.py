@@ -105,6 +105,10 @@ def test_benchmark_runs_at_a_small_size(clean_bpy):
     assert rows[0]["frames"] == 200 and memory is None
     assert all(rows[0][k] > 0 for k in ("paper", "full", "nla"))
     assert "| 200 |" in lines[-1] and "60 bones" in lines[0]
+    # The memory run, in a process of its own, as the full benchmark makes it for each mode.
+    mode, frames, seconds, traced, rise, keys = bench_bake._memory_process("full", 300, 60, 20000)
+    assert (mode, frames) == ("full", 300) and seconds > 0 and traced > 0 and rise >= 0
+    assert keys == 300 * 249  # every keyed channel of the 60-bone rig, one key a frame
 
 
 def _keys(fc):

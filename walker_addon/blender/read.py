@@ -245,22 +245,25 @@ def _mesh_fingerprint(me):
     Positions and corners are attributes, read whole; a mesh without them (none Walker supports) is
     read through its vertices and loops instead.
     """
-    attrs = me.attributes
-    pos = np.empty(len(me.vertices) * 3, dtype=np.float32)  # Blender's own types: read in bulk
-    position = attrs.get("position")
-    if position is not None and position.data_type == "FLOAT_VECTOR" and position.domain == "POINT":
-        position.data.foreach_get("vector", pos)
-    else:
-        me.vertices.foreach_get("co", pos)
-    corners = np.empty(len(me.loops), dtype=np.int32)
-    corner_vert = attrs.get(".corner_vert")
-    if corner_vert is not None and corner_vert.data_type == "INT" and corner_vert.domain == "CORNER":
-        corner_vert.data.foreach_get("value", corners)
-    else:
-        me.loops.foreach_get("vertex_index", corners)
+    pos = _bulk(me, ("position", "FLOAT_VECTOR", "POINT", "vector"), (me.vertices, "co"),
+                np.empty(len(me.vertices) * 3, dtype=np.float32))  # Blender's own types: read in bulk
+    corners = _bulk(me, (".corner_vert", "INT", "CORNER", "value"), (me.loops, "vertex_index"),
+                    np.empty(len(me.loops), dtype=np.int32))
     starts = np.empty(len(me.polygons), dtype=np.int32)
     me.polygons.foreach_get("loop_start", starts)
     return pos, corners, starts
+
+
+def _bulk(me, attribute, fallback, out):
+    """`out` filled from the mesh attribute (name, data type, domain, property) where the mesh has it
+    so, else from the (collection, property) fallback."""
+    name, data_type, domain, prop = attribute
+    found = me.attributes.get(name)
+    if found is not None and found.data_type == data_type and found.domain == domain:
+        found.data.foreach_get(prop, out)
+    else:
+        fallback[0].foreach_get(fallback[1], out)
+    return out
 
 
 def route(ob, depsgraph, warnings):

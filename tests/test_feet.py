@@ -233,3 +233,50 @@ def test_two_bone_ik_meets_reachable_targets_and_stops_short_of_the_others():
     axis = unit(reached - hip)
     off = (new_knee - hip) - np.sum((new_knee - hip) * axis, axis=1, keepdims=True) * axis
     assert (np.sum(off * forward, axis=1) > 0).all()  # never folds backward
+
+
+def test_toe_bone_and_ball_found_under_a_toe_end_bone(clean_bpy):
+    """A toe point on a bone below the toe bone (Mixamo's LeftToe_End) still finds the toe bone, the
+    foot's child on the way to it, and the ball at its head; a toe point on the foot bone has none."""
+    from walker_addon.blender import read
+    from walker_addon.core import plant
+
+    ob = demo.build_demo(bpy.context.scene)["armature"]
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    for side in "LR":
+        toe = ob.data.edit_bones[f"toe.{side}"]
+        end = ob.data.edit_bones.new(f"toe_end.{side}")
+        end.head, end.tail, end.parent = toe.tail, toe.tail + toe.vector * 0.3, toe
+    bpy.ops.object.mode_set(mode="OBJECT")
+    rig = read.rig(ob)
+
+    def contacts(toe_point, end):
+        return {f"{side}_{part}": (rig.index(bone.format(s=s)), e)
+                for side, s in (("left", "L"), ("right", "R"))
+                for part, bone, e in (("heel", "heel.{s}", "head"), ("toe", toe_point, end))}
+
+    found = plant.feet_and_toes(rig, contacts("toe_end.{s}", "head"))
+    assert [(rig.names[f], rig.names[t]) for f, t in found] == [("foot.L", "toe.L"), ("foot.R", "toe.R")]
+    legs = plant.find_legs(rig, contacts("toe_end.{s}", "head"))
+    assert [rig.names[leg.toe] for leg in legs] == ["toe.L", "toe.R"]
+    assert [t for _, t in plant.feet_and_toes(rig, contacts("foot.{s}", "tail"))] == [None, None]
+
+
+def test_drift_catches_a_foot_that_hovers_while_it_slides():
+    """A planted foot 2.1 mm up, sliding 5 cm, drifts 5 cm; a heel that lifts off as the foot rolls
+    onto its toe does not count once it is off the ground."""
+    from walker_addon.core import quality
+
+    n = 20
+    pts = np.zeros((n, 4, 3))
+    pts[:, 1, 0] = pts[:, 3, 0] = 0.2  # toes ahead of heels
+    pts[:, 2:, 1] = 0.2  # the right foot beside the left
+    pts[:, :2, 0] += np.linspace(0, 0.05, n)[:, None]  # the left foot slides 5 cm ...
+    pts[:, :2, 2] = 0.0021  # ... hovering 2.1 mm
+    pts[10:, 2, 2] = np.linspace(0.01, 0.1, 10)  # the right heel lifts off over the stance's second half
+    pts[10:, 2, 0] -= np.linspace(0.01, 0.05, 10)  # and moves back as it rises
+    planted = np.ones((n, 2), dtype=bool)
+    q = quality.figures(pts, np.zeros((n, 4)), planted, 25.0, np.zeros(n), np.zeros((n, 2), bool), pts[:, 1::2])
+    assert q["stance_drift_max_mm"] == pytest.approx(50.0, abs=0.01)
+    assert q["stance_drift_median_mm"] == pytest.approx(25.0, abs=0.01)  # the right foot: 0 mm

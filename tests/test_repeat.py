@@ -108,3 +108,22 @@ def test_rebake_of_the_rigs_own_bake_replaces_it(course):
     finally:
         if not registered:
             walker_addon.unregister()
+
+
+def test_replacing_an_action_whose_name_is_as_long_as_blender_allows(clean_bpy):
+    """The Action being replaced steps aside under a name of its own even when the output's name is
+    at Blender's length limit, and a name past that limit is refused with the file as it was."""
+    from walker_addon.blender import write
+
+    ob = bpy.data.objects.new("Empty", None)
+    bpy.context.scene.collection.objects.link(ob)
+    longest = bpy.types.ID.bl_rna.properties["name"].length_max - 1
+    frames, channels = np.arange(1, 6), [("location", 0, "Object Transforms", np.arange(5.0))]
+    name = "A" * longest
+    write.write_bake(ob, name, frames, channels, set())
+    second = write.write_bake(ob, name, frames, channels, set())
+    assert second.name == name and ob.animation_data.action == second
+    assert [a.name for a in bpy.data.actions] == [name]
+    with pytest.raises(WalkerError, match="shorter --action-name"):
+        write.write_bake(ob, "B" * (longest + 1), frames, channels, set())
+    assert [a.name for a in bpy.data.actions] == [name] and ob.animation_data.action == second

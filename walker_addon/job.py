@@ -74,7 +74,7 @@ class Job:
     ranges: list          # each walk's (frame_start, frame_end), in ROLES order
     tilt: np.ndarray      # the object's rotation without its heading
     upright: np.ndarray   # tilt and scale: armature space into the world's orientation at heading 0
-    legs: list            # per foot, its thigh, shin and foot bones for leg IK (None: none found)
+    legs: list            # per foot, its thigh, shin, foot and toe bones for leg IK (None: none found)
     ground: object
     route: object
     fps: float
@@ -109,10 +109,13 @@ class Job:
         return pts @ self.upright.T, mats
 
     def balls(self, mats):
-        """(F, 2, 3) each foot's ball, in the upright frame: the head of the bone its toe point is on
-        (the point itself when it is a head), the joint where GMD measures a foot's skating."""
-        return np.stack([bone_point(self.rig, mats, self.contacts[r][0], "head")
-                         for r in ("left_toe", "right_toe")], 1) @ self.upright.T
+        """(F, 2, 3) each foot's ball, in the upright frame, the joint where GMD measures a foot's
+        skating: the head of its toe bone (the foot's child on the way to the toe point), or the toe
+        point itself where that is on the foot bone."""
+        out = []
+        for role, (_, toe) in zip(("left_toe", "right_toe"), plant.feet_and_toes(self.rig, self.contacts)):
+            out.append(bone_point(self.rig, mats, *((toe, "head") if toe is not None else self.contacts[role])))
+        return np.stack(out, 1) @ self.upright.T
 
 
 def prepare(armature, terrain, path, walks, settings=None, scene=None):

@@ -33,8 +33,10 @@ def write_bake(ob, name, frames, channels, base_actions, check=None):
     old, action = bpy.data.actions.get(name), None
     try:
         if old is not None:
-            old.name = _free_name(name + ".walker")
+            old.name = _free_name("walker.replaced")  # short: a name at Blender's length limit stays free
         action, slot = actions.new_action(name, ob)
+        if action.name != name:
+            raise WalkerError(f"could not name the output Action '{name}'; choose a shorter --action-name")
         curves = actions.CurveWriter(actions.channelbag(action, slot, create=True))
         for path, index, group, values, *own in channels:
             curves.write(path, index, own[0] if own else frames, values, group)
@@ -52,8 +54,6 @@ def write_bake(ob, name, frames, channels, base_actions, check=None):
         bpy.data.actions.remove(old)
     for a in keep:  # the armature was its only user; keep it from being dropped on save
         a.use_fake_user = True
-    if action.name != name:
-        raise WalkerError(f"could not name the output Action '{name}'")
     return action
 
 

@@ -111,14 +111,15 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
     # Every flat foot laid on the ground at once, about its lowest end.
     anchors = points[fs, np.argmin(points[fs, :, 2] - ground_z[fs], axis=1)]
     turns, axes, angles, gaps = settle(fs, anchors)
-    toe_up = gaps[:, 1] - gaps[:, 0]  # how much higher the flat foot's toe is off the ground than its heel
+    toe_up = np.nan_to_num(gaps[:, 1] - gaps[:, 0])  # how much higher the flat toe is off the ground than the heel
     placed = turns @ rot[fs]  # the flat foot's world rotation
     if balls is not None:
-        # The bend, in the foot's frame: eased in as the foot lands, kept while it rolls off its toe
-        # (the toe stays on the ground as the foot turns about the same axis), eased out into the swing.
-        f, k = _spans(s, e + out)
+        # The bend, in the foot's frame: eased in from where the landing's correction starts to the
+        # flat foot, kept while it rolls off its toe (the toe stays on the ground as the foot turns
+        # about the same axis), eased out into the swing as the correction is.
+        f, k = _spans(s - into, e + out)
         x = np.ones(len(f))
-        x = np.where(f < fs[k], (f - s[k] + 1) / (fs[k] - s[k] + 1), x)
+        x = np.where(f < fs[k], (f - s[k] + into[k] + 1) / (fs[k] - s[k] + into[k] + 1), x)
         x = np.where(f > e[k], (e[k] + out[k] + 1 - f) / (out[k] + 1), x)
         bend[f] = axis_angle_matrix(np.einsum("kji,kj->ki", placed, axes)[k], angles[k] * _smoothstep(x))
         points[f, 1] = toes.bent(points[f, 1], balls[f], rot[f], bend[f])

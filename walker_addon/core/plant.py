@@ -21,19 +21,29 @@ def rotation_prop(mode):
     return ROTATION_PROP.get(mode, "rotation_euler")
 
 
-def find_legs(rig, contacts):
-    """Per foot, its (thigh, shin, foot, toe) bones: the foot carries both its heel and toe points, the
-    shin is its parent and the thigh the shin's, and the two legs share none of them. None where the
-    rig has no such chain."""
-    legs = []
+def feet_and_toes(rig, contacts):
+    """Per foot, (foot, toe): the foot is the deepest bone over both its heel and toe points (-1 if
+    none), the toe the foot's child on the way to the toe point (a toe bone), or None where the toe
+    point is on the foot bone itself."""
+    out = []
     for heel, toe in (("left_heel", "left_toe"), ("right_heel", "right_toe")):
-        a, b = rig.chain([contacts[heel][0]]), set(rig.chain([contacts[toe][0]]))
-        shared = [x for x in a if x in b]
+        a, b = rig.chain([contacts[heel][0]]), rig.chain([contacts[toe][0]])
+        shared = [x for x in a if x in set(b)]
         foot = shared[-1] if shared else -1
+        below = b[b.index(foot) + 1:] if foot in b else []  # the toe point's ancestors under the foot
+        out.append((foot, below[0] if below else None))
+    return out
+
+
+def find_legs(rig, contacts):
+    """Per foot, its (thigh, shin, foot, toe) bones (feet_and_toes gives foot and toe), the shin the
+    foot's parent and the thigh the shin's, the two legs sharing none of them. None where the rig has
+    no such chain."""
+    legs = []
+    for foot, toe in feet_and_toes(rig, contacts):
         shin = int(rig.parents[foot]) if foot >= 0 else -1
         thigh = int(rig.parents[shin]) if shin >= 0 else -1
-        tip = contacts[toe][0]  # the bone carrying the toe point: a toe bone when it is the foot's child
-        legs.append(feet.Leg(thigh, shin, foot, tip if rig.parents[tip] == foot else None) if thigh >= 0 else None)
+        legs.append(feet.Leg(thigh, shin, foot, toe) if thigh >= 0 else None)
     if all(legs) and {legs[0].thigh, legs[0].shin} & {legs[1].thigh, legs[1].shin}:
         return [None, None]  # the "legs" meet below the pelvis: these are not two two-bone legs
     return legs

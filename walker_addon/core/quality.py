@@ -5,7 +5,11 @@ import numpy as np
 CONTACT_HEIGHT = 0.05   # GMD: a foot is in contact within 5 cm of the ground on two consecutive frames
 SKATE_SPEED = 0.5       # GMD: m/s of horizontal speed above which a foot in contact skates
 SKATE_WINDOW = 5        # frames
-TOUCHING = 0.002        # metres: a point this near the ground (the penetration tolerance) is on it, for drift
+# Drift follows a contact point while it rests on the ground: within TOUCHING (the penetration
+# tolerance) of its lowest in the stance, if that lowest is within RESTING (the float target) of the
+# ground. A foot hovering a few millimetres while it slides counts; a heel lifting off does not.
+TOUCHING = 0.002        # metres
+RESTING = 0.005         # metres
 
 
 def _intervals(mask):
@@ -45,7 +49,8 @@ def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls):
         for s, e in _intervals(planted[:, j]):
             worst = 0.0
             for c in (2 * j, 2 * j + 1):
-                touching = np.flatnonzero(gap[s:e + 1, c] < TOUCHING) + s
+                lowest = max(gap[s:e + 1, c].min(), 0.0)
+                touching = np.flatnonzero(gap[s:e + 1, c] - lowest < TOUCHING) + s if lowest <= RESTING else []
                 if len(touching) > 1:
                     xy = points[touching, c, :2]
                     worst = max(worst, float(np.linalg.norm(xy - xy[0], axis=1).max()))

@@ -36,7 +36,7 @@ def lay(ground, points, balls, pivots, normal_assumed, align):
     laid along the heel and the point of the sole under the ball (the toe point without a toe bone),
     onto the ground under them and once more under where that first turn puts them, since on rough
     ground the two differ; the toe then bends so its tip is as high over its ground as the heel over
-    its own, again twice.
+    its own, again twice. A foot with no ground under a point keeps what it had, and NaN gaps there.
     """
     k = len(points)
     heel, tip = points[:, 0], points[:, 1]
@@ -47,11 +47,9 @@ def lay(ground, points, balls, pivots, normal_assumed, align):
     def placed(q, p):
         return np.einsum("kij,kmj->kmi", q, p - pivots[:, None]) + pivots[:, None]
 
-    def under(p):  # the ground (K, m, 3), its normals and where there is any, under points (K, m, 3)
+    def under(p):  # the ground (K, m, 3) and its normals under points (K, m, 3), and where all have any
         g, nrm, hit = ground.cast(p[..., :2].reshape(-1, 2))
-        hit = hit.reshape(p.shape[:2])
-        return (np.where(hit[..., None], g.reshape(p.shape), p), np.where(hit[..., None], nrm.reshape(p.shape), 0.0),
-                hit.all(axis=1))
+        return g.reshape(p.shape), nrm.reshape(p.shape), hit.reshape(p.shape[:2]).all(axis=1)
 
     q = np.broadcast_to(np.eye(3), (k, 3, 3)).copy()
     if align:

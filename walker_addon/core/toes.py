@@ -13,7 +13,7 @@ def bend_to(ball, tip, height):
     ball so that its tip is at `height` (N,), by at most TOE_LIMIT; + raises the tip."""
     v = tip - ball
     pitch = np.arctan2(v[:, 2], np.linalg.norm(v[:, :2], axis=1))
-    want = np.arcsin(np.clip((height - ball[:, 2]) / np.linalg.norm(v, axis=1), -1.0, 1.0))
+    want = np.arcsin(np.clip((height - ball[:, 2]) / np.maximum(np.linalg.norm(v, axis=1), 1e-12), -1.0, 1.0))
     return unit(np.cross(v, [0.0, 0.0, 1.0])), np.clip(want - pitch, -TOE_LIMIT, TOE_LIMIT)
 
 

@@ -29,10 +29,12 @@ import time
 import tracemalloc
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
+for _path in (ROOT, os.path.join(ROOT, "tests")):  # the add-on, and the tests' NLA stack builders
+    if _path not in sys.path:
+        sys.path.insert(0, _path)
 
 import bpy  # noqa: E402
+import builders  # noqa: E402
 import numpy as np  # noqa: E402
 
 from walker_addon import demo  # noqa: E402
@@ -151,12 +153,7 @@ def nla_rig(rig, walks, rows, f0):
     """A copy of the rig playing the five walks as Replace strips, influences keyed on every frame from
     Walker's own report rows: flat 1, the side walk w_lr (left_high where φ >= 0, else right_high),
     the along walk w_fb (uphill where θ >= 0, else downhill), the others 0 — eq. 2-3 as an NLA stack."""
-    ob = rig.copy()
-    ob.data = rig.data.copy()
-    bpy.context.scene.collection.objects.link(ob)
-    ob.animation_data.action = None
-    for pb in ob.pose.bones:
-        pb.location, pb.rotation_quaternion, pb.scale = (0, 0, 0), (1, 0, 0, 0), (1, 1, 1)
+    ob = builders.nla_twin(rig)
     frames = np.array([r["frame"] for r in rows], dtype=float)
     w_fb, w_lr = np.array([r["w_fb"] for r in rows]), np.array([r["w_lr"] for r in rows])
     up, left = np.array([r["theta"] >= 0 for r in rows]), np.array([r["phi"] >= 0 for r in rows])
@@ -165,17 +162,7 @@ def nla_rig(rig, walks, rows, f0):
                  "downhill": np.where(up, 0.0, w_fb)}
     cycle = walks["flat"].frame_range[1] - walks["flat"].frame_range[0]
     for role in ("flat", "cross_left_high", "cross_right_high", "uphill", "downhill"):  # bottom to top
-        action = walks[role]
-        track = ob.animation_data.nla_tracks.new()
-        track.name = role
-        strip = track.strips.new(role, f0, action)
-        if strip.action_slot is None or strip.action_slot.handle != action.slots[0].handle:
-            strip.action_slot = action.slots[0]
-        strip.blend_type = "REPLACE"
-        strip.extrapolation = "HOLD" if role == "flat" else "HOLD_FORWARD"
-        strip.scale = cycle / (action.frame_range[1] - action.frame_range[0])
-        strip.repeat = math.ceil(len(rows) / cycle) + 2
-        strip.use_animated_influence = True
+        strip = builders.replace_strip(ob, walks[role], role, f0, cycle, len(rows), role == "flat")
         strip.keyframe_insert("influence", frame=f0)
         fc = strip.fcurves.find("influence")
         fc.keyframe_points.clear()

@@ -137,3 +137,31 @@ def line(name="Path", start=(0, 0, 0), heading_deg=0.0, length=10.0):
     h = math.radians(heading_deg)
     end = (start[0] + length * math.cos(h), start[1] + length * math.sin(h), start[2])
     return curve(name, [start, end])
+
+
+def nla_twin(ob):
+    """A copy of the armature with no Action and every pose channel at rest, to play an NLA stack."""
+    twin = link(ob.copy())
+    twin.data = ob.data.copy()
+    twin.animation_data.action = None
+    for pb in twin.pose.bones:
+        pb.location, pb.scale = (0, 0, 0), (1, 1, 1)
+        pb.rotation_quaternion, pb.rotation_euler, pb.rotation_axis_angle = (1, 0, 0, 0), (0, 0, 0), (0, 0, 1, 0)
+    return twin
+
+
+def replace_strip(ob, action, name, start, cycle, frames, bottom):
+    """A Replace strip on a track of its own playing `action` from frame `start`, one of its cycles
+    every `cycle` frames, for `frames` frames (and two cycles to spare), its influence animated: a
+    level of method.md's blend as an NLA stack. The bottom strip (the flat walk) holds before and after."""
+    track = ob.animation_data.nla_tracks.new()
+    track.name = name
+    strip = track.strips.new(name, start, action)
+    if strip.action_slot is None or strip.action_slot.handle != action.slots[0].handle:
+        strip.action_slot = action.slots[0]
+    strip.blend_type = "REPLACE"
+    strip.extrapolation = "HOLD" if bottom else "HOLD_FORWARD"
+    strip.scale = cycle / (action.frame_range[1] - action.frame_range[0])
+    strip.repeat = math.ceil(frames / cycle) + 2
+    strip.use_animated_influence = True
+    return strip

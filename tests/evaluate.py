@@ -4,6 +4,7 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
+from walker_addon.blender import actions
 from walker_addon.core.contact import CONTACT_ROLES
 
 
@@ -37,3 +38,16 @@ def gaps(ob, terrain, contacts, frames):
     """(F, 4) height of each contact point above the terrain, as Blender evaluates the bake."""
     pts = contact_points(ob, contacts, frames)
     return pts[..., 2] - ground_height(terrain, pts[..., :2].reshape(-1, 2)).reshape(len(frames), 4)
+
+
+def keys(action, slot=None, props=("co",)):
+    """{(data path, array index): the keys' `props`, read in bulk and laid end to end} of the F-curves
+    of an Action's slot (its first by default); {} where the slot has no channels."""
+    bag = actions.channelbag(action, slot or action.slots[0])
+    out = {}
+    for fc in bag.fcurves if bag else ():
+        arrays = [np.empty(2 * len(fc.keyframe_points)) for _ in props]
+        for prop, a in zip(props, arrays):
+            fc.keyframe_points.foreach_get(prop, a)
+        out[(fc.data_path, fc.array_index)] = np.concatenate(arrays)
+    return out

@@ -13,8 +13,7 @@ import bpy
 import builders as B
 import numpy as np
 import pytest
-
-from walker_addon.blender import actions
+from evaluate import keys as baked_keys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
@@ -40,15 +39,7 @@ def job(blend, out, **options):
 def keys(path):
     """{action: {(data_path, index): keyframe co}} of the bakes in a saved file."""
     bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
-    out = {}
-    for action in bpy.data.actions:
-        if action.name.endswith("_walk"):
-            bag = actions.channelbag(action, action.slots[0])
-            for fc in bag.fcurves:
-                co = np.empty(2 * len(fc.keyframe_points))
-                fc.keyframe_points.foreach_get("co", co)
-                out.setdefault(action.name, {})[(fc.data_path, fc.array_index)] = co
-    return out
+    return {action.name: baked_keys(action) for action in bpy.data.actions if action.name.endswith("_walk")}
 
 
 @pytest.fixture(scope="module")

@@ -325,12 +325,7 @@ def test_partly_keyed_group_leaves_missing_components_to_the_walks_below(clean_b
 
 def nla_twin(ob, walks, result, theta_deg, phi_deg, frame_start, along_factor=1.0):
     """A copy of the rig playing flat / cross / along strips in Replace mode, per method.md."""
-    ob2 = builders.link(ob.copy())
-    ob2.data = ob.data.copy()
-    ob2.animation_data.action = None
-    for pb in ob2.pose.bones:
-        pb.location, pb.scale = (0, 0, 0), (1, 1, 1)
-        pb.rotation_quaternion, pb.rotation_euler, pb.rotation_axis_angle = (1, 0, 0, 0), (0, 0, 0), (0, 0, 1, 0)
+    ob2 = builders.nla_twin(ob)
     row = result.report["frames"][0]
     side = LEFT_HIGH if phi_deg >= 0 else RIGHT_HIGH
     along = UPHILL if theta_deg >= 0 else DOWNHILL
@@ -341,17 +336,7 @@ def nla_twin(ob, walks, result, theta_deg, phi_deg, frame_start, along_factor=1.
     L = walks[FLAT].frame_range[1] - walks[FLAT].frame_range[0]
     n_frames = len(result.report["frames"])
     for role, influence in stack:
-        action = walks[role]
-        track = ob2.animation_data.nla_tracks.new()
-        track.name = role
-        strip = track.strips.new(role, frame_start, action)
-        if strip.action_slot is None or strip.action_slot.handle != action.slots[0].handle:
-            strip.action_slot = action.slots[0]
-        strip.blend_type = "REPLACE"
-        strip.extrapolation = "HOLD" if role == FLAT else "HOLD_FORWARD"
-        strip.scale = L / (action.frame_range[1] - action.frame_range[0])  # one cycle spans L frames
-        strip.repeat = math.ceil(n_frames / L) + 2
-        strip.use_animated_influence = True
+        strip = builders.replace_strip(ob2, walks[role], role, frame_start, L, n_frames, role == FLAT)
         strip.influence = influence
         strip.keyframe_insert("influence", frame=frame_start)
     return ob2

@@ -6,7 +6,7 @@ import bpy
 import builders as B
 import numpy as np
 import pytest
-from evaluate import contact_points, ground_height
+from evaluate import contact_points, ground_height, keys
 
 from walker_addon import demo
 from walker_addon.bake import Settings, bake
@@ -99,12 +99,8 @@ def test_harsh_terrain(clean_bpy, curve):
     assert full["stance_drift_max_mm"] <= 5.0, full
     assert full["skating_ratio"] == 0.0, full
     assert full["knee_hyperextension_frames"] == 0, full
-    from walker_addon.blender import actions
-    bag = actions.channelbag(result.action, result.action.slots[0])
-    for fc in bag.fcurves:
-        values = np.empty(2 * len(fc.keyframe_points))
-        fc.keyframe_points.foreach_get("co", values)
-        assert np.isfinite(values).all(), fc.data_path
+    for (path, _), values in keys(result.action).items():
+        assert np.isfinite(values).all(), path
 
 
 def test_unreachable_ground_lowers_the_body(clean_bpy):

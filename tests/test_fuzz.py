@@ -12,13 +12,13 @@ import os
 import bpy
 import builders as B
 import numpy as np
+from evaluate import keys
 from hypothesis import HealthCheck, currently_in_test_context, event, given, note
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 
 from walker_addon import demo
 from walker_addon.bake import Settings, bake
-from walker_addon.blender import actions
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
 
@@ -68,11 +68,7 @@ def snapshot(walks):
     out = {}
     for role, action in walks.items():
         for slot in action.slots:
-            bag = actions.channelbag(action, slot)
-            for fc in (bag.fcurves if bag else ()):
-                co = np.empty(2 * len(fc.keyframe_points))
-                fc.keyframe_points.foreach_get("co", co)
-                out[(role, slot.identifier, fc.data_path, fc.array_index)] = co
+            out.update({(role, slot.identifier, *key): co for key, co in keys(action, slot).items()})
         out[(role, "range")] = tuple(action.frame_range)
     return out
 
@@ -92,12 +88,10 @@ def check(ob, terrain, path, walks, **kw):
     assert after.keys() == before.keys()
     for key, value in before.items():
         assert np.array_equal(after[key], value), f"base walk changed: {key}"
-    bag = actions.channelbag(result.action, result.action.slots[0])
-    assert len(bag.fcurves) > 0
-    for fc in bag.fcurves:
-        co = np.empty(2 * len(fc.keyframe_points))
-        fc.keyframe_points.foreach_get("co", co)
-        assert np.isfinite(co).all(), f"NaN or inf keyed in {fc.data_path}[{fc.array_index}]"
+    baked = keys(result.action)
+    assert len(baked) > 0
+    for (path, index), co in baked.items():
+        assert np.isfinite(co).all(), f"NaN or inf keyed in {path}[{index}]"
     s = result.report["summary"]
     if currently_in_test_context():
         note(f"{s['frames']} frames, warnings: {result.warnings}")

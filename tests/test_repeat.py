@@ -9,24 +9,14 @@ import bpy
 import builders as B
 import numpy as np
 import pytest
+from evaluate import keys
 
 import walker_addon
 from walker_addon.bake import Settings, bake
-from walker_addon.blender import actions
 from walker_addon.core.errors import WalkerError
 from walker_addon.ui.props import bake_recorded
 
 CLI = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "bake_cli.py")
-
-
-def keys(action):
-    bag = actions.channelbag(action, action.slots[0])
-    out = {}
-    for fc in bag.fcurves:
-        co = np.empty(2 * len(fc.keyframe_points))
-        fc.keyframe_points.foreach_get("co", co)
-        out[(fc.data_path, fc.array_index)] = co
-    return out
 
 
 @pytest.fixture

@@ -332,4 +332,3 @@ def test_curve_sampler_is_fcurve_evaluate(clean_bpy):
         for key, fc in curves.items():
             want = np.array([fc.evaluate(x) for x in t.tolist()])
             assert np.array_equal(got[key], want), (key, fc.keyframe_points[0].interpolation)
-    assert all(np.array_equal(a, read.sample_curves(curves, times)[k]) for k, a in sampler(times).items())

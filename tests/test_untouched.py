@@ -3,21 +3,14 @@
 import bpy
 import builders as B
 import numpy as np
+from evaluate import keys
 
 from walker_addon.bake import Settings, bake
 from walker_addon.blender import actions
 
 
 def snapshot(action):
-    bag = actions.channelbag(action, action.slots[0])
-    out = {}
-    for fc in bag.fcurves:
-        co = np.empty(2 * len(fc.keyframe_points))
-        fc.keyframe_points.foreach_get("co", co)
-        hl = np.empty_like(co)
-        fc.keyframe_points.foreach_get("handle_left", hl)
-        out[(fc.data_path, fc.array_index)] = np.concatenate([co, hl])
-    return out, tuple(action.frame_range), action.name
+    return keys(action, props=("co", "handle_left")), tuple(action.frame_range), action.name
 
 
 def test_base_actions_and_scene_are_left_as_they_were(clean_bpy):

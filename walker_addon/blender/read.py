@@ -149,11 +149,6 @@ def _pose_channel(fc):
     return m.group(1).replace('\\"', '"').replace("\\\\", "\\"), m.group(2)
 
 
-def sample_curves(curves, times):
-    """{key: (len(times),) values} of each F-curve evaluated at the given frames."""
-    return CurveSampler(curves)(times)
-
-
 KEY_GAP = 0.001  # frames: keys at least this far apart are told apart by Blender's search (0.0001)
 
 

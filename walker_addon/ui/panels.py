@@ -49,17 +49,20 @@ class WALKER_PT_main(_WalkerPanel, bpy.types.Panel):
         layout.operator("walker.add_demo", icon="ARMATURE_DATA")
 
 
+def _required(layout, st, names):
+    """A row for each of these settings, in red while it is empty."""
+    for name in names:
+        row = layout.row()
+        row.alert = getattr(st, name) is None
+        row.prop(st, name)
+
+
 class WALKER_PT_walks(_ArmaturePanel, bpy.types.Panel):
     bl_label = "Base Walks"
 
     def draw(self, context):
         layout = self.layout
-        st = _armature(context).walker
-        col = layout.column()
-        for role in ROLES:
-            row = col.row()
-            row.alert = getattr(st, role) is None
-            row.prop(st, role)
+        _required(layout.column(), _armature(context).walker, ROLES)
         layout.operator("walker.assign_walks", icon="AUTO")
 
 
@@ -69,10 +72,7 @@ class WALKER_PT_course(_ArmaturePanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         st = _armature(context).walker
-        for name in ("terrain", "path"):
-            row = layout.row()
-            row.alert = getattr(st, name) is None
-            row.prop(st, name)
+        _required(layout, st, ("terrain", "path"))
         col = layout.column(heading="Frames")
         col.prop(st, "use_scene_start")
         sub = col.row()

@@ -37,10 +37,9 @@ import bpy  # noqa: E402
 import builders  # noqa: E402
 import numpy as np  # noqa: E402
 
-from walker_addon import demo  # noqa: E402
-from walker_addon.bake import Settings, bake  # noqa: E402
-from walker_addon.blender import actions  # noqa: E402
+from walker_addon.blender import actions, demo  # noqa: E402
 from walker_addon.core.pose import ROLES  # noqa: E402
+from walker_addon.pipeline import Settings, bake  # noqa: E402
 
 CONTACTS = {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
             "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}

@@ -5,7 +5,7 @@
     blender -b IN.blend --python scripts/bake_cli.py -- --out OUT.blend [options]
     python scripts/bake_cli.py batch JOBS.toml [--workers N] [--scheduler ADDRESS] [--skip-existing]
 
-Exit codes: 0 baked, 2 bad input (one line on stderr), 1 unexpected failure; batch: walker_addon/batch.py.
+Exit codes: 0 baked, 2 bad input (one line on stderr), 1 unexpected failure; batch: walker_cli/batch.py.
 """
 
 import argparse
@@ -18,8 +18,8 @@ import traceback
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from walker_addon.batch import WALKER_OPTIONS  # noqa: E402 - the standard library only
 from walker_addon.core.pose import ROLES  # noqa: E402 - numpy only, importable before bpy
+from walker_cli.batch import WALKER_OPTIONS  # noqa: E402 - the standard library only
 
 
 class InputError(Exception):
@@ -81,7 +81,7 @@ def script_args(argv):
 def main(argv=None):
     argv = script_args(sys.argv if argv is None else argv)
     if argv[:1] == ["batch"]:
-        from walker_addon import batch
+        from walker_cli import batch
 
         return batch.main(argv[1:], parser(), os.path.abspath(__file__))
     try:
@@ -113,17 +113,17 @@ def run(args):
     except ImportError:
         raise InputError("bpy is not importable; run under Blender or install it: pip install bpy") from None
     if args.plot:
-        from walker_addon import plot
+        from walker_cli import plot
 
         plot.require()  # before anything is baked or written
     import walker_addon
-    from walker_addon import retarget
-    from walker_addon.bake import Settings
-    from walker_addon.ui.props import bake_settings, fill
+    from walker_addon.blender import retarget
+    from walker_addon.pipeline.history import bake_settings, fill
+    from walker_addon.pipeline.settings import Settings
 
     if not hasattr(bpy.types.Object, "walker"):  # not installed as an extension: read saved settings anyway
-        walker_addon.register()
-        atexit.register(walker_addon.unregister)  # pip bpy 4.5 hangs on exit with a poll callback registered
+        walker_addon.register_settings()
+        atexit.register(walker_addon.unregister_settings)  # pip bpy 4.5 hangs on exit with a poll callback registered
     if args.demo:
         if args.walkers:
             raise InputError("--walkers needs a --blend file, not --demo")
@@ -192,8 +192,8 @@ def print_quality(quality):
 def bake_one(args, armature, terrain, path, walks, saved):
     """One walker's bake: every option not given comes from the armature's saved Walker settings
     (their defaults if none)."""
-    from walker_addon.bake import Settings
-    from walker_addon.ui.props import bake_recorded
+    from walker_addon.pipeline.history import bake_recorded
+    from walker_addon.pipeline.settings import Settings
 
     given = dict(frame_start=args.frame_start, frame_end=args.frame_end, speed=args.speed,
                  forward_axis=args.forward_axis, contacts=parse_contacts(args.contacts),
@@ -215,7 +215,7 @@ def pictures(args, armature, result):
     if args.preview:
         import time
 
-        from walker_addon import preview
+        from walker_addon.blender import preview
 
         t0 = time.perf_counter()
         frames = preview.spread_frames([row["frame"] for row in result.report["frames"]])
@@ -223,7 +223,7 @@ def pictures(args, armature, result):
         print(f"walker: preview of frames {', '.join(map(str, frames))} in {time.perf_counter() - t0:.1f} s "
               f"-> {args.preview}")
     if args.plot:
-        from walker_addon import plot
+        from walker_cli import plot
 
         atomic_write(args.plot, lambda tmp: plot.write_plot(tmp, result.report))
         print(f"walker: plot -> {args.plot}")

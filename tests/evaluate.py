@@ -5,7 +5,7 @@ import numpy as np
 from mathutils import Vector
 
 from walker_addon.blender import actions
-from walker_addon.core.contact import CONTACT_ROLES
+from walker_addon.core.grounding import CONTACT_ROLES
 
 
 def contact_points(ob, contacts, frames):

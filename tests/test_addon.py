@@ -29,8 +29,9 @@ from mathutils import Matrix
 
 import walker_addon
 from walker_addon.blender import actions
-from walker_addon.core.contact import CONTACT_ROLES
+from walker_addon.core.grounding import CONTACT_ROLES
 from walker_addon.core.pose import ROLES
+from walker_addon.pipeline import history
 from walker_addon.ui import operators, panels, props
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -524,7 +525,7 @@ def test_panels_draw_for_an_empty_armature(scene):
     for cls in panels.classes[1:]:
         assert cls.poll(bpy.context), cls.__name__
     main = draw(panels.WALKER_PT_main)
-    gaps = props.missing(ob)
+    gaps = history.missing(ob)
     assert len(gaps) == 8 and gaps[-1] == "heel and toe points"
     assert main.labels() == ["Needs:", *gaps]
     assert all(c.alert and c.within == "box" for c in main.calls("label"))
@@ -637,6 +638,6 @@ def test_panel_rebakes_and_clears_a_cli_bake(scene, tmp_path):
 
 def test_unfindable_heel_and_toe_are_flagged_before_baking(scene):
     ob = set_rig(terrain=B.plane("Ground"), path=B.line("Route"), contacts=False)  # bones foot.L / foot.R
-    assert props.missing(ob) == ["heel and toe points"]
+    assert history.missing(ob) == ["heel and toe points"]
     with pytest.raises(RuntimeError, match="poll.. Walker needs heel and toe points"):
         bpy.ops.walker.bake()

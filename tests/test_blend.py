@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from mathutils import Matrix, Vector
 
-from walker_addon.bake import Settings, bake
 from walker_addon.blender import actions
 from walker_addon.core.pose import ROLES
+from walker_addon.pipeline import Settings, bake
 
 FLAT, UPHILL, DOWNHILL, LEFT_HIGH, RIGHT_HIGH = ROLES
 ALL = set(ROLES)

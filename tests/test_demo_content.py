@@ -7,8 +7,7 @@ import bpy
 import numpy as np
 import pytest
 
-from walker_addon import demo
-from walker_addon.blender import actions
+from walker_addon.blender import actions, demo
 from walker_addon.core.pose import ROLES
 
 NORMALS = {

@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 from mathutils import Matrix
 
-from walker_addon.bake import MAX_FRAMES, Settings, bake
 from walker_addon.blender import actions
 from walker_addon.core.errors import WalkerError
+from walker_addon.pipeline import Settings, bake
+from walker_addon.pipeline.bake import MAX_FRAMES
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
@@ -393,7 +394,7 @@ sys.path.insert(0, {scripts!r})
 import bake_cli
 stage = {stage!r}
 if stage == "bake":
-    import walker_addon.checks as wc
+    import walker_addon.pipeline.checks as wc
     real = wc.grounding
     def slow(*a):  # with the new Action written and assigned, before it is named
         print("READY", flush=True); time.sleep(60); return real(*a)

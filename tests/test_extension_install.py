@@ -8,7 +8,6 @@ import json
 import os
 import subprocess
 import sys
-import tomllib
 import zipfile
 
 import bpy
@@ -61,30 +60,21 @@ def built_zip(tmp_path_factory):
     return path
 
 
-def test_zip_holds_only_the_build_paths(built_zip):
-    with open(os.path.join(ROOT, "blender_manifest.toml"), "rb") as f:
-        paths = tomllib.load(f)["build"]["paths"]
-    names = [n for n in zipfile.ZipFile(built_zip).namelist() if not n.endswith("/")]
-    assert "blender_manifest.toml" in names
+SHIPPED = ("__init__.py", "LICENSE", "blender_manifest.toml")  # the files at the top of the zip
+SHIPPED_FOLDERS = ("walker_addon", "presets")  # and these folders, whole
 
-    def listed(name):
-        return any(name == p or name.startswith(p.rstrip("/") + "/") for p in paths)
 
-    stray = [n for n in names if n != "blender_manifest.toml" and not listed(n)]
-    assert not stray, stray
-    assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
-    # ... and everything the listed paths hold (bar caches) did ship.
-    on_disk = set()
-    for p in paths:
-        full = os.path.join(ROOT, p)
-        if os.path.isfile(full):
-            on_disk.add(p)
-        for folder, dirs, files in os.walk(full):
+def test_zip_holds_the_add_on_and_nothing_else(built_zip):
+    names = {n for n in zipfile.ZipFile(built_zip).namelist() if not n.endswith("/")}
+    want = set(SHIPPED)
+    for top in SHIPPED_FOLDERS:
+        for folder, dirs, files in os.walk(os.path.join(ROOT, top)):
             dirs[:] = [d for d in dirs if d != "__pycache__"]
-            on_disk |= {os.path.relpath(os.path.join(folder, n), ROOT).replace(os.sep, "/")
-                        for n in files if not n.endswith(".pyc")}
-    assert on_disk <= set(names), sorted(on_disk - set(names))
-
+            want |= {os.path.relpath(os.path.join(folder, n), ROOT).replace(os.sep, "/") for n in files}
+    assert names == want, (sorted(names - want), sorted(want - names))
+    for left_out in ("walker_cli/batch.py", "scripts/make_demo_walks.py", "tests/conftest.py",
+                     "benchmarks/bench_bake.py"):
+        assert os.path.isfile(os.path.join(ROOT, left_out)) and left_out not in names
 
 def test_install_enable_add_demo_and_bake(built_zip, tmp_path):
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))

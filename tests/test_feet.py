@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from evaluate import contact_points, ground_height, keys
 
-from walker_addon import demo
-from walker_addon.bake import Settings, bake
+from walker_addon.blender import demo
+from walker_addon.pipeline import Settings, bake
 
 DEMO_CONTACTS = {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
                  "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}
@@ -206,8 +206,8 @@ def test_two_bone_ik_meets_reachable_targets_and_stops_short_of_the_others():
     """Random bent legs and ankle targets up to 15 cm from the posed ankle: a reachable one is met
     exactly, bone lengths are kept and the knee bends to the side the pose bends it; an unreachable
     one is met as nearly as a leg straight to REACH of its length allows, and flagged."""
-    from walker_addon.core.feet import REACH
-    from walker_addon.core.ik import two_bone, unit
+    from walker_addon.core.feet.legs import REACH, two_bone
+    from walker_addon.core.rotations import unit
 
     rng = np.random.default_rng(5)
     n = 5000
@@ -235,7 +235,7 @@ def test_toe_bone_and_ball_found_under_a_toe_end_bone(clean_bpy):
     """A toe point on a bone below the toe bone (Mixamo's LeftToe_End) still finds the toe bone, the
     foot's child on the way to it, and the ball at its head; a toe point on the foot bone has none."""
     from walker_addon.blender import read
-    from walker_addon.core import plant
+    from walker_addon.core.feet import legs
 
     ob = demo.build_demo(bpy.context.scene)["armature"]
     bpy.context.view_layer.objects.active = ob
@@ -252,11 +252,11 @@ def test_toe_bone_and_ball_found_under_a_toe_end_bone(clean_bpy):
                 for side, s in (("left", "L"), ("right", "R"))
                 for part, bone, e in (("heel", "heel.{s}", "head"), ("toe", toe_point, end))}
 
-    found = plant.feet_and_toes(rig, contacts("toe_end.{s}", "head"))
+    found = legs.feet_and_toes(rig, contacts("toe_end.{s}", "head"))
     assert [(rig.names[f], rig.names[t]) for f, t in found] == [("foot.L", "toe.L"), ("foot.R", "toe.R")]
-    legs = plant.find_legs(rig, contacts("toe_end.{s}", "head"))
-    assert [rig.names[leg.toe] for leg in legs] == ["toe.L", "toe.R"]
-    assert [t for _, t in plant.feet_and_toes(rig, contacts("foot.{s}", "tail"))] == [None, None]
+    found_legs = legs.find_legs(rig, contacts("toe_end.{s}", "head"))
+    assert [rig.names[leg.toe] for leg in found_legs] == ["toe.L", "toe.R"]
+    assert [t for _, t in legs.feet_and_toes(rig, contacts("foot.{s}", "tail"))] == [None, None]
 
 
 def test_drift_catches_a_foot_that_hovers_while_it_slides():

@@ -5,11 +5,11 @@ import builders as B
 import numpy as np
 import pytest
 
-from walker_addon.bake import Settings, bake
 from walker_addon.blender import read
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.fk import armature_matrices, bone_point
 from walker_addon.core.pose import DEFAULTS, PROPS, Layout
+from walker_addon.pipeline import Settings, bake
 
 
 def test_fk_matches_blender_with_connected_bones_and_every_rotation_mode(clean_bpy):

@@ -17,10 +17,10 @@ from hypothesis import HealthCheck, currently_in_test_context, event, given, not
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 
-from walker_addon import demo
-from walker_addon.bake import Settings, bake
+from walker_addon.blender import demo
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
+from walker_addon.pipeline import Settings, bake
 
 EXAMPLES = int(os.environ.get("WALKER_FUZZ_EXAMPLES", "15"))
 # In CI the examples are the same every run (derandomize), so a red run is a regression, not luck;

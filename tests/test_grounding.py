@@ -9,7 +9,7 @@ import pytest
 from evaluate import gaps
 from mathutils import Vector
 
-from walker_addon.bake import Settings, bake
+from walker_addon.pipeline import Settings, bake
 
 
 @pytest.mark.parametrize("terrain_kind", ["tilted", "bumpy"])

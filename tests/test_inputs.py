@@ -5,10 +5,10 @@ import builders as B
 import numpy as np
 import pytest
 
-from walker_addon.bake import Settings, bake
 from walker_addon.blender import read
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.names import guess_walks, resolve_contacts
+from walker_addon.pipeline import Settings, bake
 
 
 def test_terrain_modifiers_count(clean_bpy):

@@ -24,17 +24,4 @@ def test_manifest_fields():
     assert (m["id"], m["name"], m["blender_version_min"]) == ("walker", "Walker", "4.5.0")
     assert m["license"] == ["SPDX:GPL-3.0-or-later"]
     assert len(m["tagline"]) <= 64 and m["tagline"][-1].isalnum()
-    for path in m["build"]["paths"]:
-        assert os.path.exists(os.path.join(ROOT, path)), path
-
-
-def test_build_paths_list_every_shipped_file():
-    """Blender's builder takes files, not folders: every module and preset must be listed."""
-    with open(os.path.join(ROOT, "blender_manifest.toml"), "rb") as f:
-        listed = set(tomllib.load(f)["build"]["paths"])
-    shipped = set()
-    for top in ("walker_addon", "presets"):
-        for folder, dirs, files in os.walk(os.path.join(ROOT, top)):
-            dirs[:] = [d for d in dirs if d != "__pycache__"]
-            shipped |= {os.path.relpath(os.path.join(folder, n), ROOT) for n in files if not n.endswith(".pyc")}
-    assert shipped <= listed, sorted(shipped - listed)
+    assert "paths" not in m["build"] and "/walker_cli/" in m["build"]["paths_exclude_pattern"]

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from mathutils import Matrix
 
-from walker_addon.bake import Settings, bake
 from walker_addon.blender import actions
+from walker_addon.pipeline import Settings, bake
 
 
 def dense_curve(path):

@@ -9,9 +9,10 @@ import bpy
 import numpy as np
 import pytest
 
-from walker_addon import demo, plot, preview
-from walker_addon.bake import Settings, bake
+from walker_addon.blender import demo, preview
 from walker_addon.core.errors import WalkerError
+from walker_addon.pipeline import Settings, bake
+from walker_cli import plot
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = os.path.join(ROOT, "scripts", "bake_cli.py")

@@ -12,9 +12,9 @@ import pytest
 from evaluate import keys
 
 import walker_addon
-from walker_addon.bake import Settings, bake
 from walker_addon.core.errors import WalkerError
-from walker_addon.ui.props import bake_recorded
+from walker_addon.pipeline import Settings, bake
+from walker_addon.pipeline.history import bake_recorded
 
 CLI = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "bake_cli.py")
 

@@ -5,11 +5,10 @@ import numpy as np
 import pytest
 from evaluate import gaps
 
-from walker_addon import demo, retarget
-from walker_addon.bake import Settings, bake
-from walker_addon.blender import actions
+from walker_addon.blender import actions, demo, retarget
 from walker_addon.core.names import match_rig, resolve_contacts, rig_presets
 from walker_addon.core.pose import ROLES
+from walker_addon.pipeline import Settings, bake
 
 
 def _armature(names):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from mathutils import Matrix, Vector
 
-from walker_addon.bake import Settings, bake
+from walker_addon.pipeline import Settings, bake
 
 
 def expected_slopes(terrain, heading_deg):

@@ -7,12 +7,12 @@ import builders
 import numpy as np
 import pytest
 
-from walker_addon.bake import Settings, bake
 from walker_addon.blender import actions
 from walker_addon.core import simplify
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import Layout, blend_pose, blend_pose_at
 from walker_addon.core.terrain import Ground
+from walker_addon.pipeline import Settings, bake
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

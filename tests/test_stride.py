@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from evaluate import contact_points
 
-from walker_addon.bake import Settings, bake
 from walker_addon.blender import actions
 from walker_addon.core.pose import ROLES
+from walker_addon.pipeline import Settings, bake
 
 
 def stance_drift(ob, frames, contacts, side, start_phase, length):

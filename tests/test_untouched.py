@@ -5,8 +5,8 @@ import builders as B
 import numpy as np
 from evaluate import keys
 
-from walker_addon.bake import Settings, bake
 from walker_addon.blender import actions
+from walker_addon.pipeline import Settings, bake
 
 
 def snapshot(action):

@@ -1,13 +1,13 @@
-"""Walker's add-on package: registration only. The bake itself is `walker_addon.bake.bake`."""
+"""Walker's add-on package: registration only. The bake itself is `walker_addon.pipeline.bake`."""
+
+import importlib
 
 # Registered in this order and unregistered in reverse: settings first, then operators, then panels.
 _MODULES = ("props", "operators", "panels")
 
 
-def _modules():
-    import importlib
-
-    return [importlib.import_module(f".ui.{name}", __name__) for name in _MODULES]
+def _modules(names=_MODULES):
+    return [importlib.import_module(f".ui.{name}", __name__) for name in names]
 
 
 def register():
@@ -18,3 +18,12 @@ def register():
 def unregister():
     for module in reversed(_modules()):
         module.unregister()
+
+
+def register_settings():
+    """Only the settings on armature objects (`Object.walker`), which the command line reads."""
+    _modules(("props",))[0].register()
+
+
+def unregister_settings():
+    _modules(("props",))[0].unregister()

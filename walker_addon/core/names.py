@@ -10,8 +10,9 @@ import json
 import os
 import re
 
-from .contact import CONTACT_ROLES
+from ..presets import preset_path
 from .errors import WalkerError
+from .grounding import CONTACT_ROLES
 from .pose import ROLES
 
 # Tried in order; the first pattern matching exactly one Action wins.
@@ -23,8 +24,6 @@ WALK_PATTERNS = {
     "cross_right_high": [r"cross[_ .-]?right[_ .-]?high", r"right[_ .-]?high", r"cross[_ .-]?r($|[_ .-])"],
 }
 
-RIGS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-                        "presets", "rigs")
 _PRESETS = []
 # The roles a walk retargets, parents first (the heel and toe-end roles only place contact points).
 ROLES_RETARGET = ("hips", "spine", "chest", "neck", "head") + tuple(
@@ -35,9 +34,9 @@ def rig_presets():
     """The rig presets of presets/rigs/*.json, in their 'order' (then file name)."""
     if not _PRESETS:
         found = []
-        for fn in sorted(os.listdir(RIGS_DIR)):
+        for fn in sorted(os.listdir(preset_path("rigs"))):
             if fn.endswith(".json"):
-                with open(os.path.join(RIGS_DIR, fn), encoding="utf-8") as fh:
+                with open(preset_path("rigs", fn), encoding="utf-8") as fh:
                     data = json.load(fh)
                 data["file"] = fn
                 found.append(data)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .contact import CONTACT_ROLES
+from .grounding import CONTACT_ROLES
 
 
 def _range(a):

@@ -110,3 +110,60 @@ def quat_to_axis_angle(q):
     angle = 2 * np.arctan2(s, q[..., 0])
     axis = np.where((s > 1e-12)[..., None], q[..., 1:] / np.where(s > 1e-12, s, 1)[..., None], [0.0, 1.0, 0.0])
     return np.concatenate([angle[..., None], axis], axis=-1)
+
+
+def unit(v):
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+
+def rotation_between(a, b):
+    """(N, 3, 3) shortest-arc rotations taking directions a to b (N, 3); a half turn picks any axis."""
+    a, b = unit(a), unit(b)
+    v = np.cross(a, b)
+    c = np.sum(a * b, axis=-1)
+    k = np.zeros(a.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    opposite = c < -1 + 1e-9
+    scale = np.where(opposite, 0.0, 1.0 / np.maximum(1 + c, 1e-9))[..., None, None]
+    r = np.eye(3) + k + k @ k * scale
+    if opposite.any():  # a half turn about any axis perpendicular to a
+        axis = unit(np.cross(a[opposite], np.where(np.abs(a[opposite, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
+        r[opposite] = 2 * axis[:, :, None] * axis[:, None, :] - np.eye(3)
+    return r
+
+
+def rotation_about_z(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    r = np.zeros(np.shape(angle) + (3, 3))
+    r[..., 0, 0], r[..., 0, 1], r[..., 1, 0], r[..., 1, 1], r[..., 2, 2] = c, -s, s, c, 1
+    return r
+
+
+def rotation_axis_angle(r):
+    """Unit axes (F, 3) and angles (F,) of rotation matrices (F, 3, 3)."""
+    angle = np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    axis = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
+    return unit(axis), angle
+
+
+def axis_angle_matrix(axis, angle):
+    """Rotations (..., 3, 3) by `angle` (...) about unit `axis` (..., 3) (Rodrigues)."""
+    k = np.zeros(axis.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
+    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = axis[..., 2], -axis[..., 1], axis[..., 0]
+    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
+    return np.eye(3) + s * k + (1 - c) * (k @ k)
+
+
+def inverse3(m):
+    """Inverses of 3x3 matrices (..., 3, 3), by their adjugates: far quicker than np.linalg.inv on
+    a stack of small matrices."""
+    c0, c1, c2 = m[..., :, 0], m[..., :, 1], m[..., :, 2]
+    rows = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=-2)
+    return rows / np.sum(c0 * rows[..., 0, :], axis=-1)[..., None, None]
+
+
+def unit_columns(m):
+    """Rotation matrices (F, 3, 3) from rotation-scale ones, by normalising their columns."""
+    return m / np.linalg.norm(m, axis=-2, keepdims=True)

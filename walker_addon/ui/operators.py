@@ -2,14 +2,13 @@
 
 import bpy
 
-from .. import retarget
-from ..bake import analyze
-from ..blender import actions, read
-from ..core.contact import CONTACT_ROLES
+from ..blender import actions, read, retarget
 from ..core.errors import WalkerError
+from ..core.grounding import CONTACT_ROLES
 from ..core.names import guess_walks, resolve_contacts
 from ..core.pose import ROLES
-from .props import bake_recorded, bake_settings, fill, missing
+from ..pipeline.bake import analyze
+from ..pipeline.history import bake_recorded, bake_settings, fill, missing
 
 
 def _armature(context):

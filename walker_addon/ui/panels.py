@@ -2,9 +2,9 @@
 
 import bpy
 
-from ..core.contact import CONTACT_ROLES
+from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
-from .props import missing
+from ..pipeline.history import missing
 
 
 def _armature(context):

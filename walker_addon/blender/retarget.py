@@ -20,12 +20,11 @@ import math
 import bpy
 import numpy as np
 
-from . import demo
-from .blender import read
-from .core import names
-from .core.fk import armature_matrices, parent_transform
-from .core.pose import ROLES, Layout
-from .core.rotations import matrix_to_quat, quat_to_matrix
+from ..core import names
+from ..core.fk import armature_matrices, parent_transform
+from ..core.pose import ROLES, Layout
+from ..core.rotations import matrix_to_quat, quat_to_matrix
+from . import demo, read
 
 # The demo walks' ground planes (through the origin), by upward normal; see presets/make_demo_walks.py.
 PLANES = {

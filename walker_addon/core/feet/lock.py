@@ -1,42 +1,11 @@
-"""Beyond the paper: planted feet locked in the world, aligned to the surface, reached by leg IK,
-and a damped body height that follows the lowest planted foot. All frames at once.
-
-Space conventions: `world` points are in the scene; `body` is the per-frame object transform
-(route position, heading, body height) times the rig's upright tilt and scale; the armature-space
-matrices are what forward kinematics gives. Feet are indexed 0 (left) and 1 (right); contact points
-2j (heel) and 2j + 1 (toe) belong to foot j.
-"""
-
-from dataclasses import dataclass
+"""Stance locking: a planted foot held still in the world through its stance, rolling on its heel
+and toe as the walk rolls it, the correction easing in and out."""
 
 import numpy as np
 
+from ..rotations import axis_angle_matrix, rotation_axis_angle, rotation_between
+from ..runs import intervals
 from . import toes
-from .ik import axis_angle_matrix, rotation_axis_angle, rotation_between, two_bone, unit
-from .sole import ALIGN_LIMIT
-
-REACH = 0.999                   # never straighten a leg past this fraction of its length
-LOWEST = 0.3                    # the body crouches by at most this fraction of the leg to reach a foot
-SLIDE = 0.001                   # metres a leg may fall short of a locked foot before the lock gives way
-
-
-@dataclass
-class Leg:
-    thigh: int
-    shin: int
-    foot: int
-    toe: int | None = None  # the foot's child that carries the toe point, if it has one
-
-
-def unit_columns(m):
-    """Rotation matrices (F, 3, 3) from rotation-scale ones, by normalising their columns."""
-    return m / np.linalg.norm(m, axis=-2, keepdims=True)
-
-
-def intervals(mask):
-    """[(start, end)] inclusive index ranges where a boolean array holds."""
-    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
-    return list(zip(edges[::2], edges[1::2] - 1))
 
 
 def ramps(mask, length):
@@ -67,7 +36,7 @@ def _spans(starts, ends):
     return np.repeat(starts, lengths) + offset, owner
 
 
-def _smoothstep(x):
+def smoothstep(x):
     return x * x * (3 - 2 * x)
 
 
@@ -121,7 +90,7 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
         x = np.ones(len(f))
         x = np.where(f < fs[k], (f - s[k] + into[k] + 1) / (fs[k] - s[k] + into[k] + 1), x)
         x = np.where(f > e[k], (e[k] + out[k] + 1 - f) / (out[k] + 1), x)
-        bend[f] = axis_angle_matrix(np.einsum("kji,kj->ki", placed, axes)[k], angles[k] * _smoothstep(x))
+        bend[f] = axis_angle_matrix(np.einsum("kji,kj->ki", placed, axes)[k], angles[k] * smoothstep(x))
         points[f, 1] = toes.bent(points[f, 1], balls[f], rot[f], bend[f])
     f, k = _spans(fs, fe)
     d[f] = placed[k] @ np.transpose(rot[f], (0, 2, 1))
@@ -162,116 +131,8 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
 
     # The correction eases in before touch-down and out into the swing.
     for frames, stance, edges, length in (_spans(s - into, s - 1) + (s, into), _spans(e + 1, e + out) + (e, out)):
-        x = _smoothstep(1 - np.abs(frames - edges[stance]) / (length[stance] + 1))
+        x = smoothstep(1 - np.abs(frames - edges[stance]) / (length[stance] + 1))
         axis, angle = rotation_axis_angle(d[edges])
         d[frames] = axis_angle_matrix(axis[stance], angle[stance] * x)
         t[frames] = t[edges][stance] * x[:, None]
     return d, t, (bend if balls is not None else None)
-
-
-def smooth(values, sigma):
-    """Zero-phase Gaussian smoothing along frames (edges held), so it neither lags nor leads."""
-    if sigma <= 0 or len(values) < 2:
-        return values.copy()
-    half = int(np.ceil(3 * sigma))
-    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
-    kernel /= kernel.sum()
-    padded = np.pad(values, (half, half), mode="edge")
-    return np.convolve(padded, kernel, mode="valid")
-
-
-def running_max(values, half):
-    padded = np.pad(values, (half, half), mode="edge")
-    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
-    return windows.max(axis=1)
-
-
-def body_height(planted_gap, reach_excess, sigma):
-    """Body heights (F,): the offset that lands the lowest planted foot, damped, lowered where a
-    planted foot could not otherwise be reached.
-
-    planted_gap: (F, 2) how far each planted foot's pivot must move down to meet the ground with the
-    body at height 0 (NaN when the foot is not planted). Frames with no planted foot take the height
-    interpolated from their neighbours.
-    """
-    need = np.min(np.where(np.isnan(planted_gap), np.inf, planted_gap), axis=1)  # the lowest planted foot
-    known = np.isfinite(need)
-    if not known.any():
-        return np.zeros(len(need))
-    frames = np.arange(len(need))
-    need = np.interp(frames, frames[known], need[known])
-    z = smooth(need, sigma)
-    if reach_excess is not None:
-        # A running max as wide as the smoothing kernel, so the smoothed lowering meets every frame's need.
-        z -= smooth(running_max(reach_excess, int(np.ceil(3 * sigma))), sigma)
-    return z
-
-
-def reach_excess(hip, targets, lengths, planted):
-    """(F,) how far the body must come down for every planted foot's ankle target to be in reach.
-
-    hip, targets: (F, 2, 3) world positions with the body at its current height; lengths (F, 2).
-    """
-    dxy = np.linalg.norm(targets[..., :2] - hip[..., :2], axis=-1)
-    longest = lengths * REACH
-    dz_max = np.sqrt(np.maximum(longest ** 2 - dxy ** 2, 0.0))
-    excess = (hip[..., 2] - targets[..., 2]) - dz_max
-    return np.where(planted, np.maximum(excess, 0.0), 0.0).max(axis=1)
-
-
-def within_reach(hip, targets, lengths, planted):
-    """Ankle targets (F, 2, 3) with each planted one a leg falls more than SLIDE short of slid toward
-    its hip until it can reach it, and the (F, 2) mask of those slid: a lock the leg cannot hold gives
-    way as a slide (a shorter miss is left to the IK, which stretches the leg toward it)."""
-    longest = lengths * REACH
-    rise = hip[..., 2] - targets[..., 2]
-    flat = targets[..., :2] - hip[..., :2]
-    dxy = np.linalg.norm(flat, axis=-1)
-    allowed = np.sqrt(np.maximum(longest ** 2 - rise ** 2, 0.0))
-    slide = planted & (np.hypot(dxy, rise) > longest + SLIDE)
-    out = targets.copy()
-    out[slide, :2] = hip[slide, :2] + flat[slide] * (allowed[slide] / np.maximum(dxy[slide], 1e-9))[:, None]
-    return out, slide
-
-
-def solve_leg(mats, leg, ankle_target, foot_rot):
-    """New armature-space matrices of thigh, shin and foot that put the ankle at `ankle_target` with
-    the foot turned to `foot_rot` (both armature space, (F, 3) and (F, 3, 3)).
-
-    The knee stays in the plane the blended pose bends it in. Returns the matrices and the frames
-    where the target was beyond the leg's reach.
-    """
-    thigh, shin, foot = mats[leg.thigh], mats[leg.shin], mats[leg.foot]
-    hip, knee, ankle = thigh[:, :3, 3], shin[:, :3, 3], foot[:, :3, 3]
-    new_knee, reached, beyond = two_bone(hip, knee, ankle, ankle_target, REACH)
-    r1 = rotation_between(knee - hip, new_knee - hip)
-    r2 = rotation_between(np.einsum("fij,fj->fi", r1, ankle - knee), reached - new_knee)
-    t, s, f = thigh.copy(), shin.copy(), foot.copy()
-    t[:, :3, :3] = r1 @ thigh[:, :3, :3]
-    s[:, :3, :3] = r2 @ r1 @ shin[:, :3, :3]
-    s[:, :3, 3] = new_knee
-    f[:, :3, :3] = foot_rot
-    f[:, :3, 3] = reached
-    return {leg.thigh: t, leg.shin: s, leg.foot: f}, beyond
-
-
-def hyperextended(mats, leg, bend):
-    """(F,) frames where the knee bends against the way the blended pose bends it (or is straight)."""
-    hip, knee, ankle = (mats[b][:, :3, 3] for b in (leg.thigh, leg.shin, leg.foot))
-    axis = unit(ankle - hip)
-    out = (knee - hip) - np.sum((knee - hip) * axis, axis=1, keepdims=True) * axis
-    return np.sum(out * bend, axis=1) <= 1e-6
-
-
-def knee_bend(mats, leg):
-    """(F, 3) unit direction the knee bends toward, off the hip-ankle line, in armature space."""
-    hip, knee, ankle = (mats[b][:, :3, 3] for b in (leg.thigh, leg.shin, leg.foot))
-    axis = unit(ankle - hip)
-    return unit((knee - hip) - np.sum((knee - hip) * axis, axis=1, keepdims=True) * axis)
-
-
-def align(normal_assumed, normal_ground, weight):
-    """(F, 3, 3) world rotations taking the ground the blended walk is made for onto the terrain
-    under the foot, at most ALIGN_LIMIT, scaled by `weight` (F,)."""
-    axis, angle = rotation_axis_angle(rotation_between(normal_assumed, normal_ground))
-    return axis_angle_matrix(axis, np.minimum(angle, ALIGN_LIMIT) * weight)

@@ -21,7 +21,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from .core.errors import WalkerError
+from ..core.errors import WalkerError
 
 FRAME_SIZE = (320, 240)
 COUNT = 6

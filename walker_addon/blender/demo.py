@@ -6,15 +6,13 @@ folder (made by ``presets/make_demo_walks.py``).
 
 import json
 import math
-import os
 
 import bpy
 import numpy as np
 
-from .blender import actions
-from .core.pose import ROLES
-
-PRESETS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "presets")
+from ..core.pose import ROLES
+from ..presets import preset_path
+from . import actions
 
 TERRAIN_SIZE = 40.0  # metres, square, centred at the origin
 TERRAIN_SPACING = 0.25
@@ -55,12 +53,12 @@ BACKGROUND_HILLS = (
 
 # ------------------------------------------------------------------------------------ presets
 def load_rig_preset():
-    with open(os.path.join(PRESETS_DIR, "demo_rig.json")) as fh:
+    with open(preset_path("demo_rig.json")) as fh:
         return json.load(fh)
 
 
 def load_walks_preset():
-    with open(os.path.join(PRESETS_DIR, "demo_walks.json")) as fh:
+    with open(preset_path("demo_walks.json")) as fh:
         return json.load(fh)
 
 

@@ -9,10 +9,10 @@ follows the lowest planted foot, damped, and lowered where a leg would otherwise
 
 import numpy as np
 
-from . import feet, sole, toes
-from .fk import parent_transform
-from .ik import inverse3
-from .rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle
+from ..fk import parent_transform
+from ..rotations import inverse3, matrix_to_euler, matrix_to_quat, quat_to_axis_angle, unit, unit_columns
+from . import body, lock, sole, toes
+from .legs import hyperextended, knee_bend, reach_excess, solve_leg, within_reach
 
 ROTATION_PROP = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
 
@@ -20,33 +20,6 @@ ROTATION_PROP = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_ax
 def rotation_prop(mode):
     return ROTATION_PROP.get(mode, "rotation_euler")
 
-
-def feet_and_toes(rig, contacts):
-    """Per foot, (foot, toe): the foot is the deepest bone over both its heel and toe points (-1 if
-    none), the toe the foot's child on the way to the toe point (a toe bone), or None where the toe
-    point is on the foot bone itself."""
-    out = []
-    for heel, toe in (("left_heel", "left_toe"), ("right_heel", "right_toe")):
-        a, b = rig.chain([contacts[heel][0]]), rig.chain([contacts[toe][0]])
-        shared = [x for x in a if x in set(b)]
-        foot = shared[-1] if shared else -1
-        below = b[b.index(foot) + 1:] if foot in b else []  # the toe point's ancestors under the foot
-        out.append((foot, below[0] if below else None))
-    return out
-
-
-def find_legs(rig, contacts):
-    """Per foot, its (thigh, shin, foot, toe) bones (feet_and_toes gives foot and toe), the shin the
-    foot's parent and the thigh the shin's, the two legs sharing none of them. None where the rig has
-    no such chain."""
-    legs = []
-    for foot, toe in feet_and_toes(rig, contacts):
-        shin = int(rig.parents[foot]) if foot >= 0 else -1
-        thigh = int(rig.parents[shin]) if shin >= 0 else -1
-        legs.append(feet.Leg(thigh, shin, foot, toe) if thigh >= 0 else None)
-    if all(legs) and {legs[0].thigh, legs[0].shin} & {legs[1].thigh, legs[1].shin}:
-        return [None, None]  # the "legs" meet below the pelvis: these are not two two-bone legs
-    return legs
 
 
 def write_rotation(rig, layout, pose, bone, rot):
@@ -101,11 +74,11 @@ def plant(*, rig, layout, pose, mats, legs, points0, ground_z, ground, planted, 
     for j in range(2):
         pts = points0[:, 2 * j:2 * j + 2]
         ankle = to_world(mats[legs[j].foot][:, :3, 3]) if legs[j] else pts.mean(axis=1)
-        w = feet.ramps(planted[:, j], release)
+        w = lock.ramps(planted[:, j], release)
 
         bend = None  # the toe bone's turn in the foot's own frame (F, 3, 3), where the rig has one
         if uses("foot_lock") and ik:
-            rot = feet.unit_columns(body_rot @ mats[legs[j].foot][:, :3, :3])
+            rot = unit_columns(body_rot @ mats[legs[j].foot][:, :3, :3])
             under = ground_z[:, 2 * j:2 * j + 2]
             toe = legs[j].toe
             balls = to_world(mats[toe][:, :3, 3]) if toe is not None else None
@@ -114,7 +87,7 @@ def plant(*, rig, layout, pose, mats, legs, points0, ground_z, ground, planted, 
                 return sole.lay(ground, pts[frames], None if balls is None else balls[frames], pivots,
                                 normal_assumed[frames], uses("foot_align"))
 
-            d, t, bend = feet.lock(pts, ankle, rot, feet.unit_columns(body_rot), under, planted[:, j],
+            d, t, bend = lock.lock(pts, ankle, rot, unit_columns(body_rot), under, planted[:, j],
                                    flat[:, j], release, settle, balls)
             if bend is not None:
                 pts = np.stack([pts[:, 0], toes.bent(pts[:, 1], balls, rot, bend)], axis=1)
@@ -122,7 +95,7 @@ def plant(*, rig, layout, pose, mats, legs, points0, ground_z, ground, planted, 
             under, normal, hit = ground.cast(pts[..., :2].reshape(-1, 2))
             gap = pts[..., 2] - np.where(hit, under[:, 2], pts[..., 2].ravel()).reshape(n, 2)
             pivot = pts[np.arange(n), np.argmin(gap, axis=1)]
-            d = feet.align(normal_assumed, feet.unit(normal.reshape(n, 2, 3).mean(axis=1)), w)
+            d = sole.align(normal_assumed, unit(normal.reshape(n, 2, 3).mean(axis=1)), w)
             t = np.einsum("fij,fj->fi", d, ankle - pivot) + pivot - ankle
         else:
             d, t = np.broadcast_to(np.eye(3), (n, 3, 3)), np.zeros((n, 3))
@@ -137,7 +110,7 @@ def plant(*, rig, layout, pose, mats, legs, points0, ground_z, ground, planted, 
         toe_bends.append(bend)
         weights.append(w)
 
-    z = feet.body_height(need, None, sigma)
+    z = body.body_height(need, None, sigma)
     if not ik:  # alignment alone turns the foot bones about their ankles
         for j, leg in enumerate(legs):
             if leg and uses("foot_align"):
@@ -165,11 +138,11 @@ def plant(*, rig, layout, pose, mats, legs, points0, ground_z, ground, planted, 
     lengths = np.stack([np.linalg.norm(mats[leg.shin][:, :3, 3] - mats[leg.thigh][:, :3, 3], axis=1)
                         + np.linalg.norm(mats[leg.foot][:, :3, 3] - mats[leg.shin][:, :3, 3], axis=1)
                         for leg in legs], axis=1)
-    excess = feet.reach_excess(hips + np.array([0, 0, 1.0]) * z[:, None, None], targets(z), lengths, planted)
+    excess = reach_excess(hips + np.array([0, 0, 1.0]) * z[:, None, None], targets(z), lengths, planted)
     if excess.any():  # come down to reach, but crouch by at most LOWEST of the leg
-        z = feet.body_height(need, np.minimum(excess, feet.LOWEST * lengths.min(axis=1)), sigma)
+        z = body.body_height(need, np.minimum(excess, body.LOWEST * lengths.min(axis=1)), sigma)
     wanted = targets(z)
-    goal, slides = feet.within_reach(hips + np.array([0, 0, 1.0]) * z[:, None, None], wanted, lengths, planted)
+    goal, slides = within_reach(hips + np.array([0, 0, 1.0]) * z[:, None, None], wanted, lengths, planted)
     for j in range(2):  # a slid foot is put down again on the ground where it slid to
         slid = slides[:, j]
         if slid.any():
@@ -197,16 +170,16 @@ def _solve_legs(rig, layout, pose, mats, legs, goal, foot_world, toe_bends, body
     inverse = inverse3(body_rot)
     hyper = np.zeros((len(pose), 2), dtype=bool)
     for j, leg in enumerate(legs):
-        bend = feet.knee_bend(mats, leg)
+        bend = knee_bend(mats, leg)
         local_goal = np.einsum("fij,fj->fi", inverse, goal[:, j] - origin)
         foot_rot = inverse @ foot_world[j] @ body_rot @ mats[leg.foot][:, :3, :3]
-        solved, _ = feet.solve_leg(mats, leg, local_goal, foot_rot)
-        hyper[:, j] = feet.hyperextended({**mats, **solved}, leg, bend)
+        solved, _ = solve_leg(mats, leg, local_goal, foot_rot)
+        hyper[:, j] = hyperextended({**mats, **solved}, leg, bend)
         parent = mats[int(rig.parents[leg.thigh])] if rig.parents[leg.thigh] >= 0 else None
         if toe_bends[j] is not None:  # the toe turned in the foot's frame: unit(new foot) B unit(old foot)^T
             solved[leg.toe] = mats[leg.toe].copy()
-            solved[leg.toe][:, :3, :3] = (feet.unit_columns(solved[leg.foot][:, :3, :3]) @ toe_bends[j]
-                                          @ np.transpose(feet.unit_columns(mats[leg.foot][:, :3, :3]), (0, 2, 1))
+            solved[leg.toe][:, :3, :3] = (unit_columns(solved[leg.foot][:, :3, :3]) @ toe_bends[j]
+                                          @ np.transpose(unit_columns(mats[leg.foot][:, :3, :3]), (0, 2, 1))
                                           @ mats[leg.toe][:, :3, :3])
         for bone, up in ((leg.thigh, parent), (leg.shin, solved[leg.thigh]), (leg.foot, solved[leg.shin]),
                          (leg.toe, solved[leg.foot])):

@@ -5,10 +5,10 @@ import math
 
 import numpy as np
 
-from .blender import read
-from .core import course, holes
-from .core.contact import CONTACT_ROLES
-from .core.errors import WalkerError, frame_ranges
+from ..blender import read
+from ..core import course, holes
+from ..core.errors import WalkerError, frame_ranges
+from ..core.grounding import CONTACT_ROLES
 
 CLIFF_SLOPE = math.tan(math.radians(80))  # ground rising or falling steeper than this is a cliff
 

@@ -25,7 +25,7 @@ import uuid
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 
-from .core.pose import ROLES
+from walker_addon.core.pose import ROLES
 
 # The options a crowd's walkers may each give for themselves; the rest are the crowd's.
 WALKER_OPTIONS = {"armature", "terrain", "path", *ROLES, "contacts", "frame_start", "frame_end", "speed",

@@ -7,18 +7,26 @@ import bpy
 import numpy as np
 from mathutils import Euler
 
+from ..blender import read, write
+from ..core import course, gait, holes, quality, simplify
+from ..core.errors import WalkerError, frame_ranges
+from ..core.feet import plant
+from ..core.grounding import ground_offsets
+from ..core.pose import ROLES, blend_pose_at
+from ..core.report import build_report
+from ..core.rotations import (
+    matrix_to_euler,
+    matrix_to_quat,
+    quat_multiply,
+    quat_to_axis_angle,
+    quat_to_matrix,
+    rotation_about_z,
+)
+from ..core.rotations import unit as feet_unit
+from ..core.slopes import weights
 from . import checks
-from .blender import read, write
-from .core import course, gait, holes, plant, quality, simplify
-from .core.contact import ground_offsets
-from .core.errors import WalkerError, frame_ranges
-from .core.ik import rotation_about_z
-from .core.ik import unit as feet_unit
-from .core.pose import ROLES, blend_pose_at
-from .core.report import build_report
-from .core.rotations import matrix_to_euler, matrix_to_quat, quat_multiply, quat_to_axis_angle, quat_to_matrix
-from .core.slopes import weights
-from .job import Result, Settings, prepare, strides, walk_warnings
+from .job import prepare, strides, walk_warnings
+from .settings import Result, Settings
 
 MAX_FRAMES = 1_000_000  # a bake of this many frames or more is refused
 

@@ -7,18 +7,15 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from .blender import read
-from .core import gait, names, plant
-from .core.contact import CONTACT_ROLES
-from .core.errors import WalkerError
-from .core.fk import armature_matrices, bone_point
-from .core.pose import PROPS, ROLES, Layout
-
-AXES = {"X": (1, 0, 0), "-X": (-1, 0, 0), "Y": (0, 1, 0), "-Y": (0, -1, 0), "Z": (0, 0, 1), "-Z": (0, 0, -1)}
-
-
-HOLES = ("error", "hold")  # what a bake does over a hole in the terrain under the path
-
+from ..blender import read
+from ..core import gait, names
+from ..core.errors import WalkerError
+from ..core.feet.legs import feet_and_toes, find_legs
+from ..core.feet.plant import rotation_prop
+from ..core.fk import armature_matrices, bone_point
+from ..core.grounding import CONTACT_ROLES
+from ..core.pose import PROPS, ROLES, Layout
+from .settings import AXES, HOLES, Settings
 
 CYCLIC_TOLERANCE = 1e-3  # a walk's last frame may differ from its first by this (metres, radians)
 
@@ -29,34 +26,6 @@ LENGTH_RATIO = 1.25  # walks whose cycle lengths differ by more than this factor
 PHASE_TOLERANCE = 0.1  # of a cycle: walks whose feet land further apart than this are warned of
 
 
-@dataclass
-class Settings:
-    frame_start: int | None = None   # default: the scene's start
-    frame_end: int | None = None     # default: where the walker reaches the end of the path
-    speed: float | None = None       # m/s; default: stride-matched
-    forward_axis: str = "-Y"         # the armature's local axis its character faces
-    contacts: dict | None = None     # {role: "BONE:head|tail"}; default: found from bone names
-    action_name: str | None = None   # default: "<armature>_walk"
-    replace: bool = False
-    paper: bool = False              # the paper's method only: switches off everything below
-    foot_ik: bool = True             # plant the feet by two-bone leg IK
-    foot_align: bool = True          # pitch and roll planted feet to the surface
-    foot_lock: bool = True           # keep planted feet fixed in the world for their stance
-    smoothing: bool = True           # slopes from the footprint, not one point
-    smoothing_window: float | None = None  # metres along the path; default: the flat walk's stride
-    simplify: float | None = None    # fewer keys, each curve within this of the dense bake; None: every frame
-    holes: str = "error"             # no ground under the path: "error", or "hold" the last ground over it
-
-    def uses(self, feature):
-        """Whether a feature beyond the paper is on: its own switch, unless paper mode is."""
-        return not self.paper and getattr(self, feature)
-
-
-@dataclass
-class Result:
-    action: object
-    report: dict
-    warnings: list = field(default_factory=list)
 
 
 @dataclass
@@ -113,7 +82,7 @@ class Job:
         skating: the head of its toe bone (the foot's child on the way to the toe point), or the toe
         point itself where that is on the foot bone."""
         out = []
-        for role, (_, toe) in zip(("left_toe", "right_toe"), plant.feet_and_toes(self.rig, self.contacts)):
+        for role, (_, toe) in zip(("left_toe", "right_toe"), feet_and_toes(self.rig, self.contacts)):
             out.append(bone_point(self.rig, mats, *((toe, "head") if toe is not None else self.contacts[role])))
         return np.stack(out, 1) @ self.upright.T
 
@@ -148,14 +117,14 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     contacts = {r: (rig.index(b), end) for r, (b, end) in points.items()}
     legs, fill = [None, None], {}
     if any(settings.uses(f) for f in ("foot_ik", "foot_align", "foot_lock")):
-        legs = plant.find_legs(rig, contacts)
+        legs = find_legs(rig, contacts)
         for side, leg in zip(("left", "right"), legs):
             if leg is None:
                 warnings.append(f"armature '{armature.name}' has no thigh and shin above the {side} foot's "
                                 f"heel and toe bones: leg IK, foot locking and alignment are off")
         for b in ([] if None in legs else [b for leg in legs for b in (leg.thigh, leg.shin, leg.foot, leg.toe)
                                            if b is not None]):
-            group = (rig.names[b], plant.rotation_prop(rig.modes[b]))
+            group = (rig.names[b], rotation_prop(rig.modes[b]))
             if group not in keyed:  # IK writes it: give it channels, playing its current pose elsewhere
                 keyed.add(group)
                 fill[group] = rig.current[group[1]][b]

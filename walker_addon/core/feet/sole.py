@@ -3,8 +3,8 @@ then the toe bent at the ball so its tip stands on the ground too."""
 
 import numpy as np
 
+from ..rotations import axis_angle_matrix, rotation_axis_angle, rotation_between, unit
 from . import toes
-from .ik import axis_angle_matrix, rotation_axis_angle, rotation_between, unit
 
 ALIGN_LIMIT = np.radians(45.0)  # planted feet pitch and roll to the surface by at most this much
 
@@ -68,3 +68,10 @@ def lay(ground, points, balls, pivots, normal_assumed, align):
     placed_pts = np.stack([heel, tip], axis=1)
     g, _, _ = under(placed_pts)
     return q, axis, angle, placed_pts[..., 2] - g[..., 2]
+
+
+def align(normal_assumed, normal_ground, weight):
+    """(F, 3, 3) world rotations taking the ground the blended walk is made for onto the terrain
+    under the foot, at most ALIGN_LIMIT, scaled by `weight` (F,)."""
+    axis, angle = rotation_axis_angle(rotation_between(normal_assumed, normal_ground))
+    return axis_angle_matrix(axis, np.minimum(angle, ALIGN_LIMIT) * weight)

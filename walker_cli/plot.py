@@ -6,7 +6,7 @@ asked for, and its absence is a WalkerError that says how to install it.
 
 import numpy as np
 
-from .core.errors import WalkerError
+from walker_addon.core.errors import WalkerError
 
 MISSING = "--plot needs matplotlib; pip install matplotlib into Blender's Python or the venv"
 

@@ -3,7 +3,7 @@ its bone turns about its head, in the foot's own frame, so that its tip meets th
 
 import numpy as np
 
-from .ik import unit
+from ..rotations import unit
 
 TOE_LIMIT = np.radians(45.0)  # the toe bends up or down from the walk's by at most this much
 

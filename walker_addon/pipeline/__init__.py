@@ -1,0 +1,4 @@
+"""The bake pipeline: read -> course -> weights -> pose -> grounding -> feet -> verify -> write -> report."""
+
+from .bake import analyze, bake  # noqa: F401
+from .settings import Result, Settings  # noqa: F401

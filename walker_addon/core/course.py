@@ -1,23 +1,51 @@
 """The course: how far along the route the walker is on each frame, and the ground under it."""
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .gait import blend_scalar
-from .slopes import slopes, weights
+from .runs import intervals
+from .slopes import Weights, slopes
 
 GRID = 0.05  # metres between the route samples that the stride-matched timing is integrated over
 
 
+@dataclass
+class Course:
+    """The route sampled at arc lengths `s`: each sample's place, heading, the ground under it and
+    its slopes; for a bake, one sample a frame (`frames`) and the route's `grid` beside it."""
+
+    s: np.ndarray        # (N,) metres along the route
+    pos: np.ndarray      # (N, 2) world XY
+    heading: np.ndarray  # (N, 2) unit, horizontal
+    ground: np.ndarray   # (N, 3) the terrain's point under each sample
+    normal: np.ndarray   # (N, 3) its normal there
+    hit: np.ndarray      # (N,) whether the terrain has ground there
+    theta: np.ndarray    # (N,) slope along the heading, radians (uphill > 0)
+    phi: np.ndarray      # (N,) slope across it (ground rising to the left > 0)
+    frames: np.ndarray | None = None   # (N,) the frame of each sample, for a bake's course
+    grid: "Course | None" = None       # the route every GRID metres, from along()
+
+    @property
+    def weights(self):
+        return Weights.of(self.theta, self.phi)
+
+    @property
+    def yaw(self):
+        """(N,) the heading's angle about Z, unwrapped so it turns smoothly."""
+        return np.unwrap(np.arctan2(self.heading[:, 1], self.heading[:, 0]))
+
+    def with_slopes(self, theta, phi):
+        return replace(self, theta=theta, phi=phi)
+
+
 def sample(route, ground, s):
-    """Position, heading, ground point, normal, hit mask, θ, φ, w_fb, w_lr at arc lengths `s`."""
+    """The course at arc lengths `s`."""
     pos, heading = route.sample(s)
     point, normal, hit = ground.cast(pos)
     theta, phi = slopes(heading, np.where(hit[:, None], normal, (0.0, 0.0, 1.0)))
-    w_fb, w_lr = weights(theta, phi)
-    return dict(pos=pos, heading=heading, ground=point, normal=normal, hit=hit, theta=theta, phi=phi,
-                w_fb=w_fb, w_lr=w_lr)
+    return Course(s=s, pos=pos, heading=heading, ground=point, normal=normal, hit=hit, theta=theta, phi=phi)
 
 
 def along(route, ground, s_max=None):
@@ -26,9 +54,7 @@ def along(route, ground, s_max=None):
     s = np.linspace(0.0, route.length, max(int(math.ceil(route.length / GRID)), 1) + 1)
     if s_max is not None:
         s = s[:max(int(np.searchsorted(s, s_max, side="left")) + 1, 2)]
-    c = sample(route, ground, s)
-    c["s"] = s
-    return c
+    return sample(route, ground, s)
 
 
 def arc_lengths(route, grid, strides, cycle, step=None, n_max=None):
@@ -42,47 +68,44 @@ def arc_lengths(route, grid, strides, cycle, step=None, n_max=None):
     if step is not None:
         n = int(math.floor(route.length / step + 1e-6)) + 1
         return np.arange(n if n_max is None else min(n, n_max)) * step
-    stride = blend_scalar(strides, grid["w_fb"], grid["w_lr"], grid["theta"] >= 0, grid["phi"] >= 0)
-    per_metre = cycle / stride
-    frames_at = np.r_[0.0, np.cumsum(np.diff(grid["s"]) * (per_metre[:-1] + per_metre[1:]) / 2)]
+    per_metre = cycle / grid.weights.blend(strides)
+    frames_at = np.r_[0.0, np.cumsum(np.diff(grid.s) * (per_metre[:-1] + per_metre[1:]) / 2)]
     n = int(math.floor(frames_at[-1] + 1e-6)) + 1  # a walk that ends on a frame, despite rounding
     n = n if n_max is None else min(n, n_max)
-    return np.interp(np.arange(n), frames_at, grid["s"])
+    return np.interp(np.arange(n), frames_at, grid.s)
 
 
 def footprint_slopes(grid, s, heading, window):
     """θ, φ from the terrain's mean normal over the footprint [s - window/2, s + window/2] along the
     route: one box filter that both takes the slope under the whole foot span and keeps the
     weights from jittering on a noisy mesh."""
-    n = np.where(grid["hit"][:, None], grid["normal"], (0.0, 0.0, 1.0))
-    ds = np.diff(grid["s"])[:, None]
+    n = np.where(grid.hit[:, None], grid.normal, (0.0, 0.0, 1.0))
+    ds = np.diff(grid.s)[:, None]
     integral = np.vstack([np.zeros(3), np.cumsum((n[:-1] + n[1:]) / 2 * ds, axis=0)])
-    a = np.clip(s - window / 2, 0.0, grid["s"][-1])
-    b = np.clip(s + window / 2, 0.0, grid["s"][-1])
-    mean = np.stack([np.interp(b, grid["s"], integral[:, k]) - np.interp(a, grid["s"], integral[:, k])
+    a = np.clip(s - window / 2, 0.0, grid.s[-1])
+    b = np.clip(s + window / 2, 0.0, grid.s[-1])
+    mean = np.stack([np.interp(b, grid.s, integral[:, k]) - np.interp(a, grid.s, integral[:, k])
                      for k in range(3)], axis=1)
     point = b - a < 1e-9  # a zero-length window (or route): the normal at the point itself
-    mean[point] = np.stack([np.interp(s[point], grid["s"], n[:, k]) for k in range(3)], axis=1)
+    mean[point] = np.stack([np.interp(s[point], grid.s, n[:, k]) for k in range(3)], axis=1)
     return slopes(heading, mean / np.linalg.norm(mean, axis=1, keepdims=True))
 
 
 def stretches(mask, s):
     """[(from, to)] arc-length spans where `mask` holds, for sampled arc lengths `s`."""
-    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
-    return [(float(s[a]), float(s[b - 1])) for a, b in zip(edges[::2], edges[1::2])]
+    return [(float(s[a]), float(s[b])) for a, b in intervals(mask)]
 
 
 def survey(route, ground):
     """The course along the whole route: θ and φ ranges (over the terrain), and the stretches
     steeper than 45° and off the terrain, in metres."""
     c = along(route, ground)
-    s, hit = c["s"], c["hit"]
-    th, ph = np.degrees(c["theta"][hit]), np.degrees(c["phi"][hit])
-    steep = hit & (np.degrees(np.maximum(np.abs(c["theta"]), np.abs(c["phi"]))) > 45)
+    th, ph = np.degrees(c.theta[c.hit]), np.degrees(c.phi[c.hit])
+    steep = c.hit & (np.degrees(np.maximum(np.abs(c.theta), np.abs(c.phi))) > 45)
     return {
         "length_m": route.length,
-        "theta_range_deg": [float(th.min()), float(th.max())] if hit.any() else None,
-        "phi_range_deg": [float(ph.min()), float(ph.max())] if hit.any() else None,
-        "steep_m": stretches(steep, s),
-        "off_terrain_m": stretches(~hit, s),
+        "theta_range_deg": [float(th.min()), float(th.max())] if c.hit.any() else None,
+        "phi_range_deg": [float(ph.min()), float(ph.max())] if c.hit.any() else None,
+        "steep_m": stretches(steep, c.s),
+        "off_terrain_m": stretches(~c.hit, c.s),
     }

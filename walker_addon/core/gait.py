@@ -1,4 +1,4 @@
-"""The cycle: each frame's phase (method.md), and each walk's stride from its own feet or root."""
+"""The cycle: each frame's phase (docs/method.md), and each walk's stride from its own feet or root."""
 
 import numpy as np
 
@@ -38,15 +38,8 @@ def stride(grid, contacts, root_head, forward):
     return (value if value > 1e-3 else None), False
 
 
-def blend_scalar(values, w_fb, w_lr, uphill, left_high):
-    """method.md eq. 2-3 applied to one number per walk (ROLES order), per frame."""
-    flat, up, down, lh, rh = values
-    a_lr = np.where(left_high, lh, rh) * w_lr + flat * (1 - w_lr)
-    return np.where(uphill, up, down) * w_fb + a_lr * (1 - w_fb)
-
-
 # Each base walk's ground plane, as its normal in the upright rig frame with the rig facing +X
-# (method.md: the five walks are authored on flat ground and on 45° slopes).
+# (docs/method.md: the five walks are authored on flat ground and on 45° slopes).
 WALK_NORMALS = np.array([
     (0.0, 0.0, 1.0),       # flat
     (-1.0, 0.0, 1.0),      # uphill: the ground rises ahead
@@ -54,6 +47,10 @@ WALK_NORMALS = np.array([
     (0.0, -1.0, 1.0),      # across, the left side (+Y when facing +X) high
     (0.0, 1.0, 1.0),       # across, the right side high
 ]) / np.array([1.0, np.sqrt(2), np.sqrt(2), np.sqrt(2), np.sqrt(2)])[:, None]
+# The same normals in the armature space of the demo rig, which faces -Y: the upright frame turned by
+# -90° about Z, (x, y, z) -> (y, -x, z) (an exact permutation, so each is still a unit vector to the bit).
+FACING_MINUS_Y = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+DEMO_WALK_NORMALS = WALK_NORMALS @ FACING_MINUS_Y.T
 
 PLANTED_HEIGHT = 0.03  # metres above the walk's own ground at which a foot still counts as planted
 FLAT_HEIGHT = 0.01     # metres: a planted foot is flat while both its heel and toe are this low

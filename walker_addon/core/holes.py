@@ -17,7 +17,7 @@ class HeldGround:
     """
 
     def __init__(self, ground, grid, route_name):
-        hit = grid["hit"]
+        hit = grid.hit
         if not hit.any():
             raise WalkerError(f"terrain '{ground.name}' has no ground anywhere under path '{route_name}'; "
                               f"move the path over the terrain")
@@ -26,9 +26,9 @@ class HeldGround:
         last = np.maximum.accumulate(np.where(hit, idx, -1))
         first = np.flip(np.minimum.accumulate(np.flip(np.where(hit, idx, len(hit)))))
         self.held = np.where(last >= 0, last, first)  # per route sample: the ground sample it holds
-        self.point, self.normal = grid["ground"], grid["normal"]
+        self.point, self.normal = grid.ground, grid.normal
         self._near = KDTree(len(hit))
-        for k, (x, y) in enumerate(grid["pos"]):
+        for k, (x, y) in enumerate(grid.pos):
             self._near.insert(Vector((x, y, 0.0)), k)
         self._near.balance()
 

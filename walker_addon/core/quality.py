@@ -2,6 +2,8 @@
 
 import numpy as np
 
+from .runs import intervals
+
 CONTACT_HEIGHT = 0.05   # GMD: a foot is in contact within 5 cm of the ground on two consecutive frames
 SKATE_SPEED = 0.5       # GMD: m/s of horizontal speed above which a foot in contact skates
 SKATE_WINDOW = 5        # frames
@@ -10,11 +12,6 @@ SKATE_WINDOW = 5        # frames
 # ground. A foot hovering a few millimetres while it slides counts; a heel lifting off does not.
 TOUCHING = 0.002        # metres
 RESTING = 0.005         # metres
-
-
-def _intervals(mask):
-    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
-    return list(zip(edges[::2], edges[1::2] - 1))
 
 
 def _mm(value):
@@ -46,7 +43,7 @@ def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls):
 
     drifts = []
     for j in range(2):
-        for s, e in _intervals(planted[:, j]):
+        for s, e in intervals(planted[:, j]):
             worst = 0.0
             for c in (2 * j, 2 * j + 1):
                 lowest = max(gap[s:e + 1, c].min(), 0.0)

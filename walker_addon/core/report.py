@@ -1,5 +1,7 @@
 """The bake report: one row per frame and a summary, as plain JSON-ready data."""
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .grounding import CONTACT_ROLES
@@ -25,41 +27,65 @@ def rounded(a, digits):
     return out.tolist()
 
 
-def build_report(*, frames, theta, phi, w_fb, w_lr, ground, position, heading, offset, support, check_frames,
-                 check_error, s,
-                 fps, strides, seconds, casts, contacts_preset, action, warnings, planted, figures):
-    th, ph = np.degrees(theta), np.degrees(phi)
-    heading_deg = np.degrees(np.arctan2(heading[:, 1], heading[:, 0]))
-    columns = zip(np.asarray(frames).tolist(), rounded(th, 4), rounded(ph, 4), rounded(w_fb, 5), rounded(w_lr, 5),
-                  rounded(position, 5), rounded(heading_deg, 3), rounded(ground, 5),
-                  rounded(offset - ground[:, 2], 5), np.asarray(support).tolist(),
-                  np.asarray(planted[:, :2], dtype=bool).tolist())
-    rows = [
+@dataclass
+class Summary:
+    """What the report says of a bake beyond its course, placement and playback check."""
+
+    action: str
+    fps: float
+    strides: dict          # role -> metres per cycle (None where not derived)
+    seconds: float
+    casts: int             # ray casts made
+    contacts: str          # the preset (or "given") the heel and toe points came from
+    warnings: list
+    simplify: dict | None = None
+
+
+def build_report(course, placed, played, summary):
+    """The report of a bake: a row per frame of its Course and Placed records, and a summary with
+    the checks.Playback figures and the Summary."""
+    return {"summary": _summary(course, placed, played, summary), "frames": _rows(course, placed)}
+
+
+def _rows(course, placed):
+    w, ground = course.weights, course.ground
+    heading_deg = np.degrees(np.arctan2(course.heading[:, 1], course.heading[:, 0]))
+    columns = zip(np.asarray(course.frames).tolist(), rounded(np.degrees(course.theta), 4),
+                  rounded(np.degrees(course.phi), 4), rounded(w.fb, 5), rounded(w.lr, 5), rounded(course.pos, 5),
+                  rounded(heading_deg, 3), rounded(ground, 5), rounded(placed.offset - ground[:, 2], 5),
+                  np.asarray(placed.support).tolist(), np.asarray(placed.planted[:, :2], dtype=bool).tolist())
+    return [
         {"frame": int(f), "theta": t, "phi": p, "w_fb": wf, "w_lr": wl, "position": xyz, "heading": h, "ground": g,
          "body_offset": b, "support": CONTACT_ROLES[int(k)], "planted": pl}
         for f, t, p, wf, wl, xyz, h, g, b, k, pl in columns
     ]
-    distance = float(s[-1] - s[0])
-    duration = (len(frames) - 1) / fps
-    summary = {
-        "action": action,
+
+
+def _summary(course, placed, played, summary):
+    frames, w = course.frames, course.weights
+    distance = float(course.s[-1] - course.s[0])
+    duration = (len(frames) - 1) / summary.fps
+    out = {
+        "action": summary.action,
         "frames": len(frames),
         "frame_range": [int(frames[0]), int(frames[-1])],
-        "theta_range_deg": _range(th),
-        "phi_range_deg": _range(ph),
-        "w_fb_range": _range(w_fb),
-        "w_lr_range": _range(w_lr),
-        "worst_ground_error_mm": round(float(check_error.max()) * 1000, 4),
-        "ground_error_frames": [int(f) for f in check_frames],
-        "ground_errors_mm": [round(float(e) * 1000, 4) for e in check_error],  # one per ground_error_frames
+        "theta_range_deg": _range(np.degrees(course.theta)),
+        "phi_range_deg": _range(np.degrees(course.phi)),
+        "w_fb_range": _range(w.fb),
+        "w_lr_range": _range(w.lr),
+        "worst_ground_error_mm": round(float(played.ground_error.max()) * 1000, 4),
+        "ground_error_frames": [int(f) for f in played.frames],
+        "ground_errors_mm": [round(float(e) * 1000, 4) for e in played.ground_error],  # one per frame above
         "distance_m": round(distance, 4),
         "mean_speed_m_s": round(distance / duration, 4) if duration > 0 else 0.0,
-        "strides_m": {k: None if v is None else round(v, 4) for k, v in strides.items()},
-        "contacts": contacts_preset,
-        "ray_casts_per_frame": round(casts / len(frames), 2),
-        "bake_seconds": round(seconds, 3),
-        "mode": "full" if "full" in figures else "paper",
-        "quality": figures,
-        "warnings": list(warnings),
+        "strides_m": {k: None if v is None else round(v, 4) for k, v in summary.strides.items()},
+        "contacts": summary.contacts,
+        "ray_casts_per_frame": round(summary.casts / len(frames), 2),
+        "bake_seconds": round(summary.seconds, 3),
+        "mode": "full" if "full" in placed.figures else "paper",
+        "quality": placed.figures,
+        "warnings": list(summary.warnings),
     }
-    return {"summary": summary, "frames": rows}
+    if summary.simplify:
+        out["simplify"] = summary.simplify
+    return out

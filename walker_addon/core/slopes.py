@@ -1,4 +1,6 @@
-"""Slopes along and across the heading (method.md eq. 4-6) and the tan weights (eq. 1-3)."""
+"""Slopes along and across the heading (docs/method.md eq. 4-6) and the tan weights (eq. 1-3)."""
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -17,3 +19,30 @@ def slopes(heading, normal):
 def weights(theta, phi):
     """w_fb = min(|tan θ|, 1) and w_lr = min(|tan φ|, 1)."""
     return np.minimum(np.abs(np.tan(theta)), 1.0), np.minimum(np.abs(np.tan(phi)), 1.0)
+
+
+@dataclass
+class Weights:
+    """Per frame (or route sample), the blend weights and the side walks they choose (eq. 2-3)."""
+
+    fb: np.ndarray          # w_fb, toward the uphill or downhill walk
+    lr: np.ndarray          # w_lr, toward the left-high or right-high walk
+    uphill: np.ndarray      # θ >= 0: the uphill walk, else the downhill one
+    left_high: np.ndarray   # φ >= 0: the left-high walk, else the right-high one
+
+    @classmethod
+    def of(cls, theta, phi):
+        fb, lr = weights(theta, phi)
+        return cls(fb, lr, theta >= 0, phi >= 0)
+
+    def blend(self, values):
+        """eq. 2-3 applied to per-walk values (ROLES order), each (F,) or (F, ...) per frame."""
+        flat, up, down, lh, rh = values
+        extra = (1,) * (np.ndim(flat) - 1)
+
+        def per_frame(a):
+            return a.reshape(a.shape + extra)
+
+        w_fb, w_lr = per_frame(self.fb), per_frame(self.lr)
+        a_lr = np.where(per_frame(self.left_high), lh, rh) * w_lr + flat * (1 - w_lr)
+        return np.where(per_frame(self.uphill), up, down) * w_fb + a_lr * (1 - w_fb)

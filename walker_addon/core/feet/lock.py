@@ -1,6 +1,8 @@
 """Stance locking: a planted foot held still in the world through its stance, rolling on its heel
 and toe as the walk rolls it, the correction easing in and out."""
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..rotations import axis_angle_matrix, rotation_axis_angle, rotation_between
@@ -45,6 +47,33 @@ def _place(d, t, points, ankle, frames, end):
     return np.einsum("fij,fj->fi", d[frames], points[frames, end] - ankle[frames]) + ankle[frames] + t[frames]
 
 
+@dataclass
+class Stances:
+    """One foot's stances, as index arrays (one entry a stance): first and last planted frame (s, e),
+    the longest flat run within (fs, fe; a stance cut by the bake's start is flat from its first
+    frame), and the frames its correction eases in before it and out after it."""
+
+    s: np.ndarray
+    e: np.ndarray
+    fs: np.ndarray
+    fe: np.ndarray
+    into: np.ndarray
+    out: np.ndarray
+
+    @classmethod
+    def of(cls, planted, flat, release):
+        stances = intervals(planted)
+        if not stances:
+            return None
+        n = len(planted)
+        s, e = (np.array(x) for x in zip(*stances))
+        fs, fe = (np.array(x) for x in zip(*[_runs(flat, a, b) or (a, a) for a, b in stances]))
+        last = np.arange(len(s)) == len(s) - 1
+        into = np.minimum(release, np.where(np.arange(len(s)) > 0, (s - np.r_[0, e[:-1] + 1]) // 2, s))
+        out = np.minimum(release, np.where(last, n - e - 1, (np.r_[s[1:], n] - e - 1) // 2))
+        return cls(s, e, fs, fe, into, out)
+
+
 def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, balls=None):
     """Corrections that hold one foot still in the world while it is planted: per frame a rotation
     D (F, 3, 3) about the animated ankle and a translation T (F, 3), so a foot point p goes to
@@ -66,59 +95,72 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
     n = len(ankle)
     d = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
     t = np.zeros((n, 3))
-    bend = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    bend = np.broadcast_to(np.eye(3), (n, 3, 3)).copy() if balls is not None else None
     points = points.copy()
-    stances = intervals(planted)
-    if not stances:
-        return d, t, (bend if balls is not None else None)
-    s, e = (np.array(x) for x in zip(*stances))
-    fs, fe = (np.array(x) for x in zip(*[_runs(flat, a, b) or (a, a) for a, b in stances]))  # cut: first frame
-    last = np.arange(len(s)) == len(s) - 1
-    into = np.minimum(release, np.where(np.arange(len(s)) > 0, (s - np.r_[0, e[:-1] + 1]) // 2, s))
-    out = np.minimum(release, np.where(last, n - e - 1, (np.r_[s[1:], n] - e - 1) // 2))
-
+    st = Stances.of(planted, flat, release)
+    if st is None:
+        return d, t, bend
     # Every flat foot laid on the ground at once, about its lowest end.
-    anchors = points[fs, np.argmin(points[fs, :, 2] - ground_z[fs], axis=1)]
-    turns, axes, angles, gaps = settle(fs, anchors)
+    anchors = points[st.fs, np.argmin(points[st.fs, :, 2] - ground_z[st.fs], axis=1)]
+    turns, axes, angles, gaps = settle(st.fs, anchors)
     toe_up = np.nan_to_num(gaps[:, 1] - gaps[:, 0])  # how much higher the flat toe is off the ground than the heel
-    placed = turns @ rot[fs]  # the flat foot's world rotation
+    placed = turns @ rot[st.fs]  # the flat foot's world rotation
     if balls is not None:
-        # The bend, in the foot's frame: eased in from where the landing's correction starts to the
-        # flat foot, kept while it rolls off its toe (the toe stays on the ground as the foot turns
-        # about the same axis), eased out into the swing as the correction is.
-        f, k = _spans(s - into, e + out)
-        x = np.ones(len(f))
-        x = np.where(f < fs[k], (f - s[k] + into[k] + 1) / (fs[k] - s[k] + into[k] + 1), x)
-        x = np.where(f > e[k], (e[k] + out[k] + 1 - f) / (out[k] + 1), x)
-        bend[f] = axis_angle_matrix(np.einsum("kji,kj->ki", placed, axes)[k], angles[k] * smoothstep(x))
+        f = _bend_toe(st, placed, axes, angles, bend)
         points[f, 1] = toes.bent(points[f, 1], balls[f], rot[f], bend[f])
-    f, k = _spans(fs, fe)
+    f, k = _spans(st.fs, st.fe)
     d[f] = placed[k] @ np.transpose(rot[f], (0, 2, 1))
-    t[f] = (np.einsum("kij,kj->ki", turns, ankle[fs] - anchors) + anchors)[k] - ankle[f]
+    t[f] = (np.einsum("kij,kj->ki", turns, ankle[st.fs] - anchors) + anchors)[k] - ankle[f]
+    _roll(st, points, ankle, rot, body, toe_up, d, t)
+    _ease(st, d, t)
+    return d, t, bend
 
-    # Off the flat run the foot pitches and rolls as the walk rolls it relative to the body, but keeps
-    # its yaw (the swing of a swing-twist split about the body's vertical), about whichever end is on
-    # the ground, that end held still: before the run frames fs-1 down to s, after it fe+1 up to e.
-    fb, kb = _spans(s, fs - 1)
-    fa, ka = _spans(fe + 1, e)
+
+def _bend_toe(st, placed, axes, angles, bend):
+    """The toe's bend (in place), in the foot's frame, and the frames it spans: eased in from where
+    the landing's correction starts to the flat foot, kept while it rolls off its toe (the toe stays
+    on the ground as the foot turns about the same axis), eased out into the swing as the correction is."""
+    s, e, fs, into, out = st.s, st.e, st.fs, st.into, st.out
+    f, k = _spans(s - into, e + out)
+    x = np.ones(len(f))
+    x = np.where(f < fs[k], (f - s[k] + into[k] + 1) / (fs[k] - s[k] + into[k] + 1), x)
+    x = np.where(f > e[k], (e[k] + out[k] + 1 - f) / (out[k] + 1), x)
+    bend[f] = axis_angle_matrix(np.einsum("kji,kj->ki", placed, axes)[k], angles[k] * smoothstep(x))
+    return f
+
+
+def _roll(st, points, ankle, rot, body, toe_up, d, t):
+    """Off the flat run (in place): the foot pitches and rolls as the walk rolls it relative to the
+    body, but keeps its yaw (the swing of a swing-twist split about the body's vertical), about
+    whichever end is on the ground, that end held still: before the run frames fs-1 down to s, after
+    it fe+1 up to e."""
+    fb, kb = _spans(st.s, st.fs - 1)
+    fa, ka = _spans(st.fe + 1, st.e)
     f, k = np.r_[fb, fa], np.r_[kb, ka]
-    edge, step = np.r_[fs[kb], fe[ka]], np.r_[np.ones(len(fb), int), -np.ones(len(fa), int)]  # step: toward the edge
+    edge = np.r_[st.fs[kb], st.fe[ka]]
+    step = np.r_[np.ones(len(fb), int), -np.ones(len(fa), int)]  # toward the edge
     in_body = np.transpose(body[f], (0, 2, 1)) @ rot[f]
     edge_in_body = np.transpose(body[edge], (0, 2, 1)) @ rot[edge]
     rel = np.transpose(edge_in_body, (0, 2, 1)) @ in_body  # the foot's own turn since the edge, in its own frame
     vertical = edge_in_body[:, 2, :]  # the body's vertical in the foot's frame at the edge
     swing = rotation_between(vertical, np.einsum("fij,fj->fi", rel, vertical))
     d[f] = d[edge] @ rot[edge] @ swing @ np.transpose(rot[f], (0, 2, 1))
+
     # The end nearer the ground: the toe once the foot, turned, has its toe lower against its heel
     # than when flat by more than the flat toe was up (the ground as under the flat foot).
     def rise(frames):
         return np.einsum("fij,fj->fi", d[frames], points[frames, 1] - points[frames, 0])[:, 2]
 
-    lower = (toe_up[k] + rise(f) - rise(fs)[k] < 0).astype(int)  # 1: the toe, 0: the heel
-    # Each run in order from its edge; where the lower end changes, it is held from where it was on the
-    # frame before. The holds are worked out segment by segment: all runs' first segments, then second ...
-    order = np.lexsort((np.abs(f - edge), 2 * k + (step < 0)))
-    f, edge, step, lower, run = f[order], edge[order], step[order], lower[order], (2 * k + (step < 0))[order]
+    lower = (toe_up[k] + rise(f) - rise(st.fs)[k] < 0).astype(int)  # 1: the toe, 0: the heel
+    _hold(f, edge, step, lower, 2 * k + (step < 0), points, ankle, d, t)
+
+
+def _hold(f, edge, step, lower, run, points, ankle, d, t):
+    """Each roll run (frames `f`, `run` its id) held, in order from its edge, at its lower end (in
+    place); where the lower end changes, it is held from where it was on the frame before. The holds
+    are worked out segment by segment: all runs' first segments, then their second ..."""
+    order = np.lexsort((np.abs(f - edge), run))
+    f, edge, step, lower, run = f[order], edge[order], step[order], lower[order], run[order]
     starts = np.r_[True, (run[1:] != run[:-1]) | (lower[1:] != lower[:-1])]
     first = np.r_[True, run[1:] != run[:-1]]
     segment = np.cumsum(starts) - np.maximum.accumulate(np.where(first, np.cumsum(starts), 0))
@@ -129,10 +171,12 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
         held = _place(d, t, points, ankle, source[m], lower[m])
         t[f[m]] = held - ankle[f[m]] - np.einsum("fij,fj->fi", d[f[m]], points[f[m], lower[m]] - ankle[f[m]])
 
-    # The correction eases in before touch-down and out into the swing.
-    for frames, stance, edges, length in (_spans(s - into, s - 1) + (s, into), _spans(e + 1, e + out) + (e, out)):
+
+def _ease(st, d, t):
+    """The correction eased in before touch-down and out into the swing (in place)."""
+    for frames, stance, edges, length in (_spans(st.s - st.into, st.s - 1) + (st.s, st.into),
+                                          _spans(st.e + 1, st.e + st.out) + (st.e, st.out)):
         x = smoothstep(1 - np.abs(frames - edges[stance]) / (length[stance] + 1))
         axis, angle = rotation_axis_angle(d[edges])
         d[frames] = axis_angle_matrix(axis[stance], angle[stance] * x)
         t[frames] = t[edges][stance] * x[:, None]
-    return d, t, (bend if balls is not None else None)

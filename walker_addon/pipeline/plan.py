@@ -1,0 +1,104 @@
+"""The course stage: where the walker is on each frame, the ground under it and its slopes (θ, φ,
+from the footprint unless smoothing is off), checked for frames the walker cannot walk."""
+
+import math
+
+import bpy
+import numpy as np
+
+from ..core import course, holes
+from ..core.errors import WalkerError, frame_ranges
+from . import checks
+
+MAX_FRAMES = 1_000_000  # a bake of this many frames or more is refused
+
+
+def plan_course(job, cycles):
+    """The bake's Course, one sample a frame, with the route's grid beside it."""
+    settings = job.settings
+    if settings.holes == "hold":
+        job.ground = holes.HeldGround(job.ground, course.along(job.route, job.ground), job.route.name)
+    n_max = _frames_at_most(job)
+    step = settings.speed / job.fps if settings.speed else None
+    window = _window(settings, cycles.strides)
+    _refuse_too_long(job.route.length / (step if step else max(cycles.strides) / job.cycle), n_max)
+    grid = _grid(job, cycles, step, window, n_max)
+    s = course.arc_lengths(job.route, grid, cycles.strides, job.cycle, step, min(n_max or MAX_FRAMES + 1,
+                                                                                 MAX_FRAMES + 1))
+    _refuse_too_long(len(s), None)
+    frames = job.f0 + np.arange(len(s))
+    _refuse_past_blender(job, frames)
+    if n_max is not None and len(s) < n_max:
+        job.warnings.append(f"the walker reaches the end of path '{job.route.name}' at frame "
+                            f"{frames[-1]}, before frame {settings.frame_end}")
+    c = course.sample(job.route, job.ground, s)
+    c.frames, c.grid = frames, grid
+    if window is not None:
+        c = c.with_slopes(*course.footprint_slopes(grid, s, c.heading, window))
+    _check_ground(job, c)
+    return c
+
+
+def _frames_at_most(job):
+    """The most frames --frame-end allows, or None."""
+    end = job.settings.frame_end
+    if end is None:
+        return None
+    if end < job.f0:
+        raise WalkerError(f"the frame range {job.f0}-{end} is empty or reversed; give an end after the start")
+    return end - job.f0 + 1
+
+
+def _window(settings, strides):
+    """The footprint's length along the path in metres (checked even when smoothing is off), or None
+    without smoothing."""
+    window = settings.smoothing_window or strides[0] or 1.0
+    if window <= 0 or not math.isfinite(window):
+        raise WalkerError(f"--smoothing-window {window} must be a positive number of metres")
+    return window if settings.uses("smoothing") else None
+
+
+def _grid(job, cycles, step, window, n_max):
+    """The route every course.GRID metres, as far as the walker can get in n_max frames, with its
+    slopes taken over the footprint; None where nothing needs it (a fixed speed, no smoothing)."""
+    if step is not None and window is None:
+        return None
+    reach = None
+    if n_max is not None:
+        reach = (n_max * step if step else n_max * max(cycles.strides) / job.cycle) + 2 * course.GRID
+        reach += window or 0.0  # the footprints at the grid's end and at the last frame's
+    grid = course.along(job.route, job.ground, reach)
+    if window is not None:
+        grid = grid.with_slopes(*course.footprint_slopes(grid, grid.s, grid.heading, window))
+    return grid
+
+
+def _refuse_too_long(frames, n_max):
+    """Refuse a bake of MAX_FRAMES or more before it is sampled (`frames` the path would take)."""
+    if frames >= MAX_FRAMES and (n_max is None or n_max >= MAX_FRAMES):
+        raise WalkerError(f"the bake would run {MAX_FRAMES:,} frames or more, and Walker bakes at most "
+                          f"{MAX_FRAMES - 1:,}; give a shorter path, a faster --speed or an earlier --frame-end")
+
+
+def _refuse_past_blender(job, frames):
+    limit = bpy.types.Scene.bl_rna.properties["frame_current"].hard_max
+    if frames[-1] > limit:
+        raise WalkerError(f"the bake would key frames {job.f0}-{frames[-1]}, past Blender's last frame {limit}; "
+                          f"give an earlier --frame-start or an earlier --frame-end")
+
+
+def _check_ground(job, c):
+    """Warn of slopes past 45° and of held holes; refuse frames with no ground under the walker and
+    cliffs."""
+    steep = np.degrees(np.maximum(np.abs(c.theta), np.abs(c.phi))) > 45
+    if steep.any():
+        job.warnings.append(f"slopes past 45° at frames {frame_ranges(c.frames[steep])}: "
+                            f"the weights are clamped to 1")
+    where = f"terrain '{job.ground.name}' has no ground under path '{job.route.name}' at frames"
+    if not c.hit.all():
+        raise WalkerError(f"{where} {frame_ranges(c.frames[~c.hit])}; fill the holes, keep the path over "
+                          f"the terrain, or pass --holes hold to walk on over them")
+    if job.settings.holes == "hold" and job.ground.holes(c.pos).any():
+        job.warnings.append(f"{where} {frame_ranges(c.frames[job.ground.holes(c.pos)])}: the walker holds the "
+                            f"last ground before them (--holes hold)")
+    checks.cliffs(job, c)

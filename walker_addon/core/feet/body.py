@@ -6,7 +6,7 @@ import numpy as np
 LOWEST = 0.3                    # the body crouches by at most this fraction of the leg to reach a foot
 
 
-def smooth(values, sigma):
+def gaussian(values, sigma):
     """Zero-phase Gaussian smoothing along frames (edges held), so it neither lags nor leads."""
     if sigma <= 0 or len(values) < 2:
         return values.copy()
@@ -37,8 +37,8 @@ def body_height(planted_gap, reach_excess, sigma):
         return np.zeros(len(need))
     frames = np.arange(len(need))
     need = np.interp(frames, frames[known], need[known])
-    z = smooth(need, sigma)
+    z = gaussian(need, sigma)
     if reach_excess is not None:
         # A running max as wide as the smoothing kernel, so the smoothed lowering meets every frame's need.
-        z -= smooth(running_max(reach_excess, int(np.ceil(3 * sigma))), sigma)
+        z -= gaussian(running_max(reach_excess, int(np.ceil(3 * sigma))), sigma)
     return z

@@ -1,1 +1,2 @@
-"""Pipeline stages on numpy arrays; nothing here imports bpy."""
+"""Pipeline stages on numpy arrays (and mathutils' BVH and KD trees for the terrain); nothing here
+imports bpy."""

@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Procedural generator of Walker's embedded demo content (numpy only).
 
-Writes ``demo_rig.json`` (the armature) and ``demo_walks.json`` (the five base walk cycles) next to
-this file.  Run with plain ``python3 presets/make_demo_walks.py``.
+Writes ``demo_rig.json`` (the armature) and ``demo_walks.json`` (the five base walk cycles) into the
+repository's ``presets/`` folder.  Run with plain ``python3 scripts/make_demo_walks.py``; it takes the
+walks' ground planes from ``walker_addon.core`` (numpy only, no bpy).
 
 How the walks are built
 -----------------------
@@ -30,10 +31,17 @@ the targets exactly (up to the 6-decimal rounding).
 import json
 import math
 import os
+import sys
+from collections import namedtuple
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PRESETS = os.path.join(ROOT, "presets")
+sys.path.insert(0, ROOT)
+from walker_addon.core.gait import DEMO_WALK_NORMALS  # noqa: E402
+from walker_addon.core.pose import ROLES  # noqa: E402
+
 FPS = 25
 L = 25  # cycle length in frames
 FRAMES = np.arange(1, L + 2)  # 1..26
@@ -169,14 +177,9 @@ def smooth01(u):
 # --------------------------------------------------------------------------------- the walks
 D2R = math.pi / 180.0
 
-# Ground planes through the origin, by upward unit normal.
-PLANES = {
-    "flat": (0.0, 0.0, 1.0),  # z = 0
-    "uphill": (0.0, 1.0, 1.0),  # z = -y
-    "downhill": (0.0, -1.0, 1.0),  # z = +y
-    "cross_left_high": (-1.0, 0.0, 1.0),  # z = x
-    "cross_right_high": (1.0, 0.0, 1.0),  # z = -x
-}
+# Ground planes through the origin, by upward unit normal in armature space: flat z = 0, uphill z = -y,
+# downhill z = y, cross_left_high z = x, cross_right_high z = -x.
+PLANES = dict(zip(ROLES, DEMO_WALK_NORMALS))
 
 # Foot phases, as fractions of the foot's own cycle (its heel strike at 0).
 FOOT_FLAT = 0.10   # heel rocker 0 .. FOOT_FLAT: the foot turns down about the heel
@@ -210,7 +213,7 @@ LEG_L2 = float(np.linalg.norm(tail("shin.L") - head("shin.L")))
 
 def plane_frame(role):
     """(n, f, l): plane normal (up), forward-in-plane (-Y side), left-in-plane (+X side)."""
-    n = unit(np.array(PLANES[role], float))
+    n = PLANES[role]
     fwd = np.array([0.0, -1.0, 0.0])
     f = unit(fwd - n * (fwd @ n))
     left = np.cross(n, f)
@@ -299,69 +302,86 @@ def stance_pitch(p, st):
     return -st["push"] * D2R * u * u, "ball"
 
 
+# What a foot's placement is worked out from: the walk's plane (normal n, rotation rp from rest onto
+# it), the foot's lateral axis on it, its rest heel, ball and toe tip points, and its heel's x.
+Foot = namedtuple("Foot", "n rp axis heel ball tip x_heel")
+
+
+def foot_geometry(role, side, st):
+    n, f, _ = plane_frame(role)
+    rp = plane_rotation(n, f)
+    sx = 1.0 if side == "L" else -1.0
+    x_heel = sx * st["width"] + (head(f"heel.{side}")[0] - head(f"foot.{side}")[0])
+    return Foot(n, rp, rp @ np.array([1.0, 0.0, 0.0]), head(f"heel.{side}"), head(f"toe.{side}"),
+                tail(f"toe.{side}"), x_heel)
+
+
 def foot_pose(role, side, p, st):
     """Foot at its own phase p: (foot delta rotation, toe delta rotation, posed heel point).
 
     A rest point q of the foot goes to  D (q - heel_rest) + heel;  one of the toe bone to
     T (q - ball_rest) + ball, ball = D (ball_rest - heel_rest) + heel.
     """
-    n, f, left = plane_frame(role)
-    rp = plane_rotation(n, f)
-    axis = rp @ np.array([1.0, 0.0, 0.0])  # the foot's lateral axis on the plane
-    sx = 1.0 if side == "L" else -1.0
-    heel_r, ball_r, tip_r = head(f"heel.{side}"), head(f"toe.{side}"), tail(f"toe.{side}")
-    stride = st["stride"]
-    x_heel = sx * st["width"] + (heel_r[0] - head(f"foot.{side}")[0])
-    y_strike = -st["ahead"]
-
-    def stance(q):
-        a, pivot = stance_pitch(q, st)
-        flat_heel = on_plane(n, x_heel, y_strike + stride * q)  # slides back at stride per cycle
-        d = axis_angle(axis, -a) @ rp
-        if pivot == "ball":
-            ball = flat_heel + rp @ (ball_r - heel_r)
-            return d, rp, ball + d @ (heel_r - ball_r), a
-        return d, d, flat_heel, a
-
+    ft = foot_geometry(role, side, st)
     if p <= STANCE:
-        return stance(p)[:3]
-    # swing: the pitch by a Hermite curve matching stance at both ends; the mean of heel and toe tip
-    # moves horizontally, relative to the ground, along the straight line from where it left to where
-    # it lands, on the SWING_SPEED profile; the foot is raised vertically (no horizontal motion from
-    # it, on any slope) until its lowest point clears the plane by the SWING_LIFT profile
-    u = (p - STANCE) / (1.0 - STANCE)
+        return stance_pose(ft, st, p)[:3]
+    return swing_pose(ft, st, (p - STANCE) / (1.0 - STANCE))
+
+
+def stance_pose(ft, st, q):
+    """(foot delta, toe delta, heel point, pitch) at stance phase q: flat on the plane, sliding back
+    at the stride per cycle, rocking about its heel, flat, or about its ball (stance_pitch)."""
+    a, pivot = stance_pitch(q, st)
+    flat_heel = on_plane(ft.n, ft.x_heel, -st["ahead"] + st["stride"] * q)
+    d = axis_angle(ft.axis, -a) @ ft.rp
+    if pivot == "ball":
+        ball = flat_heel + ft.rp @ (ft.ball - ft.heel)
+        return d, ft.rp, ball + d @ (ft.heel - ft.ball), a
+    return d, d, flat_heel, a
+
+
+def contact_offsets(ft, d, t):
+    """Heel, ball and toe tip relative to the heel, with the foot turned by d and the toe by t."""
+    return [np.zeros(3), d @ (ft.ball - ft.heel), d @ (ft.ball - ft.heel) + t @ (ft.tip - ft.ball)]
+
+
+def swing_pitch(ft, st, u):
+    """Foot pitch at swing fraction u: a Hermite curve matching stance at both ends.  The foot keeps
+    turning heel-up for a moment after toe off, swings level by mid-swing and is turned toe-up, ready
+    to land, for the descent."""
     eps = 1e-4
     span = 1.0 - STANCE
-    d0, t0, h0, a0 = stance(STANCE)
-    _, _, _, a0m = stance(STANCE - eps)
-    d1, t1, h1, a1 = stance(0.0)
-    _, _, _, a1p = stance(eps)
+    a0, a0m = stance_pose(ft, st, STANCE)[3], stance_pose(ft, st, STANCE - eps)[3]
+    a1, a1p = stance_pose(ft, st, 0.0)[3], stance_pose(ft, st, eps)[3]
     da0, da1 = (a0 - a0m) / eps * span, (a1p - a1) / eps * span
-    # the foot keeps turning heel-up for a moment after toe off, swings level by mid-swing and is
-    # turned toe-up, ready to land, for the descent
     k = SWING_PITCH
-    a = float(pchip(k[0], [a0, a0 + k[1][0] * da0 * k[0][1], a0 + k[1][1] * (a1 - a0),
-                           a0 + k[1][2] * (a1 - a0), a1], np.array([u]), da0, da1)[0])
-    b0 = -a0  # the toe's bend against the foot at toe off (it lay flat on the plane)
-    bend = b0 * (1.0 - smooth01(u / 0.6))
-    d = axis_angle(axis, -a) @ rp
-    t = axis_angle(axis, -(a + bend)) @ rp
+    return float(pchip(k[0], [a0, a0 + k[1][0] * da0 * k[0][1], a0 + k[1][1] * (a1 - a0),
+                              a0 + k[1][2] * (a1 - a0), a1], np.array([u]), da0, da1)[0])
 
-    def offsets(d, t):  # heel, ball and toe tip relative to the heel
-        return [np.zeros(3), d @ (ball_r - heel_r), d @ (ball_r - heel_r) + t @ (tip_r - ball_r)]
 
-    m0 = h0 + 0.5 * offsets(d0, t0)[2]  # heel-toe mean at toe off ...
-    m1 = h1 + 0.5 * offsets(d1, t1)[2]  # ... and at heel strike
-    ground = np.array([0.0, stride * span, 0.0])  # the ground's motion over the swing (in place)
+def swing_pose(ft, st, u):
+    """(foot delta, toe delta, heel point) at swing fraction u.  The mean of heel and toe tip moves
+    horizontally, relative to the ground, along the straight line from where it left to where it
+    lands, on the SWING_SPEED profile; the foot is raised vertically (no horizontal motion from it,
+    on any slope) until its lowest point clears the plane by the SWING_LIFT profile."""
+    span = 1.0 - STANCE
+    d0, t0, h0, a0 = stance_pose(ft, st, STANCE)
+    d1, t1, h1, _ = stance_pose(ft, st, 0.0)
+    a = swing_pitch(ft, st, u)
+    bend = -a0 * (1.0 - smooth01(u / 0.6))  # the toe's bend against the foot, flat on the plane at toe off
+    d = axis_angle(ft.axis, -a) @ ft.rp
+    t = axis_angle(ft.axis, -(a + bend)) @ ft.rp
+    m0 = h0 + 0.5 * contact_offsets(ft, d0, t0)[2]  # heel-toe mean at toe off ...
+    m1 = h1 + 0.5 * contact_offsets(ft, d1, t1)[2]  # ... and at heel strike
+    ground = np.array([0.0, st["stride"] * span, 0.0])  # the ground's motion over the swing (in place)
     r0, r1 = m0, m1 - ground
     mean = r0 + (r1 - r0) * swing_travel(u) + ground * u
-    offs = offsets(d, t)
+    offs = contact_offsets(ft, d, t)
     xy = mean - 0.5 * offs[2]
-    base = on_plane(n, xy[0], xy[1])
-    lowest = min(o @ n for o in offs)
+    base = on_plane(ft.n, xy[0], xy[1])
+    lowest = min(o @ ft.n for o in offs)
     clear = st["lift"] * swing_clearance(u)
-    heel = base + np.array([0.0, 0.0, (clear - lowest) / n[2]])
-    return d, t, heel
+    return d, t, base + np.array([0.0, 0.0, (clear - lowest) / ft.n[2]])
 
 
 def pelvis_rotation(st, s):
@@ -568,10 +588,10 @@ def main():
     for role in PLANES:
         walks[role], coef = make_walk(role)
         print(f"{role:18s} stride {STYLE[role]['stride']:.2f}  mean pelvis height {coef[0].real:.3f}")
-    with open(os.path.join(HERE, "demo_rig.json"), "w") as fh:
+    with open(os.path.join(PRESETS, "demo_rig.json"), "w") as fh:
         json.dump(rig_data(), fh, indent=2)
         fh.write("\n")
-    with open(os.path.join(HERE, "demo_walks.json"), "w") as fh:
+    with open(os.path.join(PRESETS, "demo_walks.json"), "w") as fh:
         fh.write(dump_walks(dict(fps=FPS, walks=walks)))
     print("wrote demo_rig.json, demo_walks.json")
 

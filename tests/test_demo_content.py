@@ -8,15 +8,10 @@ import numpy as np
 import pytest
 
 from walker_addon.blender import actions, demo
+from walker_addon.core.gait import DEMO_WALK_NORMALS, WALK_NORMALS
 from walker_addon.core.pose import ROLES
 
-NORMALS = {
-    "flat": (0.0, 0.0, 1.0),  # z = 0
-    "uphill": (0.0, 1.0, 1.0),  # z = -y
-    "downhill": (0.0, -1.0, 1.0),  # z = +y
-    "cross_left_high": (-1.0, 0.0, 1.0),  # z = x
-    "cross_right_high": (1.0, 0.0, 1.0),  # z = -x
-}
+NORMALS = dict(zip(ROLES, DEMO_WALK_NORMALS))  # each walk's ground plane, in the demo rig's armature space
 STRIDES = {"flat": 1.4, "uphill": 0.7, "downhill": 0.8, "cross_left_high": 1.1,
            "cross_right_high": 1.1}
 ON_PLANE = 0.002
@@ -66,7 +61,7 @@ def sampled():
 
 
 def _dist(role, pts):
-    return pts @ _unit(NORMALS[role])
+    return pts @ NORMALS[role]
 
 
 def _stance(role, rec, side, tol=ON_PLANE):
@@ -88,6 +83,20 @@ def _strikes(on):
 
 
 # ------------------------------------------------------------------------------------ presets
+def test_walk_planes_in_the_demo_rigs_frame():
+    """The demo rig faces -Y with its left at +X: uphill rises ahead (z = -y), downhill behind (z = y),
+    cross_left_high to the left (z = x), cross_right_high to the right (z = -x), all at 45°; the same
+    planes as the upright frame's (facing +X, left at +Y), turned by -90° about Z."""
+    s = math.sqrt(0.5)
+    expected = {"flat": (0.0, 0.0, 1.0), "uphill": (0.0, s, s), "downhill": (0.0, -s, s),
+                "cross_left_high": (-s, 0.0, s), "cross_right_high": (s, 0.0, s)}
+    for role in ROLES:
+        assert NORMALS[role] == pytest.approx(expected[role], abs=1e-15), role
+        assert np.linalg.norm(NORMALS[role]) == pytest.approx(1.0, abs=1e-15)
+    x, y, z = WALK_NORMALS.T
+    assert np.array_equal(np.column_stack([y, -x, z]), DEMO_WALK_NORMALS)  # to the bit
+
+
 def test_presets_load_and_format(walks_data):
     rig = demo.load_rig_preset()
     assert rig["forward_axis"] == "-Y"

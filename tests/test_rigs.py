@@ -65,9 +65,6 @@ def test_generic_patterns_map_legs():
 
 
 # ------------------------------------------------------------------------------- the metarig
-NORMALS = {role: np.array(n) / np.linalg.norm(n) for role, n in retarget.PLANES.items()}
-
-
 @pytest.fixture(scope="module")
 def metarig_demo():
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
@@ -114,7 +111,7 @@ def test_retargeted_feet_follow_the_demo_feet(metarig_demo, role):
     ref = _sample(rig, rig_walks[role], frames,
                   [("heel.L", "head"), ("toe.L", "tail"), ("heel.R", "head"), ("toe.R", "tail")])
     k = 0.9908 / 0.86
-    n = NORMALS[role]
+    n = retarget.PLANES[role]  # the walk's unit ground normal
     speed = k * walks[role]["stride"] / 25.0
     d, dr = pts @ n, ref @ n
     for side in (0, 2):

@@ -1,7 +1,7 @@
 """The embedded demo: a rig, its five base walks, a hilly terrain and an S-shaped path.
 
 Builds everything into the current bpy data from the JSON presets in the repository's ``presets/``
-folder (made by ``presets/make_demo_walks.py``).
+folder (made by ``scripts/make_demo_walks.py``).
 """
 
 import json

@@ -11,31 +11,31 @@ Both rigs are matched to their presets in ``presets/rigs/`` (core/names.py), whi
   so the walk's ground plane (through the origin) stays where it is;
 * each leg is re-solved for the target's proportions: the foot keeps the demo foot's orientation, and
   is placed so that whichever of heel and toe the demo foot stands on stays on the plane and slides
-  back at the scaled stride (the heel while it is lower, the toe once the heel has risen); a two-bone
-  IK in numpy turns the ankle into thigh and shin, the knee bending toward the demo knee.
+  back at the scaled stride (the heel while it is lower, the toe once the heel has risen); the two-bone
+  IK of core/feet/legs.py turns the ankle into thigh and shin, the knee bending toward the demo knee.
 """
 
 import math
+from collections import namedtuple
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
 from ..core import names
+from ..core.feet.legs import REACH, Leg, knee_bend, place_knee
+from ..core.feet.lock import smoothstep
 from ..core.fk import armature_matrices, parent_transform
+from ..core.gait import DEMO_WALK_NORMALS
 from ..core.pose import ROLES, Layout
-from ..core.rotations import matrix_to_quat, quat_to_matrix
+from ..core.rotations import matrix_to_quat, quat_to_matrix, rotation_between, unit
 from . import demo, read
 
-# The demo walks' ground planes (through the origin), by upward normal; see presets/make_demo_walks.py.
-PLANES = {
-    "flat": (0.0, 0.0, 1.0),
-    "uphill": (0.0, 1.0, 1.0),
-    "downhill": (0.0, -1.0, 1.0),
-    "cross_left_high": (-1.0, 0.0, 1.0),
-    "cross_right_high": (1.0, 0.0, 1.0),
-}
-PIVOT_BLEND = 0.004 # m of heel-over-toe height over which the foot's reference moves from heel to toe
-REACH = 0.999      # the straightest a re-solved leg may get (fraction of thigh + shin)
+# The demo walks' ground planes (through the origin), by upward unit normal in the demo rig's armature
+# space (core/gait.py; scripts/make_demo_walks.py made the walks on them).
+PLANES = dict(zip(ROLES, DEMO_WALK_NORMALS))
+PIVOT_BLEND = 0.004  # m of heel-over-toe height over which the foot's reference moves from heel to toe
+STRAIGHTEST = 0.99999  # the IK's limit (fraction of thigh + shin); past REACH the hips come down first
 RIGS = ("walker", "rigify-metarig")
 
 
@@ -61,30 +61,34 @@ def add_rigify_metarig(scene, name="metarig"):
     return ob
 
 
-# --------------------------------------------------------------------------------- small maths
-def _unit(v):
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def _align(rot, y_to):
-    """rot (F, 3, 3) turned by the shortest rotation taking its Y axis onto y_to (F, 3)."""
-    a = _unit(rot[:, :, 1])
-    b = _unit(y_to)
-    v = np.cross(a, b)
-    c = np.sum(a * b, axis=1)
-    k = np.zeros((len(a), 3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-    turn = np.eye(3) + k + k @ k / (1.0 + c)[:, None, None]
-    return turn @ rot
-
-
-def _smooth(u):
-    u = np.clip(u, 0.0, 1.0)
-    return u * u * (3 - 2 * u)
-
-
 # ------------------------------------------------------------------------------------ retarget
+@dataclass
+class _Mapped:
+    """One rig of the retarget: its arrays, its role -> bone map and its contact points (bone, end)."""
+
+    rig: object
+    map: dict
+    pts: dict
+
+    def bone(self, role):
+        return self.rig.index(self.map[role])
+
+    def point(self, contact, mats=None):
+        """A contact point at rest (3,), or posed by the armature-space matrices `mats` (F, 3)."""
+        return _point(self.rig, *self.pts[contact], mats)
+
+
+# A walk's ground plane: unit normal n, the rig's left along it, the projection onto it, and the rotation
+# taking the rest pose (standing on z = 0, facing -Y) onto it.
+_Plane = namedtuple("_Plane", "n left inplane rp")
+
+
+def _plane(normal):
+    n = np.asarray(normal, float)
+    f = unit(np.array([0.0, -1.0, 0.0]) - n * (-n[1]))
+    return _Plane(n, np.cross(n, f), np.eye(3) - np.outer(n, n), np.column_stack([np.cross(-f, n), -f, n]))
+
+
 def _demo_pose(rig, walk):
     """Layout and (F, width) pose array of one walk's JSON channels on the demo rig."""
     groups = []
@@ -105,150 +109,170 @@ def leg_length(rig, mapping, side="L"):
     return sum(float(rig.lengths[rig.index(mapping[f"{r}.{side}"])]) for r in ("thigh", "shin"))
 
 
-def _point(rig, bone, end):
-    """Rest position (armature space) of a bone's head or tail."""
-    m = rig.rest[rig.index(bone)]
-    return m[:3, 3] + (m[:3, 1] * rig.lengths[rig.index(bone)] if end == "tail" else 0.0)
+def _point(rig, bone, end, mats=None):
+    """Position (armature space) of a bone's head or tail: at rest (3,), or posed by `mats` (F, 3)."""
+    b = rig.index(bone)
+    m = rig.rest[b] if mats is None else mats[b]
+    return m[..., :3, 3] + (m[..., :3, 1] * rig.lengths[b] if end == "tail" else 0.0)
+
+
+def _turn(rig, mats, b):
+    """(F, 3, 3) how a bone is turned from its rest, in armature space."""
+    return mats[b][:, :3, :3] @ rig.rest[b][:3, :3].T
 
 
 def retarget_walk(src, src_map, src_pts, dst, dst_map, dst_pts, walk, plane):
-    """{bone: {prop: (F, n) values}} of the target rig for one demo walk (JSON data)."""
+    """{bone: {prop: (F, n) values}} of the target rig for one demo walk (JSON data) on the ground plane
+    of unit normal `plane` (PLANES)."""
+    s, t = _Mapped(src, src_map, src_pts), _Mapped(dst, dst_map, dst_pts)
     layout, pose = _demo_pose(src, walk)
-    n_frames = len(pose)
     mats = armature_matrices(src, layout, pose, list(range(len(src.names))))
     k = leg_length(dst, dst_map) / leg_length(src, src_map)
-    n = _unit(np.asarray(plane, float))
-    f = _unit(np.array([0.0, -1.0, 0.0]) - n * (-n[1]))
-    left = np.cross(n, f)
-    inplane = np.eye(3) - np.outer(n, n)
-    rp = np.column_stack([np.cross(-f, n), -f, n])  # rest (standing on z = 0) onto the walk's plane
-    roles = [r for r in src_map if r in dst_map and r in names.ROLES_RETARGET]
-    want = {}  # target bone -> (F, 3, 3) armature-space rotation wanted
-    for role in roles:
-        sb, tb = src.index(src_map[role]), dst.index(dst_map[role])
-        delta = mats[sb][:, :3, :3] @ src.rest[sb][:3, :3].T
-        want[tb] = delta @ dst.rest[tb][:3, :3]
-    hips_t = dst.index(dst_map["hips"])
-    # The hip joints (the thighs' heads) scaled by k about the origin, then shifted so they stand as
-    # high over the heels, relative to the target's own standing height, as the demo's do.
-    thighs_s = [src.index(src_map[f"thigh.{s}"]) for s in "LR"]
-    thighs_t = [dst.index(dst_map[f"thigh.{s}"]) for s in "LR"]
+    want = _wanted_rotations(s, t, mats)
+    hips = _hips_position(s, t, mats, want, k)
+    ankles = {side: _ankle_target(s, t, mats, k, _plane(plane), side) for side in "LR"}
+    poles = {side: knee_bend(mats, Leg(*(s.bone(f"{r}.{side}") for r in ("thigh", "shin", "foot"))))
+             for side in "LR"}  # each target knee bends toward the demo knee
+    out, reach, poses = _solve(t, want, hips, ankles, poles, 0.0)
+    if reach > REACH:  # the hips lowered (once per walk) so that both legs reach
+        out, _, _ = _solve(t, want, hips, ankles, poles, _needed_drop(t, poses, ankles))
+    keep = set(want) | {t.bone("hips")}
+    return {dst.names[b]: v for b, v in out.items() if b in keep}
+
+
+def _wanted_rotations(s, t, mats):
+    """{target bone: (F, 3, 3) armature-space rotation}: every bone both rigs map, turned from its rest
+    as the demo's bone is turned from its own."""
+    want = {}
+    for role in (r for r in s.map if r in t.map and r in names.ROLES_RETARGET):
+        want[t.bone(role)] = _turn(s.rig, mats, s.bone(role)) @ t.rig.rest[t.bone(role)][:3, :3]
+    return want
+
+
+def _hips_position(s, t, mats, want, k):
+    """(F, 3) the target's hips head: its hip joints (the thighs' heads) where the demo's are, scaled by k
+    about the origin, then shifted so they stand as high over the heels, relative to the target's own
+    standing height, as the demo's do."""
+    src, dst, hips_t = s.rig, t.rig, t.bone("hips")
+    thighs_s = [s.bone(f"thigh.{side}") for side in "LR"]
+    thighs_t = [t.bone(f"thigh.{side}") for side in "LR"]
     mid_s = 0.5 * sum(mats[b][:, :3, 3] for b in thighs_s)
-    stand_s = np.mean([src.rest[b][2, 3] for b in thighs_s]) - _point(src, *src_pts["left_heel"])[2]
-    stand_t = np.mean([dst.rest[b][2, 3] for b in thighs_t]) - _point(dst, *dst_pts["left_heel"])[2]
+    stand_s = np.mean([src.rest[b][2, 3] for b in thighs_s]) - s.point("left_heel")[2]
+    stand_t = np.mean([dst.rest[b][2, 3] for b in thighs_t]) - t.point("left_heel")[2]
     off_t = 0.5 * sum(dst.rest[b][:3, 3] for b in thighs_t) - dst.rest[hips_t][:3, 3]
-    hips_pos = k * mid_s + np.array([0.0, 0.0, stand_t - k * stand_s]) - want[hips_t] @ (
+    return k * mid_s + np.array([0.0, 0.0, stand_t - k * stand_s]) - want[hips_t] @ (
         dst.rest[hips_t][:3, :3].T @ off_t)
 
-    # The feet, placed for the target's proportions.
-    ankles, poles = {}, {}
-    for side, lr in (("L", "left"), ("R", "right")):
-        sf, tf = src.index(src_map[f"foot.{side}"]), dst.index(dst_map[f"foot.{side}"])
-        st_, tt = src.index(src_map[f"toe.{side}"]), dst.index(dst_map[f"toe.{side}"])
-        d_foot = mats[sf][:, :3, :3] @ src.rest[sf][:3, :3].T
-        d_toe = mats[st_][:, :3, :3] @ src.rest[st_][:3, :3].T
-        (hb, he), (tb_, te) = src_pts[f"{lr}_heel"], src_pts[f"{lr}_toe"]
-        heel_d = _posed(src, mats, hb, he)
-        toe_d = _posed(src, mats, tb_, te)
-        h_rest_d, t_rest_d = _point(src, hb, he), _point(src, tb_, te)
-        h_rest_t, t_rest_t = _point(dst, *dst_pts[f"{lr}_heel"]), _point(dst, *dst_pts[f"{lr}_toe"])
-        ball_t = dst.rest[tt][:3, 3]
-        ankle_t = dst.rest[tf][:3, 3]
-        lat = (h_rest_t[0] - k * h_rest_d[0]) / left[0] * left
-        o_heel = lat
-        o_toe = lat + inplane @ (rp @ (t_rest_t - h_rest_t - k * (t_rest_d - h_rest_d)))
-        # target contact offsets from its heel point, posed
-        toe_off = (d_foot @ (ball_t - h_rest_t)) + d_toe @ (t_rest_t - ball_t)
-        by_heel = (k * heel_d + o_heel) @ inplane
-        by_toe = (k * toe_d + o_toe) @ inplane - toe_off @ inplane
-        hh, ht = heel_d @ n, toe_d @ n
-        w = _smooth((hh - ht) / PIVOT_BLEND + 0.5)[:, None]
-        heel = (1 - w) * by_heel + w * by_toe
-        lowest = np.minimum(0.0, toe_off @ n)
-        heel = heel + (k * np.minimum(hh, ht) - lowest)[:, None] * n
-        ankles[side] = np.einsum("fij,j->fi", d_foot, ankle_t - h_rest_t) + heel
-        # the knee bends toward the demo knee
-        th, sh = src.index(src_map[f"thigh.{side}"]), src.index(src_map[f"shin.{side}"])
-        hip_d, knee_d, ank_d = mats[th][:, :3, 3], mats[sh][:, :3, 3], mats[sf][:, :3, 3]
-        u = _unit(ank_d - hip_d)
-        kv = knee_d - hip_d
-        poles[side] = _unit(kv - np.sum(kv * u, axis=1)[:, None] * u)
 
-    # Local values, parents first; the hips lowered (once per walk) if a leg cannot reach.
-    def solve(drop):
-        out, poses = {}, {}
-        reach = 0.0
-        keep = set(dst.chain(list(want) + [hips_t]))
-        for b in sorted(keep):
-            p = int(dst.parents[b])
-            rotscale, loc = parent_transform(dst, b, poses[p] if p >= 0 else None)
-            if p < 0:
-                rotscale = np.broadcast_to(rotscale, (n_frames, 4, 4))
-                loc = np.broadcast_to(loc, (n_frames, 4, 4))
-            m = np.zeros((n_frames, 4, 4))
-            m[:, 3, 3] = 1
-            rot = want.get(b)
-            if rot is None:
-                rot = rotscale[:, :3, :3] @ quat_to_matrix(np.broadcast_to(dst.current["rotation_quaternion"][b],
-                                                                           (n_frames, 4)))
-            m[:, :3, 3] = loc[:, :3, 3]
-            if b == hips_t:
-                m[:, :3, 3] = hips_pos - np.array([0.0, 0.0, drop])
-            for side in "LR":
-                thigh, shin = dst.index(dst_map[f"thigh.{side}"]), dst.index(dst_map[f"shin.{side}"])
-                if b == thigh:
-                    hip = m[:, :3, 3]
-                    knee, r = _ik(hip, ankles[side], poles[side], dst.lengths[thigh], dst.lengths[shin])
-                    reach = max(reach, r)
-                    rot = _align(rot, knee - hip)
-                    out[("knee", side)] = knee
-                elif b == shin:
-                    rot = _align(rot, ankles[side] - out[("knee", side)])
-            m[:, :3, :3] = rot
-            poses[b] = m
-            basis_rot = np.linalg.inv(rotscale[:, :3, :3]) @ rot
-            out[b] = {"rotation_quaternion": _continuous(matrix_to_quat(basis_rot))}
-            if b == hips_t:
-                out[b]["location"] = np.einsum("fij,fj->fi", np.linalg.inv(loc[:, :3, :3]),
-                                               m[:, :3, 3] - loc[:, :3, 3])
-        return out, reach, poses
-
-    out, reach, poses = solve(0.0)
-    if reach > REACH:
-        drop = _needed_drop(dst, dst_map, poses, ankles)
-        out, reach, poses = solve(drop)
-    return {dst.names[b]: v for b, v in out.items() if not isinstance(b, tuple) and (b in want or b == hips_t)}
+def _ankle_target(s, t, mats, k, plane, side):
+    """(F, 3) the target's ankle for one foot: the foot turned as the demo foot is, and placed so that
+    whichever of heel and toe the demo foot stands on stays on the plane and slides back at the scaled
+    stride (the heel while it is lower, the toe once the heel has risen)."""
+    lr = "left" if side == "L" else "right"
+    d_foot = _turn(s.rig, mats, s.bone(f"foot.{side}"))
+    d_toe = _turn(s.rig, mats, s.bone(f"toe.{side}"))
+    heel_d, toe_d = s.point(f"{lr}_heel", mats), s.point(f"{lr}_toe", mats)
+    h_rest_d, t_rest_d = s.point(f"{lr}_heel"), s.point(f"{lr}_toe")
+    h_rest_t, t_rest_t = t.point(f"{lr}_heel"), t.point(f"{lr}_toe")
+    ball_t = t.rig.rest[t.bone(f"toe.{side}")][:3, 3]
+    ankle_t = t.rig.rest[t.bone(f"foot.{side}")][:3, 3]
+    n, left, inplane, rp = plane
+    # in the plane, the target heel is the scaled demo heel moved sideways to the target's foot width;
+    # the target toe, the scaled demo toe moved by how the target's foot differs from the scaled demo's
+    lat = (h_rest_t[0] - k * h_rest_d[0]) / left[0] * left
+    o_toe = lat + inplane @ (rp @ (t_rest_t - h_rest_t - k * (t_rest_d - h_rest_d)))
+    toe_off = (d_foot @ (ball_t - h_rest_t)) + d_toe @ (t_rest_t - ball_t)  # the target toe from its heel, posed
+    by_heel = (k * heel_d + lat) @ inplane
+    by_toe = (k * toe_d + o_toe) @ inplane - toe_off @ inplane
+    # the heel follows the demo heel while that is the lower, and the demo toe once the heel has risen
+    hh, ht = heel_d @ n, toe_d @ n
+    w = smoothstep(np.clip((hh - ht) / PIVOT_BLEND + 0.5, 0.0, 1.0))[:, None]
+    heel = (1 - w) * by_heel + w * by_toe
+    lowest = np.minimum(0.0, toe_off @ n)
+    heel = heel + (k * np.minimum(hh, ht) - lowest)[:, None] * n
+    return np.einsum("fij,j->fi", d_foot, ankle_t - h_rest_t) + heel
 
 
-def _needed_drop(dst, dst_map, poses, ankles):
+def _solve(t, want, hips, ankles, poles, drop):
+    """The target's local values {bone: {prop: (F, n)}}, parents first, with the hips `drop` lower than
+    `hips` and each leg re-solved to reach its ankle; the worst leg reach (fraction of thigh + shin);
+    and the armature-space matrices {bone: (F, 4, 4)}."""
+    dst, hips_t = t.rig, t.bone("hips")
+    thighs = {t.bone(f"thigh.{side}"): side for side in "LR"}
+    shins = {t.bone(f"shin.{side}"): side for side in "LR"}
+    out, poses, knees, reach = {}, {}, {}, 0.0
+    for b in dst.chain(list(want) + [hips_t]):
+        rotscale, loc = _parent_frames(dst, b, poses, len(hips))
+        head = hips - np.array([0.0, 0.0, drop]) if b == hips_t else loc[:, :3, 3]
+        rot = want.get(b)
+        if rot is None:
+            current = quat_to_matrix(np.broadcast_to(dst.current["rotation_quaternion"][b], (len(hips), 4)))
+            rot = rotscale[:, :3, :3] @ current
+        if b in thighs:
+            side = thighs[b]
+            lengths = dst.lengths[b], dst.lengths[t.bone(f"shin.{side}")]
+            knees[side], r = _knee(head, ankles[side], poles[side], *lengths)
+            reach = max(reach, r)
+            rot = _aim(rot, knees[side] - head)
+        elif b in shins:
+            rot = _aim(rot, ankles[shins[b]] - knees[shins[b]])
+        poses[b] = _matrix(rot, head)
+        out[b] = _local(rot, head, rotscale, loc, b == hips_t)
+    return out, reach, poses
+
+
+def _parent_frames(rig, b, poses, n_frames):
+    """(F, 4, 4) rotscale and loc matrices placing bone b's basis (core/fk.py parent_transform)."""
+    p = int(rig.parents[b])
+    rotscale, loc = parent_transform(rig, b, poses[p] if p >= 0 else None)
+    if p < 0:
+        return np.broadcast_to(rotscale, (n_frames, 4, 4)), np.broadcast_to(loc, (n_frames, 4, 4))
+    return rotscale, loc
+
+
+def _matrix(rot, head):
+    m = np.zeros((len(head), 4, 4))
+    m[:, 3, 3] = 1
+    m[:, :3, 3] = head
+    m[:, :3, :3] = rot
+    return m
+
+
+def _local(rot, head, rotscale, loc, with_location):
+    """A bone's local values from its armature-space rotation (and head, when its location is keyed)."""
+    basis_rot = np.linalg.inv(rotscale[:, :3, :3]) @ rot
+    out = {"rotation_quaternion": _continuous(matrix_to_quat(basis_rot))}
+    if with_location:
+        out["location"] = np.einsum("fij,fj->fi", np.linalg.inv(loc[:, :3, :3]), head - loc[:, :3, 3])
+    return out
+
+
+def _aim(rot, y_to):
+    """rot (F, 3, 3) turned by the shortest rotation taking its Y axis onto y_to (F, 3)."""
+    return rotation_between(rot[:, :, 1], y_to) @ rot
+
+
+def _knee(hip, ankle, pole, l1, l2):
+    """Knee positions (F, 3) of a two-bone leg from `hip` to `ankle`, bending toward `pole` (turned square
+    to the hip-ankle line), and the leg's worst reach (fraction of l1 + l2)."""
+    u = unit(ankle - hip)
+    bend = unit(pole - np.sum(pole * u, axis=1)[:, None] * u)
+    knee, _, d = place_knee(hip, ankle, l1, l2, bend, STRAIGHTEST)
+    return knee, float((d / (l1 + l2)).max())
+
+
+def _needed_drop(t, poses, ankles):
     """How far to lower the hips (one value for the walk) so that no leg is past REACH."""
     drop = 0.0
     for side in "LR":
-        thigh, shin = dst.index(dst_map[f"thigh.{side}"]), dst.index(dst_map[f"shin.{side}"])
-        limit = REACH * (dst.lengths[thigh] + dst.lengths[shin])
+        thigh, shin = t.bone(f"thigh.{side}"), t.bone(f"shin.{side}")
+        limit = REACH * (t.rig.lengths[thigh] + t.rig.lengths[shin])
         hip = poses[thigh][:, :3, 3]
         d = hip - ankles[side]
         horiz = np.minimum(np.sum(d[:, :2] ** 2, axis=1), limit**2)
         zmax = math.inf if not len(d) else (ankles[side][:, 2] + np.sqrt(limit**2 - horiz)) - hip[:, 2]
         drop = max(drop, float(-np.min(zmax)))
     return drop + 1e-4
-
-
-def _posed(rig, mats, bone, end):
-    m = mats[rig.index(bone)]
-    return m[:, :3, 3] + (m[:, :3, 1] * rig.lengths[rig.index(bone)] if end == "tail" else 0.0)
-
-
-def _ik(hip, ankle, pole, l1, l2):
-    """Knee positions (F, 3) of a two-bone leg and the worst reach ratio."""
-    d_vec = ankle - hip
-    d = np.linalg.norm(d_vec, axis=1)
-    u = d_vec / d[:, None]
-    w = _unit(pole - np.sum(pole * u, axis=1)[:, None] * u)
-    dc = np.minimum(d, (l1 + l2) * 0.99999)
-    cos_a = np.clip((l1 * l1 + dc * dc - l2 * l2) / (2 * l1 * dc), -1.0, 1.0)
-    a = np.arccos(cos_a)[:, None]
-    return hip + l1 * (np.cos(a) * u + np.sin(a) * w), float((d / (l1 + l2)).max())
 
 
 def _continuous(q):

@@ -9,15 +9,11 @@ from ..core.names import guess_walks, resolve_contacts
 from ..core.pose import ROLES
 from ..pipeline.bake import analyze
 from ..pipeline.history import bake_recorded, bake_settings, fill, missing
-
-
-def _armature(context):
-    ob = context.active_object
-    return ob if ob is not None and ob.type == "ARMATURE" else None
+from .context import active_armature, reports_errors
 
 
 def _poll_armature(cls, context):
-    if _armature(context) is None:
+    if active_armature(context) is None:
         cls.poll_message_set("Make an armature the active object")
         return False
     return True
@@ -38,6 +34,7 @@ class WALKER_OT_bake(bpy.types.Operator):
             return False
         return True
 
+    @reports_errors
     def execute(self, context):
         ob, wm = context.active_object, context.window_manager
         st = ob.walker
@@ -51,9 +48,6 @@ class WALKER_OT_bake(bpy.types.Operator):
         wm.progress_begin(0, 100)
         try:
             result = bake_recorded(ob, st.terrain, st.path, st.walks(), bake_settings(st), context.scene, progress)
-        except WalkerError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
         finally:
             wm.progress_end()
             if workspace is not None:
@@ -144,6 +138,7 @@ class WALKER_OT_assign_walks(bpy.types.Operator):
 
     poll = classmethod(_poll_armature)
 
+    @reports_errors
     def execute(self, context):
         ob = context.active_object
         st = ob.walker
@@ -155,9 +150,8 @@ class WALKER_OT_assign_walks(bpy.types.Operator):
                 setattr(st, role, bpy.data.actions[found[role]])
                 filled.append(f"{role}: {found[role]}")
         if not filled:
-            self.report({"ERROR"}, f"No Action of armature '{ob.name}' matched an empty slot by name "
-                                   f"(flat, uphill, downhill, left_high, right_high); pick them by hand")
-            return {"CANCELLED"}
+            raise WalkerError(f"No Action of armature '{ob.name}' matched an empty slot by name "
+                              f"(flat, uphill, downhill, left_high, right_high); pick them by hand")
         self.report({"INFO"}, "Assigned " + ", ".join(filled))
         return {"FINISHED"}
 
@@ -171,13 +165,10 @@ class WALKER_OT_detect_contacts(bpy.types.Operator):
 
     poll = classmethod(_poll_armature)
 
+    @reports_errors
     def execute(self, context):
         ob = context.active_object
-        try:
-            preset, points = resolve_contacts([b.name for b in ob.data.bones])
-        except WalkerError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+        preset, points = resolve_contacts([b.name for b in ob.data.bones])
         for role in CONTACT_ROLES:
             point = getattr(ob.walker, role)
             point.bone, point.end = points[role]
@@ -202,13 +193,10 @@ class WALKER_OT_analyze_course(bpy.types.Operator):
             return False
         return True
 
+    @reports_errors
     def execute(self, context):
         st = context.active_object.walker
-        try:
-            survey = analyze(st.terrain, st.path)
-        except WalkerError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+        survey = analyze(st.terrain, st.path)
         for line in survey["lines"]:
             self.report({"WARNING"} if line.startswith(("Steeper", "Off")) else {"INFO"}, line)
         return {"FINISHED"}

@@ -5,11 +5,7 @@ import bpy
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
 from ..pipeline.history import missing
-
-
-def _armature(context):
-    ob = context.active_object
-    return ob if ob is not None and ob.type == "ARMATURE" else None
+from .context import active_armature
 
 
 class _WalkerPanel:
@@ -23,7 +19,7 @@ class _ArmaturePanel(_WalkerPanel):
 
     @classmethod
     def poll(cls, context):
-        return _armature(context) is not None
+        return active_armature(context) is not None
 
 
 class WALKER_PT_main(_WalkerPanel, bpy.types.Panel):
@@ -31,7 +27,7 @@ class WALKER_PT_main(_WalkerPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        ob = _armature(context)
+        ob = active_armature(context)
         if ob is None:
             layout.label(text="Select an armature to bake", icon="INFO")
             layout.operator("walker.add_demo", icon="ARMATURE_DATA")
@@ -62,7 +58,7 @@ class WALKER_PT_walks(_ArmaturePanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        _required(layout.column(), _armature(context).walker, ROLES)
+        _required(layout.column(), active_armature(context).walker, ROLES)
         layout.operator("walker.assign_walks", icon="AUTO")
 
 
@@ -71,7 +67,7 @@ class WALKER_PT_course(_ArmaturePanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        st = _armature(context).walker
+        st = active_armature(context).walker
         _required(layout, st, ("terrain", "path"))
         col = layout.column(heading="Frames")
         col.prop(st, "use_scene_start")
@@ -95,7 +91,7 @@ class WALKER_PT_feet(_ArmaturePanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        ob = _armature(context)
+        ob = active_armature(context)
         st = ob.walker
         if st.contacts() is None:
             layout.label(text="Found from bone names at bake time", icon="INFO")
@@ -122,7 +118,7 @@ class WALKER_PT_output(_ArmaturePanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        ob = _armature(context)
+        ob = active_armature(context)
         st = ob.walker
         layout.prop(st, "action_name", placeholder=f"{ob.name}_walk")
         layout.prop(st, "replace")

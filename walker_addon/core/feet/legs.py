@@ -56,11 +56,7 @@ def two_bone(hip, knee, ankle, target, reach=REACH):
     """
     l1 = np.linalg.norm(knee - hip, axis=-1)
     l2 = np.linalg.norm(ankle - knee, axis=-1)
-    to = target - hip
-    d = np.linalg.norm(to, axis=-1)
-    direction = unit(to)
-    longest = (l1 + l2) * reach
-    dc = np.clip(d, np.abs(l1 - l2) + 1e-6, longest)
+    direction = unit(target - hip)
     # The knee bends in the plane the pose bends it in, turned to hold the new hip-ankle line, and
     # to the same side of that line as in the pose (so it never folds backward).
     posed = unit(ankle - hip)
@@ -70,10 +66,23 @@ def two_bone(hip, knee, ankle, target, reach=REACH):
     bend *= np.where(np.sum(bend * posed_bend, axis=-1, keepdims=True) < 0, -1.0, 1.0)
     fallback = unit(np.cross(direction, [1.0, 0.0, 0.0]))  # a straight posed leg: bend it forward-ish
     bend = np.where(np.linalg.norm(bend, axis=-1, keepdims=True) > 1e-12, unit(bend), fallback)
+    new_knee, reached, d = place_knee(hip, target, l1, l2, bend, reach)
+    return new_knee, reached, d > (l1 + l2) * reach
+
+
+def place_knee(hip, target, l1, l2, bend, reach):
+    """The knee (N, 3) of a thigh of length l1 and a shin of length l2 from `hip` toward `target`,
+    bending toward the unit `bend` (square to the hip-target line); where the ankle then is (N, 3): on
+    the hip-target line, the leg never straighter than `reach` of l1 + l2 nor folded tighter than its
+    lengths allow; and the hip-target distance (N,).
+    """
+    to = target - hip
+    d = np.linalg.norm(to, axis=-1)
+    direction = unit(to)
+    dc = np.clip(d, np.abs(l1 - l2) + 1e-6, (l1 + l2) * reach)
     a = (l1 ** 2 - l2 ** 2 + dc ** 2) / (2 * dc)
     h = np.sqrt(np.maximum(l1 ** 2 - a ** 2, 0.0))
-    new_knee = hip + direction * a[..., None] + bend * h[..., None]
-    return new_knee, hip + direction * dc[..., None], d > longest
+    return hip + direction * a[..., None] + bend * h[..., None], hip + direction * dc[..., None], d
 
 
 def reach_excess(hip, targets, lengths, planted):

@@ -20,7 +20,7 @@ from mathutils import Matrix
 from walker_addon.blender import actions
 from walker_addon.core.errors import WalkerError
 from walker_addon.pipeline import Settings, bake
-from walker_addon.pipeline.bake import MAX_FRAMES
+from walker_addon.pipeline.plan import MAX_FRAMES
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
@@ -392,6 +392,7 @@ SIGINT_RUN = """
 import os, sys, time
 sys.path.insert(0, {scripts!r})
 import bake_cli
+from walker_cli import bake as cli
 stage = {stage!r}
 if stage == "bake":
     import walker_addon.pipeline.checks as wc
@@ -400,12 +401,12 @@ if stage == "bake":
         print("READY", flush=True); time.sleep(60); return real(*a)
     wc.grounding = slow
 else:
-    real_write = bake_cli.atomic_write
+    real_write = cli.atomic_write
     def atomic_write(path, write):
         def slow(tmp):  # the whole temporary file written, not yet renamed into place
             write(tmp); print("READY", flush=True); time.sleep(60)
         return real_write(path, slow)
-    bake_cli.atomic_write = atomic_write
+    cli.atomic_write = atomic_write
 sys.exit(bake_cli.main(["bake_cli.py", *{args!r}]))
 """
 

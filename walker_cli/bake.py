@@ -1,0 +1,319 @@
+"""The command line behind scripts/bake_cli.py (its usage and exit codes): `bake_cli.py [options]` bakes
+one file or the demo, `bake_cli.py batch ...` hands on to walker_cli/batch.py.
+
+bpy is imported only once the arguments and the output folders are checked, so those errors, and
+--help, need no bpy.
+"""
+
+import argparse
+import atexit
+import json
+import os
+import sys
+import tempfile
+import traceback
+from typing import NamedTuple
+
+from walker_addon.core.errors import WalkerError
+from walker_addon.core.pose import ROLES
+from walker_cli import batch
+from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError, bake_parser
+
+
+class Bake(NamedTuple):
+    """One walker's bake: its options, the objects and walks found for it, and its saved Walker settings."""
+
+    args: argparse.Namespace
+    armature: object
+    terrain: object
+    path: object
+    walks: dict
+    saved: object
+
+
+def script_args(argv):
+    """Under Blender the script's arguments follow '--'; under pip bpy they are all of them."""
+    return argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
+
+
+def main(argv=None):
+    """bake_cli.py, given its sys.argv: the exit code."""
+    argv = script_args(sys.argv if argv is None else argv)
+    if argv[:1] == ["batch"]:
+        return batch.main(argv[1:])
+    try:
+        return run(bake_parser().parse_args(argv))
+    except SystemExit:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - every failure becomes an exit code
+        if isinstance(exc, (WalkerError, InputError)):
+            print(f"walker: error: {exc}", file=sys.stderr)
+            return 2
+        if isinstance(exc, KeyboardInterrupt):
+            print("walker: interrupted; nothing was written", file=sys.stderr)
+            return 130
+        traceback.print_exc()
+        return 1
+
+
+def run(args):
+    """Every walker's objects and walks found before any is baked, every output written after all are."""
+    check_writable(args)
+    bpy = import_bpy()
+    if args.plot:
+        from walker_cli import plot
+
+        plot.require()  # before anything is baked or written
+    import walker_addon
+
+    if not hasattr(bpy.types.Object, "walker"):  # not installed as an extension: read saved settings anyway
+        walker_addon.register_settings()
+        atexit.register(walker_addon.unregister_settings)  # pip bpy 4.5 hangs on exit with a poll callback registered
+    bakes = demo(args) if args.demo else from_file(args)
+    results = [bake_one(*b) for b in bakes]
+    if args.demo:
+        scene = bpy.context.scene
+        scene.frame_start, scene.frame_end = results[0].report["summary"]["frame_range"]
+    atomic_write(args.out, lambda tmp: bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True))
+    if args.report:
+        report = {"walkers": [r.report for r in results]} if args.walkers else results[0].report
+        atomic_write(args.report, lambda tmp: write_json(tmp, report))
+    pictures(args, bakes[0].armature, results[0])  # after saving: the pictures cannot touch the saved file
+    for result in results:
+        print_summary(result.report["summary"], args.out)
+    return 0
+
+
+def check_writable(args):
+    for path in filter(None, (getattr(args, dest) for dest in OUTPUTS)):
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+            raise InputError(f"cannot write '{path}': folder '{folder}' does not exist or is not writable")
+        if os.path.isdir(path):
+            raise InputError(f"cannot write '{path}': it is a folder; give a file name")
+
+
+def import_bpy():
+    try:
+        import bpy
+    except ImportError:
+        raise InputError("bpy is not importable; run under Blender or install it: pip install bpy") from None
+    return bpy
+
+
+def demo(args):
+    """The embedded demo scene, built in an empty file: its one Bake."""
+    import bpy
+
+    from walker_addon.blender import retarget
+    from walker_addon.pipeline.history import fill
+    from walker_addon.pipeline.settings import Settings
+
+    if args.walkers:
+        raise InputError("--walkers needs a --blend file, not --demo")
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    built = retarget.build_demo(bpy.context.scene, args.rig)
+    armature, terrain, path, walks = built["armature"], built["terrain"], built["path"], built["walks"]
+    fill(armature, walks, terrain, path)  # so the baked file is ready for the panel
+    return [Bake(args, armature, terrain, path, walks, Settings())]
+
+
+def from_file(args):
+    """--blend opened (else the file Blender opened): a Bake per walker, each found before any is baked."""
+    import bpy
+
+    from walker_addon.pipeline.history import bake_settings
+    from walker_addon.pipeline.settings import Settings
+
+    if args.blend:
+        if not os.path.isfile(args.blend):
+            raise InputError(f"--blend '{args.blend}' does not exist")
+        if os.path.abspath(args.blend) == os.path.abspath(args.out):
+            raise InputError("--out is the input file; write the bake to another file")
+        try:
+            bpy.ops.wm.open_mainfile(filepath=args.blend, load_ui=False, use_scripts=args.trust_scripts)
+        except RuntimeError as exc:
+            raise InputError(f"--blend '{args.blend}' cannot be read: {str(exc).strip()}") from None
+    elif not bpy.data.filepath:
+        raise InputError("no input: give --blend IN.blend, or run under Blender with -b IN.blend")
+    bakes = []
+    for each in crowd(args):
+        armature = pick_object(each.armature, "ARMATURE", "armature")
+        st = armature.walker if armature.type == "ARMATURE" else None
+        terrain = pick_object(each.terrain, "MESH", "terrain", st and st.terrain)
+        path = pick_object(each.path, "CURVE", "path", st and st.path)
+        bakes.append(Bake(each, armature, terrain, path, pick_walks(each, st), bake_settings(st) if st else Settings()))
+    return bakes
+
+
+def crowd(args):
+    """One set of options per walker of --walkers (the walker's own in place of the shared ones), or `args`."""
+    if not args.walkers:
+        return [args]
+    try:
+        walkers = json.loads(args.walkers)
+    except ValueError as exc:
+        raise InputError(f"--walkers is not JSON: {exc}") from None
+    if not isinstance(walkers, list) or not walkers or not all(isinstance(w, dict) for w in walkers):
+        raise InputError("--walkers must be a JSON list of objects, one per walker")
+    out = []
+    for k, walker in enumerate(walkers, 1):
+        other = sorted(set(walker) - WALKER_OPTIONS)
+        if other:
+            raise InputError(f"--walkers item {k}: {', '.join(other)} cannot differ between walkers; "
+                             f"a walker may give {', '.join(sorted(WALKER_OPTIONS))}")
+        own = [f"{BY_DEST[key].name}={value}" for key, value in walker.items()]
+        try:
+            parsed = bake_parser().parse_args(["--out", args.out, *own])
+        except InputError as exc:
+            raise InputError(f"--walkers item {k}: {exc}") from None
+        out.append(argparse.Namespace(**{**vars(args), **{key: getattr(parsed, key) for key in walker}}))
+    return out
+
+
+def pick_object(name, kind, role, saved=None):
+    """The named object, else the saved one, else the only object of that type, saying which was picked."""
+    import bpy
+
+    if name:
+        ob = bpy.data.objects.get(name)
+        if ob is None:
+            raise InputError(f"--{role} '{name}': no object of that name in the file")
+        return ob
+    if saved is not None:
+        print(f"walker: {role}: '{saved.name}' (from the armature's Walker settings)")
+        return saved
+    found = [ob for ob in bpy.data.objects if ob.type == kind]
+    if len(found) != 1:
+        listed = ", ".join(sorted(o.name for o in found)) or "none"
+        raise InputError(f"give --{role}: the file has {len(found)} {kind.lower()} objects ({listed})")
+    print(f"walker: {role}: '{found[0].name}' (the only {kind.lower()} in the file)")
+    return found[0]
+
+
+def pick_walks(args, st=None):
+    """Each role's walk: the named Action, else the saved one, else the one whose name says that role."""
+    import bpy
+
+    from walker_addon.core.names import guess_walks
+
+    guessed = guess_walks([a.name for a in bpy.data.actions])
+    walks = {}
+    for role in ROLES:
+        name = getattr(args, role)
+        flag = BY_DEST[role].name
+        if name is None and st is not None and getattr(st, role) is not None:
+            walks[role] = getattr(st, role)
+            print(f"walker: {role} walk: '{walks[role].name}' (from the armature's Walker settings)")
+            continue
+        if name is None:
+            name = guessed.get(role)
+            if name is None:
+                raise InputError(f"give {flag}: no single Action's name matches the {role.replace('_', ' ')} walk")
+            print(f"walker: {role} walk: '{name}' (by name)")
+        action = bpy.data.actions.get(name)
+        if action is None:
+            raise InputError(f"{flag} '{name}': no Action of that name in the file")
+        walks[role] = action
+    return walks
+
+
+def parse_contacts(text):
+    if not text:
+        return None
+    out = {}
+    for item in text.split(","):
+        role, sep, spec = item.partition("=")
+        if not sep:
+            raise InputError(f"--contacts item '{item}' must be ROLE=BONE:head|tail")
+        out[role.strip()] = spec.strip()
+    return out
+
+
+def bake_one(args, armature, terrain, path, walks, saved):
+    """One walker's bake: every option not given comes from the armature's saved Walker settings
+    (their defaults if none)."""
+    from walker_addon.pipeline.history import bake_recorded
+    from walker_addon.pipeline.settings import Settings
+
+    given = dict(frame_start=args.frame_start, frame_end=args.frame_end, speed=args.speed,
+                 forward_axis=args.forward_axis, contacts=parse_contacts(args.contacts),
+                 action_name=args.action_name, replace=args.replace or None, paper=args.paper or None,
+                 foot_ik=args.foot_ik, foot_align=args.foot_align, foot_lock=args.foot_lock,
+                 smoothing=args.smoothing, smoothing_window=args.smoothing_window, holes=args.holes)
+    settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
+    settings.simplify = args.simplify
+    result = bake_recorded(armature, terrain, path, walks, settings)
+    if not args.contacts:
+        print(f"walker: heel and toe points: the {result.report['summary']['contacts']} bone names")
+    for w in result.warnings:
+        print(f"walker: warning: {w}", file=sys.stderr)
+    return result
+
+
+def pictures(args, armature, result):
+    """--preview and --plot of one bake (a crowd's first walker)."""
+    if args.preview:
+        import time
+
+        from walker_addon.blender import preview
+
+        t0 = time.perf_counter()
+        frames = preview.spread_frames([row["frame"] for row in result.report["frames"]])
+        atomic_write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
+        print(f"walker: preview of frames {', '.join(map(str, frames))} in {time.perf_counter() - t0:.1f} s "
+              f"-> {args.preview}")
+    if args.plot:
+        from walker_cli import plot
+
+        atomic_write(args.plot, lambda tmp: plot.write_plot(tmp, result.report))
+        print(f"walker: plot -> {args.plot}")
+
+
+def print_summary(s, out):
+    """A bake's summary line, its key reduction if simplified, and its quality table."""
+    print(f"walker: baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
+          f"φ {s['phi_range_deg']}°, worst ground error {s['worst_ground_error_mm']} mm, "
+          f"{s['bake_seconds']} s -> {out}")
+    if "simplify" in s:
+        k = s["simplify"]
+        print(f"walker: simplified to {k['keys']} of {k['dense_keys']} keys "
+              f"({k['keys'] / k['dense_keys']:.1%}), at most {k['max_error']:.3g} from the dense bake "
+              f"(tolerance {k['tolerance']:g})")
+    print_quality(s["quality"])
+
+
+QUALITY_COLUMNS = (("penetration_max_mm", "penetration max mm"), ("stance_float_max_mm", "float max mm"),
+                   ("stance_float_median_mm", "float median mm"), ("stance_drift_max_mm", "drift max mm"),
+                   ("stance_drift_median_mm", "drift median mm"), ("skating_ratio", "skating"),
+                   ("knee_hyperextension_frames", "knee hyperext."), ("pelvis_jerk_max_m_s3", "pelvis jerk m/s³"))
+
+
+def print_quality(quality):
+    """The quality figures as a small markdown table, paper mode beside full mode."""
+    modes = [m for m in ("paper", "full") if m in quality]
+    print("| figure | " + " | ".join(modes) + " |\n|---|" + "---|" * len(modes))
+    for key, label in QUALITY_COLUMNS:
+        print(f"| {label} | " + " | ".join(str(quality[m][key]) for m in modes) + " |")
+
+
+def atomic_write(path, write):
+    """Write through a temporary file in the target folder, then rename, so no partial file remains."""
+    folder, base = os.path.split(os.path.abspath(path))
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=os.path.splitext(base)[1], dir=folder)
+        os.close(fd)
+        os.remove(tmp)  # only the unique name is wanted: Blender leaves a .blend1 backup of a file it saves over
+        write(tmp)  # a new file, with an ordinary file's mode
+        os.replace(tmp, path)
+    except OSError as exc:  # the folder went away, the disk is full, ...: one line, and nothing left behind
+        raise InputError(f"cannot write '{path}': {exc.strerror or exc}") from None
+    finally:  # an interruption (Ctrl-C) included
+        if tmp is not None and os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def write_json(path, data):
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=1, ensure_ascii=False)

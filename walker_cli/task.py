@@ -1,0 +1,52 @@
+"""One bake of a batch: its bake_cli.py command line, and running it in a fresh process.
+
+Standard library only: a Dask worker imports this module to run a task, and needs nothing more.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+
+# The command line each task runs, here, on a Dask worker (the same path) and in a Flamenco task.
+CLI = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "bake_cli.py")
+
+
+@dataclass
+class Task:
+    label: str          # "job 2", "crowd 1": the entry's kind and place in the job file
+    out: str            # absolute
+    report: str | None  # absolute, when the entry asks for one
+    argv: list          # bake_cli.py's arguments, without --report
+
+
+def run_task(argv, report, cli):
+    """Bake one task in a fresh process running `cli`: {ok, frames, seconds, error}. Never raises, so it
+    is the one task function for the local workers and for Dask."""
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="walker-") as tmp:
+        report = report or os.path.join(tmp, "report.json")
+        try:
+            p = subprocess.run([sys.executable, "-u", cli, *argv, f"--report={report}"], capture_output=True,
+                               text=True, stdin=subprocess.DEVNULL)
+        except OSError as exc:
+            return dict(ok=False, frames=None, seconds=time.perf_counter() - t0, error=f"cannot start: {exc}")
+        seconds = time.perf_counter() - t0
+        if p.returncode != 0:
+            return dict(ok=False, frames=None, seconds=seconds, error=failure(p.returncode, p.stderr))
+        with open(report, encoding="utf-8") as f:
+            data = json.load(f)
+    return dict(ok=True, frames=sum(r["summary"]["frames"] for r in data.get("walkers", [data])),
+                seconds=seconds, error="")
+
+
+def failure(code, stderr):
+    """One line for a failed bake: the CLI's own error line, else the last thing it said."""
+    lines = [line.strip() for line in stderr.splitlines() if line.strip()]
+    said = [line.removeprefix("walker: error: ") for line in lines if line.startswith("walker: error: ")]
+    if code < 0:
+        return f"killed by signal {-code}" + (f" ({lines[-1]})" if lines else "")
+    return f"exit {code}: " + (said[-1] if said else lines[-1] if lines else "no message")

@@ -107,6 +107,21 @@ def test_bad_job_file_exits_2_listing_every_error(tmp_path):
     assert p.returncode == 2 and "not a TOML file" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
+def test_feature_switches_in_a_job_file_mean_what_they_say(tmp_path):
+    """`foot_ik = false` switches leg IK off (--no-foot-ik); `true` leaves the armature's setting, as an
+    unset field does; `paper = true` passes --paper and `replace = false` passes nothing."""
+    from walker_cli import jobfile
+    from walker_cli.options import bake_parser
+
+    jobs = write_jobs(tmp_path, job("a.blend", "baked/a.blend", foot_ik=False, smoothing=True,
+                                               paper=True, replace=False, speed=1.2))
+    (task,) = jobfile.load(jobs)
+    parsed = bake_parser().parse_args(task.argv)
+    assert "--no-foot-ik" in task.argv and "--no-smoothing" not in task.argv
+    assert (parsed.foot_ik, parsed.smoothing, parsed.foot_lock, parsed.paper, parsed.replace, parsed.speed) == \
+        (False, None, None, True, False, 1.2)
+
+
 def test_failures_do_not_stop_the_others_and_workers_do_not_change_results(shots):
     inputs = {n: md5(shots / n) for n in os.listdir(shots)}
     baked = {}

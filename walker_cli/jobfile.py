@@ -133,9 +133,17 @@ def check_outputs(entries):
 
 
 def task(where, fields, walkers):
-    """A flag set to false is not passed, so the armature's saved setting holds; --report is the runner's."""
-    argv = [BY_DEST[key].name if value is True else f"{BY_DEST[key].name}={value}"
-            for key, value in fields.items() if key != "report" and value is not False]
+    """The entry's bake command line (--report is the runner's)."""
+    argv = [word for key, value in fields.items() if key != "report" for word in _words(BY_DEST[key], value)]
     if walkers is not None:
         argv.append("--walkers=" + json.dumps(walkers, ensure_ascii=False))
     return Task(where, fields["out"], fields.get("report"), argv)
+
+
+def _words(option, value):
+    """A field's command-line words. A feature's switch-off flag (--no-foot-ik, field foot_ik) is passed
+    when the field is false, any other flag when it is true; a flag not passed leaves the armature's
+    saved setting."""
+    if not option.flag:
+        return [f"{option.name}={value}"]
+    return [option.name] if value is (option.action != "store_false") else []

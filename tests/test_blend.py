@@ -1,7 +1,7 @@
-"""The five-walk blend of method.md, checked on real baked Actions.
+"""The five-walk blend of docs/method.md, checked on real baked Actions.
 
 Three oracles:
-  * the formulas of method.md (eq. 2-3, quaternion and axis-angle rules, phase rule), computed here
+  * the formulas of docs/method.md (eq. 2-3, quaternion and axis-angle rules, phase rule), computed here
     independently from the base walks' own F-curves;
   * the documented rule for channels a walk does not key (walker_addon.core.pose.blend);
   * Blender's own NLA: flat, cross-slope and uphill/downhill strips in Replace mode, influence w_lr
@@ -54,7 +54,7 @@ NEG = {"quat_neg": "quat", "aa_neg": "aa"}
 # ---------------------------------------------------------------------------------------------- scene
 
 def slope_plane(theta_deg, phi_deg, name="Slope"):
-    """A plane on which a walker heading +X sees slope θ along and φ across (method.md eq. 4-6).
+    """A plane on which a walker heading +X sees slope θ along and φ across (docs/method.md eq. 4-6).
 
     Its basis is (v̂, l̂, n): v̂ the uphill-positive tangent over +X, l̂ the left tangent, n = v̂ × l̂.
     """
@@ -148,7 +148,7 @@ def curve(action, bone, prop, index):
 
 
 def walk_value(action, bone, prop, phase):
-    """A walk's channel at `phase` of its own cycle (method.md's phase rule), or None if not keyed."""
+    """A walk's channel at `phase` of its own cycle (docs/method.md's phase rule), or None if not keyed."""
     fs, fe = action.frame_range
     t = fs + phase * (fe - fs)
     fcs = [curve(action, bone, prop, i) for i in range(WIDTH[prop])]
@@ -164,7 +164,7 @@ def aa_to_quat(aa):
 
 
 def expected(walks, bone, prop, phase, theta, phi):
-    """method.md eq. 2-3 for one channel at one frame; quaternions hemisphere-aligned to the flat walk."""
+    """docs/method.md eq. 2-3 for one channel at one frame; quaternions hemisphere-aligned to the flat walk."""
     w_fb, w_lr = min(abs(math.tan(theta)), 1.0), min(abs(math.tan(phi)), 1.0)
     side = LEFT_HIGH if phi >= 0 else RIGHT_HIGH
     along = UPHILL if theta >= 0 else DOWNHILL
@@ -324,7 +324,7 @@ def test_partly_keyed_group_leaves_missing_components_to_the_walks_below(clean_b
 # ---------------------------------------------------------------------------------------------- c. NLA oracle
 
 def nla_twin(ob, walks, result, theta_deg, phi_deg, frame_start, along_factor=1.0):
-    """A copy of the rig playing flat / cross / along strips in Replace mode, per method.md."""
+    """A copy of the rig playing flat / cross / along strips in Replace mode, per docs/method.md."""
     ob2 = builders.nla_twin(ob)
     row = result.report["frames"][0]
     side = LEFT_HIGH if phi_deg >= 0 else RIGHT_HIGH

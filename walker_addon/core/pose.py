@@ -1,4 +1,4 @@
-"""Pose channels as one (frames x columns) array, and the five-walk blend of method.md."""
+"""Pose channels as one (frames x columns) array, and the five-walk blend of docs/method.md."""
 
 import numpy as np
 
@@ -68,7 +68,7 @@ def align_hemispheres(samples, quat_cols):
 
 
 def blend(samples, has, w_fb, w_lr, uphill, left_high):
-    """method.md eq. 2-3 for every column at once.
+    """docs/method.md eq. 2-3 for every column at once.
 
     samples: (5, frames, width) in ROLES order, already sampled at each frame's phase.
     has: (5, width) keyed masks. A walk that does not key a column leaves it to the walks below it,
@@ -104,7 +104,7 @@ def _finish(pose, quats, aa):
 
 
 def blend_pose(samples, has, layout, w_fb, w_lr, uphill, left_high):
-    """The blended pose (frames, width): linear columns as they are, rotations per method.md."""
+    """The blended pose (frames, width): linear columns as they are, rotations per docs/method.md."""
     samples, quats, aa = _aligned(samples, layout)
     return _finish(blend(samples, has, w_fb, w_lr, uphill, left_high), quats, aa)
 

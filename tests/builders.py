@@ -4,9 +4,9 @@ import math
 
 import bpy
 import numpy as np
-from mathutils import Euler, Matrix
+from mathutils import Euler, Matrix, Quaternion
 
-from walker_addon.blender import actions
+from walker_addon.blender import actions, demo
 from walker_addon.core.pose import ROLES
 
 CONTACTS = {"left_heel": "foot.L:head", "left_toe": "foot.L:tail",
@@ -153,7 +153,7 @@ def nla_twin(ob):
 def replace_strip(ob, action, name, start, cycle, frames, bottom):
     """A Replace strip on a track of its own playing `action` from frame `start`, one of its cycles
     every `cycle` frames, for `frames` frames (and two cycles to spare), its influence animated: a
-    level of method.md's blend as an NLA stack. The bottom strip (the flat walk) holds before and after."""
+    level of docs/method.md's blend as an NLA stack. The bottom strip (the flat walk) holds before and after."""
     track = ob.animation_data.nla_tracks.new()
     track.name = name
     strip = track.strips.new(name, start, action)
@@ -165,3 +165,58 @@ def replace_strip(ob, action, name, start, cycle, frames, bottom):
     strip.repeat = math.ceil(frames / cycle) + 2
     strip.use_animated_influence = True
     return strip
+
+
+def _quaternion_keys_as(mode, q):
+    """(n, 3) Euler angles in order `mode`, or (n, 4) axis-angle (angle, x, y, z), of (n, 4) quaternion
+    keys, as an animator's keys would be: continuous from key to key (the Euler compatible with the key
+    before it, the axis kept on the side of the one before)."""
+    out, before, axis_before, q_before = [], None, None, None
+    for wxyz in q:
+        quat = Quaternion(wxyz).normalized()
+        if q_before is not None and quat.dot(q_before) < 0:
+            quat.negate()
+        q_before = quat.copy()
+        if mode == "AXIS_ANGLE":  # in double precision: mathutils' acos of w loses the small angles
+            w, v = quat[0], np.array(quat[1:])
+            norm = np.linalg.norm(v)
+            axis = v / norm if norm > 0 else (np.array([0.0, 0.0, 1.0]) if axis_before is None else axis_before)
+            angle = 2.0 * math.atan2(norm, w)
+            if axis_before is not None and axis @ axis_before < 0:
+                axis, angle = -axis, -angle
+            axis_before = axis
+            out.append((angle, *axis))
+        else:
+            before = quat.to_euler(mode) if before is None else quat.to_euler(mode, before)
+            out.append(tuple(before))
+    return np.array(out)
+
+
+def demo_course(modes=None):
+    """The demo's rig, five walks, terrain and path (demo.build_demo's scene), with the pose bones named
+    in `modes` {bone: rotation mode} in those modes and every walk keying them in that mode: the preset's
+    quaternion keys turned into Euler angles or axis-angle values."""
+    modes = modes or {}
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base, scene.frame_start, scene.frame_end = 25, 1.0, 1, 250
+    ob = demo.build_rig(scene, demo.load_rig_preset())
+    for bone, mode in modes.items():
+        ob.pose.bones[bone].rotation_mode = mode
+    data = demo.load_walks_preset()
+    for walk in data["walks"].values():
+        kept, quats = [], {}
+        for ch in walk["channels"]:
+            if ch["bone"] in modes and ch["path"] == "rotation_quaternion":
+                quats.setdefault(ch["bone"], {})[ch["index"]] = np.asarray(ch["values"], float)
+            else:
+                kept.append(ch)
+        for bone, by_index in quats.items():
+            n = len(next(iter(by_index.values())))
+            q = np.column_stack([by_index.get(i, np.full(n, 1.0 if i == 0 else 0.0)) for i in range(4)])
+            values = _quaternion_keys_as(modes[bone], q)
+            prop = "rotation_axis_angle" if modes[bone] == "AXIS_ANGLE" else "rotation_euler"
+            kept += [{"bone": bone, "path": prop, "index": i, "values": values[:, i].tolist()}
+                     for i in range(values.shape[1])]
+        walk["channels"] = kept
+    walks = demo.build_walks(ob, data)
+    return dict(armature=ob, walks=walks, terrain=demo.build_terrain(scene), path=demo.build_path(scene))

@@ -51,3 +51,17 @@ def keys(action, slot=None, props=("co",)):
             fc.keyframe_points.foreach_get(prop, a)
         out[(fc.data_path, fc.array_index)] = np.concatenate(arrays)
     return out
+
+
+def ground_height_or_nan(terrain, xy):
+    """As ground_height, with NaN where the terrain has no ground under a point (a hole, past its edge)."""
+    inv = terrain.matrix_world.inverted()
+    dg = bpy.context.evaluated_depsgraph_get()
+    ev = terrain.evaluated_get(dg)
+    direction = (inv.to_3x3() @ Vector((0, 0, -1))).normalized()
+    out = np.full(len(xy), np.nan)
+    for k, (x, y) in enumerate(xy):
+        hit, loc, _, _ = ev.ray_cast(inv @ Vector((x, y, 1000.0)), direction)
+        if hit:
+            out[k] = (terrain.matrix_world @ loc).z
+    return out

@@ -24,7 +24,9 @@ from types import SimpleNamespace
 
 import bpy
 import builders as B
+import numpy as np
 import pytest
+from evaluate import gaps
 from mathutils import Matrix
 
 import walker_addon
@@ -614,26 +616,77 @@ def test_cli_takes_the_saved_settings(scene, tmp_path):
 
 # ------------------------------------------------------------------- the panel and the CLI agree
 def test_cli_rebakes_a_file_baked_in_the_panel(scene, tmp_path):
-    demo()
+    """The command line bakes again a file baked in the panel, from the settings saved in it (cut here
+    to 80 frames, so its bake is told from the panel's): in its output the re-bake is the one Action of
+    that name (no `.001` copy: the panel's is gone), it is assigned and recorded, the walk played before
+    the panel's bake is still the one Clear Bake gives back, and as Blender plays the re-bake the
+    lowest contact point is on the terrain on every frame."""
+    ob = demo()
     assert bpy.ops.walker.bake() == {"FINISHED"}
-    blend = str(tmp_path / "baked.blend")
+    names = action_names()
+    panel_range = tuple(ob.animation_data.action.frame_range)
+    assert ob.walker.previous_action.name == "walk_flat" and panel_range[1] > 200
+    ob.walker.to_path_end, ob.walker.frame_end = False, 80
+    blend, again = str(tmp_path / "baked.blend"), str(tmp_path / "again.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend)
-    p = subprocess.run([sys.executable, CLI, "--blend", blend, "--out", str(tmp_path / "again.blend")],
+    p = subprocess.run([sys.executable, CLI, "--blend", blend, "--out", again],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert p.returncode == 0, p.stderr
+    assert "walker: baked 'Walker_walk': 80 frames" in p.stdout, p.stdout
+
+    bpy.ops.wm.open_mainfile(filepath=again)
+    ob = bpy.data.objects["Walker"]
+    st, action = ob.walker, ob.animation_data.action
+    assert action_names() == names  # the five walks and one Walker_walk
+    assert action.name == "Walker_walk" and tuple(action.frame_range) == (1.0, 80.0) != panel_range
+    assert ob.animation_data.action_slot == actions.object_slot(action, ob)
+    assert st.baked_action == action and st.previous_action == bpy.data.actions["walk_flat"]
+    assert json.loads(st.last_summary)["frames"] == 80
+    frames = np.arange(1, 81)
+    lowest = gaps(ob, st.terrain, st.contacts(), frames).min(axis=1)
+    assert np.abs(lowest).max() < 1e-3, f"frame {frames[np.abs(lowest).argmax()]}: {lowest[np.abs(lowest).argmax()]} m"
+    bpy.context.scene.frame_set(1)
+    start = ob.matrix_world.translation.copy()
+    bpy.context.scene.frame_set(80)
+    assert (ob.matrix_world.translation - start).length > 2.5  # about 1.35 m/s for 79 frames at 25 fps: it walks
 
 
 def test_panel_rebakes_and_clears_a_cli_bake(scene, tmp_path):
+    """A file baked by the command line, baked again in the panel: the panel's bake takes the place of
+    the CLI's (one Action of that name, a new one, assigned and recorded; the CLI's is gone from
+    bpy.data.actions), and Clear Bake gives back the walk the rig played before either bake."""
     demo()
+    names = action_names()  # the five walks
     blend, out = str(tmp_path / "demo.blend"), str(tmp_path / "cli.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend)
     p = subprocess.run([sys.executable, CLI, "--blend", blend, "--out", out], capture_output=True, text=True,
                        cwd=ROOT, timeout=120)
     assert p.returncode == 0, p.stderr
     bpy.ops.wm.open_mainfile(filepath=out)
-    bpy.context.view_layer.objects.active = bpy.data.objects["Walker"]
+    ob = bpy.data.objects["Walker"]
+    bpy.context.view_layer.objects.active = ob
+    st, flat = ob.walker, bpy.data.actions["walk_flat"]
+    cli_bake = ob.animation_data.action
+    assert cli_bake.name == "Walker_walk" and st.baked_action == cli_bake and st.previous_action == flat
+    assert action_names() == sorted(names + ["Walker_walk"])
+    cli_uid = cli_bake.session_uid  # the Python reference dies with the Action: keep its id
     assert bpy.ops.walker.clear_bake.poll()
+
     assert bpy.ops.walker.bake() == {"FINISHED"}
+    assert action_names() == sorted(names + ["Walker_walk"])  # one of that name: no .001, no replaced copy
+    panel_bake = bpy.data.actions["Walker_walk"]
+    assert panel_bake.session_uid != cli_uid and cli_uid not in {a.session_uid for a in bpy.data.actions}
+    assert ob.animation_data.action == panel_bake and st.baked_action == panel_bake
+    assert ob.animation_data.action_slot == actions.object_slot(panel_bake, ob)
+    assert st.previous_action == flat  # still the walk before the CLI's bake, not the CLI's bake
+    bag = actions.channelbag(panel_bake, ob.animation_data.action_slot)
+    assert len(bag.fcurves) > 50 and all(len(fc.keyframe_points) == json.loads(st.last_summary)["frames"]
+                                         for fc in bag.fcurves)
+
+    assert bpy.ops.walker.clear_bake() == {"FINISHED"}
+    assert action_names() == names
+    assert ob.animation_data.action == flat and ob.animation_data.action_slot == actions.object_slot(flat, ob)
+    assert st.baked_action is None and st.previous_action is None and st.last_summary == ""
 
 
 def test_unfindable_heel_and_toe_are_flagged_before_baking(scene):

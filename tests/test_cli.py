@@ -8,9 +8,12 @@ import sys
 
 import bpy
 import builders as B
+import evaluate
+import numpy as np
 import pytest
 
 from walker_addon.blender import actions
+from walker_addon.core.pose import ROLES
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
@@ -104,15 +107,40 @@ def test_demo(tmp_path):
 
 
 def test_open_file_in_place_of_blend(scene_file, tmp_path):
-    """As under `blender -b IN.blend --python bake_cli.py -- ...`: the open file is the input."""
+    """As under `blender -b IN.blend --python bake_cli.py -- ...`: the open file is the input. The input
+    is left as it was, and the output holds the bake, assigned to Hero, keyed on every frame, which
+    Blender plays along the route from its first point to its last with the feet on the ground."""
     out = str(tmp_path / "inside.blend")
+    before = md5(scene_file)
     args = ["--out", out, "--armature", "Hero", "--terrain", "Ground", "--path", "Route", "--contacts", CONTACTS]
     code = (f"import bpy, sys, runpy; bpy.ops.wm.open_mainfile(filepath={scene_file!r}); "
             f"sys.argv = ['blender', '-b', {scene_file!r}, '--python', {CLI!r}, '--', *{args!r}]; "
             f"runpy.run_path({CLI!r}, run_name='__main__')")
     p = run(code=code)
     assert p.returncode == 0, p.stderr
-    assert os.path.exists(out)
+    assert md5(scene_file) == before, "the input .blend was modified"
+    bpy.ops.wm.open_mainfile(filepath=out)
+    hero, route, ground = bpy.data.objects["Hero"], bpy.data.objects["Route"], bpy.data.objects["Ground"]
+    action = hero.animation_data.action
+    assert action.name == "Hero_walk" and hero.animation_data.action_slot == actions.object_slot(action, hero)
+    assert sorted(a.name for a in bpy.data.actions) == sorted(
+        ["Hero_walk", "walk_for_another_rig", *(f"walk_{r}" for r in ROLES)])
+    first, last = (int(f) for f in action.frame_range)
+    assert last - first > 100
+    keyed = evaluate.keys(action)
+    assert ("location", 0) in keyed and ('pose.bones["foot.L"].location', 1) in keyed
+    assert all(len(co) == 2 * (last - first + 1) for co in keyed.values())  # a key a frame, every channel
+    scene = bpy.context.scene
+    ends = []
+    for f in (first, last):
+        scene.frame_set(f)
+        ends.append(np.array(hero.matrix_world.translation)[:2])
+    points = route.data.splines[0].bezier_points
+    start, end = (np.array(route.matrix_world @ points[i].co)[:2] for i in (0, -1))
+    assert np.linalg.norm(ends[0] - start) < 1e-4 and np.linalg.norm(ends[1] - end) < 0.06  # within a step
+    frames = np.arange(first, last + 1)
+    lowest = evaluate.gaps(hero, ground, B.CONTACTS, frames).min(axis=1)
+    assert np.abs(lowest).max() < 1e-3, f"frame {frames[np.abs(lowest).argmax()]}"
 
 
 BAD = {

@@ -9,7 +9,7 @@ import os
 import signal
 import subprocess
 import sys
-import time
+import tracemalloc
 
 import bpy
 import builders as B
@@ -302,14 +302,28 @@ def test_frame_range_empty_or_reversed(hero):
 
 
 def test_frame_range_of_a_million_frames(hero):
+    """A bake of a million frames or more is refused with its message and no Action, and refused early:
+    before a single frame is blended (the bake's progress stops at "Sampling the course"), having
+    allocated next to nothing (0.2 MB traced at the peak; one float array over a million frames is
+    8 MB, and a bake of 999,999 frames takes 1.3 GB)."""
     ob, walks = hero
-    t0 = time.perf_counter()
-    refused(ob, B.plane(), B.line(length=3.0), walks, "the bake would run 1,000,000 frames or more, and Walker "
-            "bakes at most 999,999; give a shorter path, a faster --speed or an earlier --frame-end",
-            speed=1e-6)  # 72 million frames at 24 fps
     exactly_a_million = 3.0 * bpy.context.scene.render.fps / MAX_FRAMES
-    refused(ob, B.plane(), B.line(length=3.0), walks, "frames or more", speed=exactly_a_million)
-    assert time.perf_counter() - t0 < 5.0  # refused before anything is sampled: no memory spent
+    before = sorted(a.name for a in bpy.data.actions)
+    for speed in (1e-6, exactly_a_million):  # 72 million frames at 24 fps, and 1,000,000
+        terrain, path, seen = B.plane(), B.line(length=3.0), []
+        tracemalloc.start()
+        try:
+            with pytest.raises(WalkerError) as exc:
+                bake(ob, terrain, path, walks, settings(speed=speed),
+                     progress=lambda _, text, seen=seen: seen.append(text))
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+        assert str(exc.value) == ("the bake would run 1,000,000 frames or more, and Walker bakes at most 999,999; "
+                                  "give a shorter path, a faster --speed or an earlier --frame-end")
+        assert sorted(a.name for a in bpy.data.actions) == before
+        assert seen == ["Reading the rig, walks, terrain and path", "Sampling the course"], (speed, seen)
+        assert peak < 2 * 2 ** 20, (speed, peak)
     # A million frames asked for on a short path: the path ends first, and the bake is an ordinary one.
     result = bake(ob, B.plane(), B.line(length=3.0), walks, settings(frame_end=2_000_000))
     assert result.report["summary"]["frames"] < 100

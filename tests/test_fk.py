@@ -4,6 +4,7 @@ import bpy
 import builders as B
 import numpy as np
 import pytest
+from evaluate import gaps, keys
 
 from walker_addon.blender import read
 from walker_addon.core.errors import WalkerError
@@ -103,3 +104,41 @@ def test_unmodelled_rig_features_are_refused(clean_bpy):
     ob.data.bones["foot.R"].inherit_scale = "ALIGNED"
     with pytest.raises(WalkerError, match="inherits scale as ALIGNED"):
         bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, action_name="again"))
+
+
+LEGS = ("thigh", "shin", "foot", "toe", "heel")
+DEMO_CONTACTS = {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
+                 "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}
+
+
+@pytest.mark.parametrize("modes", [
+    {**{f"{b}.L": m for b, m in zip(LEGS, ("XYZ", "ZXY", "XYZ", "ZXY", "XYZ"))},
+     **{f"{b}.R": m for b, m in zip(LEGS, ("ZXY", "XYZ", "ZXY", "XYZ", "ZXY"))}},
+    {f"{b}.{side}": "AXIS_ANGLE" for b in LEGS for side in "LR"},
+], ids=["euler_xyz_zxy", "axis_angle"])
+def test_full_mode_plants_legs_keyed_in_euler_and_axis_angle(clean_bpy, modes):
+    """The demo course with every leg bone in an Euler order or in axis-angle, its walks keyed so: the
+    default (full) bake keys those bones' rotations in their own channels (rotation_euler or
+    rotation_axis_angle, never rotation_quaternion, the modes left as they were), and as Blender plays
+    it each planted foot's lowest point is within 5 mm of the terrain and no contact point is more
+    than 2 mm under it."""
+    built = B.demo_course(modes)
+    ob, terrain = built["armature"], built["terrain"]
+    result = bake(ob, terrain, built["path"], built["walks"], Settings())
+    assert result.report["summary"]["mode"] == "full" and not any("leg IK" in w for w in result.warnings)
+    baked = {}
+    for path, index in keys(result.action):
+        baked.setdefault(path, set()).add(index)
+    for bone, mode in modes.items():
+        assert ob.pose.bones[bone].rotation_mode == mode
+        prop, width = ("rotation_axis_angle", 4) if mode == "AXIS_ANGLE" else ("rotation_euler", 3)
+        assert baked.get(f'pose.bones["{bone}"].{prop}') == set(range(width)), bone
+        assert f'pose.bones["{bone}"].rotation_quaternion' not in baked, bone
+    frames = np.array([r["frame"] for r in result.report["frames"]])
+    planted = np.array([r["planted"] for r in result.report["frames"]])
+    assert len(frames) > 400 and planted.any(axis=0).all() and planted.any(axis=1).mean() > 0.9
+    height = gaps(ob, terrain, DEMO_CONTACTS, frames).reshape(len(frames), 2, 2)  # (frame, foot, heel/toe)
+    lowest = height.min(axis=2)
+    worst = np.abs(np.where(planted, lowest, 0.0))
+    assert worst.max() < 5e-3, f"frame {frames[worst.max(axis=1).argmax()]}: a planted foot {worst.max()} m off"
+    assert height.min() > -2e-3, f"frame {frames[height.min(axis=(1, 2)).argmin()]}: {height.min()} m under"

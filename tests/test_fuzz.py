@@ -3,6 +3,9 @@
 Whatever the inputs, a bake either raises Walker's own error or gives an Action whose every key is
 finite, whose feet Blender itself finds on the ground (the report's worst ground error, measured by
 Blender's evaluation of the baked Action, under 1 mm), and after which the base walks are unchanged.
+The default full mode (leg IK, alignment and stance locking) is fuzzed on the demo rig against full
+mode's own targets, as Blender plays every frame: each planted foot within 5 mm of the terrain, no
+contact point more than 2 mm under it.
 
 Kept small so the suite stays fast: WALKER_FUZZ_EXAMPLES=200 runs more examples locally.
 """
@@ -12,7 +15,7 @@ import os
 import bpy
 import builders as B
 import numpy as np
-from evaluate import keys
+from evaluate import contact_points, ground_height_or_nan, keys
 from hypothesis import HealthCheck, currently_in_test_context, event, given, note
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
@@ -73,8 +76,9 @@ def snapshot(walks):
     return out
 
 
-def check(ob, terrain, path, walks, **kw):
-    """Bake and check the invariants; a WalkerError is an accepted answer (returned)."""
+def check(ob, terrain, path, walks, worst_mm=1.0, **kw):
+    """Bake and check the invariants; a WalkerError is an accepted answer (returned). The report's
+    worst ground error (Blender's evaluation of the baked Action) must be under `worst_mm`."""
     before = snapshot(walks)
     try:
         result = bake(ob, terrain, path, walks, Settings(**kw))
@@ -96,7 +100,7 @@ def check(ob, terrain, path, walks, **kw):
     if currently_in_test_context():
         note(f"{s['frames']} frames, warnings: {result.warnings}")
         event("baked")
-    assert s["worst_ground_error_mm"] < 1.0, (s["worst_ground_error_mm"], result.warnings)
+    assert s["worst_ground_error_mm"] < worst_mm, (s["worst_ground_error_mm"], result.warnings)
     return result
 
 
@@ -116,7 +120,7 @@ def test_fuzzed_bakes_of_the_test_rig(clean_bpy, terrain, path, rig, opts):
 @given(terrain=terrains, path=paths, mode=st.sampled_from(MODES), opts=options)
 def test_fuzzed_bakes_of_the_demo_rig(clean_bpy, terrain, path, mode, opts):
     """The demo rig has legs: leg IK and foot alignment run on the random terrain too. Stance locking
-    is off here: with it, fuzzing finds the two known failures below."""
+    is off here: with it, fuzzing finds the known failures below."""
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     ob = demo.build_rig(scene, demo.load_rig_preset())
@@ -126,6 +130,80 @@ def test_fuzzed_bakes_of_the_demo_rig(clean_bpy, terrain, path, mode, opts):
     # Stance locking is fuzzed apart (below): on these rough random terrains a locked foot lands
     # within a millimetre or two of the surface, past this test's 1 mm.
     check(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, foot_lock=False, **opts)
+
+
+full_options = st.fixed_dictionaries({
+    "holes": st.sampled_from(["error", "hold"]),
+    "speed": st.one_of(st.none(), st.floats(0.3, 4.0)),
+    "frame_end": st.integers(26, 250),  # a cycle of the demo walks at least; every frame is played: kept short
+})
+FULL_FUZZ = hsettings(FUZZ, max_examples=int(os.environ.get("WALKER_FUZZ_EXAMPLES", "40")))
+DEMO_CONTACTS = {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
+                 "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}
+
+
+def demo_rig(mode="QUATERNION"):
+    """A fresh file with the demo rig (legs: IK, alignment and locking work on it) and its five walks."""
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    ob = demo.build_rig(bpy.context.scene, demo.load_rig_preset())
+    walks = demo.build_walks(ob, demo.load_walks_preset())
+    ob.rotation_mode = mode
+    return ob, walks
+
+
+def full_mode_baked(ob, terrain, path, walks, **kw):
+    """check() of a default (full mode) bake, with the report's worst ground error within full mode's
+    5 mm; and as Blender plays every frame, each planted foot's lowest point within 5 mm of the terrain
+    and no contact point more than 2 mm under it. Frames with a contact point over no ground (held
+    with --holes hold) are not measured. A WalkerError is returned."""
+    result = check(ob, terrain, path, walks, worst_mm=5.0, **kw)
+    if isinstance(result, WalkerError):
+        return result
+    assert result.report["summary"]["mode"] == "full"
+    frames = np.array([r["frame"] for r in result.report["frames"]])
+    planted = np.array([r["planted"] for r in result.report["frames"]])
+    pts = contact_points(ob, DEMO_CONTACTS, frames)
+    height = pts[..., 2] - ground_height_or_nan(terrain, pts[..., :2].reshape(-1, 2)).reshape(len(frames), 4)
+    measured = ~np.isnan(height).any(axis=1)
+    if currently_in_test_context():
+        note(f"{measured.sum()} of {len(frames)} frames over ground, {planted.sum()} planted feet; "
+             f"{result.report['summary']['quality']['full']}")
+    frames, planted, height = frames[measured], planted[measured], height[measured].reshape(-1, 2, 2)
+    if len(frames):
+        off = np.abs(np.where(planted, height.min(axis=2), 0.0))  # (frame, foot): lowest of heel and toe
+        assert off.max() < 5e-3, f"frame {frames[off.max(axis=1).argmax()]}: a planted foot {off.max()} m off"
+        assert height.min() > -2e-3, f"frame {frames[height.min(axis=(1, 2)).argmin()]}: {height.min()} m under"
+    return result
+
+
+@FULL_FUZZ
+@given(terrain=terrains, path=paths, mode=st.sampled_from(MODES), opts=full_options)
+def test_fuzzed_full_mode_bakes_plant_the_demo_rig_on_the_ground(clean_bpy, terrain, path, mode, opts):
+    """The default bake (full mode: leg IK, foot alignment and stance locking on) of the demo rig on
+    the random terrains and paths: a refusal, or check()'s invariants with full mode's targets for
+    planted feet as Blender plays the bake (full_mode_baked)."""
+    ob, walks = demo_rig(mode)
+    full_mode_baked(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, **opts)
+
+
+def test_stance_lock_at_a_fast_fixed_speed_across_a_slope(clean_bpy):
+    """2 m at --speed 3 (twice the walk's own speed) over a plane sloping 31° (15° down the path, 29°
+    across it). Found by fuzzing the full mode: the planted left foot is left 14.6 mm above the ground
+    on frame 11, and the report's stance_float_max_mm says 14.6 too."""
+    ob, walks = demo_rig()
+    terrain = height_field({"cells": 2, "amp": 0.0, "seed": 0, "tilt": -0.5})
+    result = full_mode_baked(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 2, 0)]), walks, speed=3.0, frame_end=11)
+    assert not isinstance(result, WalkerError), result
+
+
+def test_stance_lock_at_a_fast_fixed_speed_over_rough_ground(clean_bpy):
+    """3 m at --speed 4 (three times the walk's own speed) over 3 m cells of random heights. Found by
+    fuzzing the full mode: a contact point 5.4 mm under the ground on frame 17, and the report's
+    penetration_max_mm says 5.3."""
+    ob, walks = demo_rig()
+    terrain = height_field({"cells": 10, "amp": 2.0, "seed": 0, "tilt": 0.0})
+    result = full_mode_baked(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 3, 0)]), walks, speed=4.0, frame_end=18)
+    assert not isinstance(result, WalkerError), result
 
 
 def demo_rig_on_flat_ground():

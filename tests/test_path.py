@@ -6,7 +6,7 @@ import bpy
 import builders as B
 import numpy as np
 import pytest
-from mathutils import Matrix
+from mathutils import Matrix, Vector
 
 from walker_addon.blender import actions
 from walker_addon.pipeline import Settings, bake
@@ -80,13 +80,45 @@ def test_curve_transform_is_honoured(clean_bpy):
     check_track(result, ob, path)
 
 
-def test_a_path_flattened_by_its_scale_is_fine(clean_bpy):
+def played_track(ob, frames):
+    """(F, 2) world XY of the object and (F, 2) unit XY of its facing (its local -Y), as Blender plays it."""
+    xy, facing = np.empty((len(frames), 2)), np.empty((len(frames), 2))
+    for i, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f))
+        m = np.array(ob.matrix_world)
+        xy[i], facing[i] = m[:2, 3], -m[:2, 1] / np.linalg.norm(m[:2, 1])
+    return xy, facing
+
+
+def test_a_path_flattened_by_its_scale_is_followed_in_world_xy(clean_bpy):
+    """A poly path moved, turned and scaled to nothing in Z (its matrix singular): as Blender plays
+    the bake, the walker is on the polyline's world XY on every frame (0.5 µm off at most, 10 µm
+    allowed), faces along the segment it is on (within 0.01°), and walks from the first point to the
+    last, segment after segment, at most the flat walk's stride a cycle (0.05 m a frame)."""
     ob = B.rig()
     walks = B.five_walks(ob)
     path = B.curve("Path", S_POINTS, "POLY")
-    path.scale = (1.0, 1.0, 0.0)
+    path.location, path.rotation_euler, path.scale = (2.0, 1.0, 3.0), (0.0, 0.0, 0.6), (1.0, 1.0, 0.0)
+    bpy.context.view_layer.update()
+    corners = np.array([tuple(path.matrix_world @ Vector(p))[:2] for p in S_POINTS])  # moved and turned
     result = bake(ob, B.bumpy(), path, walks, Settings(contacts=B.CONTACTS))
-    assert result.report["summary"]["frames"] > 100
+    first, last = result.report["summary"]["frame_range"]
+    frames = np.arange(first, last + 1)
+    assert len(frames) > 100
+    xy, facing = played_track(ob, frames)
+    a, b = corners[:-1], corners[1:]
+    t = np.clip(np.sum((xy[:, None] - a) * (b - a), axis=2) / np.sum((b - a) ** 2, axis=1), 0, 1)
+    d = np.linalg.norm(xy[:, None] - (a + t[..., None] * (b - a)), axis=2)  # to each segment
+    assert d.min(axis=1).max() < 1e-5
+    on = d.argmin(axis=1)
+    tangent = (b - a)[on] / np.linalg.norm(b - a, axis=1)[on, None]
+    turned = np.degrees(np.arccos(np.clip(np.sum(facing * tangent, axis=1), -1, 1)))
+    assert turned.max() < 0.01, f"frame {frames[turned.argmax()]}: {turned.max()}°"
+    np.testing.assert_allclose(xy[0], corners[0], atol=1e-5)
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    assert step.max() <= 1.2 / 24 + 1e-5 and step.min() > 0.02
+    assert np.all(np.diff(on) >= 0) and on[-1] == len(a) - 1  # segment after segment, to the last
+    assert np.linalg.norm(xy[-1] - corners[-1]) < 1.2 / 24 + 1e-5  # the last frame within a step of the end
 
 
 def test_only_the_first_spline_is_followed_with_a_warning(clean_bpy):

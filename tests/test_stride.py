@@ -14,30 +14,40 @@ from walker_addon.pipeline import Settings, bake
 
 
 def stance_drift(ob, frames, contacts, side, start_phase, length):
-    """Largest XY travel of a foot's heel during each of its stances (phase start..start+0.5)."""
+    """(largest XY travel of a foot's heel during any of its whole stances, how many whole stances).
+
+    A stance is the closed half cycle, phase start..start+0.5: the builders' walks have the foot down
+    at both ends (it lands at the first and lifts after the last), so a bake one frame out of phase
+    either way puts a swing frame into the window."""
     pts = contact_points(ob, contacts, frames)
     heel = pts[:, 0 if side == "L" else 2, :2]
     phase = np.mod(frames - frames[0], length) / length
-    worst = 0.0
-    in_stance = (np.mod(phase - start_phase, 1.0) < 0.5 - 1e-9)
+    worst, whole = 0.0, 0
+    in_stance = np.mod(phase - start_phase + 1e-9, 1.0) <= 0.5 + 2e-9
     starts = np.flatnonzero(in_stance & ~np.r_[False, in_stance[:-1]])
     for s in starts:
         e = s
         while e + 1 < len(frames) and in_stance[e + 1]:
             e += 1
-        if e - s >= length // 2 - 1:  # whole stances only
+        if e - s == length // 2:  # whole stances only: length / 2 + 1 frames
+            whole += 1
             worst = max(worst, np.linalg.norm(heel[s:e + 1] - heel[s], axis=1).max())
-    return worst
+    return worst, whole
 
 
 def test_in_place_stance_foot_does_not_slide(clean_bpy):
+    """As Blender plays the bake, each heel stays put through every whole stance of a 6 m walk (it
+    moves 0.5 µm, float32's grain at a few metres). 10 µm is far below what a regression gives: the
+    bake one frame out of phase either way moves a heel 100 mm in a stance, a stride 1 % off 6 mm."""
     ob = B.rig()
     walks = B.five_walks(ob)
     result = bake(ob, B.plane(), B.line(heading_deg=35.0, length=6.0), walks, Settings(contacts=B.CONTACTS))
     assert result.report["summary"]["strides_m"]["flat"] == pytest.approx(1.2, abs=1e-6)
     frames = np.arange(1, result.report["summary"]["frames"] + 1)
     for side, start in (("L", 0.0), ("R", 0.5)):
-        assert stance_drift(ob, frames, B.CONTACTS, side, start, 24) < 0.01
+        drift, whole = stance_drift(ob, frames, B.CONTACTS, side, start, 24)
+        assert whole >= 4, (side, whole)
+        assert drift < 1e-5, (side, drift)
 
 
 def root_motion_rig(static_base=False):
@@ -93,7 +103,8 @@ def test_root_motion_walks_use_their_root_travel(clean_bpy, static_base):
     bpy.context.scene.frame_set(13)
     assert abs(ob.pose.bones["root"].head.y) < 1e-6 and abs(ob.pose.bones["root"].head.x) < 1e-6
     for side, start in (("L", 0.0), ("R", 0.5)):
-        assert stance_drift(ob, frames, B.CONTACTS, side, start, 24) < 0.01
+        drift, whole = stance_drift(ob, frames, B.CONTACTS, side, start, 24)
+        assert whole >= 3 and drift < 1e-5, (side, whole, drift)  # 0.5 µm measured, as in place
 
 
 def test_speed_override(clean_bpy):

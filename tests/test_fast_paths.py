@@ -1,7 +1,6 @@
-"""Speed work that must not change results: the chunked blend, cast reuse, --simplify, the benchmark."""
-
-import os
-import sys
+"""The fast paths give the plain paths' results: the chunked blend and FK, reused and batched ray casts,
+--simplify within its tolerance, the bulk F-curve writer and sampler, the cached terrain tree and route,
+and the report's rounding."""
 
 import builders
 import numpy as np
@@ -13,8 +12,6 @@ from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import Layout, blend_pose, blend_pose_at
 from walker_addon.core.terrain import Ground
 from walker_addon.pipeline import Settings, bake
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def test_chunked_blend_is_the_blend():
@@ -92,23 +89,6 @@ def test_simplified_bake_agrees_with_the_dense_one(clean_bpy):
     assert all(k.interpolation == "LINEAR" for fc in bag.fcurves for k in fc.keyframe_points)
     with pytest.raises(WalkerError, match="simplify"):
         bake(ob, terrain, path, walks, Settings(contacts=builders.CONTACTS, action_name="x", simplify=0.0))
-
-
-def test_benchmark_runs_at_a_small_size(clean_bpy):
-    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-    try:
-        import bench_bake
-    finally:
-        sys.path.pop(0)
-    lines = []
-    rows, memory = bench_bake.main(frames=[200], bones=60, tris=20000, quick=True, out=lines.append)
-    assert rows[0]["frames"] == 200 and memory is None
-    assert all(rows[0][k] > 0 for k in ("paper", "full", "nla"))
-    assert "| 200 |" in lines[-1] and "60 bones" in lines[0]
-    # The memory run, in a process of its own, as the full benchmark makes it for each mode.
-    mode, frames, seconds, traced, rise, keys = bench_bake._memory_process("full", 300, 60, 20000)
-    assert (mode, frames) == ("full", 300) and seconds > 0 and traced > 0 and rise >= 0
-    assert keys == 300 * 249  # every keyed channel of the 60-bone rig, one key a frame
 
 
 def _keys(fc):

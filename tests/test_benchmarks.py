@@ -1,0 +1,123 @@
+"""benchmarks/bench_bake.py at a small size: it runs, and its figures are what it baked and timed."""
+
+import math
+import os
+import re
+import sys
+
+import bpy  # noqa: F401  (first: it makes bpy_extras, which the add-on imports, importable)
+import numpy as np
+import pytest
+
+from walker_addon.blender import actions
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture
+def bench_bake(clean_bpy):
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    try:
+        import bench_bake
+    finally:
+        sys.path.pop(0)
+    return bench_bake
+
+
+def _key_counts(action):
+    """{(data path, index): number of keys} of an Action's first slot."""
+    bag = actions.channelbag(action, action.slots[0])
+    return {(fc.data_path, fc.array_index): len(fc.keyframe_points) for fc in bag.fcurves}
+
+
+def _number(text):
+    return float(text.replace(",", "").rstrip("×"))
+
+
+def test_benchmark_figures_are_its_bakes_and_times(bench_bake, monkeypatch):
+    """Both Walker modes and nla.bake run over the same 200 frames, each three times; the row keeps the
+    fastest time of each and the ray casts of the bakes it ran, and the table's frames/s and ratio
+    columns are those times (and agree with each other). What each bake did is seen by wrapping the
+    benchmark's own walker_bake and nla_bake, which still run."""
+    walker_runs, nla_runs = [], []
+    real_walker, real_nla = bench_bake.walker_bake, bench_bake.nla_bake
+
+    def walker_bake(scene, frames, paper, **extra):
+        seconds, result = real_walker(scene, frames, paper, **extra)
+        s = result.report["summary"]
+        walker_runs.append(dict(asked=frames, paper=paper, seconds=seconds, frames=s["frames"],
+                                range=tuple(s["frame_range"]), mode=s["mode"], casts=s["ray_casts_per_frame"],
+                                keys=_key_counts(result.action)))
+        return seconds, result
+
+    def nla_bake(ob, f0, f1):
+        action = real_nla(ob, f0, f1)
+        nla_runs.append(dict(range=(f0, f1), action_range=tuple(action.frame_range), keys=_key_counts(action)))
+        return action
+
+    monkeypatch.setattr(bench_bake, "walker_bake", walker_bake)
+    monkeypatch.setattr(bench_bake, "nla_bake", nla_bake)
+    lines = []
+    rows, memory = bench_bake.main(frames=[200], bones=60, tris=20000, quick=True, out=lines.append)
+    assert memory is None and len(rows) == 1
+    row = rows[0]
+    assert row["frames"] == 200
+    assert lines[0].startswith("scene: 60 bones, 20000 triangles, terrain 100 m square, built in ")
+
+    # What ran: a 50-frame warm-up, then three paper and three full bakes of 200 frames, all over one
+    # frame range, each keying every channel on every frame; then nla.bake three times over that range.
+    assert [(r["asked"], r["paper"]) for r in walker_runs] == [(50, True)] + [(200, True)] * 3 + [(200, False)] * 3
+    timed = walker_runs[1:]
+    assert [r["mode"] for r in timed] == ["paper"] * 3 + ["full"] * 3  # full mode really planted the feet
+    assert {r["frames"] for r in timed} == {200}
+    ranges = {r["range"] for r in timed}
+    assert len(ranges) == 1
+    f0, f1 = ranges.pop()
+    assert f1 - f0 + 1 == 200
+    for r in timed:
+        assert len(r["keys"]) > 60 and set(r["keys"].values()) == {200}, r["keys"]
+    assert len(nla_runs) == 3
+    for r in nla_runs:
+        assert r["range"] == (f0, f1) and r["action_range"] == (f0, f1)
+        assert len(r["keys"]) > 60 and set(r["keys"].values()) == {200}
+    # nla.bake keys (at least) every pose channel Walker keys: the two bakes are of the same pose.
+    pose_channels = {k for k in timed[0]["keys"] if k[0].startswith("pose.bones")}
+    assert len(pose_channels) > 60 and pose_channels <= set(nla_runs[0]["keys"])
+
+    # The row: the fastest of each, and the ray casts per frame of the bakes that ran.
+    assert row["paper"] == min(r["seconds"] for r in timed[:3])
+    assert row["full"] == min(r["seconds"] for r in timed[3:])
+    assert math.isfinite(row["nla"]) and row["nla"] > 0
+    assert row["paper_casts"] == timed[2]["casts"] and row["full_casts"] == timed[5]["casts"]
+    # A few rays a frame (3.8 and 4.6 here: four contact points, some answered from remembered
+    # triangles, and the course); full mode casts again under the feet it plants.
+    assert 1 < row["paper_casts"] <= row["full_casts"] < 20
+
+    # The progress line and the table row say the same frames/s, and the ratios are the times'.
+    m = re.fullmatch(r"200 frames: paper (\d+) frames/s, full (\d+) frames/s, nla\.bake (\d+) frames/s "
+                     r"\(the fastest of 3\)", lines[1])
+    assert m, lines[1]
+    said = [float(v) for v in m.groups()]
+    table = lines[-1].splitlines()  # the table comes last, in one piece: a header, a rule and a row
+    assert len(table) == 3 and table[0].startswith("| frames | Walker paper (frames/s) |"), lines[-1]
+    cells = [c.strip() for c in table[2].strip("|").split("|")]
+    assert len(cells) == 7 and cells[0] == "200"
+    fps = np.array([_number(c) for c in cells[1:4]])
+    want = 200 / np.array([row["paper"], row["full"], row["nla"]])
+    np.testing.assert_allclose(fps, want, atol=0.5)  # rounded to whole frames per second
+    np.testing.assert_allclose(said, want, atol=0.5)
+    assert cells[4].endswith("×") and cells[5].endswith("×")
+    ratios = np.array([_number(cells[4]), _number(cells[5])])
+    np.testing.assert_allclose(ratios, [row["nla"] / row["paper"], row["nla"] / row["full"]], atol=0.05)
+    np.testing.assert_allclose(ratios, fps[:2] / fps[2], rtol=0.02, atol=0.05)  # the columns agree
+    casts = [float(v) for v in cells[6].split(",")]
+    np.testing.assert_allclose(casts, [row["paper_casts"], row["full_casts"]], atol=0.005)
+
+
+def test_benchmark_memory_run_counts_the_keys_it_made(bench_bake):
+    """The memory run, in a process of its own as the full benchmark makes it for each mode: it baked
+    the frames asked, in the mode asked, and keyed every channel of the 60-bone rig on every frame."""
+    mode, frames, seconds, traced, rise, keys = bench_bake._memory_process("full", 300, 60, 20000)
+    assert (mode, frames) == ("full", 300)
+    assert seconds > 0 and traced > 0 and rise >= 0
+    assert keys == 300 * 249  # 60 bones' channels and the object's transform, one key a frame

@@ -41,13 +41,18 @@ from walker_addon.blender import actions, demo  # noqa: E402
 from walker_addon.core.pose import ROLES  # noqa: E402
 from walker_addon.pipeline import Settings, bake  # noqa: E402
 
-CONTACTS = {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
-            "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}
+CONTACTS = {
+    "left_heel": "heel.L:head",
+    "left_toe": "toe.L:tail",
+    "right_heel": "heel.R:head",
+    "right_toe": "toe.R:tail",
+}
 FPS = 25
 SPEED = 1.4  # m/s, about the flat walk's: the path length needed for a number of frames
 
 
 # ------------------------------------------------------------------------------------------ scene
+
 
 def extra_bones(count):
     """(name, parent, head, tail) of `count` bones beyond the demo rig's 19: hands and fingers first,
@@ -63,12 +68,14 @@ def extra_bones(count):
                 head = (0.52 * x + 0.025 * j * x, y, 0.95 - 0.02 * j)
                 out.append((name, parent, head, (head[0] + 0.025 * x, y, head[2] - 0.02)))
                 parent = name
-    out += [("spine.001", "spine", (0.0, 0.0, 1.15), (0.0, 0.0, 1.2)),
-            ("spine.002", "spine.001", (0.0, 0.0, 1.2), (0.0, 0.0, 1.25)),
-            ("jaw", "head", (0.0, -0.05, 1.6), (0.0, -0.1, 1.55)),
-            ("eye.L", "head", (0.03, -0.08, 1.65), (0.03, -0.1, 1.65)),
-            ("eye.R", "head", (-0.03, -0.08, 1.65), (-0.03, -0.1, 1.65)),
-            ("tail", "hips", (0.0, 0.1, 0.95), (0.0, 0.3, 0.9))]
+    out += [
+        ("spine.001", "spine", (0.0, 0.0, 1.15), (0.0, 0.0, 1.2)),
+        ("spine.002", "spine.001", (0.0, 0.0, 1.2), (0.0, 0.0, 1.25)),
+        ("jaw", "head", (0.0, -0.05, 1.6), (0.0, -0.1, 1.55)),
+        ("eye.L", "head", (0.03, -0.08, 1.65), (0.03, -0.1, 1.65)),
+        ("eye.R", "head", (-0.03, -0.08, 1.65), (-0.03, -0.1, 1.65)),
+        ("tail", "hips", (0.0, 0.1, 0.95), (0.0, 0.3, 0.9)),
+    ]
     for k in range(max(0, count - len(out))):
         out.append((f"extra.{k:03d}", "chest", (0.0, 0.05, 1.3 + 0.01 * k), (0.0, 0.1, 1.3 + 0.01 * k)))
     return out[:count]
@@ -148,6 +155,7 @@ def build_scene(bones=60, tris=500_000, frames=16_000):
 
 # ------------------------------------------------------------------------------------------- NLA
 
+
 def nla_rig(rig, walks, rows, f0):
     """A copy of the rig playing the five walks as Replace strips, influences keyed on every frame from
     Walker's own report rows: flat 1, the side walk w_lr (left_high where φ >= 0, else right_high),
@@ -156,9 +164,13 @@ def nla_rig(rig, walks, rows, f0):
     frames = np.array([r["frame"] for r in rows], dtype=float)
     w_fb, w_lr = np.array([r["w_fb"] for r in rows]), np.array([r["w_lr"] for r in rows])
     up, left = np.array([r["theta"] >= 0 for r in rows]), np.array([r["phi"] >= 0 for r in rows])
-    influence = {"flat": np.ones(len(rows)), "cross_left_high": np.where(left, w_lr, 0.0),
-                 "cross_right_high": np.where(left, 0.0, w_lr), "uphill": np.where(up, w_fb, 0.0),
-                 "downhill": np.where(up, 0.0, w_fb)}
+    influence = {
+        "flat": np.ones(len(rows)),
+        "cross_left_high": np.where(left, w_lr, 0.0),
+        "cross_right_high": np.where(left, 0.0, w_lr),
+        "uphill": np.where(up, w_fb, 0.0),
+        "downhill": np.where(up, 0.0, w_fb),
+    }
     cycle = walks["flat"].frame_range[1] - walks["flat"].frame_range[0]
     for role in ("flat", "cross_left_high", "cross_right_high", "uphill", "downhill"):  # bottom to top
         strip = builders.replace_strip(ob, walks[role], role, f0, cycle, len(rows), role == "flat")
@@ -179,18 +191,31 @@ def nla_bake(ob, f0, f1):
         other.select_set(False)
     ob.select_set(True)
     view_layer.objects.active = ob
-    with bpy.context.temp_override(active_object=ob, object=ob, selected_objects=[ob],
-                                   selected_editable_objects=[ob]):
-        bpy.ops.nla.bake(frame_start=f0, frame_end=f1, step=1, only_selected=False, visual_keying=False,
-                         use_current_action=False, bake_types={"POSE"})
+    with bpy.context.temp_override(active_object=ob, object=ob, selected_objects=[ob], selected_editable_objects=[ob]):
+        bpy.ops.nla.bake(
+            frame_start=f0,
+            frame_end=f1,
+            step=1,
+            only_selected=False,
+            visual_keying=False,
+            use_current_action=False,
+            bake_types={"POSE"},
+        )
     return ob.animation_data.action
 
 
 # ------------------------------------------------------------------------------------------- runs
 
+
 def walker_bake(scene, frames, paper, **extra):
-    s = Settings(contacts=CONTACTS, frame_end=frames, paper=paper, replace=True,
-                 action_name=f"bench_{'paper' if paper else 'full'}", **extra)
+    s = Settings(
+        contacts=CONTACTS,
+        frame_end=frames,
+        paper=paper,
+        replace=True,
+        action_name=f"bench_{'paper' if paper else 'full'}",
+        **extra,
+    )
     t0 = time.perf_counter()
     result = bake(scene["armature"], scene["terrain"], scene["path"], scene["walks"], s)
     return time.perf_counter() - t0, result
@@ -247,27 +272,43 @@ def memory_run(scene, frames, paper):
     bag = actions.channelbag(result.action, result.action.slots[0])
     keys = sum(len(fc.keyframe_points) for fc in bag.fcurves)
     bpy.data.actions.remove(result.action)
-    return "paper" if paper else "full", n, seconds, peak / 2 ** 20, rise, keys
+    return "paper" if paper else "full", n, seconds, peak / 2**20, rise, keys
 
 
 def _memory_process(mode, frames, bones, tris):
     """memory_run in a process of its own: pages an earlier bake freed but kept would hide the rise."""
-    done = subprocess.run([sys.executable, "-u", os.path.abspath(__file__), "--memory-run", mode,
-                           "--memory-frames", str(frames), "--bones", str(bones), "--tris", str(tris)],
-                          capture_output=True, text=True, check=True)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-u",
+            os.path.abspath(__file__),
+            "--memory-run",
+            mode,
+            "--memory-frames",
+            str(frames),
+            "--bones",
+            str(bones),
+            "--tris",
+            str(tris),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return tuple(json.loads(done.stdout.strip().splitlines()[-1]))
 
 
-def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_000, quick=False, out=print,
-         repeat=3):
+def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_000, quick=False, out=print, repeat=3):
     """Run the benchmark; returns its rows. `quick` leaves out the memory run. Every bake, Walker's and
     Blender's alike, is timed `repeat` times and the fastest kept (on a shared machine the slower runs
     measure the other work)."""
     longest = max(list(frames) + ([] if quick or not memory_frames else [memory_frames]))
     t0 = time.perf_counter()
     scene = build_scene(bones, tris, longest + 200)
-    out(f"scene: {len(scene['armature'].data.bones)} bones, {scene['triangles']} triangles, "
-        f"terrain {scene['size']:.0f} m square, built in {time.perf_counter() - t0:.1f} s")
+    out(
+        f"scene: {len(scene['armature'].data.bones)} bones, {scene['triangles']} triangles, "
+        f"terrain {scene['size']:.0f} m square, built in {time.perf_counter() - t0:.1f} s"
+    )
     walker_bake(scene, 50, True)  # warm-up: first-call costs (imports, Python caches) out of the figures
     rows = []
     for n in frames:
@@ -290,34 +331,47 @@ def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_0
             bpy.data.actions.remove(action)
             bpy.data.objects.remove(ob)
         rows.append(row)
-        out(f"{n} frames: paper {n / row['paper']:.0f} frames/s, full {n / row['full']:.0f} frames/s, "
-            f"nla.bake {n / row['nla']:.0f} frames/s (the fastest of {repeat})")
-    memory = None if quick or not memory_frames else [_memory_process(m, memory_frames, bones, tris)
-                                                      for m in ("paper", "full")]
+        out(
+            f"{n} frames: paper {n / row['paper']:.0f} frames/s, full {n / row['full']:.0f} frames/s, "
+            f"nla.bake {n / row['nla']:.0f} frames/s (the fastest of {repeat})"
+        )
+    memory = (
+        None
+        if quick or not memory_frames
+        else [_memory_process(m, memory_frames, bones, tris) for m in ("paper", "full")]
+    )
     out("")
     out(table(rows, memory))
     return rows, memory
 
 
 def table(rows, memory):
-    lines = ["| frames | Walker paper (frames/s) | Walker full (frames/s) | nla.bake (frames/s) | paper / nla "
-             "| full / nla | ray casts per frame (paper, full) |",
-             "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = [
+        "| frames | Walker paper (frames/s) | Walker full (frames/s) | nla.bake (frames/s) | paper / nla "
+        "| full / nla | ray casts per frame (paper, full) |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for r in rows:
         n = r["frames"]
-        lines.append(f"| {n} | {n / r['paper']:,.0f} | {n / r['full']:,.0f} | {n / r['nla']:,.0f} | "
-                     f"{r['nla'] / r['paper']:.1f}× | {r['nla'] / r['full']:.1f}× | "
-                     f"{r['paper_casts']:.2f}, {r['full_casts']:.2f} |")
+        lines.append(
+            f"| {n} | {n / r['paper']:,.0f} | {n / r['full']:,.0f} | {n / r['nla']:,.0f} | "
+            f"{r['nla'] / r['paper']:.1f}× | {r['nla'] / r['full']:.1f}× | "
+            f"{r['paper_casts']:.2f}, {r['full_casts']:.2f} |"
+        )
     if len(rows) > 1:
         a, b = rows[0], rows[-1]
         lines.append("")
-        lines.append(f"{b['frames']} frames take {b['paper'] / a['paper']:.1f}× (paper) and "
-                     f"{b['full'] / a['full']:.1f}× (full) the time of {a['frames']} frames.")
+        lines.append(
+            f"{b['frames']} frames take {b['paper'] / a['paper']:.1f}× (paper) and "
+            f"{b['full'] / a['full']:.1f}× (full) the time of {a['frames']} frames."
+        )
     for mode, n, seconds, traced, rss, keys in memory or []:
         lines.append("")
-        lines.append(f"{n:,} frames, {mode} mode: {seconds:.1f} s (under tracemalloc), peak {traced:.0f} MB of "
-                     f"Python allocations (tracemalloc) and {rss:.0f} MB rise of the peak resident size above the "
-                     f"loaded scene, which holds Blender's {keys:,} keys and its evaluated copy of them.")
+        lines.append(
+            f"{n:,} frames, {mode} mode: {seconds:.1f} s (under tracemalloc), peak {traced:.0f} MB of "
+            f"Python allocations (tracemalloc) and {rss:.0f} MB rise of the peak resident size above the "
+            f"loaded scene, which holds Blender's {keys:,} keys and its evaluated copy of them."
+        )
     return "\n".join(lines)
 
 

@@ -38,13 +38,25 @@ def main():
                 f.write(f'[defaults]\nblend = "../shot.blend"\narmature = "Hero"\ncontacts = "{CONTACTS}"\n')
                 f.writelines(f'[[job]]\nout = "baked/{k}.blend"\n' for k in range(JOBS))
             t0 = time.perf_counter()
-            p = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "bake_cli.py"), "batch", jobs,
-                                "--workers", str(workers)], capture_output=True, text=True)
+            p = subprocess.run(
+                [
+                    sys.executable,
+                    os.path.join(ROOT, "scripts", "bake_cli.py"),
+                    "batch",
+                    jobs,
+                    "--workers",
+                    str(workers),
+                ],
+                capture_output=True,
+                text=True,
+            )
             seconds[workers] = time.perf_counter() - t0
             if p.returncode != 0:
                 sys.exit(p.stdout + p.stderr)
-            print(f"{JOBS} jobs, {workers} worker{'s' * (workers > 1)}: {seconds[workers]:.2f} s, "
-                  f"{JOBS / seconds[workers]:.2f} jobs/s")
+            print(
+                f"{JOBS} jobs, {workers} worker{'s' * (workers > 1)}: {seconds[workers]:.2f} s, "
+                f"{JOBS / seconds[workers]:.2f} jobs/s"
+            )
         print(f"speed-up with 2 workers: {seconds[1] / seconds[2]:.2f}x (on {os.cpu_count()} CPUs)")
 
 

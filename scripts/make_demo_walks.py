@@ -182,8 +182,8 @@ D2R = math.pi / 180.0
 PLANES = dict(zip(ROLES, DEMO_WALK_NORMALS))
 
 # Foot phases, as fractions of the foot's own cycle (its heel strike at 0).
-FOOT_FLAT = 0.10   # heel rocker 0 .. FOOT_FLAT: the foot turns down about the heel
-HEEL_OFF = 0.30    # foot flat FOOT_FLAT .. HEEL_OFF; then the toe rocker: it turns up about the ball
+FOOT_FLAT = 0.10  # heel rocker 0 .. FOOT_FLAT: the foot turns down about the heel
+HEEL_OFF = 0.30  # foot flat FOOT_FLAT .. HEEL_OFF; then the toe rocker: it turns up about the ball
 # STANCE (0.6): toe off; swing STANCE .. 1
 
 STYLE = {
@@ -193,18 +193,81 @@ STYLE = {
     # ahead: how far the heel lands ahead of the hip joint (m, horizontal; less puts the centre of mass
     # further back); width: ankle half-width; reach: the straightest a leg gets, as a fraction of
     # thigh + shin; bob, peak: pelvis bob (m) and the phase of its top
-    "flat": dict(stride=1.4, lean=4.0, pitch=2.0, roll=0.0, strike=16.0, push=60.0, lift=0.13,
-                 arm=22.0, ahead=0.28, width=0.1, reach=0.998, bob=0.025, peak=0.31),
-    "uphill": dict(stride=0.7, lean=20.0, pitch=8.0, roll=0.0, strike=6.0, push=30.0, lift=0.13,
-                   arm=16.0, ahead=0.40, width=0.1, reach=0.99, bob=0.02, peak=0.25),
-    "downhill": dict(stride=0.8, lean=-12.0, pitch=-4.0, roll=0.0, strike=10.0, push=25.0, lift=0.13,
-                     arm=14.0, ahead=0.05, width=0.1, reach=0.99, bob=0.02, peak=0.25),
-    "cross_left_high": dict(stride=1.1, lean=2.0, pitch=1.0, roll=15.0, strike=12.0, push=40.0,
-                            lift=0.13, arm=18.0, ahead=0.22, width=0.11, reach=0.995, bob=0.02,
-                            peak=0.25),
-    "cross_right_high": dict(stride=1.1, lean=2.0, pitch=1.0, roll=-15.0, strike=12.0, push=40.0,
-                             lift=0.13, arm=18.0, ahead=0.22, width=0.11, reach=0.995, bob=0.02,
-                             peak=0.25),
+    "flat": dict(
+        stride=1.4,
+        lean=4.0,
+        pitch=2.0,
+        roll=0.0,
+        strike=16.0,
+        push=60.0,
+        lift=0.13,
+        arm=22.0,
+        ahead=0.28,
+        width=0.1,
+        reach=0.998,
+        bob=0.025,
+        peak=0.31,
+    ),
+    "uphill": dict(
+        stride=0.7,
+        lean=20.0,
+        pitch=8.0,
+        roll=0.0,
+        strike=6.0,
+        push=30.0,
+        lift=0.13,
+        arm=16.0,
+        ahead=0.40,
+        width=0.1,
+        reach=0.99,
+        bob=0.02,
+        peak=0.25,
+    ),
+    "downhill": dict(
+        stride=0.8,
+        lean=-12.0,
+        pitch=-4.0,
+        roll=0.0,
+        strike=10.0,
+        push=25.0,
+        lift=0.13,
+        arm=14.0,
+        ahead=0.05,
+        width=0.1,
+        reach=0.99,
+        bob=0.02,
+        peak=0.25,
+    ),
+    "cross_left_high": dict(
+        stride=1.1,
+        lean=2.0,
+        pitch=1.0,
+        roll=15.0,
+        strike=12.0,
+        push=40.0,
+        lift=0.13,
+        arm=18.0,
+        ahead=0.22,
+        width=0.11,
+        reach=0.995,
+        bob=0.02,
+        peak=0.25,
+    ),
+    "cross_right_high": dict(
+        stride=1.1,
+        lean=2.0,
+        pitch=1.0,
+        roll=-15.0,
+        strike=12.0,
+        push=40.0,
+        lift=0.13,
+        arm=18.0,
+        ahead=0.22,
+        width=0.11,
+        reach=0.995,
+        bob=0.02,
+        peak=0.25,
+    ),
 }
 
 LEG_L1 = float(np.linalg.norm(tail("thigh.L") - head("thigh.L")))
@@ -249,8 +312,7 @@ def pchip(xk, yk, x, m0=None, m1=None):
         if delta[k - 1] * delta[k] > 0:
             w1, w2 = 2 * h[k] + h[k - 1], h[k] + 2 * h[k - 1]
             m[k] = (w1 + w2) / (w1 / delta[k - 1] + w2 / delta[k])
-    for k, (d0, d1, hh0, hh1) in ((0, (delta[0], delta[1], h[0], h[1])),
-                                 (-1, (delta[-1], delta[-2], h[-1], h[-2]))):
+    for k, (d0, d1, hh0, hh1) in ((0, (delta[0], delta[1], h[0], h[1])), (-1, (delta[-1], delta[-2], h[-1], h[-2]))):
         e = ((2 * hh0 + hh1) * d0 - hh0 * d1) / (hh0 + hh1)
         m[k] = 0.0 if e * d0 <= 0 else (3 * d0 if d0 * d1 < 0 and abs(e) > 3 * abs(d0) else e)
     if m0 is not None:
@@ -266,12 +328,23 @@ def pchip(xk, yk, x, m0=None, m1=None):
 # relative to the ground (the mean of heel and toe tip), as a shape (normalised to the travel).  It leaves the
 # toe-off spot slowly while it lifts, is fast only while high, and brakes to a slow landing (terminal
 # swing) over the last two frames of the ten, as it comes down.
-SWING_SPEED = ((0.0, 0.0), (0.1, 0.12), (0.2, 1.3), (0.3, 1.9), (0.6, 1.9), (0.72, 0.9), (0.8, 0.08),
-               (1.0, 0.03))
+SWING_SPEED = ((0.0, 0.0), (0.1, 0.12), (0.2, 1.3), (0.3, 1.9), (0.6, 1.9), (0.72, 0.9), (0.8, 0.08), (1.0, 0.03))
 # Clearance: the lowest of heel, ball and toe tip over the walk's ground, as a fraction of st["lift"]:
 # up quickly after toe off, high through the fast part, down steeply in the last two frames.
-SWING_LIFT = ((0.0, 0.0), (0.05, 0.25), (0.1, 0.48), (0.15, 0.65), (0.2, 0.76), (0.3, 0.9), (0.5, 1.0),
-              (0.7, 0.98), (0.85, 0.88), (0.9, 0.62), (0.95, 0.3), (1.0, 0.0))
+SWING_LIFT = (
+    (0.0, 0.0),
+    (0.05, 0.25),
+    (0.1, 0.48),
+    (0.15, 0.65),
+    (0.2, 0.76),
+    (0.3, 0.9),
+    (0.5, 1.0),
+    (0.7, 0.98),
+    (0.85, 0.88),
+    (0.9, 0.62),
+    (0.95, 0.3),
+    (1.0, 0.0),
+)
 # Pitch: knots at these swing fractions: toe off; just after it, where the foot has kept turning heel-up
 # at this fraction of its toe-off rate; then fractions of the way from the toe-off pitch to the
 # heel-strike one; heel strike.
@@ -312,8 +385,9 @@ def foot_geometry(role, side, st):
     rp = plane_rotation(n, f)
     sx = 1.0 if side == "L" else -1.0
     x_heel = sx * st["width"] + (head(f"heel.{side}")[0] - head(f"foot.{side}")[0])
-    return Foot(n, rp, rp @ np.array([1.0, 0.0, 0.0]), head(f"heel.{side}"), head(f"toe.{side}"),
-                tail(f"toe.{side}"), x_heel)
+    return Foot(
+        n, rp, rp @ np.array([1.0, 0.0, 0.0]), head(f"heel.{side}"), head(f"toe.{side}"), tail(f"toe.{side}"), x_heel
+    )
 
 
 def foot_pose(role, side, p, st):
@@ -355,8 +429,15 @@ def swing_pitch(ft, st, u):
     a1, a1p = stance_pose(ft, st, 0.0)[3], stance_pose(ft, st, eps)[3]
     da0, da1 = (a0 - a0m) / eps * span, (a1p - a1) / eps * span
     k = SWING_PITCH
-    return float(pchip(k[0], [a0, a0 + k[1][0] * da0 * k[0][1], a0 + k[1][1] * (a1 - a0),
-                              a0 + k[1][2] * (a1 - a0), a1], np.array([u]), da0, da1)[0])
+    return float(
+        pchip(
+            k[0],
+            [a0, a0 + k[1][0] * da0 * k[0][1], a0 + k[1][1] * (a1 - a0), a0 + k[1][2] * (a1 - a0), a1],
+            np.array([u]),
+            da0,
+            da1,
+        )[0]
+    )
 
 
 def swing_pose(ft, st, u):
@@ -546,21 +627,28 @@ def make_walk(role):
     channels = []
     for name in ORDER:
         for k in range(4):
-            channels.append(dict(bone=name, path="rotation_quaternion", index=k,
-                                 values=[round(float(v), 6) for v in quats[name][:, k]]))
+            channels.append(
+                dict(
+                    bone=name,
+                    path="rotation_quaternion",
+                    index=k,
+                    values=[round(float(v), 6) for v in quats[name][:, k]],
+                )
+            )
     for k in range(3):
-        channels.insert(4 + k, dict(bone="hips", path="location", index=k,
-                                    values=[round(float(v), 6) for v in loc[:, k]]))
-    walk = dict(name=f"walk_{role}", frame_start=1, frame_end=L + 1, stride=st["stride"],
-                channels=channels)
+        channels.insert(
+            4 + k, dict(bone="hips", path="location", index=k, values=[round(float(v), 6) for v in loc[:, k]])
+        )
+    walk = dict(name=f"walk_{role}", frame_start=1, frame_end=L + 1, stride=st["stride"], channels=channels)
     return walk, coef
 
 
 def rig_data():
     bones = []
     for name, parent, h, t in BONES:
-        bones.append(dict(name=name, parent=parent, head=[round(v, 6) for v in h],
-                          tail=[round(v, 6) for v in t], roll=0.0))
+        bones.append(
+            dict(name=name, parent=parent, head=[round(v, 6) for v in h], tail=[round(v, 6) for v in t], roll=0.0)
+        )
     return dict(name="Walker", forward_axis="-Y", contacts=CONTACTS, bones=bones)
 
 

@@ -9,8 +9,12 @@ from mathutils import Euler, Matrix, Quaternion
 from walker_addon.blender import actions, demo
 from walker_addon.core.pose import ROLES
 
-CONTACTS = {"left_heel": "foot.L:head", "left_toe": "foot.L:tail",
-            "right_heel": "foot.R:head", "right_toe": "foot.R:tail"}
+CONTACTS = {
+    "left_heel": "foot.L:head",
+    "left_toe": "foot.L:tail",
+    "right_heel": "foot.R:head",
+    "right_toe": "foot.R:tail",
+}
 
 
 def link(ob):
@@ -61,21 +65,25 @@ def walk(ob, name, stride=1.2, length=24, lean=0.0, bob=0.0, start=1, chest_eule
             actions.write_fcurve(bag, f'pose.bones["foot.{side}"].location', i, frames, local[:, i], f"foot.{side}")
     q = np.array(Euler((lean, 0, 0)).to_quaternion())
     for i in range(4):
-        actions.write_fcurve(bag, 'pose.bones["hips"].rotation_quaternion', i, frames, np.full(len(frames), q[i]),
-                             "hips")
+        actions.write_fcurve(
+            bag, 'pose.bones["hips"].rotation_quaternion', i, frames, np.full(len(frames), q[i]), "hips"
+        )
     actions.write_fcurve(bag, 'pose.bones["hips"].location', 1, frames, bob * np.sin(2 * math.pi * phase), "hips")
     if chest_euler is not None:
         for i in range(3):
-            actions.write_fcurve(bag, 'pose.bones["chest"].rotation_euler', i, frames,
-                                 np.full(len(frames), chest_euler[i]), "chest")
+            actions.write_fcurve(
+                bag, 'pose.bones["chest"].rotation_euler', i, frames, np.full(len(frames), chest_euler[i]), "chest"
+            )
     action.use_fake_user = True
     return action
 
 
 def five_walks(ob, lengths=(24,) * 5, strides=(1.2, 0.8, 0.9, 1.0, 1.0)):
     leans = (0.0, 0.3, -0.2, 0.1, -0.1)
-    return {role: walk(ob, f"walk_{role}", stride=s, length=n, lean=lean)
-            for role, s, n, lean in zip(ROLES, strides, lengths, leans)}
+    return {
+        role: walk(ob, f"walk_{role}", stride=s, length=n, lean=lean)
+        for role, s, n, lean in zip(ROLES, strides, lengths, leans)
+    }
 
 
 def grid_mesh(name, z):
@@ -215,8 +223,10 @@ def demo_course(modes=None):
             q = np.column_stack([by_index.get(i, np.full(n, 1.0 if i == 0 else 0.0)) for i in range(4)])
             values = _quaternion_keys_as(modes[bone], q)
             prop = "rotation_axis_angle" if modes[bone] == "AXIS_ANGLE" else "rotation_euler"
-            kept += [{"bone": bone, "path": prop, "index": i, "values": values[:, i].tolist()}
-                     for i in range(values.shape[1])]
+            kept += [
+                {"bone": bone, "path": prop, "index": i, "values": values[:, i].tolist()}
+                for i in range(values.shape[1])
+            ]
         walk["channels"] = kept
     walks = demo.build_walks(ob, data)
     return dict(armature=ob, walks=walks, terrain=demo.build_terrain(scene), path=demo.build_path(scene))

@@ -52,8 +52,11 @@ def _keymap_items():
 
 def _state():
     """What registration can leave behind: types, the Object property, app handlers, keymap items."""
-    handlers = {name: list(getattr(bpy.app.handlers, name)) for name in dir(bpy.app.handlers)
-                if isinstance(getattr(bpy.app.handlers, name), list)}
+    handlers = {
+        name: list(getattr(bpy.app.handlers, name))
+        for name in dir(bpy.app.handlers)
+        if isinstance(getattr(bpy.app.handlers, name), list)
+    }
     return {
         "types": {n for n in dir(bpy.types) if n.startswith(("WALKER_", "Walker"))},
         "registered": sorted(c.__name__ for c in CLASSES if c.is_registered),
@@ -121,7 +124,7 @@ def error_of(name, **kw):
         getattr(bpy.ops.walker, name)(**kw)
     text = str(exc.value).strip()
     assert text.startswith("Error: "), text
-    return text[len("Error: "):]
+    return text[len("Error: ") :]
 
 
 def action_names():
@@ -163,14 +166,34 @@ def test_settings_survive_save_and_reload(scene, tmp_path):
     values = {
         # the slots shuffled, so each must come back as itself, not just "some walk"
         **{r: walks[(i + 2) % 5] for i, r in enumerate(ROLES)},
-        "terrain": mesh, "path": curve, "use_scene_start": False, "frame_start": 7, "to_path_end": False,
-        "frame_end": 99, "speed_mode": "FIXED", "speed": 2.25, "forward_axis": "X", "paper": True,
-        "action_name": "HeroBake", "replace": True, "baked_action": extra[0], "previous_action": extra[1],
-        "last_summary": '{"action": "old_bake"}', "foot_ik": False, "foot_align": False, "foot_lock": False,
-        "smoothing": False, "smoothing_window": 0.75, "holes": "hold",
+        "terrain": mesh,
+        "path": curve,
+        "use_scene_start": False,
+        "frame_start": 7,
+        "to_path_end": False,
+        "frame_end": 99,
+        "speed_mode": "FIXED",
+        "speed": 2.25,
+        "forward_axis": "X",
+        "paper": True,
+        "action_name": "HeroBake",
+        "replace": True,
+        "baked_action": extra[0],
+        "previous_action": extra[1],
+        "last_summary": '{"action": "old_bake"}',
+        "foot_ik": False,
+        "foot_align": False,
+        "foot_lock": False,
+        "smoothing": False,
+        "smoothing_window": 0.75,
+        "holes": "hold",
     }
-    points = {"left_heel": ("foot.L", "tail"), "left_toe": ("chest", "tail"),
-              "right_heel": ("foot.R", "tail"), "right_toe": ("hips", "tail")}
+    points = {
+        "left_heel": ("foot.L", "tail"),
+        "left_toe": ("chest", "tail"),
+        "right_heel": ("foot.R", "tail"),
+        "right_toe": ("hips", "tail"),
+    }
     defaults = props.WalkerSettings.bl_rna.properties
     every = {p.identifier for p in defaults if p.identifier not in ("rna_type", "name")}
     assert every == set(values) | set(points), "a WalkerSettings property is missing from this test"
@@ -198,8 +221,9 @@ def test_walk_slots_offer_only_actions_that_key_this_rig(scene):
     ob = set_rig(walks=False)
     own = B.walk(ob, "walk_own")
     foreign_bones, slot = actions.new_action("keys_no_bone_of_hero", ob)
-    actions.write_fcurve(actions.channelbag(foreign_bones, slot, create=True), 'pose.bones["tail"].location', 0,
-                         [1, 2], [0.0, 1.0])
+    actions.write_fcurve(
+        actions.channelbag(foreign_bones, slot, create=True), 'pose.bones["tail"].location', 0, [1, 2], [0.0, 1.0]
+    )
     st = ob.walker
     # Python may assign any Action (Blender checks a pointer's poll only in the UI picker), so the
     # picker's poll functions are called directly, as the picker would.
@@ -229,8 +253,10 @@ def test_poll_messages_with_an_active_mesh(scene):
 
 def test_poll_messages_name_what_the_armature_lacks(scene):
     ob = set_rig(walks=False)
-    assert poll_message("bake") == ("Walker needs the flat walk, the uphill walk, the downhill walk, "
-                                    "the across, left high walk, the across, right high walk, terrain, path")
+    assert poll_message("bake") == (
+        "Walker needs the flat walk, the uphill walk, the downhill walk, "
+        "the across, left high walk, the across, right high walk, terrain, path"
+    )
     assert poll_message("analyze_course") == "Walker needs terrain and path"
     assert poll_message("clear_bake") == "This armature has no Walker bake to clear"
     for role, action in B.five_walks(ob).items():
@@ -319,8 +345,9 @@ def test_assign_walks_fills_the_five_slots(scene, capfd):
     ob = set_rig(walks=False)
     walks = B.five_walks(ob)
     decoy, slot = actions.new_action("walk_flat_of_another_rig", ob)  # keys no bone of Hero: not a candidate
-    actions.write_fcurve(actions.channelbag(decoy, slot, create=True), 'pose.bones["tail"].location', 0,
-                         [1, 2], [0.0, 1.0])
+    actions.write_fcurve(
+        actions.channelbag(decoy, slot, create=True), 'pose.bones["tail"].location', 0, [1, 2], [0.0, 1.0]
+    )
     bpy.context.view_layer.objects.active = ob
     assert bpy.ops.walker.assign_walks() == {"FINISHED"}
     assert {r: getattr(ob.walker, r) for r in ROLES} == walks
@@ -340,8 +367,12 @@ def test_detect_contacts_on_the_demo_rig(scene, capfd):
     assert ob.walker.contacts() is None
     assert bpy.ops.walker.detect_contacts() == {"FINISHED"}
     assert "Info: Heel and toe points from the Walker demo bone names" in capfd.readouterr().out
-    assert ob.walker.contacts() == {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
-                                    "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}
+    assert ob.walker.contacts() == {
+        "left_heel": "heel.L:head",
+        "left_toe": "toe.L:tail",
+        "right_heel": "heel.R:head",
+        "right_toe": "toe.R:tail",
+    }
 
 
 def test_detect_contacts_on_unknown_bones_is_an_error(scene):
@@ -484,8 +515,15 @@ class Layout:
                 getattr(getattr(bpy.ops, mod), op).get_rna_type()  # raises if not registered
             if name in self.SUBLAYOUTS:
                 return Layout(self._log, self, name)
-            self._log.append(SimpleNamespace(func=name, args=bound, alert=bool(self._flag("alert", False)),
-                                             active=self._flag("active", True), within=self._kind))
+            self._log.append(
+                SimpleNamespace(
+                    func=name,
+                    args=bound,
+                    alert=bool(self._flag("alert", False)),
+                    active=self._flag("active", True),
+                    within=self._kind,
+                )
+            )
             return SimpleNamespace()  # an operator's properties: nothing to set here
 
         return call
@@ -517,8 +555,10 @@ def test_panels_draw_with_no_active_object(scene):
     assert main.operators() == ["walker.add_demo"]
     for cls in panels.classes[1:]:
         assert cls.poll(bpy.context) is False, cls.__name__
-    assert all(cls.bl_space_type == "VIEW_3D" and cls.bl_region_type == "UI" and cls.bl_category == "Walker"
-               for cls in panels.classes)
+    assert all(
+        cls.bl_space_type == "VIEW_3D" and cls.bl_region_type == "UI" and cls.bl_category == "Walker"
+        for cls in panels.classes
+    )
     assert {cls.bl_parent_id for cls in panels.classes[1:]} == {"WALKER_PT_main"}
 
 
@@ -561,8 +601,18 @@ def test_panels_draw_for_a_baked_demo(scene):
     assert list(walks.props()) == list(ROLES) and not any(c.alert for c in walks.props().values())
     assert walks.operators() == ["walker.assign_walks"]
     p = draw(panels.WALKER_PT_course).props()
-    assert set(p) == {"terrain", "path", "use_scene_start", "frame_start", "to_path_end", "frame_end",
-                      "speed_mode", "speed", "forward_axis", "holes"}
+    assert set(p) == {
+        "terrain",
+        "path",
+        "use_scene_start",
+        "frame_start",
+        "to_path_end",
+        "frame_end",
+        "speed_mode",
+        "speed",
+        "forward_axis",
+        "holes",
+    }
     assert not p["terrain"].alert and not p["path"].alert and p["frame_start"].active
     feet = draw(panels.WALKER_PT_feet)
     assert feet.labels() == []
@@ -595,8 +645,9 @@ def test_cli_takes_the_saved_settings(scene, tmp_path):
     bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 24, 1.0
     blend, out = str(tmp_path / "saved.blend"), str(tmp_path / "out.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend)
-    p = subprocess.run([sys.executable, CLI, "--blend", blend, "--out", out], capture_output=True, text=True,
-                       cwd=ROOT, timeout=120)
+    p = subprocess.run(
+        [sys.executable, CLI, "--blend", blend, "--out", out], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
     assert p.returncode == 0, p.stdout + p.stderr
     for line in ["terrain: 'Ground'", "path: 'Route'", *(f"{r} walk: 'walk_{r}'" for r in ROLES)]:
         assert f"walker: {line} (from the armature's Walker settings)" in p.stdout, p.stdout
@@ -629,8 +680,9 @@ def test_cli_rebakes_a_file_baked_in_the_panel(scene, tmp_path):
     ob.walker.to_path_end, ob.walker.frame_end = False, 80
     blend, again = str(tmp_path / "baked.blend"), str(tmp_path / "again.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend)
-    p = subprocess.run([sys.executable, CLI, "--blend", blend, "--out", again],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    p = subprocess.run(
+        [sys.executable, CLI, "--blend", blend, "--out", again], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
     assert p.returncode == 0, p.stderr
     assert "walker: baked 'Walker_walk': 80 frames" in p.stdout, p.stdout
 
@@ -659,8 +711,9 @@ def test_panel_rebakes_and_clears_a_cli_bake(scene, tmp_path):
     names = action_names()  # the five walks
     blend, out = str(tmp_path / "demo.blend"), str(tmp_path / "cli.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend)
-    p = subprocess.run([sys.executable, CLI, "--blend", blend, "--out", out], capture_output=True, text=True,
-                       cwd=ROOT, timeout=120)
+    p = subprocess.run(
+        [sys.executable, CLI, "--blend", blend, "--out", out], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
     assert p.returncode == 0, p.stderr
     bpy.ops.wm.open_mainfile(filepath=out)
     ob = bpy.data.objects["Walker"]
@@ -680,8 +733,9 @@ def test_panel_rebakes_and_clears_a_cli_bake(scene, tmp_path):
     assert ob.animation_data.action_slot == actions.object_slot(panel_bake, ob)
     assert st.previous_action == flat  # still the walk before the CLI's bake, not the CLI's bake
     bag = actions.channelbag(panel_bake, ob.animation_data.action_slot)
-    assert len(bag.fcurves) > 50 and all(len(fc.keyframe_points) == json.loads(st.last_summary)["frames"]
-                                         for fc in bag.fcurves)
+    assert len(bag.fcurves) > 50 and all(
+        len(fc.keyframe_points) == json.loads(st.last_summary)["frames"] for fc in bag.fcurves
+    )
 
     assert bpy.ops.walker.clear_bake() == {"FINISHED"}
     assert action_names() == names

@@ -23,8 +23,14 @@ DEFAULTS = f'[defaults]\ncontacts = "{CONTACTS}"\nterrain = "Ground"\n'
 
 
 def batch(*args, env=None):
-    return subprocess.run([sys.executable, "-u", CLI, "batch", *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=300, env=env and {**os.environ, **env})
+    return subprocess.run(
+        [sys.executable, "-u", CLI, "batch", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+        env=env and {**os.environ, **env},
+    )
 
 
 def md5(path):
@@ -78,25 +84,37 @@ def write_jobs(folder, text):
     return path
 
 
-MIXED = (job("../shots/hero.blend", "baked/route.blend", armature="Hero", path="Route")
-         + job("../shots/corrupt.blend", "baked/corrupt.blend", armature="Hero")
-         + job("../shots/hero.blend", "baked/short.blend", armature="Hero", path="Short", speed=1.1)
-         + job("../shots/missing.blend", "baked/missing.blend", armature="Hero"))
+MIXED = (
+    job("../shots/hero.blend", "baked/route.blend", armature="Hero", path="Route")
+    + job("../shots/corrupt.blend", "baked/corrupt.blend", armature="Hero")
+    + job("../shots/hero.blend", "baked/short.blend", armature="Hero", path="Short", speed=1.1)
+    + job("../shots/missing.blend", "baked/missing.blend", armature="Hero")
+)
 
 
 def test_bad_job_file_exits_2_listing_every_error(tmp_path):
-    jobs = write_jobs(tmp_path, '[[job]]\nout = "baked/a.blend"\nspeed = "fast"\ntrust_scripts = true\n'
-                                '[[job]]\nblend = "a.blend"\nout = "baked/a.blend"\nforward_axis = "Q"\n'
-                                '[[crowd]]\nblend = "a.blend"\nout = "baked/c.blend"\n'
-                                'walkers = [{ path = "P" }, { armature = "A", out = "x" }]\n[oops]\n')
+    jobs = write_jobs(
+        tmp_path,
+        '[[job]]\nout = "baked/a.blend"\nspeed = "fast"\ntrust_scripts = true\n'
+        '[[job]]\nblend = "a.blend"\nout = "baked/a.blend"\nforward_axis = "Q"\n'
+        '[[crowd]]\nblend = "a.blend"\nout = "baked/c.blend"\n'
+        'walkers = [{ path = "P" }, { armature = "A", out = "x" }]\n[oops]\n',
+    )
     p = batch(jobs)
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
     assert all(line.startswith("walker: error: ") for line in lines), p.stderr
-    expected = ["'oops': unknown", "job 1: field 'speed' must be a number", "job 1: field 'trust_scripts' is refused",
-                "job 1: field 'blend' is missing", "job 2: field 'forward_axis' must be one of",
-                "job 2: field 'out'", "written by job 1", "crowd 1 walker 1: field 'armature' is missing",
-                "crowd 1 walker 2: field 'out' is the crowd's"]
+    expected = [
+        "'oops': unknown",
+        "job 1: field 'speed' must be a number",
+        "job 1: field 'trust_scripts' is refused",
+        "job 1: field 'blend' is missing",
+        "job 2: field 'forward_axis' must be one of",
+        "job 2: field 'out'",
+        "written by job 1",
+        "crowd 1 walker 1: field 'armature' is missing",
+        "crowd 1 walker 2: field 'out' is the crowd's",
+    ]
     for said in expected:
         assert said in p.stderr, said
     assert len(lines) == 8 and "Traceback" not in p.stderr
@@ -113,13 +131,20 @@ def test_feature_switches_in_a_job_file_mean_what_they_say(tmp_path):
     from walker_cli import jobfile
     from walker_cli.options import bake_parser
 
-    jobs = write_jobs(tmp_path, job("a.blend", "baked/a.blend", foot_ik=False, smoothing=True,
-                                               paper=True, replace=False, speed=1.2))
+    jobs = write_jobs(
+        tmp_path, job("a.blend", "baked/a.blend", foot_ik=False, smoothing=True, paper=True, replace=False, speed=1.2)
+    )
     (task,) = jobfile.load(jobs)
     parsed = bake_parser().parse_args(task.argv)
     assert "--no-foot-ik" in task.argv and "--no-smoothing" not in task.argv
-    assert (parsed.foot_ik, parsed.smoothing, parsed.foot_lock, parsed.paper, parsed.replace, parsed.speed) == \
-        (False, None, None, True, False, 1.2)
+    assert (parsed.foot_ik, parsed.smoothing, parsed.foot_lock, parsed.paper, parsed.replace, parsed.speed) == (
+        False,
+        None,
+        None,
+        True,
+        False,
+        1.2,
+    )
 
 
 def test_failures_do_not_stop_the_others_and_workers_do_not_change_results(shots):
@@ -154,9 +179,26 @@ def test_scripts_in_a_blend_never_run(shots):
     assert p.returncode == 0, p.stdout + p.stderr
     assert os.path.exists(folder / "baked" / "trap.blend") and not marker.exists()
     # The trap is real: the single CLI trusting the file's scripts sets it off.
-    p = subprocess.run([sys.executable, CLI, "--blend", shots / "trap.blend", "--out", folder / "trusted.blend",
-                        "--armature", "Hero", "--path", "Short", "--contacts", CONTACTS, "--trust-scripts"],
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            CLI,
+            "--blend",
+            shots / "trap.blend",
+            "--out",
+            folder / "trusted.blend",
+            "--armature",
+            "Hero",
+            "--path",
+            "Short",
+            "--contacts",
+            CONTACTS,
+            "--trust-scripts",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     assert marker.exists()
     marker.unlink()
@@ -164,10 +206,19 @@ def test_scripts_in_a_blend_never_run(shots):
 
 def test_killed_batch_resumes_with_skip_existing(shots):
     folder = shots.parent / "resume"
-    jobs = write_jobs(folder, "".join(job("../shots/hero.blend", f"baked/{k}.blend", armature="Hero",
-                                          path="Short", action_name=f"walk_{k}") for k in range(4)))
-    proc = subprocess.Popen([sys.executable, CLI, "batch", str(jobs), "--workers", "1"], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    jobs = write_jobs(
+        folder,
+        "".join(
+            job("../shots/hero.blend", f"baked/{k}.blend", armature="Hero", path="Short", action_name=f"walk_{k}")
+            for k in range(4)
+        ),
+    )
+    proc = subprocess.Popen(
+        [sys.executable, CLI, "batch", str(jobs), "--workers", "1"],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 60
         while not os.path.exists(folder / "baked" / "0.blend") and time.monotonic() < deadline:
@@ -175,8 +226,7 @@ def test_killed_batch_resumes_with_skip_existing(shots):
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    done = {n: os.stat(folder / "baked" / n).st_mtime_ns for n in os.listdir(folder / "baked")
-            if not n.startswith(".")}
+    done = {n: os.stat(folder / "baked" / n).st_mtime_ns for n in os.listdir(folder / "baked") if not n.startswith(".")}
     assert "0.blend" in done and len(done) < 4
     for n in os.listdir(folder / "baked"):  # a temporary file of the bake killed midway, if any
         if n.startswith("."):
@@ -191,8 +241,9 @@ def test_killed_batch_resumes_with_skip_existing(shots):
 def test_crowd_of_20_walkers_in_one_pass(shots):
     folder = shots.parent / "crowd"
     walkers = ", ".join(f'{{ armature = "A{i}", path = "P{i}" }}' for i in range(20))
-    jobs = write_jobs(folder, f'[[crowd]]\nblend = "../shots/crowd.blend"\nout = "baked/crowd.blend"\n'
-                              f'walkers = [{walkers}]\n')
+    jobs = write_jobs(
+        folder, f'[[crowd]]\nblend = "../shots/crowd.blend"\nout = "baked/crowd.blend"\nwalkers = [{walkers}]\n'
+    )
     p = batch(jobs)
     assert p.returncode == 0, p.stdout + p.stderr
     baked = keys(folder / "baked" / "crowd.blend")
@@ -206,10 +257,14 @@ def test_crowd_of_20_walkers_in_one_pass(shots):
 def test_dask_local_cluster(shots):
     distributed = pytest.importorskip("distributed")
     folder = shots.parent / "dask"
-    jobs = write_jobs(folder, job("../shots/hero.blend", "baked/route.blend", armature="Hero", path="Route")
-                      + job("../shots/missing.blend", "baked/missing.blend", armature="Hero"))
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+    jobs = write_jobs(
+        folder,
+        job("../shots/hero.blend", "baked/route.blend", armature="Hero", path="Route")
+        + job("../shots/missing.blend", "baked/missing.blend", armature="Hero"),
+    )
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         p = batch(jobs, "--scheduler", cluster.scheduler_address)
     assert p.returncode == 3, p.stdout + p.stderr
     assert "1 of 2 jobs failed: job 2" in p.stderr
@@ -240,10 +295,12 @@ def test_flamenco_job_type_compiles_to_the_cli_contract(shots, tmp_path):
     """Flamenco's `author` API is a stand-in here: Task(name, type).addCommand(Command(name, parameters))."""
     assert subprocess.run(["node", "--check", JS], capture_output=True).returncode == 0
     folder = shots.parent / "flamenco"
-    jobs = write_jobs(folder, job("../shots/hero.blend", "baked/route.blend", armature="Hero", path="Route",
-                                  report="baked/route.json")
-                      + '[[crowd]]\nblend = "../shots/crowd.blend"\nout = "baked/crowd.blend"\nreplace = true\n'
-                        'walkers = [{ armature = "A0", path = "P0" }, { armature = "A1", path = "P1" }]\n')
+    jobs = write_jobs(
+        folder,
+        job("../shots/hero.blend", "baked/route.blend", armature="Hero", path="Route", report="baked/route.json")
+        + '[[crowd]]\nblend = "../shots/crowd.blend"\nout = "baked/crowd.blend"\nreplace = true\n'
+        'walkers = [{ armature = "A0", path = "P0" }, { armature = "A1", path = "P1" }]\n',
+    )
     submission = tmp_path / "job.json"
     p = batch(jobs, "--flamenco-job", submission)
     assert p.returncode == 0, p.stderr
@@ -263,8 +320,10 @@ def test_flamenco_job_type_compiles_to_the_cli_contract(shots, tmp_path):
     args = out["tasks"][0]["commands"][0]["parameters"]["args"]
     assert f"--blend={shots / 'hero.blend'}" in args and f"--out={folder / 'baked' / 'route.blend'}" in args
     crowd = out["tasks"][1]["commands"][0]["parameters"]["args"]
-    assert "--replace" in crowd and json.loads(crowd[-1].removeprefix("--walkers="))[1] == {"armature": "A1",
-                                                                                            "path": "P1"}
+    assert "--replace" in crowd and json.loads(crowd[-1].removeprefix("--walkers="))[1] == {
+        "armature": "A1",
+        "path": "P1",
+    }
     # The arguments are the CLI's: run the first task's command line as Blender would pass it to the script.
     p = subprocess.run([sys.executable, CLI, "-b", *args], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr

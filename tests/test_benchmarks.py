@@ -45,9 +45,18 @@ def test_benchmark_figures_are_its_bakes_and_times(bench_bake, monkeypatch):
     def walker_bake(scene, frames, paper, **extra):
         seconds, result = real_walker(scene, frames, paper, **extra)
         s = result.report["summary"]
-        walker_runs.append(dict(asked=frames, paper=paper, seconds=seconds, frames=s["frames"],
-                                range=tuple(s["frame_range"]), mode=s["mode"], casts=s["ray_casts_per_frame"],
-                                keys=_key_counts(result.action)))
+        walker_runs.append(
+            dict(
+                asked=frames,
+                paper=paper,
+                seconds=seconds,
+                frames=s["frames"],
+                range=tuple(s["frame_range"]),
+                mode=s["mode"],
+                casts=s["ray_casts_per_frame"],
+                keys=_key_counts(result.action),
+            )
+        )
         return seconds, result
 
     def nla_bake(ob, f0, f1):
@@ -94,8 +103,11 @@ def test_benchmark_figures_are_its_bakes_and_times(bench_bake, monkeypatch):
     assert 1 < row["paper_casts"] <= row["full_casts"] < 20
 
     # The progress line and the table row say the same frames/s, and the ratios are the times'.
-    m = re.fullmatch(r"200 frames: paper (\d+) frames/s, full (\d+) frames/s, nla\.bake (\d+) frames/s "
-                     r"\(the fastest of 3\)", lines[1])
+    m = re.fullmatch(
+        r"200 frames: paper (\d+) frames/s, full (\d+) frames/s, nla\.bake (\d+) frames/s "
+        r"\(the fastest of 3\)",
+        lines[1],
+    )
     assert m, lines[1]
     said = [float(v) for v in m.groups()]
     table = lines[-1].splitlines()  # the table comes last, in one piece: a header, a rule and a row

@@ -22,11 +22,16 @@ from walker_addon.pipeline import Settings, bake
 
 FLAT, UPHILL, DOWNHILL, LEFT_HIGH, RIGHT_HIGH = ROLES
 ALL = set(ROLES)
-TOL = 1e-6      # baked value vs formula (the Action stores float32)
+TOL = 1e-6  # baked value vs formula (the Action stores float32)
 NLA_TOL = 1e-4  # matrix_basis vs Blender's NLA
 WIDTH = {"location": 3, "scale": 3, "rotation_euler": 3, "rotation_quaternion": 4, "rotation_axis_angle": 4}
-DEFAULT = {"location": (0, 0, 0), "scale": (1, 1, 1), "rotation_euler": (0, 0, 0),
-           "rotation_quaternion": (1, 0, 0, 0), "rotation_axis_angle": (0, 0, 1, 0)}
+DEFAULT = {
+    "location": (0, 0, 0),
+    "scale": (1, 1, 1),
+    "rotation_euler": (0, 0, 0),
+    "rotation_quaternion": (1, 0, 0, 0),
+    "rotation_axis_angle": (0, 0, 1, 0),
+}
 
 # Extra bones: (name, rotation mode, {prop: roles that key it}, variant). "neg" keys the same rotations
 # as its twin but with every non-flat walk's quaternion in the opposite hemisphere.
@@ -52,6 +57,7 @@ NEG = {"quat_neg": "quat", "aa_neg": "aa"}
 
 
 # ---------------------------------------------------------------------------------------------- scene
+
 
 def slope_plane(theta_deg, phi_deg, name="Slope"):
     """A plane on which a walker heading +X sees slope θ along and φ across (docs/method.md eq. 4-6).
@@ -109,8 +115,12 @@ def key_extra(walks):
             seed_name = NEG.get(name, name)  # a "neg" bone keys its twin's rotations
             rng = np.random.default_rng([ord(c) for c in seed_name + prop])
             axis = rng.normal(size=(5, 3))
-            vals = {"base": rng.uniform(-0.6, 0.6, (5, 3)), "amp": rng.uniform(0.5, 1.0, (5, 3)),
-                    "axis": axis / np.linalg.norm(axis, axis=1, keepdims=True), "angle": rng.uniform(0.3, 0.8, 5)}
+            vals = {
+                "base": rng.uniform(-0.6, 0.6, (5, 3)),
+                "amp": rng.uniform(0.5, 1.0, (5, 3)),
+                "axis": axis / np.linalg.norm(axis, axis=1, keepdims=True),
+                "angle": rng.uniform(0.3, 0.8, 5),
+            }
             for k, role in enumerate(ROLES):
                 if role not in roles:
                     continue
@@ -141,6 +151,7 @@ def scene_bake(theta_deg, phi_deg, lengths=(24,) * 5, frame_start=None, length=4
 
 
 # ---------------------------------------------------------------------------------------------- oracle
+
 
 def curve(action, bone, prop, index):
     bag = actions.channelbag(action, action.slots[0])
@@ -230,6 +241,7 @@ SLOPES = [(20.0, -15.0), (-25.0, 10.0), (0.0, 0.0), (50.0, -30.0)]
 
 # ---------------------------------------------------------------------------------------------- a. formulas
 
+
 @pytest.mark.parametrize("theta_deg, phi_deg", SLOPES)
 def test_every_channel_kind_follows_the_formulas(clean_bpy, theta_deg, phi_deg):
     ob, walks, result = scene_bake(theta_deg, phi_deg)
@@ -248,10 +260,16 @@ def test_opposite_hemisphere_inputs_blend_as_aligned_ones(clean_bpy, theta_deg, 
     assert q_flat @ q_up < -0.3
     for row in result.report["frames"]:
         f = row["frame"]
-        np.testing.assert_allclose(baked(result, "quat_neg", "rotation_quaternion", f),
-                                   baked(result, "quat", "rotation_quaternion", f), atol=TOL)
-        np.testing.assert_allclose(aa_to_quat(baked(result, "aa_neg", "rotation_axis_angle", f)),
-                                   aa_to_quat(baked(result, "aa", "rotation_axis_angle", f)), atol=TOL)
+        np.testing.assert_allclose(
+            baked(result, "quat_neg", "rotation_quaternion", f),
+            baked(result, "quat", "rotation_quaternion", f),
+            atol=TOL,
+        )
+        np.testing.assert_allclose(
+            aa_to_quat(baked(result, "aa_neg", "rotation_axis_angle", f)),
+            aa_to_quat(baked(result, "aa", "rotation_axis_angle", f)),
+            atol=TOL,
+        )
 
 
 def test_phase_rule_with_different_cycle_lengths(clean_bpy):
@@ -274,6 +292,7 @@ def test_phase_rule_with_different_cycle_lengths(clean_bpy):
 
 # ---------------------------------------------------------------------------------------------- b. missing channels
 
+
 @pytest.mark.parametrize("theta_deg, phi_deg", [(20.0, -15.0), (-25.0, 10.0)])
 def test_missing_channels(clean_bpy, theta_deg, phi_deg):
     """A walk that does not key a channel leaves it to the walks below; the flat walk's gap is the default."""
@@ -292,7 +311,7 @@ def test_missing_channels(clean_bpy, theta_deg, phi_deg):
     a_lr = v(RIGHT_HIGH, "no_uphill", "location") * w_lr + v(FLAT, "no_uphill", "location") * (1 - w_lr)
     np.testing.assert_allclose(baked(result, "no_uphill", "location", f), a_lr, atol=TOL)
     # the cross walks lack it: A_lr = flat
-    want = (v(UPHILL, "no_cross", "rotation_euler") * w_fb + v(FLAT, "no_cross", "rotation_euler") * (1 - w_fb))
+    want = v(UPHILL, "no_cross", "rotation_euler") * w_fb + v(FLAT, "no_cross", "rotation_euler") * (1 - w_fb)
     np.testing.assert_allclose(baked(result, "no_cross", "rotation_euler", f), want, atol=TOL)
     # the flat walk lacks it: it starts from the default (scale 1, location 0, identity rotation)
     want = v(UPHILL, "no_flat", "scale") * w_fb + np.ones(3) * (1 - w_fb)
@@ -302,12 +321,14 @@ def test_missing_channels(clean_bpy, theta_deg, phi_deg):
     want = v(RIGHT_HIGH, "no_flat", "rotation_euler") * w_lr  # and uphill does not key it either
     np.testing.assert_allclose(baked(result, "no_flat", "rotation_euler", f), want, atol=TOL)
     # only the flat walk keys it: it plays as it is
-    np.testing.assert_allclose(baked(result, "only_flat_q", "rotation_quaternion", f),
-                               v(FLAT, "only_flat_q", "rotation_quaternion"), atol=TOL)
+    np.testing.assert_allclose(
+        baked(result, "only_flat_q", "rotation_quaternion", f), v(FLAT, "only_flat_q", "rotation_quaternion"), atol=TOL
+    )
 
 
 def test_partly_keyed_group_leaves_missing_components_to_the_walks_below(clean_bpy):
     """Uphill keys only location[2] of loc_scale: its x and y should come from A_lr, as in NLA."""
+
     def drop_xy(walks):
         bag = actions.channelbag(walks[UPHILL], walks[UPHILL].slots[0])
         for i in (0, 1):
@@ -316,12 +337,14 @@ def test_partly_keyed_group_leaves_missing_components_to_the_walks_below(clean_b
     ob, walks, result = scene_bake(20.0, -15.0, edit=drop_xy)
     w_lr = math.tan(math.radians(15))
     f = result.report["frames"][0]["frame"]
-    a_lr = (walk_value(walks[RIGHT_HIGH], "loc_scale", "location", 0.0) * w_lr
-            + walk_value(walks[FLAT], "loc_scale", "location", 0.0) * (1 - w_lr))
+    a_lr = walk_value(walks[RIGHT_HIGH], "loc_scale", "location", 0.0) * w_lr + walk_value(
+        walks[FLAT], "loc_scale", "location", 0.0
+    ) * (1 - w_lr)
     np.testing.assert_allclose(baked(result, "loc_scale", "location", f)[:2], a_lr[:2], atol=TOL)
 
 
 # ---------------------------------------------------------------------------------------------- c. NLA oracle
+
 
 def nla_twin(ob, walks, result, theta_deg, phi_deg, frame_start, along_factor=1.0):
     """A copy of the rig playing flat / cross / along strips in Replace mode, per docs/method.md."""

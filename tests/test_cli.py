@@ -41,8 +41,9 @@ def scene_file(clean_bpy, tmp_path):
     B.curve("Dot", [(1, 1, 0), (1, 1, 3)])  # zero length in XY
     B.curve("OffEdge", [(0, 0, 0), (60, 0, 0)])  # runs off the 60 m terrain
     foreign, slot = actions.new_action("walk_for_another_rig", ob)
-    actions.write_fcurve(actions.channelbag(foreign, slot, create=True), 'pose.bones["tail"].location', 0,
-                         [1, 2], [0.0, 1.0])
+    actions.write_fcurve(
+        actions.channelbag(foreign, slot, create=True), 'pose.bones["tail"].location', 0, [1, 2], [0.0, 1.0]
+    )
     foreign.use_fake_user = True
     path = str(tmp_path / "shot.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
@@ -50,8 +51,20 @@ def scene_file(clean_bpy, tmp_path):
 
 
 def base_args(blend, out):
-    return ["--blend", blend, "--out", out, "--armature", "Hero", "--terrain", "Ground", "--path", "Route",
-            "--contacts", CONTACTS]
+    return [
+        "--blend",
+        blend,
+        "--out",
+        out,
+        "--armature",
+        "Hero",
+        "--terrain",
+        "Ground",
+        "--path",
+        "Route",
+        "--contacts",
+        CONTACTS,
+    ]
 
 
 def test_bake_saved_file(scene_file, tmp_path):
@@ -82,8 +95,11 @@ def test_names_left_out_are_picked_and_reported(clean_bpy, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=blend)
     p = run("--blend", blend, "--out", str(tmp_path / "o.blend"), "--contacts", CONTACTS)
     assert p.returncode == 0, p.stderr
-    for said in ("armature: 'Solo' (the only armature", "terrain: 'Only' (the only mesh",
-                 "path: 'Way' (the only curve"):
+    for said in (
+        "armature: 'Solo' (the only armature",
+        "terrain: 'Only' (the only mesh",
+        "path: 'Way' (the only curve",
+    ):
         assert said in p.stdout
 
 
@@ -113,9 +129,11 @@ def test_open_file_in_place_of_blend(scene_file, tmp_path):
     out = str(tmp_path / "inside.blend")
     before = md5(scene_file)
     args = ["--out", out, "--armature", "Hero", "--terrain", "Ground", "--path", "Route", "--contacts", CONTACTS]
-    code = (f"import bpy, sys, runpy; bpy.ops.wm.open_mainfile(filepath={scene_file!r}); "
-            f"sys.argv = ['blender', '-b', {scene_file!r}, '--python', {CLI!r}, '--', *{args!r}]; "
-            f"runpy.run_path({CLI!r}, run_name='__main__')")
+    code = (
+        f"import bpy, sys, runpy; bpy.ops.wm.open_mainfile(filepath={scene_file!r}); "
+        f"sys.argv = ['blender', '-b', {scene_file!r}, '--python', {CLI!r}, '--', *{args!r}]; "
+        f"runpy.run_path({CLI!r}, run_name='__main__')"
+    )
     p = run(code=code)
     assert p.returncode == 0, p.stderr
     assert md5(scene_file) == before, "the input .blend was modified"
@@ -124,7 +142,8 @@ def test_open_file_in_place_of_blend(scene_file, tmp_path):
     action = hero.animation_data.action
     assert action.name == "Hero_walk" and hero.animation_data.action_slot == actions.object_slot(action, hero)
     assert sorted(a.name for a in bpy.data.actions) == sorted(
-        ["Hero_walk", "walk_for_another_rig", *(f"walk_{r}" for r in ROLES)])
+        ["Hero_walk", "walk_for_another_rig", *(f"walk_{r}" for r in ROLES)]
+    )
     first, last = (int(f) for f in action.frame_range)
     assert last - first > 100
     keyed = evaluate.keys(action)

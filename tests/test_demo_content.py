@@ -12,8 +12,7 @@ from walker_addon.core.gait import DEMO_WALK_NORMALS, WALK_NORMALS
 from walker_addon.core.pose import ROLES
 
 NORMALS = dict(zip(ROLES, DEMO_WALK_NORMALS))  # each walk's ground plane, in the demo rig's armature space
-STRIDES = {"flat": 1.4, "uphill": 0.7, "downhill": 0.8, "cross_left_high": 1.1,
-           "cross_right_high": 1.1}
+STRIDES = {"flat": 1.4, "uphill": 0.7, "downhill": 0.8, "cross_left_high": 1.1, "cross_right_high": 1.1}
 ON_PLANE = 0.002
 CLEAR = 0.03
 
@@ -88,8 +87,13 @@ def test_walk_planes_in_the_demo_rigs_frame():
     cross_left_high to the left (z = x), cross_right_high to the right (z = -x), all at 45°; the same
     planes as the upright frame's (facing +X, left at +Y), turned by -90° about Z."""
     s = math.sqrt(0.5)
-    expected = {"flat": (0.0, 0.0, 1.0), "uphill": (0.0, s, s), "downhill": (0.0, -s, s),
-                "cross_left_high": (-s, 0.0, s), "cross_right_high": (s, 0.0, s)}
+    expected = {
+        "flat": (0.0, 0.0, 1.0),
+        "uphill": (0.0, s, s),
+        "downhill": (0.0, -s, s),
+        "cross_left_high": (-s, 0.0, s),
+        "cross_right_high": (s, 0.0, s),
+    }
     for role in ROLES:
         assert NORMALS[role] == pytest.approx(expected[role], abs=1e-15), role
         assert np.linalg.norm(NORMALS[role]) == pytest.approx(1.0, abs=1e-15)
@@ -117,8 +121,7 @@ def test_presets_load_and_format(walks_data):
         assert len(keys) == len(w["channels"])
         assert ("hips", "location", 2) in keys and ("thigh.L", "rotation_quaternion", 0) in keys
     # all walks share one channel set (they are blended channel by channel)
-    sets = [{(c["bone"], c["path"], c["index"]) for c in w["channels"]}
-            for w in walks_data["walks"].values()]
+    sets = [{(c["bone"], c["path"], c["index"]) for c in w["channels"]} for w in walks_data["walks"].values()]
     assert all(s == sets[0] for s in sets)
 
 

@@ -73,8 +73,13 @@ def holed_plane(name="Holed", hole=(2.0, 3.5)):
 def test_armature_not_an_armature(hero):
     ob, walks = hero
     body = B.plane("Body")
-    refused(body, B.plane(), B.line(length=3.0), walks, "armature 'Body' is a mesh, not an armature; "
-                                                       "pick an armature object")
+    refused(
+        body,
+        B.plane(),
+        B.line(length=3.0),
+        walks,
+        "armature 'Body' is a mesh, not an armature; pick an armature object",
+    )
 
 
 def test_armature_lacks_bones_the_walks_key(hero):
@@ -91,8 +96,14 @@ def test_armature_lacks_bones_the_walks_key(hero):
 
 def test_armature_lacks_heel_and_toe_bones(hero):
     ob, walks = hero
-    refused(ob, B.plane(), B.line(length=3.0), walks, "no bone 'heel.L'",
-            contacts={**B.CONTACTS, "left_heel": "heel.L:head"})
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        walks,
+        "no bone 'heel.L'",
+        contacts={**B.CONTACTS, "left_heel": "heel.L:head"},
+    )
     with pytest.raises(WalkerError, match="cannot find heel and toe bones"):
         bake(ob, B.plane(), B.line(length=3.0), walks, Settings())  # none given, none found by name
 
@@ -106,39 +117,61 @@ def test_walk_missing(hero):
 def test_walk_without_keys(hero):
     ob, walks = hero
     empty = bpy.data.actions.new("empty_walk")
-    refused(ob, B.plane(), B.line(length=3.0), {**walks, "uphill": empty},
-            "Action 'empty_walk' (uphill walk) has no keys; key a walk cycle in it or pick another Action")
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        {**walks, "uphill": empty},
+        "Action 'empty_walk' (uphill walk) has no keys; key a walk cycle in it or pick another Action",
+    )
 
 
 def test_walk_for_another_rig(hero):
     ob, walks = hero
     other, slot = actions.new_action("walk_for_another_rig", ob)
-    actions.write_fcurve(actions.channelbag(other, slot, create=True), 'pose.bones["tail"].location', 0,
-                         [1, 2], [0.0, 1.0])
-    refused(ob, B.plane(), B.line(length=3.0), {**walks, "downhill": other},
-            "Action 'walk_for_another_rig' (downhill walk) has no keyed channels for the bones of armature "
-            "'Hero'; pick a walk made for this rig")
+    actions.write_fcurve(
+        actions.channelbag(other, slot, create=True), 'pose.bones["tail"].location', 0, [1, 2], [0.0, 1.0]
+    )
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        {**walks, "downhill": other},
+        "Action 'walk_for_another_rig' (downhill walk) has no keyed channels for the bones of armature "
+        "'Hero'; pick a walk made for this rig",
+    )
 
 
 def test_walk_not_cyclic(hero):
     ob, walks = hero
     fc = actions.channelbag(walks["downhill"], walks["downhill"].slots[0]).fcurves.find(
-        'pose.bones["hips"].location', index=1)
+        'pose.bones["hips"].location', index=1
+    )
     fc.keyframe_points[-1].co.y = 0.2
     fc.update()
     result = bake(ob, B.plane(), B.line(length=3.0), walks, settings())
-    warned(result, "walk 'walk_downhill' is not cyclic: its last frame 25 differs from its first 1 "
-                   "(hips location[1] by 0.2), so the bake jumps at every cycle; key its last frame as its first")
-    assert not any("not cyclic" in w for w in bake(ob, B.plane("P2"), B.line("L2", length=3.0), B.five_walks(ob),
-                                                   settings(action_name="clean")).warnings)
+    warned(
+        result,
+        "walk 'walk_downhill' is not cyclic: its last frame 25 differs from its first 1 "
+        "(hips location[1] by 0.2), so the bake jumps at every cycle; key its last frame as its first",
+    )
+    assert not any(
+        "not cyclic" in w
+        for w in bake(
+            ob, B.plane("P2"), B.line("L2", length=3.0), B.five_walks(ob), settings(action_name="clean")
+        ).warnings
+    )
 
 
 def test_walk_lengths_differ(clean_bpy):
     ob = B.rig("Hero")
     walks = B.five_walks(ob, lengths=(24, 24, 40, 24, 24))
     result = bake(ob, B.plane(), B.line(length=3.0), walks, settings())
-    warned(result, "the walks' cycle lengths differ a lot (frames: 'walk_flat' 24, 'walk_uphill' 24, "
-                   "'walk_downhill' 40, 'walk_cross_left_high' 24, 'walk_cross_right_high' 24)")
+    warned(
+        result,
+        "the walks' cycle lengths differ a lot (frames: 'walk_flat' 24, 'walk_uphill' 24, "
+        "'walk_downhill' 40, 'walk_cross_left_high' 24, 'walk_cross_right_high' 24)",
+    )
     assert not any("contact frames" in w for w in result.warnings)  # phases scale with the length
 
 
@@ -154,32 +187,46 @@ def test_walk_contact_frames_differ(hero):
             fc.keyframe_points.foreach_set("co", co)
             fc.update()
     result = bake(ob, B.plane(), B.line(length=3.0), walks, settings())
-    warned(result, "the walks' contact frames differ a lot: the left foot lands on frame 1 of 'walk_flat', "
-                   "frame 10 of 'walk_uphill'")
+    warned(
+        result,
+        "the walks' contact frames differ a lot: the left foot lands on frame 1 of 'walk_flat', "
+        "frame 10 of 'walk_uphill'",
+    )
     warned(result, "the right foot lands on frame 13 of 'walk_flat', frame 22 of 'walk_uphill'")
 
 
 # ------------------------------------------------------------------------------------- the terrain
 def test_terrain_not_a_mesh(hero):
     ob, walks = hero
-    refused(ob, B.line("Route", length=3.0), B.line(length=3.0), walks,
-            "terrain 'Route' is a curve, not a mesh; pick a mesh object")
+    refused(
+        ob,
+        B.line("Route", length=3.0),
+        B.line(length=3.0),
+        walks,
+        "terrain 'Route' is a curve, not a mesh; pick a mesh object",
+    )
 
 
 def test_terrain_without_faces(hero):
     ob, walks = hero
     me = bpy.data.meshes.new("Edges")
     me.from_pydata([(0, 0, 0), (1, 0, 0)], [(0, 1)], [])
-    refused(ob, B.link(bpy.data.objects.new("Edges", me)), B.line(length=3.0), walks,
-            "terrain 'Edges' has no faces; give it a mesh with faces")
+    refused(
+        ob,
+        B.link(bpy.data.objects.new("Edges", me)),
+        B.line(length=3.0),
+        walks,
+        "terrain 'Edges' has no faces; give it a mesh with faces",
+    )
 
 
 def test_terrain_holes_error_or_hold(hero):
     ob, walks = hero
     terrain, path = holed_plane(), B.line(length=6.0)
     message = refused(ob, terrain, path, walks, "terrain 'Holed' has no ground under path 'Path' at frames ")
-    assert message.endswith("; fill the holes, keep the path over the terrain, or pass --holes hold to walk on "
-                            "over them")
+    assert message.endswith(
+        "; fill the holes, keep the path over the terrain, or pass --holes hold to walk on over them"
+    )
     result = bake(ob, terrain, path, walks, settings(holes="hold"))
     text = warned(result, "terrain 'Holed' has no ground under path 'Path' at frames ")
     assert text.endswith(": the walker holds the last ground before them (--holes hold)")
@@ -200,8 +247,9 @@ def test_terrain_holes_option_on_the_command_line(clean_bpy, tmp_path):
     args = [sys.executable, CLI, "--blend", blend, "--contacts", CONTACTS]
     p = subprocess.run([*args, "--out", str(tmp_path / "a.blend")], capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and "or pass --holes hold" in p.stderr, p.stderr
-    p = subprocess.run([*args, "--out", str(tmp_path / "b.blend"), "--holes", "hold"], capture_output=True,
-                       text=True, timeout=300)
+    p = subprocess.run(
+        [*args, "--out", str(tmp_path / "b.blend"), "--holes", "hold"], capture_output=True, text=True, timeout=300
+    )
     assert p.returncode == 0, p.stderr
     assert "walker: warning: terrain 'Ground' has no ground under path 'Route' at frames" in p.stderr
 
@@ -210,20 +258,36 @@ def step_mesh(name, height):
     """Flat ground with a vertical step `height` up at x = 2: a face whose normal is level."""
     h = height
     me = bpy.data.meshes.new(name)
-    me.from_pydata([(-10, -10, 0), (2, -10, 0), (2, 10, 0), (-10, 10, 0), (2, -10, h), (2, 10, h), (10, -10, h),
-                    (10, 10, h)], [], [(0, 1, 2, 3), (1, 4, 5, 2), (4, 6, 7, 5)])
+    me.from_pydata(
+        [(-10, -10, 0), (2, -10, 0), (2, 10, 0), (-10, 10, 0), (2, -10, h), (2, 10, h), (10, -10, h), (10, 10, h)],
+        [],
+        [(0, 1, 2, 3), (1, 4, 5, 2), (4, 6, 7, 5)],
+    )
     return B.link(bpy.data.objects.new(name, me))
 
 
 def test_terrain_vertical_cliff(hero):
     ob, walks = hero
     cliff = step_mesh("Cliff", 1.0)
-    message = refused(ob, cliff, B.line(length=6.0), walks,
-                      "terrain 'Cliff' has a vertical cliff under path 'Path' 1.95 m along it, at frames ")
-    assert "(the ground rises 1.00 m within 0.05 m); Walker cannot walk up or down a wall: route the path " \
-           "around it or give the terrain a slope there" in message
-    refused(ob, cliff, B.line("Back", start=(6, 0, 0), heading_deg=180, length=6.0), walks, "drops 1.00 m",
-            action_name="back")
+    message = refused(
+        ob,
+        cliff,
+        B.line(length=6.0),
+        walks,
+        "terrain 'Cliff' has a vertical cliff under path 'Path' 1.95 m along it, at frames ",
+    )
+    assert (
+        "(the ground rises 1.00 m within 0.05 m); Walker cannot walk up or down a wall: route the path "
+        "around it or give the terrain a slope there" in message
+    )
+    refused(
+        ob,
+        cliff,
+        B.line("Back", start=(6, 0, 0), heading_deg=180, length=6.0),
+        walks,
+        "drops 1.00 m",
+        action_name="back",
+    )
     # A kerb is not a cliff: a vertical step of 15 cm is walked up.
     bake(ob, step_mesh("Kerb", 0.15), B.line("Over", length=6.0), walks, settings(action_name="kerb"))
 
@@ -244,14 +308,24 @@ def test_path_not_a_curve(hero):
 
 def test_path_of_zero_length(hero):
     ob, walks = hero
-    refused(ob, B.plane(), B.curve("Dot", [(1, 1, 0), (1, 1, 3)]), walks,
-            "path 'Dot' has zero length in XY; give it at least two distinct points")
+    refused(
+        ob,
+        B.plane(),
+        B.curve("Dot", [(1, 1, 0), (1, 1, 3)]),
+        walks,
+        "path 'Dot' has zero length in XY; give it at least two distinct points",
+    )
 
 
 def test_path_leaves_the_terrain(hero):
     ob, walks = hero
-    refused(ob, B.plane(size=4.0), B.line("OffEdge", length=6.0), walks,
-            "terrain 'Ground' has no ground under path 'OffEdge' at frames ")
+    refused(
+        ob,
+        B.plane(size=4.0),
+        B.line("OffEdge", length=6.0),
+        walks,
+        "terrain 'Ground' has no ground under path 'OffEdge' at frames ",
+    )
     result = bake(ob, B.plane("Small", size=4.0), B.line("OffEdge2", length=6.0), walks, settings(holes="hold"))
     warned(result, "terrain 'Small' has no ground under path 'OffEdge2' at frames ")
 
@@ -264,7 +338,8 @@ def test_scaled_to_zero(hero, who):
     objects[who].scale = (0.0, 0.0, 0.0)
     name = objects[who].name
     message = {"armature": f"armature '{name}' is scaled to zero; give it a non-zero scale"}.get(
-        who, f"{who} '{name}' is scaled to zero in X or Y; give it a non-zero scale")
+        who, f"{who} '{name}' is scaled to zero in X or Y; give it a non-zero scale"
+    )
     refused(objects["armature"], objects["terrain"], objects["path"], walks, message)
 
 
@@ -274,8 +349,13 @@ def test_nan_or_inf_in_a_transform(hero, who):
     objects = {"armature": ob, "terrain": B.plane(), "path": B.line(length=3.0)}
     target, name = objects[who], objects[who].name
     target.location.x = math.nan
-    refused(ob, objects["terrain"], objects["path"], walks,
-            f"{who} '{name}' has NaN or infinite values in its transform; fix its location, rotation and scale")
+    refused(
+        ob,
+        objects["terrain"],
+        objects["path"],
+        walks,
+        f"{who} '{name}' has NaN or infinite values in its transform; fix its location, rotation and scale",
+    )
     target.location.x = 0.0
     m = Matrix()
     m[1][3] = math.inf
@@ -283,22 +363,40 @@ def test_nan_or_inf_in_a_transform(hero, who):
     refused(ob, objects["terrain"], objects["path"], walks, f"{who} '{name}' has NaN or infinite values")
     target.matrix_world = Matrix()
     target.scale.x = math.inf  # typed or set as a property, Blender keeps ±3.4e38
-    refused(ob, objects["terrain"], objects["path"], walks,
-            f"{who} '{name}' has values past 1e+08 in its transform (Blender keeps an infinite value as ±3.4e+38)")
+    refused(
+        ob,
+        objects["terrain"],
+        objects["path"],
+        walks,
+        f"{who} '{name}' has values past 1e+08 in its transform (Blender keeps an infinite value as ±3.4e+38)",
+    )
 
 
 def test_nan_or_inf_in_a_number(hero):
     ob, walks = hero
     for value in (math.nan, math.inf, -1.0):
         refused(ob, B.plane(), B.line(length=3.0), walks, f"--speed {value} must be a positive number", speed=value)
-    refused(ob, B.plane(), B.line(length=3.0), walks, "--smoothing-window nan must be a positive number",
-            smoothing_window=math.nan)
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        walks,
+        "--smoothing-window nan must be a positive number",
+        smoothing_window=math.nan,
+    )
 
 
 def test_frame_range_empty_or_reversed(hero):
     ob, walks = hero
-    refused(ob, B.plane(), B.line(length=3.0), walks,
-            "the frame range 5-4 is empty or reversed; give an end after the start", frame_start=5, frame_end=4)
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        walks,
+        "the frame range 5-4 is empty or reversed; give an end after the start",
+        frame_start=5,
+        frame_end=4,
+    )
 
 
 def test_frame_range_of_a_million_frames(hero):
@@ -314,32 +412,58 @@ def test_frame_range_of_a_million_frames(hero):
         tracemalloc.start()
         try:
             with pytest.raises(WalkerError) as exc:
-                bake(ob, terrain, path, walks, settings(speed=speed),
-                     progress=lambda _, text, seen=seen: seen.append(text))
+                bake(
+                    ob,
+                    terrain,
+                    path,
+                    walks,
+                    settings(speed=speed),
+                    progress=lambda _, text, seen=seen: seen.append(text),
+                )
             _, peak = tracemalloc.get_traced_memory()
         finally:
             tracemalloc.stop()
-        assert str(exc.value) == ("the bake would run 1,000,000 frames or more, and Walker bakes at most 999,999; "
-                                  "give a shorter path, a faster --speed or an earlier --frame-end")
+        assert str(exc.value) == (
+            "the bake would run 1,000,000 frames or more, and Walker bakes at most 999,999; "
+            "give a shorter path, a faster --speed or an earlier --frame-end"
+        )
         assert sorted(a.name for a in bpy.data.actions) == before
         assert seen == ["Reading the rig, walks, terrain and path", "Sampling the course"], (speed, seen)
-        assert peak < 2 * 2 ** 20, (speed, peak)
+        assert peak < 2 * 2**20, (speed, peak)
     # A million frames asked for on a short path: the path ends first, and the bake is an ordinary one.
     result = bake(ob, B.plane(), B.line(length=3.0), walks, settings(frame_end=2_000_000))
     assert result.report["summary"]["frames"] < 100
-    refused(ob, B.plane(), B.line(length=3.0), walks, "past Blender's last frame 1048574",
-            frame_start=1_048_570, action_name="late")
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        walks,
+        "past Blender's last frame 1048574",
+        frame_start=1_048_570,
+        action_name="late",
+    )
 
 
 # ------------------------------------------------------------------------------------- the output
 def test_action_name_taken(hero):
     ob, walks = hero
     bpy.data.actions.new("Hero_walk").use_fake_user = True
-    refused(ob, B.plane(), B.line(length=3.0), walks,
-            "an Action named 'Hero_walk' already exists; pass --replace or choose another --action-name")
-    refused(ob, B.plane(), B.line(length=3.0), walks,
-            "output Action 'walk_flat' is one of the base walks; choose another --action-name",
-            action_name="walk_flat", replace=True)
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        walks,
+        "an Action named 'Hero_walk' already exists; pass --replace or choose another --action-name",
+    )
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        walks,
+        "output Action 'walk_flat' is one of the base walks; choose another --action-name",
+        action_name="walk_flat",
+        replace=True,
+    )
     assert bake(ob, B.plane(), B.line(length=3.0), walks, settings(replace=True)).action.name == "Hero_walk"
 
 
@@ -368,8 +492,10 @@ def one_line_error(p, message):
 def test_output_path_cannot_be_written(saved, tmp_path):
     base = ["--blend", saved, "--contacts", CONTACTS]
     missing = str(tmp_path / "no_such_folder" / "x.blend")
-    one_line_error(cli(*base, "--out", missing), f"cannot write '{missing}': folder '{os.path.dirname(missing)}' "
-                                                  f"does not exist or is not writable")
+    one_line_error(
+        cli(*base, "--out", missing),
+        f"cannot write '{missing}': folder '{os.path.dirname(missing)}' does not exist or is not writable",
+    )
     folder = tmp_path / "a_folder.blend"
     folder.mkdir()
     one_line_error(cli(*base, "--out", str(folder)), f"cannot write '{folder}': it is a folder; give a file name")
@@ -430,10 +556,14 @@ def test_ctrl_c_leaves_no_partial_output(saved, tmp_path, stage):
     """SIGINT to a CLI bake, while the Action is being checked or while the output is being saved:
     exit 130, and no output file, temporary or final, is left."""
     out = str(tmp_path / "out.blend")
-    code = SIGINT_RUN.format(scripts=os.path.join(ROOT, "scripts"), stage=stage,
-                             args=["--blend", saved, "--out", out, "--contacts", CONTACTS])
-    p = subprocess.Popen([sys.executable, "-u", "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, cwd=ROOT)
+    code = SIGINT_RUN.format(
+        scripts=os.path.join(ROOT, "scripts"),
+        stage=stage,
+        args=["--blend", saved, "--out", out, "--contacts", CONTACTS],
+    )
+    p = subprocess.Popen(
+        [sys.executable, "-u", "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
+    )
     try:
         for line in p.stdout:
             if line.startswith("READY"):

@@ -45,16 +45,21 @@ print("RESULT " + json.dumps(out))
 
 
 def builder():
-    (tool,) = glob.glob(os.path.join(bpy.utils.system_resource("SCRIPTS"), "addons_core", "bl_pkg", "cli",
-                                     "blender_ext.py"))
+    (tool,) = glob.glob(
+        os.path.join(bpy.utils.system_resource("SCRIPTS"), "addons_core", "bl_pkg", "cli", "blender_ext.py")
+    )
     return tool
 
 
 @pytest.fixture(scope="module")
 def built_zip(tmp_path_factory):
     out = tmp_path_factory.mktemp("dist")
-    p = subprocess.run([sys.executable, builder(), "build", "--source-dir", ROOT, "--output-dir", str(out)],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, builder(), "build", "--source-dir", ROOT, "--output-dir", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 0, p.stdout + p.stderr
     (path,) = glob.glob(str(out / "*.zip"))
     return path
@@ -72,18 +77,29 @@ def test_zip_holds_the_add_on_and_nothing_else(built_zip):
             dirs[:] = [d for d in dirs if d != "__pycache__"]
             want |= {os.path.relpath(os.path.join(folder, n), ROOT).replace(os.sep, "/") for n in files}
     assert names == want, (sorted(names - want), sorted(want - names))
-    for left_out in ("walker_cli/batch.py", "scripts/make_demo_walks.py", "tests/conftest.py",
-                     "benchmarks/bench_bake.py"):
+    for left_out in (
+        "walker_cli/batch.py",
+        "scripts/make_demo_walks.py",
+        "tests/conftest.py",
+        "benchmarks/bench_bake.py",
+    ):
         assert os.path.isfile(os.path.join(ROOT, left_out)) and left_out not in names
+
 
 def test_install_enable_add_demo_and_bake(built_zip, tmp_path):
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
     env.pop("PYTHONPATH", None)  # the installed extension, not the repository, must provide Walker
-    p = subprocess.run([sys.executable, "-u", "-c", INSTALL, built_zip], capture_output=True, text=True,
-                       env=env, cwd=str(tmp_path), timeout=300)
+    p = subprocess.run(
+        [sys.executable, "-u", "-c", INSTALL, built_zip],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=str(tmp_path),
+        timeout=300,
+    )
     lines = [line for line in p.stdout.splitlines() if line.startswith("RESULT ")]
     assert p.returncode == 0 and lines, p.stdout + p.stderr
-    r = json.loads(lines[-1][len("RESULT "):])
+    r = json.loads(lines[-1][len("RESULT ") :])
     assert r["install"] == ["FINISHED"]
     assert r["prefs_addons"] == ["bl_ext.user_default.walker"]
     assert r["enabled_modules"] == ["bl_ext.user_default.walker"]

@@ -17,8 +17,15 @@ from walker_addon.pipeline import Settings, bake
 def test_chunked_blend_is_the_blend():
     """blend_pose_at (phases indexed lazily, CHUNK frames at a time) gives blend_pose's very numbers,
     kept in float32 (the precision Blender keys them in)."""
-    layout = Layout([("a", "location"), ("b", "rotation_quaternion"), ("c", "rotation_axis_angle"),
-                     ("d", "rotation_euler"), ("e", "scale")])
+    layout = Layout(
+        [
+            ("a", "location"),
+            ("b", "rotation_quaternion"),
+            ("c", "rotation_axis_angle"),
+            ("d", "rotation_euler"),
+            ("e", "scale"),
+        ]
+    )
     rng = np.random.default_rng(1)
     phases, frames = 25, 1000
     samples = rng.normal(size=(5, phases, layout.width))
@@ -54,9 +61,16 @@ def test_reused_casts_answer_as_rays_do(clean_bpy):
 def test_simplify_stays_within_the_tolerance(tol):
     frames = np.arange(1, 2001, dtype=float)
     rng = np.random.default_rng(0)
-    values = np.column_stack([np.sin(frames / 25 * 2 * np.pi), 0.3 * np.cos(frames / 12.5 * np.pi) ** 3,
-                              150 + 0.056 * frames, np.zeros_like(frames), 0.01 * rng.normal(size=len(frames)),
-                              np.where(frames > 1000, 1.0, 0.0)])
+    values = np.column_stack(
+        [
+            np.sin(frames / 25 * 2 * np.pi),
+            0.3 * np.cos(frames / 12.5 * np.pi) ** 3,
+            150 + 0.056 * frames,
+            np.zeros_like(frames),
+            0.01 * rng.normal(size=len(frames)),
+            np.where(frames > 1000, 1.0, 0.0),
+        ]
+    )
     keys = simplify.reduce(frames, values, tol)
     assert (simplify.max_error(frames, values, keys) <= tol).all()
     for kf, _ in keys:
@@ -109,11 +123,21 @@ def test_curve_writer_keys_as_update_does_and_plays_the_same(clean_bpy):
     bpy.context.scene.collection.objects.link(ob)
     rng = np.random.default_rng(4)
     frames = np.arange(-3, 57, dtype=float)
-    curves = [(f'pose.bones["b{k // 4}"].rotation_quaternion', k % 4, f"b{k // 4}", frames,
-               rng.normal(size=len(frames)).cumsum()) for k in range(12)]
-    curves += [("location", 0, "", frames[::3], rng.normal(size=20)),
-               ("location", 1, "", frames[::3], rng.normal(size=20)),  # as many keys, another index
-               ("location", 2, "", np.array([5.0, 1.0, 3.0, 3.0, 9.0]), np.arange(5.0))]  # unsorted, a repeat
+    curves = [
+        (
+            f'pose.bones["b{k // 4}"].rotation_quaternion',
+            k % 4,
+            f"b{k // 4}",
+            frames,
+            rng.normal(size=len(frames)).cumsum(),
+        )
+        for k in range(12)
+    ]
+    curves += [
+        ("location", 0, "", frames[::3], rng.normal(size=20)),
+        ("location", 1, "", frames[::3], rng.normal(size=20)),  # as many keys, another index
+        ("location", 2, "", np.array([5.0, 1.0, 3.0, 3.0, 9.0]), np.arange(5.0)),
+    ]  # unsorted, a repeat
     plain, slot_a = actions.new_action("plain", ob)
     bag_a = actions.channelbag(plain, slot_a, create=True)
     for path, index, group, f, v in curves:
@@ -127,8 +151,9 @@ def test_curve_writer_keys_as_update_does_and_plays_the_same(clean_bpy):
     writer = actions.CurveWriter(bag_b)
     for path, index, group, f, v in curves:
         writer.write(path, index, f, v, group)
-    assert [(fc.data_path, fc.array_index, fc.group and fc.group.name) for fc in bag_a.fcurves] == \
-           [(fc.data_path, fc.array_index, fc.group and fc.group.name) for fc in bag_b.fcurves]
+    assert [(fc.data_path, fc.array_index, fc.group and fc.group.name) for fc in bag_a.fcurves] == [
+        (fc.data_path, fc.array_index, fc.group and fc.group.name) for fc in bag_b.fcurves
+    ]
     times = np.arange(-6, 60, 0.125).tolist()
     for a, b in zip(bag_a.fcurves, bag_b.fcurves):
         (co_a, ipo_a), (co_b, ipo_b) = _keys(a), _keys(b)
@@ -219,9 +244,14 @@ def test_report_rounding_is_pythons():
     from walker_addon.core.report import rounded
 
     rng = np.random.default_rng(5)
-    values = np.concatenate([rng.normal(size=5000) * 10.0 ** rng.integers(-6, 4, 5000),
-                             (np.arange(-2000, 2000) + 0.5) / 1e4, (np.arange(-2000, 2000) + 0.5) / 1e3,
-                             [0.0, -0.0, 2.675, 0.285, 1.0005, -1e-7, np.inf, -np.inf]])
+    values = np.concatenate(
+        [
+            rng.normal(size=5000) * 10.0 ** rng.integers(-6, 4, 5000),
+            (np.arange(-2000, 2000) + 0.5) / 1e4,
+            (np.arange(-2000, 2000) + 0.5) / 1e3,
+            [0.0, -0.0, 2.675, 0.285, 1.0005, -1e-7, np.inf, -np.inf],
+        ]
+    )
     for digits in (3, 4, 5):
         got, want = rounded(values, digits), [round(float(v), digits) for v in values]
         assert got == want and [np.signbit(v) for v in got] == [np.signbit(v) for v in want]
@@ -236,12 +266,19 @@ def test_chunked_fk_is_the_fk(clean_bpy):
 
     ob = builders.rig()
     rig = read.rig(ob)
-    layout = Layout([("hips", "location"), ("hips", "rotation_quaternion"), ("chest", "scale"),
-                     ("foot.L", "location"), ("foot.R", "rotation_quaternion")])
+    layout = Layout(
+        [
+            ("hips", "location"),
+            ("hips", "rotation_quaternion"),
+            ("chest", "scale"),
+            ("foot.L", "location"),
+            ("foot.R", "rotation_quaternion"),
+        ]
+    )
     rng = np.random.default_rng(2)
     pose = layout.defaults() + 0.2 * rng.normal(size=(1000, layout.width))
     bones = list(range(len(rig.names)))
-    whole = fk.armature_matrices(rig, layout, pose, bones, chunk=10 ** 6)
+    whole = fk.armature_matrices(rig, layout, pose, bones, chunk=10**6)
     parts = fk.armature_matrices(rig, layout, pose, bones, chunk=77)
     assert whole.keys() == parts.keys() and all(np.array_equal(whole[b], parts[b]) for b in whole)
 
@@ -277,11 +314,29 @@ def test_curve_sampler_is_fcurve_evaluate(clean_bpy):
     slot = action.slots.new(id_type="OBJECT", name="Rig")
     bag = actions.channelbag(action, slot, create=True)
     rng = np.random.default_rng(11)
-    kinds = ["CONSTANT", "LINEAR", "BEZIER", "SINE", "QUAD", "CUBIC", "QUART", "QUINT", "EXPO", "CIRC", "BACK",
-             "BOUNCE", "ELASTIC"]
-    frame_sets = {"whole": np.arange(1.0, 26.0), "fractional": np.array([1.0, 2.5, 3.25, 7.0, 9.75, 12.0]),
-                  "close": np.array([1.0, 2.0, 2.00005, 3.0, 3.0005, 5.0]), "twice": np.array([1.0, 2.0, 2.0, 4.0]),
-                  "one": np.array([4.0]), "wide": np.arange(-10.0, 40.0, 3.0)}
+    kinds = [
+        "CONSTANT",
+        "LINEAR",
+        "BEZIER",
+        "SINE",
+        "QUAD",
+        "CUBIC",
+        "QUART",
+        "QUINT",
+        "EXPO",
+        "CIRC",
+        "BACK",
+        "BOUNCE",
+        "ELASTIC",
+    ]
+    frame_sets = {
+        "whole": np.arange(1.0, 26.0),
+        "fractional": np.array([1.0, 2.5, 3.25, 7.0, 9.75, 12.0]),
+        "close": np.array([1.0, 2.0, 2.00005, 3.0, 3.0005, 5.0]),
+        "twice": np.array([1.0, 2.0, 2.0, 4.0]),
+        "one": np.array([4.0]),
+        "wide": np.arange(-10.0, 40.0, 3.0),
+    }
     curves, k = {}, 0
     for name, frames in frame_sets.items():
         for variant in range(6):
@@ -302,8 +357,18 @@ def test_curve_sampler_is_fcurve_evaluate(clean_bpy):
             curves[(f"b{k}", "location", 0)] = fc
             k += 1
     keyed = np.unique(np.concatenate(list(frame_sets.values())))
-    times = np.concatenate([keyed, keyed + 1e-12, keyed - 1e-9, keyed + 0.3, keyed - 0.00005, [-50.0, 0.0, 100.0],
-                            1 + np.round(np.arange(25) / 25, 9) * 25, 1 + np.linspace(0.0, 1.0, 49) * 24])
+    times = np.concatenate(
+        [
+            keyed,
+            keyed + 1e-12,
+            keyed - 1e-9,
+            keyed + 0.3,
+            keyed - 0.00005,
+            [-50.0, 0.0, 100.0],
+            1 + np.round(np.arange(25) / 25, 9) * 25,
+            1 + np.linspace(0.0, 1.0, 49) * 24,
+        ]
+    )
     sampler = read.CurveSampler(curves)
     assert sampler.groups  # most curves are answered from their keys
     for t in (times, times[::-1], keyed, np.array([2.0])):

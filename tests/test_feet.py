@@ -11,8 +11,12 @@ from evaluate import contact_points, ground_height, keys
 from walker_addon.blender import demo
 from walker_addon.pipeline import Settings, bake
 
-DEMO_CONTACTS = {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
-                 "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}
+DEMO_CONTACTS = {
+    "left_heel": "heel.L:head",
+    "left_toe": "toe.L:tail",
+    "right_heel": "heel.R:head",
+    "right_toe": "toe.R:tail",
+}
 
 
 def harsh_terrain():
@@ -28,8 +32,13 @@ def harsh_terrain():
 
 def demo_bake(**settings):
     built = demo.build_demo(bpy.context.scene)
-    result = bake(built["armature"], built["terrain"], built["path"], built["walks"],
-                  Settings(action_name=f"w{len(bpy.data.actions)}", **settings))
+    result = bake(
+        built["armature"],
+        built["terrain"],
+        built["path"],
+        built["walks"],
+        Settings(action_name=f"w{len(bpy.data.actions)}", **settings),
+    )
     return built, result
 
 
@@ -72,10 +81,12 @@ def test_released_feet_blend_into_the_swing_without_a_pop(clean_bpy):
     frames = np.array([r["frame"] for r in full.report["frames"]])
     assert len(plain.report["frames"]) == len(frames)
     swing = ~np.array([r["planted"] for r in full.report["frames"]])
-    correction = (contact_points(built["armature"], DEMO_CONTACTS, frames)
-                  - contact_points(free["armature"], DEMO_CONTACTS, frames))[..., :2]
+    correction = (
+        contact_points(built["armature"], DEMO_CONTACTS, frames)
+        - contact_points(free["armature"], DEMO_CONTACTS, frames)
+    )[..., :2]
     velocity = np.linalg.norm(np.diff(correction, axis=0), axis=2) * 25.0
-    acceleration = np.linalg.norm(np.diff(correction, 2, axis=0), axis=2) * 25.0 ** 2
+    acceleration = np.linalg.norm(np.diff(correction, 2, axis=0), axis=2) * 25.0**2
     feet = np.repeat(swing, 2, axis=1)  # heel and toe of each foot
     assert velocity[feet[1:]].max() < 1.0
     assert acceleration[feet[1:-1]].max() < 25.0
@@ -180,8 +191,12 @@ def test_toe_bends_over_crests_and_hollows(clean_bpy):
     ob = built["armature"]
     frames = np.array([r["frame"] for r in result.report["frames"]])
     planted = np.array([r["planted"] for r in result.report["frames"]])
-    balls = {"left_heel": "heel.L:head", "left_toe": "toe.L:head", "right_heel": "heel.R:head",
-             "right_toe": "toe.R:head"}
+    balls = {
+        "left_heel": "heel.L:head",
+        "left_toe": "toe.L:head",
+        "right_heel": "heel.R:head",
+        "right_toe": "toe.R:head",
+    }
     tips = contact_points(ob, DEMO_CONTACTS, frames)
     ball = contact_points(ob, balls, frames)[:, 1::2]
     under = ground_height(terrain, np.concatenate([tips, ball], 1)[..., :2].reshape(-1, 2)).reshape(len(frames), 6)
@@ -194,7 +209,7 @@ def test_toe_bends_over_crests_and_hollows(clean_bpy):
                 continue  # a stance the bake cuts
             mid = np.arange(s + 3, s + 7)  # the demo walks' foot flat: 10-30 % of the cycle from heel strike
             for f in mid:
-                assert np.abs(gap[f, 2 * j:2 * j + 2]).max() < 1e-3, (frames[f], side, gap[f])
+                assert np.abs(gap[f, 2 * j : 2 * j + 2]).max() < 1e-3, (frames[f], side, gap[f])
                 assert abs(ball_gap[f, j] - 0.02) < 3e-3, (frames[f], side, ball_gap[f, j])  # 2 cm up, as on the level
             bpy.context.scene.frame_set(int(frames[mid[len(mid) // 2]]))
             foot, toe = ob.pose.bones[f"foot.{side}"].matrix, ob.pose.bones[f"toe.{side}"].matrix
@@ -248,9 +263,11 @@ def test_toe_bone_and_ball_found_under_a_toe_end_bone(clean_bpy):
     rig = read.rig(ob)
 
     def contacts(toe_point, end):
-        return {f"{side}_{part}": (rig.index(bone.format(s=s)), e)
-                for side, s in (("left", "L"), ("right", "R"))
-                for part, bone, e in (("heel", "heel.{s}", "head"), ("toe", toe_point, end))}
+        return {
+            f"{side}_{part}": (rig.index(bone.format(s=s)), e)
+            for side, s in (("left", "L"), ("right", "R"))
+            for part, bone, e in (("heel", "heel.{s}", "head"), ("toe", toe_point, end))
+        }
 
     found = legs.feet_and_toes(rig, contacts("toe_end.{s}", "head"))
     assert [(rig.names[f], rig.names[t]) for f, t in found] == [("foot.L", "toe.L"), ("foot.R", "toe.R")]

@@ -72,21 +72,25 @@ def chain_rig(flags):
     return ob
 
 
-@pytest.mark.parametrize("flags", [
-    {"use_inherit_rotation": False},
-    {"inherit_scale": "NONE"},
-    {"inherit_scale": "NONE_LEGACY"},
-    {"inherit_scale": "AVERAGE"},
-    {"use_inherit_rotation": False, "inherit_scale": "NONE"},
-    {"use_local_location": False},
-    {"use_local_location": False, "use_inherit_rotation": False},
-])
+@pytest.mark.parametrize(
+    "flags",
+    [
+        {"use_inherit_rotation": False},
+        {"inherit_scale": "NONE"},
+        {"inherit_scale": "NONE_LEGACY"},
+        {"inherit_scale": "AVERAGE"},
+        {"use_inherit_rotation": False, "inherit_scale": "NONE"},
+        {"use_local_location": False},
+        {"use_local_location": False, "use_inherit_rotation": False},
+    ],
+)
 def test_fk_matches_blender_for_inheritance_settings(clean_bpy, flags):
     ob = chain_rig(flags)
     rig = read.rig(ob)
     layout = Layout([(pb.name, p) for pb in ob.pose.bones for p in ("location", "rotation_euler", "scale")])
-    pose = np.concatenate([list(getattr(pb, p)) for pb in ob.pose.bones
-                           for p in ("location", "rotation_euler", "scale")])[None]
+    pose = np.concatenate(
+        [list(getattr(pb, p)) for pb in ob.pose.bones for p in ("location", "rotation_euler", "scale")]
+    )[None]
     mats = armature_matrices(rig, layout, pose, [rig.index("b3")])
     for pb in ob.pose.bones:
         np.testing.assert_allclose(mats[rig.index(pb.name)][0], np.array(pb.matrix), atol=1e-5, err_msg=pb.name)
@@ -107,15 +111,25 @@ def test_unmodelled_rig_features_are_refused(clean_bpy):
 
 
 LEGS = ("thigh", "shin", "foot", "toe", "heel")
-DEMO_CONTACTS = {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
-                 "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}
+DEMO_CONTACTS = {
+    "left_heel": "heel.L:head",
+    "left_toe": "toe.L:tail",
+    "right_heel": "heel.R:head",
+    "right_toe": "toe.R:tail",
+}
 
 
-@pytest.mark.parametrize("modes", [
-    {**{f"{b}.L": m for b, m in zip(LEGS, ("XYZ", "ZXY", "XYZ", "ZXY", "XYZ"))},
-     **{f"{b}.R": m for b, m in zip(LEGS, ("ZXY", "XYZ", "ZXY", "XYZ", "ZXY"))}},
-    {f"{b}.{side}": "AXIS_ANGLE" for b in LEGS for side in "LR"},
-], ids=["euler_xyz_zxy", "axis_angle"])
+@pytest.mark.parametrize(
+    "modes",
+    [
+        {
+            **{f"{b}.L": m for b, m in zip(LEGS, ("XYZ", "ZXY", "XYZ", "ZXY", "XYZ"))},
+            **{f"{b}.R": m for b, m in zip(LEGS, ("ZXY", "XYZ", "ZXY", "XYZ", "ZXY"))},
+        },
+        {f"{b}.{side}": "AXIS_ANGLE" for b in LEGS for side in "LR"},
+    ],
+    ids=["euler_xyz_zxy", "axis_angle"],
+)
 def test_full_mode_plants_legs_keyed_in_euler_and_axis_angle(clean_bpy, modes):
     """The demo course with every leg bone in an Euler order or in axis-angle, its walks keyed so: the
     default (full) bake keys those bones' rotations in their own channels (rotation_euler or

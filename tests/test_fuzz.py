@@ -28,34 +28,46 @@ from walker_addon.pipeline import Settings, bake
 EXAMPLES = int(os.environ.get("WALKER_FUZZ_EXAMPLES", "15"))
 # In CI the examples are the same every run (derandomize), so a red run is a regression, not luck;
 # WALKER_FUZZ_EXAMPLES=N explores new ones.
-FUZZ = hsettings(max_examples=EXAMPLES, deadline=None, database=None,
-                 derandomize="WALKER_FUZZ_EXAMPLES" not in os.environ,
-                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+FUZZ = hsettings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    database=None,
+    derandomize="WALKER_FUZZ_EXAMPLES" not in os.environ,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 MODES = ["QUATERNION", "XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "AXIS_ANGLE"]
 
-terrains = st.fixed_dictionaries({
-    "cells": st.integers(2, 10),                       # quads per side of a 30 m square
-    "amp": st.floats(0.0, 3.0),                        # metres
-    "seed": st.integers(0, 2**31 - 1),
-    "tilt": st.floats(-0.6, 0.6),                      # radians about X and Y: a sloping field
-})
-paths = st.fixed_dictionaries({
-    "kind": st.sampled_from(["POLY", "BEZIER", "NURBS"]),
-    "points": st.lists(st.tuples(st.floats(-18, 18), st.floats(-18, 18), st.floats(-3, 3)), min_size=2, max_size=5),
-})  # points past ±15 leave the terrain
-options = st.fixed_dictionaries({
-    "holes": st.sampled_from(["error", "hold"]),
-    "speed": st.one_of(st.none(), st.floats(0.3, 4.0)),
-    "frame_end": st.one_of(st.none(), st.integers(1, 400)),
-    "paper": st.booleans(),
-})
-rigs = st.fixed_dictionaries({
-    "bone_mode": st.sampled_from(MODES),
-    "object_mode": st.sampled_from(MODES),
-    "heading": st.floats(-3.2, 3.2),
-    "strides": st.tuples(*[st.floats(0.5, 1.6)] * 5),
-    "lengths": st.tuples(*[st.integers(16, 32)] * 5),
-})
+terrains = st.fixed_dictionaries(
+    {
+        "cells": st.integers(2, 10),  # quads per side of a 30 m square
+        "amp": st.floats(0.0, 3.0),  # metres
+        "seed": st.integers(0, 2**31 - 1),
+        "tilt": st.floats(-0.6, 0.6),  # radians about X and Y: a sloping field
+    }
+)
+paths = st.fixed_dictionaries(
+    {
+        "kind": st.sampled_from(["POLY", "BEZIER", "NURBS"]),
+        "points": st.lists(st.tuples(st.floats(-18, 18), st.floats(-18, 18), st.floats(-3, 3)), min_size=2, max_size=5),
+    }
+)  # points past ±15 leave the terrain
+options = st.fixed_dictionaries(
+    {
+        "holes": st.sampled_from(["error", "hold"]),
+        "speed": st.one_of(st.none(), st.floats(0.3, 4.0)),
+        "frame_end": st.one_of(st.none(), st.integers(1, 400)),
+        "paper": st.booleans(),
+    }
+)
+rigs = st.fixed_dictionaries(
+    {
+        "bone_mode": st.sampled_from(MODES),
+        "object_mode": st.sampled_from(MODES),
+        "heading": st.floats(-3.2, 3.2),
+        "strides": st.tuples(*[st.floats(0.5, 1.6)] * 5),
+        "lengths": st.tuples(*[st.integers(16, 32)] * 5),
+    }
+)
 
 
 def height_field(t):
@@ -112,8 +124,7 @@ def test_fuzzed_bakes_of_the_test_rig(clean_bpy, terrain, path, rig, opts):
     ob.rotation_mode = rig["object_mode"]
     ob.rotation_euler.z = rig["heading"] if rig["object_mode"] not in ("QUATERNION", "AXIS_ANGLE") else 0.0
     walks = B.five_walks(ob, lengths=rig["lengths"], strides=rig["strides"])
-    check(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, contacts=B.CONTACTS,
-          **opts)
+    check(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, contacts=B.CONTACTS, **opts)
 
 
 @FUZZ
@@ -132,14 +143,20 @@ def test_fuzzed_bakes_of_the_demo_rig(clean_bpy, terrain, path, mode, opts):
     check(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, foot_lock=False, **opts)
 
 
-full_options = st.fixed_dictionaries({
-    "holes": st.sampled_from(["error", "hold"]),
-    "speed": st.one_of(st.none(), st.floats(0.3, 4.0)),
-    "frame_end": st.integers(26, 250),  # a cycle of the demo walks at least; every frame is played: kept short
-})
+full_options = st.fixed_dictionaries(
+    {
+        "holes": st.sampled_from(["error", "hold"]),
+        "speed": st.one_of(st.none(), st.floats(0.3, 4.0)),
+        "frame_end": st.integers(26, 250),  # a cycle of the demo walks at least; every frame is played: kept short
+    }
+)
 FULL_FUZZ = hsettings(FUZZ, max_examples=int(os.environ.get("WALKER_FUZZ_EXAMPLES", "40")))
-DEMO_CONTACTS = {"left_heel": "heel.L:head", "left_toe": "toe.L:tail",
-                 "right_heel": "heel.R:head", "right_toe": "toe.R:tail"}
+DEMO_CONTACTS = {
+    "left_heel": "heel.L:head",
+    "left_toe": "toe.L:tail",
+    "right_heel": "heel.R:head",
+    "right_toe": "toe.R:tail",
+}
 
 
 def demo_rig(mode="QUATERNION"):
@@ -166,8 +183,10 @@ def full_mode_baked(ob, terrain, path, walks, **kw):
     height = pts[..., 2] - ground_height_or_nan(terrain, pts[..., :2].reshape(-1, 2)).reshape(len(frames), 4)
     measured = ~np.isnan(height).any(axis=1)
     if currently_in_test_context():
-        note(f"{measured.sum()} of {len(frames)} frames over ground, {planted.sum()} planted feet; "
-             f"{result.report['summary']['quality']['full']}")
+        note(
+            f"{measured.sum()} of {len(frames)} frames over ground, {planted.sum()} planted feet; "
+            f"{result.report['summary']['quality']['full']}"
+        )
     frames, planted, height = frames[measured], planted[measured], height[measured].reshape(-1, 2, 2)
     if len(frames):
         off = np.abs(np.where(planted, height.min(axis=2), 0.0))  # (frame, foot): lowest of heel and toe

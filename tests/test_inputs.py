@@ -35,8 +35,9 @@ def test_poly_path_z_is_ignored(clean_bpy):
     a = bake(ob, terrain, low, walks, Settings(contacts=B.CONTACTS, action_name="low"))
     b = bake(ob, terrain, high, walks, Settings(contacts=B.CONTACTS, action_name="high"))
     assert a.report["summary"]["frames"] == b.report["summary"]["frames"]
-    np.testing.assert_allclose([r["position"] for r in a.report["frames"]],
-                               [r["position"] for r in b.report["frames"]], atol=2e-5)  # report rounds to 10 µm
+    np.testing.assert_allclose(
+        [r["position"] for r in a.report["frames"]], [r["position"] for r in b.report["frames"]], atol=2e-5
+    )  # report rounds to 10 µm
 
 
 def test_frame_range(clean_bpy):
@@ -46,8 +47,13 @@ def test_frame_range(clean_bpy):
     capped = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, frame_start=10, frame_end=60))
     assert capped.report["summary"]["frame_range"] == [10, 60]
     assert capped.report["frames"][0]["position"] == pytest.approx([0.0, 0.0])
-    past_end = bake(ob, terrain, B.line("Short", length=2.0), walks,
-                    Settings(contacts=B.CONTACTS, frame_end=500, action_name="short"))
+    past_end = bake(
+        ob,
+        terrain,
+        B.line("Short", length=2.0),
+        walks,
+        Settings(contacts=B.CONTACTS, frame_end=500, action_name="short"),
+    )
     last = past_end.report["summary"]["frame_range"][1]
     assert last < 500 and any(f"at frame {last}" in w for w in past_end.warnings)
     with pytest.raises(WalkerError, match="empty or reversed"):
@@ -71,20 +77,38 @@ def test_heel_and_toe_found_on_the_rigify_metarig(clean_bpy):
 def test_given_contacts_are_checked():
     names = ["foot.L", "foot.R"]
     with pytest.raises(WalkerError, match="no bone 'heel.L'"):
-        resolve_contacts(names, {"left_heel": "heel.L:head", "left_toe": "foot.L:tail",
-                                 "right_heel": "foot.R:head", "right_toe": "foot.R:tail"})
+        resolve_contacts(
+            names,
+            {
+                "left_heel": "heel.L:head",
+                "left_toe": "foot.L:tail",
+                "right_heel": "foot.R:head",
+                "right_toe": "foot.R:tail",
+            },
+        )
     with pytest.raises(WalkerError, match="BONE:head or BONE:tail"):
-        resolve_contacts(names, {"left_heel": "foot.L:middle", "left_toe": "foot.L:tail",
-                                 "right_heel": "foot.R:head", "right_toe": "foot.R:tail"})
+        resolve_contacts(
+            names,
+            {
+                "left_heel": "foot.L:middle",
+                "left_toe": "foot.L:tail",
+                "right_heel": "foot.R:head",
+                "right_toe": "foot.R:tail",
+            },
+        )
     with pytest.raises(WalkerError, match="cannot find heel and toe bones"):
         resolve_contacts(names)
 
 
 def test_walk_names_are_guessed():
     names = ["Walk_Flat", "walk_uphill", "walk_downhill", "walk_cross_left_high", "walk_cross_right_high", "Idle"]
-    assert guess_walks(names) == {"flat": "Walk_Flat", "uphill": "walk_uphill", "downhill": "walk_downhill",
-                                  "cross_left_high": "walk_cross_left_high",
-                                  "cross_right_high": "walk_cross_right_high"}
+    assert guess_walks(names) == {
+        "flat": "Walk_Flat",
+        "uphill": "walk_uphill",
+        "downhill": "walk_downhill",
+        "cross_left_high": "walk_cross_left_high",
+        "cross_right_high": "walk_cross_right_high",
+    }
     assert "flat" not in guess_walks(["walk_flat_a", "walk_flat_b"])  # ambiguous: not guessed
 
 
@@ -107,8 +131,12 @@ def test_walk_with_several_slots_needs_one_for_this_rig(clean_bpy):
 
 def _written():
     """What a bake may write: every Action's name, and the number of its F-curves' keys."""
-    return sorted((a.name, sum(len(fc.keyframe_points) for fc in actions.channelbag(a, s).fcurves))
-                  for a in bpy.data.actions for s in a.slots if actions.channelbag(a, s))
+    return sorted(
+        (a.name, sum(len(fc.keyframe_points) for fc in actions.channelbag(a, s).fcurves))
+        for a in bpy.data.actions
+        for s in a.slots
+        if actions.channelbag(a, s)
+    )
 
 
 def test_a_driver_on_a_bone_that_places_a_foot_is_refused(clean_bpy):
@@ -121,8 +149,10 @@ def test_a_driver_on_a_bone_that_places_a_foot_is_refused(clean_bpy):
     before, playing = _written(), ob.animation_data.action
     with pytest.raises(WalkerError) as exc:
         bake(ob, built["terrain"], built["path"], walks, Settings(frame_end=40))
-    assert str(exc.value) == ("bone 'shin.L' of armature 'Walker' has drivers on its transform; Walker evaluates "
-                              "keyed channels only: remove or bake the drivers")
+    assert str(exc.value) == (
+        "bone 'shin.L' of armature 'Walker' has drivers on its transform; Walker evaluates "
+        "keyed channels only: remove or bake the drivers"
+    )
     assert _written() == before and "Walker_walk" not in bpy.data.actions
     assert ob.animation_data.action == playing == walks["flat"]
     assert [fc.data_path for fc in ob.animation_data.drivers] == ['pose.bones["shin.L"].rotation_quaternion']

@@ -33,8 +33,13 @@ def baked(clean_bpy):
 
 def test_cli_writes_both_pictures_for_the_demo(tmp_path):
     out, pv, pl = (str(tmp_path / n) for n in ("demo.blend", "preview.png", "plot.png"))
-    p = subprocess.run([sys.executable, CLI, "--demo", "--out", out, "--preview", pv, "--plot", pl],
-                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    p = subprocess.run(
+        [sys.executable, CLI, "--demo", "--out", out, "--preview", pv, "--plot", pl],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     for path in (out, pv, pl):
         assert os.path.getsize(path) > 1000, path
@@ -56,14 +61,28 @@ def test_preview_changes_with_the_frame_and_restores_the_scene(baked):
     scene = bpy.context.scene
     frames = [row["frame"] for row in result.report["frames"]]
     scene.frame_set(frames[3])
-    before = ([set(getattr(bpy.data, k)) for k in DATA],
-              scene.camera, scene.frame_current, scene.render.engine, scene.render.resolution_x,
-              scene.render.filepath, scene.display.shading.color_type, scene.view_settings.view_transform)
+    before = (
+        [set(getattr(bpy.data, k)) for k in DATA],
+        scene.camera,
+        scene.frame_current,
+        scene.render.engine,
+        scene.render.resolution_x,
+        scene.render.filepath,
+        scene.display.shading.color_type,
+        scene.view_settings.view_transform,
+    )
     a = preview.contact_sheet(armature, [frames[0]], size=SMALL)
     b = preview.contact_sheet(armature, [frames[len(frames) // 2]], size=SMALL)
-    after = ([set(getattr(bpy.data, k)) for k in DATA],
-             scene.camera, scene.frame_current, scene.render.engine, scene.render.resolution_x,
-             scene.render.filepath, scene.display.shading.color_type, scene.view_settings.view_transform)
+    after = (
+        [set(getattr(bpy.data, k)) for k in DATA],
+        scene.camera,
+        scene.frame_current,
+        scene.render.engine,
+        scene.render.resolution_x,
+        scene.render.filepath,
+        scene.display.shading.color_type,
+        scene.view_settings.view_transform,
+    )
     assert after == before
     assert a.shape == b.shape == (SMALL[1] + 2 * preview.GAP, SMALL[0] + 2 * preview.GAP, 4)
     assert a[..., :3].var() > 0.002 and b[..., :3].var() > 0.002
@@ -83,9 +102,11 @@ def test_plot_without_matplotlib_says_so(baked, tmp_path, monkeypatch):
 
 def test_cli_plot_without_matplotlib_fails_before_writing(tmp_path):
     out, pl = str(tmp_path / "demo.blend"), str(tmp_path / "plot.png")
-    code = ("import runpy, sys; sys.modules['matplotlib'] = None; "
-            f"sys.argv = [{CLI!r}, '--demo', '--out', {out!r}, '--plot', {pl!r}]; "
-            f"runpy.run_path({CLI!r}, run_name='__main__')")
+    code = (
+        "import runpy, sys; sys.modules['matplotlib'] = None; "
+        f"sys.argv = [{CLI!r}, '--demo', '--out', {out!r}, '--plot', {pl!r}]; "
+        f"runpy.run_path({CLI!r}, run_name='__main__')"
+    )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert p.returncode == 2, p.stdout + p.stderr
     assert "walker: error: --plot needs matplotlib; pip install matplotlib into Blender's Python" in p.stderr

@@ -55,9 +55,25 @@ def test_same_file_same_keys_from_the_command_line(course, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=blend)
     contacts = ",".join(f"{k}={v}" for k, v in B.CONTACTS.items())
     for out in ("a.blend", "b.blend"):
-        p = subprocess.run([sys.executable, CLI, "--blend", blend, "--out", str(tmp_path / out), "--contacts",
-                            contacts, "--terrain", "Bumps", "--path", "Route"], capture_output=True, text=True,
-                           timeout=300)
+        p = subprocess.run(
+            [
+                sys.executable,
+                CLI,
+                "--blend",
+                blend,
+                "--out",
+                str(tmp_path / out),
+                "--contacts",
+                contacts,
+                "--terrain",
+                "Bumps",
+                "--path",
+                "Route",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert p.returncode == 0, p.stderr
     baked = []
     for out in ("a.blend", "b.blend"):

@@ -26,30 +26,78 @@ def _armature(names):
 
 def test_every_preset_loads():
     presets = rig_presets()
-    assert [p["name"] for p in presets] == ["Walker demo", "Rigify metarig", "Rigify generated", "Mixamo",
-                                             "Generic names"]
+    assert [p["name"] for p in presets] == [
+        "Walker demo",
+        "Rigify metarig",
+        "Rigify generated",
+        "Mixamo",
+        "Generic names",
+    ]
     for p in presets:
         assert set(p["contacts"]) == {"left_heel", "left_toe", "right_heel", "right_toe"}
         assert p["description"]
 
 
-@pytest.mark.parametrize("bones, preset, left_heel, right_toe", [
-    (["hips", "thigh.L", "shin.L", "foot.L", "toe.L", "heel.L", "foot.R", "toe.R", "heel.R"],
-     "Walker demo", ("heel.L", "head"), ("toe.R", "tail")),
-    (["spine", "thigh.L", "foot.L", "toe.L", "heel.02.L", "foot.R", "toe.R", "heel.02.R"],
-     "Rigify metarig", ("heel.02.L", "head"), ("toe.R", "tail")),
-    (["root", "DEF-foot.L", "DEF-toe.L", "ORG-foot.L", "ORG-toe.L", "ORG-heel.02.L", "DEF-foot.R", "DEF-toe.R",
-      "ORG-foot.R", "ORG-toe.R", "ORG-heel.02.R"],
-     "Rigify generated", ("ORG-heel.02.L", "head"), ("ORG-toe.R", "tail")),
-    ([f"mixamorig:{s}{b}" for s in ("Left", "Right") for b in ("UpLeg", "Leg", "Foot", "ToeBase", "Toe_End")],
-     "Mixamo", ("mixamorig:LeftToeBase", "head"), ("mixamorig:RightToe_End", "head")),
-    ([f"mixamorig:{s}{b}" for s in ("Left", "Right") for b in ("Foot", "ToeBase", "Toe_End", "Heel")],
-     "Mixamo", ("mixamorig:LeftHeel", "head"), ("mixamorig:RightToe_End", "head")),
-    (["Hips"] + [f"{b}_{s}" for s in "lr" for b in ("Thigh", "Calf", "Foot", "Ball", "Heel")],
-     "Generic names", ("Heel_l", "head"), ("Ball_r", "tail")),
-    (["pelvis"] + [f"{s}_{b}" for s in ("Left", "Right") for b in ("UpperLeg", "LowerLeg", "Foot", "Toes", "ToeEnd")],
-     "Generic names", ("Left_Toes", "head"), ("Right_ToeEnd", "head")),
-])
+@pytest.mark.parametrize(
+    "bones, preset, left_heel, right_toe",
+    [
+        (
+            ["hips", "thigh.L", "shin.L", "foot.L", "toe.L", "heel.L", "foot.R", "toe.R", "heel.R"],
+            "Walker demo",
+            ("heel.L", "head"),
+            ("toe.R", "tail"),
+        ),
+        (
+            ["spine", "thigh.L", "foot.L", "toe.L", "heel.02.L", "foot.R", "toe.R", "heel.02.R"],
+            "Rigify metarig",
+            ("heel.02.L", "head"),
+            ("toe.R", "tail"),
+        ),
+        (
+            [
+                "root",
+                "DEF-foot.L",
+                "DEF-toe.L",
+                "ORG-foot.L",
+                "ORG-toe.L",
+                "ORG-heel.02.L",
+                "DEF-foot.R",
+                "DEF-toe.R",
+                "ORG-foot.R",
+                "ORG-toe.R",
+                "ORG-heel.02.R",
+            ],
+            "Rigify generated",
+            ("ORG-heel.02.L", "head"),
+            ("ORG-toe.R", "tail"),
+        ),
+        (
+            [f"mixamorig:{s}{b}" for s in ("Left", "Right") for b in ("UpLeg", "Leg", "Foot", "ToeBase", "Toe_End")],
+            "Mixamo",
+            ("mixamorig:LeftToeBase", "head"),
+            ("mixamorig:RightToe_End", "head"),
+        ),
+        (
+            [f"mixamorig:{s}{b}" for s in ("Left", "Right") for b in ("Foot", "ToeBase", "Toe_End", "Heel")],
+            "Mixamo",
+            ("mixamorig:LeftHeel", "head"),
+            ("mixamorig:RightToe_End", "head"),
+        ),
+        (
+            ["Hips"] + [f"{b}_{s}" for s in "lr" for b in ("Thigh", "Calf", "Foot", "Ball", "Heel")],
+            "Generic names",
+            ("Heel_l", "head"),
+            ("Ball_r", "tail"),
+        ),
+        (
+            ["pelvis"]
+            + [f"{s}_{b}" for s in ("Left", "Right") for b in ("UpperLeg", "LowerLeg", "Foot", "Toes", "ToeEnd")],
+            "Generic names",
+            ("Left_Toes", "head"),
+            ("Right_ToeEnd", "head"),
+        ),
+    ],
+)
 def test_contacts_detected_for_each_preset(clean_bpy, bones, preset, left_heel, right_toe):
     names = _armature(bones)
     found, points = resolve_contacts(names)
@@ -58,8 +106,20 @@ def test_contacts_detected_for_each_preset(clean_bpy, bones, preset, left_heel, 
 
 
 def test_generic_patterns_map_legs():
-    _, mapping, _ = match_rig(["Hips", "Spine", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "RightUpLeg",
-                               "RightLeg", "RightFoot", "RightToeBase"])
+    _, mapping, _ = match_rig(
+        [
+            "Hips",
+            "Spine",
+            "LeftUpLeg",
+            "LeftLeg",
+            "LeftFoot",
+            "LeftToeBase",
+            "RightUpLeg",
+            "RightLeg",
+            "RightFoot",
+            "RightToeBase",
+        ]
+    )
     assert mapping["thigh.L"] == "LeftUpLeg" and mapping["shin.L"] == "LeftLeg"
     assert mapping["foot.R"] == "RightFoot" and mapping["toe.R"] == "RightToeBase"
 
@@ -104,18 +164,23 @@ def test_retargeted_feet_follow_the_demo_feet(metarig_demo, role):
     ob = metarig_demo["armature"]
     walks = demo.load_walks_preset()["walks"]
     frames = range(1, 27)
-    pts = _sample(ob, metarig_demo["walks"][role], frames,
-                  [("heel.02.L", "head"), ("toe.L", "tail"), ("heel.02.R", "head"), ("toe.R", "tail")])
+    pts = _sample(
+        ob,
+        metarig_demo["walks"][role],
+        frames,
+        [("heel.02.L", "head"), ("toe.L", "tail"), ("heel.02.R", "head"), ("toe.R", "tail")],
+    )
     assert np.abs(pts[0] - pts[-1]).max() < 1e-5
     rig, rig_walks = metarig_demo["reference"]
-    ref = _sample(rig, rig_walks[role], frames,
-                  [("heel.L", "head"), ("toe.L", "tail"), ("heel.R", "head"), ("toe.R", "tail")])
+    ref = _sample(
+        rig, rig_walks[role], frames, [("heel.L", "head"), ("toe.L", "tail"), ("heel.R", "head"), ("toe.R", "tail")]
+    )
     k = 0.9908 / 0.86
     n = retarget.PLANES[role]  # the walk's unit ground normal
     speed = k * walks[role]["stride"] / 25.0
     d, dr = pts @ n, ref @ n
     for side in (0, 2):
-        low, low_ref = d[:, side:side + 2].min(axis=1), dr[:, side:side + 2].min(axis=1)
+        low, low_ref = d[:, side : side + 2].min(axis=1), dr[:, side : side + 2].min(axis=1)
         stance = np.abs(low_ref) < 1e-4
         assert 14 <= stance[:25].sum() <= 17
         assert np.abs(low[stance]).max() < 1e-4, role  # the stance foot stands on the plane
@@ -137,7 +202,11 @@ def test_metarig_bake_grounded_every_frame(metarig_demo):
     assert s["contacts"] == "Rigify metarig"
     assert s["worst_ground_error_mm"] < 1.0
     frames = np.arange(s["frame_range"][0], s["frame_range"][1] + 1)
-    contacts = {"left_heel": "heel.02.L:head", "left_toe": "toe.L:tail",
-                "right_heel": "heel.02.R:head", "right_toe": "toe.R:tail"}
+    contacts = {
+        "left_heel": "heel.02.L:head",
+        "left_toe": "toe.L:tail",
+        "right_heel": "heel.02.R:head",
+        "right_toe": "toe.R:tail",
+    }
     lowest = gaps(ob, terrain, contacts, frames).min(axis=1)
     assert np.abs(lowest).max() < 1e-3, f"frame {frames[np.abs(lowest).argmax()]}: {lowest.min()} m"

@@ -34,8 +34,19 @@ def random_eulers(n, seed=0, limit=math.pi):
 
 def special_quats():
     """Identity, half turns about axes and diagonals (w = 0), near-half turns, tiny rotations."""
-    axes = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, -1, 0), (0, 1, -1), (-1, 0, 1), (1, 1, 1),
-            (1, -1, 1), (-1, -1, 1), (0.3, -0.8, 0.52)]
+    axes = [
+        (1, 0, 0),
+        (0, 1, 0),
+        (0, 0, 1),
+        (1, 1, 0),
+        (1, -1, 0),
+        (0, 1, -1),
+        (-1, 0, 1),
+        (1, 1, 1),
+        (1, -1, 1),
+        (-1, -1, 1),
+        (0.3, -0.8, 0.52),
+    ]
     out = [(1.0, 0.0, 0.0, 0.0)]
     for ax in axes:
         for angle in (math.pi, math.pi - 1e-3, math.pi + 1e-3, 1e-7, 2.0, -2.5):
@@ -47,8 +58,18 @@ def special_quats():
 
 @pytest.mark.parametrize("order", ORDERS)
 def test_euler_to_matrix_matches_mathutils(order):
-    e = np.concatenate([random_eulers(200, seed=1), [[0, 0, 0], [math.pi / 2, 0, 0], [0, math.pi / 2, 0],
-                                                     [0.3, -math.pi / 2, 1.1], [math.pi, math.pi, math.pi]]])
+    e = np.concatenate(
+        [
+            random_eulers(200, seed=1),
+            [
+                [0, 0, 0],
+                [math.pi / 2, 0, 0],
+                [0, math.pi / 2, 0],
+                [0.3, -math.pi / 2, 1.1],
+                [math.pi, math.pi, math.pi],
+            ],
+        ]
+    )
     got = R.euler_to_matrix(e, order)
     want = np.array([m3(Euler(tuple(x), order).to_matrix()) for x in e])
     np.testing.assert_allclose(got, want, atol=TOL)
@@ -118,8 +139,9 @@ def test_quat_multiply_matches_mathutils():
     want = np.array([tuple(Quaternion(tuple(x)) @ Quaternion(tuple(y))) for x, y in zip(a, b, strict=True)])
     np.testing.assert_allclose(R.quat_multiply(a, b), want, atol=TOL)
     # and it composes rotations as matrices do: R(a b) = R(a) R(b)
-    np.testing.assert_allclose(R.quat_to_matrix(R.quat_multiply(a, b)), R.quat_to_matrix(a) @ R.quat_to_matrix(b),
-                               atol=TOL)
+    np.testing.assert_allclose(
+        R.quat_to_matrix(R.quat_multiply(a, b)), R.quat_to_matrix(a) @ R.quat_to_matrix(b), atol=TOL
+    )
 
 
 def test_axis_angle_to_quat_matches_mathutils():

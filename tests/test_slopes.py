@@ -64,8 +64,12 @@ def test_straight_up_and_across(clean_bpy):
 
 
 def test_rotated_scaled_moved_terrain(clean_bpy):
-    matrix = (Matrix.Translation((3.0, -2.0, 5.0)) @ Matrix.Rotation(0.7, 4, "Z") @ Matrix.Rotation(0.3, 4, "X")
-              @ Matrix.Diagonal((2.0, 3.0, 1.5, 1.0)))
+    matrix = (
+        Matrix.Translation((3.0, -2.0, 5.0))
+        @ Matrix.Rotation(0.7, 4, "Z")
+        @ Matrix.Rotation(0.3, 4, "X")
+        @ Matrix.Diagonal((2.0, 3.0, 1.5, 1.0))
+    )
     terrain = B.plane(size=60.0, matrix=matrix)
     for heading in (10.0, 100.0, 235.0):
         result = bake_over(terrain, heading)

@@ -31,7 +31,7 @@ def stance_drift(ob, frames, contacts, side, start_phase, length):
             e += 1
         if e - s == length // 2:  # whole stances only: length / 2 + 1 frames
             whole += 1
-            worst = max(worst, np.linalg.norm(heel[s:e + 1] - heel[s], axis=1).max())
+            worst = max(worst, np.linalg.norm(heel[s : e + 1] - heel[s], axis=1).max())
     return worst, whole
 
 

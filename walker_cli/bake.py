@@ -33,7 +33,7 @@ class Bake(NamedTuple):
 
 def script_args(argv):
     """Under Blender the script's arguments follow '--'; under pip bpy they are all of them."""
-    return argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
+    return argv[argv.index("--") + 1 :] if "--" in argv else argv[1:]
 
 
 def main(argv=None):
@@ -160,8 +160,10 @@ def crowd(args):
     for k, walker in enumerate(walkers, 1):
         other = sorted(set(walker) - WALKER_OPTIONS)
         if other:
-            raise InputError(f"--walkers item {k}: {', '.join(other)} cannot differ between walkers; "
-                             f"a walker may give {', '.join(sorted(WALKER_OPTIONS))}")
+            raise InputError(
+                f"--walkers item {k}: {', '.join(other)} cannot differ between walkers; "
+                f"a walker may give {', '.join(sorted(WALKER_OPTIONS))}"
+            )
         own = [f"{BY_DEST[key].name}={value}" for key, value in walker.items()]
         try:
             parsed = bake_parser().parse_args(["--out", args.out, *own])
@@ -236,11 +238,22 @@ def bake_one(args, armature, terrain, path, walks, saved):
     from walker_addon.pipeline.history import bake_recorded
     from walker_addon.pipeline.settings import Settings
 
-    given = dict(frame_start=args.frame_start, frame_end=args.frame_end, speed=args.speed,
-                 forward_axis=args.forward_axis, contacts=parse_contacts(args.contacts),
-                 action_name=args.action_name, replace=args.replace or None, paper=args.paper or None,
-                 foot_ik=args.foot_ik, foot_align=args.foot_align, foot_lock=args.foot_lock,
-                 smoothing=args.smoothing, smoothing_window=args.smoothing_window, holes=args.holes)
+    given = dict(
+        frame_start=args.frame_start,
+        frame_end=args.frame_end,
+        speed=args.speed,
+        forward_axis=args.forward_axis,
+        contacts=parse_contacts(args.contacts),
+        action_name=args.action_name,
+        replace=args.replace or None,
+        paper=args.paper or None,
+        foot_ik=args.foot_ik,
+        foot_align=args.foot_align,
+        foot_lock=args.foot_lock,
+        smoothing=args.smoothing,
+        smoothing_window=args.smoothing_window,
+        holes=args.holes,
+    )
     settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
     settings.simplify = args.simplify
     result = bake_recorded(armature, terrain, path, walks, settings)
@@ -261,8 +274,10 @@ def pictures(args, armature, result):
         t0 = time.perf_counter()
         frames = preview.spread_frames([row["frame"] for row in result.report["frames"]])
         atomic_write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
-        print(f"walker: preview of frames {', '.join(map(str, frames))} in {time.perf_counter() - t0:.1f} s "
-              f"-> {args.preview}")
+        print(
+            f"walker: preview of frames {', '.join(map(str, frames))} in {time.perf_counter() - t0:.1f} s "
+            f"-> {args.preview}"
+        )
     if args.plot:
         from walker_cli import plot
 
@@ -272,21 +287,31 @@ def pictures(args, armature, result):
 
 def print_summary(s, out):
     """A bake's summary line, its key reduction if simplified, and its quality table."""
-    print(f"walker: baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
-          f"φ {s['phi_range_deg']}°, worst ground error {s['worst_ground_error_mm']} mm, "
-          f"{s['bake_seconds']} s -> {out}")
+    print(
+        f"walker: baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
+        f"φ {s['phi_range_deg']}°, worst ground error {s['worst_ground_error_mm']} mm, "
+        f"{s['bake_seconds']} s -> {out}"
+    )
     if "simplify" in s:
         k = s["simplify"]
-        print(f"walker: simplified to {k['keys']} of {k['dense_keys']} keys "
-              f"({k['keys'] / k['dense_keys']:.1%}), at most {k['max_error']:.3g} from the dense bake "
-              f"(tolerance {k['tolerance']:g})")
+        print(
+            f"walker: simplified to {k['keys']} of {k['dense_keys']} keys "
+            f"({k['keys'] / k['dense_keys']:.1%}), at most {k['max_error']:.3g} from the dense bake "
+            f"(tolerance {k['tolerance']:g})"
+        )
     print_quality(s["quality"])
 
 
-QUALITY_COLUMNS = (("penetration_max_mm", "penetration max mm"), ("stance_float_max_mm", "float max mm"),
-                   ("stance_float_median_mm", "float median mm"), ("stance_drift_max_mm", "drift max mm"),
-                   ("stance_drift_median_mm", "drift median mm"), ("skating_ratio", "skating"),
-                   ("knee_hyperextension_frames", "knee hyperext."), ("pelvis_jerk_max_m_s3", "pelvis jerk m/s³"))
+QUALITY_COLUMNS = (
+    ("penetration_max_mm", "penetration max mm"),
+    ("stance_float_max_mm", "float max mm"),
+    ("stance_float_median_mm", "float median mm"),
+    ("stance_drift_max_mm", "drift max mm"),
+    ("stance_drift_median_mm", "drift median mm"),
+    ("skating_ratio", "skating"),
+    ("knee_hyperextension_frames", "knee hyperext."),
+    ("pelvis_jerk_max_m_s3", "pelvis jerk m/s³"),
+)
 
 
 def print_quality(quality):

@@ -43,12 +43,17 @@ class Progress:
         self.done += 1
         self.failed += not result["ok"]
         said = f"{result['frames']} frames" if result["ok"] else f"FAILED: {result['error']}"
-        print(f"walker: [{self.done}/{self.total}] {task.label}: {said} ({result['seconds']:.2f} s) -> {task.out}",
-              flush=True)
+        print(
+            f"walker: [{self.done}/{self.total}] {task.label}: {said} ({result['seconds']:.2f} s) -> {task.out}",
+            flush=True,
+        )
         elapsed = time.perf_counter() - self.t0
         eta = elapsed / self.done * (self.total - self.done)
-        print(f"walker: progress {self.done}/{self.total} jobs, {self.failed} failed, "
-              f"elapsed {elapsed:.1f} s, ETA {eta:.1f} s", flush=True)
+        print(
+            f"walker: progress {self.done}/{self.total} jobs, {self.failed} failed, "
+            f"elapsed {elapsed:.1f} s, ETA {eta:.1f} s",
+            flush=True,
+        )
 
 
 def table(tasks, results, base):
@@ -56,8 +61,16 @@ def table(tasks, results, base):
     for t in tasks:
         r = results[t.label]
         state = "skipped" if r.get("skipped") else "ok" if r["ok"] else "FAILED"
-        rows.append((t.label, os.path.relpath(t.out, base), "" if r["frames"] is None else str(r["frames"]),
-                     "" if r.get("skipped") else f"{r['seconds']:.2f} s", state, r["error"]))
+        rows.append(
+            (
+                t.label,
+                os.path.relpath(t.out, base),
+                "" if r["frames"] is None else str(r["frames"]),
+                "" if r.get("skipped") else f"{r['seconds']:.2f} s",
+                state,
+                r["error"],
+            )
+        )
     widths = [max(len(row[c]) for row in rows) for c in range(5)]
     return "\n".join("  ".join([*(cell.ljust(w) for cell, w in zip(row, widths)), row[5]]).rstrip() for row in rows)
 
@@ -68,8 +81,11 @@ def arguments(argv):
     p.add_argument("--workers", type=int, help="bakes at once on this machine (default: the number of CPUs)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://HOST:8786")
     p.add_argument("--skip-existing", action="store_true", help="skip jobs whose output exists: resume a batch")
-    p.add_argument("--flamenco-job", metavar="FILE.json",
-                   help="write the Flamenco Manager job submission (type walker-bake) instead of baking")
+    p.add_argument(
+        "--flamenco-job",
+        metavar="FILE.json",
+        help="write the Flamenco Manager job submission (type walker-bake) instead of baking",
+    )
     args = p.parse_args(argv)
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: give 1 or more")

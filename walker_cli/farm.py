@@ -24,8 +24,10 @@ def run_dask(tasks, cli, address, done):
         raise InputError(f"--scheduler {address}: cannot reach the scheduler: {exc}") from None
     batch = uuid.uuid4().hex[:8]
     with client:
-        futures = {client.submit(run_task, t.argv, t.report, cli, key=f"walker-{batch}-{k}", pure=False): t
-                   for k, t in enumerate(tasks)}
+        futures = {
+            client.submit(run_task, t.argv, t.report, cli, key=f"walker-{batch}-{k}", pure=False): t
+            for k, t in enumerate(tasks)
+        }
         for fut in dask_completed(futures):
             try:
                 result = fut.result()
@@ -37,5 +39,10 @@ def run_dask(tasks, cli, address, done):
 def flamenco_job(tasks, cli, name):
     """The Flamenco Manager job submission for scripts/flamenco/walker-bake.js: one Flamenco task per task."""
     bakes = [{"name": t.label, "args": t.argv + ([f"--report={t.report}"] if t.report else [])} for t in tasks]
-    return {"name": name, "type": "walker-bake", "priority": 50, "submitter_platform": sys.platform,
-            "settings": {"bakes": json.dumps(bakes, ensure_ascii=False), "cli": cli}}
+    return {
+        "name": name,
+        "type": "walker-bake",
+        "priority": 50,
+        "submitter_platform": sys.platform,
+        "settings": {"bakes": json.dumps(bakes, ensure_ascii=False), "cli": cli},
+    }

@@ -19,8 +19,10 @@ def load(path):
 
     Raises InputError listing every error, each with its entry and field."""
     data = read(path)
-    errors = [f"'{key}': unknown; a job file holds [defaults], [[job]] and [[crowd]] entries"
-              for key in data.keys() - {"defaults", "job", "crowd"}]
+    errors = [
+        f"'{key}': unknown; a job file holds [defaults], [[job]] and [[crowd]] entries"
+        for key in data.keys() - {"defaults", "job", "crowd"}
+    ]
     raw_defaults = data.get("defaults", {})
     defaults = check_fields("[defaults]", raw_defaults, IN_A_JOB_FILE, errors)
     base = os.path.dirname(os.path.abspath(path))
@@ -85,8 +87,11 @@ def check_fields(where, table, allowed, errors):
         if option is not None and option.refused:
             errors.append(f"{where}: field '{key}' {option.refused}")
         elif key not in allowed:
-            errors.append(f"{where}: field '{key}' is the crowd's, not one walker's" if option
-                          else f"{where}: unknown field '{key}'")
+            errors.append(
+                f"{where}: field '{key}' is the crowd's, not one walker's"
+                if option
+                else f"{where}: unknown field '{key}'"
+            )
         elif (why := check_value(option, value)) is not None:
             errors.append(f"{where}: field '{key}' {why}")
         else:
@@ -96,8 +101,7 @@ def check_fields(where, table, allowed, errors):
 
 def check_walkers(where, walkers, errors):
     if not isinstance(walkers, list) or not walkers:
-        errors.append(f"{where}: field 'walkers' must be a list of {{ armature = ..., path = ... }}, "
-                      f"one per walker")
+        errors.append(f"{where}: field 'walkers' must be a list of {{ armature = ..., path = ... }}, one per walker")
         return None
     good, seen = [], {}
     for k, walker in enumerate(walkers, 1):
@@ -107,8 +111,10 @@ def check_walkers(where, walkers, errors):
             errors.append(f"{at}: field 'armature' is missing")
         elif "armature" in fields:  # a walker that is no table, or a bad armature, has its error already
             if fields["armature"] in seen:
-                errors.append(f"{at}: field 'armature' '{fields['armature']}' is walker "
-                              f"{seen[fields['armature']]}'s too; each armature walks once per crowd")
+                errors.append(
+                    f"{at}: field 'armature' '{fields['armature']}' is walker "
+                    f"{seen[fields['armature']]}'s too; each armature walks once per crowd"
+                )
             seen.setdefault(fields["armature"], k)
         good.append(fields)
     return good
@@ -124,8 +130,9 @@ def check_outputs(entries):
             if target is None:
                 continue
             if target in inputs:
-                errors.append(f"{where}: field '{key}' '{target}' is an input .blend of this job file; "
-                              f"inputs are never written")
+                errors.append(
+                    f"{where}: field '{key}' '{target}' is an input .blend of this job file; inputs are never written"
+                )
             elif target in writers:
                 errors.append(f"{where}: field '{key}' '{target}' is written by {writers[target]} too")
             writers.setdefault(target, f"{where} ({key})")

@@ -24,17 +24,17 @@ class Parser(argparse.ArgumentParser):
 class Option:
     """One bake option: its argparse argument and what a job file and a crowd's walker may do with it."""
 
-    name: str                    # the long option
+    name: str  # the long option
     help: str
-    type: object = None          # int or float; None: a string
+    type: object = None  # int or float; None: a string
     choices: tuple | None = None
     metavar: str | None = None
     default: object = None
     required: bool = False
-    action: str = "store"        # or a flag: "store_true", "store_false" (--no-X: None when not given), "help"
-    walker: bool = False         # a crowd's walker may give it for itself; the rest are the crowd's
-    file: str | None = None      # "input" or "output": a file, relative to the job file when given there
-    refused: str | None = None   # why a job file may not give it
+    action: str = "store"  # or a flag: "store_true", "store_false" (--no-X: None when not given), "help"
+    walker: bool = False  # a crowd's walker may give it for itself; the rest are the crowd's
+    file: str | None = None  # "input" or "output": a file, relative to the job file when given there
+    refused: str | None = None  # why a job file may not give it
 
     @property
     def dest(self):
@@ -50,11 +50,24 @@ class Option:
         if self.action == "help":
             parser.add_argument("-h", self.name, action="help", help=self.help)
         elif self.flag:  # a --no-X not given is None, not True, so the armature's saved setting holds
-            parser.add_argument(self.name, dest=self.dest, action=self.action, help=self.help,
-                                default=None if self.action == "store_false" else False)
+            parser.add_argument(
+                self.name,
+                dest=self.dest,
+                action=self.action,
+                help=self.help,
+                default=None if self.action == "store_false" else False,
+            )
         else:
-            parser.add_argument(self.name, dest=self.dest, type=self.type, choices=self.choices,
-                                metavar=self.metavar, default=self.default, required=self.required, help=self.help)
+            parser.add_argument(
+                self.name,
+                dest=self.dest,
+                type=self.type,
+                choices=self.choices,
+                metavar=self.metavar,
+                default=self.default,
+                required=self.required,
+                help=self.help,
+            )
 
 
 def _switch_off(feature, what):
@@ -63,18 +76,24 @@ def _switch_off(feature, what):
 
 def _walk(role):
     words = role.replace("_", " ")
-    return Option("--" + role.replace("_", "-"), f"the {words} walk (default: by name pattern)", metavar="ACTION",
-                  walker=True)
+    return Option(
+        "--" + role.replace("_", "-"), f"the {words} walk (default: by name pattern)", metavar="ACTION", walker=True
+    )
 
 
 OPTIONS = (
     Option("--help", "show this help message and exit", action="help", refused="is not a bake option"),
     Option("--blend", "input .blend (not with Blender's own -b FILE); it is never modified", file="input"),
     Option("--out", "output .blend, written atomically", required=True, file="output"),
-    Option("--demo", "build the embedded demo scene and bake it", action="store_true",
-           refused="is not a bake of a file"),
-    Option("--rig", "with --demo: the demo rig, or Rigify's human metarig with the walks retargeted",
-           choices=("walker", "rigify-metarig"), default="walker"),
+    Option(
+        "--demo", "build the embedded demo scene and bake it", action="store_true", refused="is not a bake of a file"
+    ),
+    Option(
+        "--rig",
+        "with --demo: the demo rig, or Rigify's human metarig with the walks retargeted",
+        choices=("walker", "rigify-metarig"),
+        default="walker",
+    ),
     Option("--armature", "armature object (default: the only armature)", walker=True),
     Option("--terrain", "terrain mesh object (default: the only mesh)", walker=True),
     Option("--path", "path curve object (default: the only curve)", walker=True),
@@ -83,8 +102,12 @@ OPTIONS = (
     Option("--frame-start", "first frame (default: the scene's start)", type=int, walker=True),
     Option("--frame-end", "last frame at most (default: the end of the path)", type=int, walker=True),
     Option("--speed", "walking speed (default: stride-matched)", type=float, metavar="M/S", walker=True),
-    Option("--forward-axis", "the armature's local axis its character faces (default -Y)",
-           choices=("-Y", "Y", "-X", "X", "-Z", "Z"), walker=True),
+    Option(
+        "--forward-axis",
+        "the armature's local axis its character faces (default -Y)",
+        choices=("-Y", "Y", "-X", "X", "-Z", "Z"),
+        walker=True,
+    ),
     Option("--action-name", "name of the new Action (default: <armature>_walk)", walker=True),
     Option("--replace", "replace an existing Action of that name", action="store_true"),
     Option("--paper", "the paper's method only: blend and body height", action="store_true"),
@@ -92,21 +115,39 @@ OPTIONS = (
     _switch_off("foot-align", "foot alignment"),
     _switch_off("foot-lock", "stance locking"),
     _switch_off("smoothing", "footprint slope smoothing"),
-    Option("--smoothing-window", "length of the footprint slopes are taken over, metres along the path "
-           "(default: a stride)", type=float, metavar="M"),
-    Option("--holes", "no ground under the path: stop with an error (default), or hold the last ground over it",
-           choices=("error", "hold")),
-    Option("--simplify", "write fewer keys, every curve within TOL of the dense bake on every frame",
-           type=float, metavar="TOL"),
-    Option("--trust-scripts", "let the input .blend run its own Python", action="store_true",
-           refused="is refused: batch mode never runs the Python a .blend carries"),
+    Option(
+        "--smoothing-window",
+        "length of the footprint slopes are taken over, metres along the path (default: a stride)",
+        type=float,
+        metavar="M",
+    ),
+    Option(
+        "--holes",
+        "no ground under the path: stop with an error (default), or hold the last ground over it",
+        choices=("error", "hold"),
+    ),
+    Option(
+        "--simplify",
+        "write fewer keys, every curve within TOL of the dense bake on every frame",
+        type=float,
+        metavar="TOL",
+    ),
+    Option(
+        "--trust-scripts",
+        "let the input .blend run its own Python",
+        action="store_true",
+        refused="is refused: batch mode never runs the Python a .blend carries",
+    ),
     Option("--report", "write the per-frame report and summary as JSON", metavar="FILE.json", file="output"),
     Option("--preview", "render a contact sheet of the bake with Workbench", metavar="OUT.png", file="output"),
-    Option("--plot", "plot θ, φ, the weights and the grounding (needs matplotlib)", metavar="OUT.png",
-           file="output"),
-    Option("--walkers", "a crowd: a JSON list of {armature, path, ...}, each baked with the other options, "
-           "the file opened and saved once", metavar="JSON",
-           refused="belongs to a [[crowd]] entry, as its walkers = [...]"),
+    Option("--plot", "plot θ, φ, the weights and the grounding (needs matplotlib)", metavar="OUT.png", file="output"),
+    Option(
+        "--walkers",
+        "a crowd: a JSON list of {armature, path, ...}, each baked with the other options, "
+        "the file opened and saved once",
+        metavar="JSON",
+        refused="belongs to a [[crowd]] entry, as its walkers = [...]",
+    ),
 )
 BY_DEST = {o.dest: o for o in OPTIONS}
 WALKER_OPTIONS = {o.dest for o in OPTIONS if o.walker}
@@ -119,9 +160,13 @@ Batch baking, every job of a TOML job file (see bake_cli.py batch --help):
 
 
 def bake_parser():
-    p = Parser(prog="bake_cli.py", description="Bake a slope-aware walk with Walker.", epilog=BATCH_EPILOG,
-               formatter_class=argparse.RawDescriptionHelpFormatter,  # the epilog's lines as they are
-               add_help=False)  # --help is the table's, so a job file can be told it is no bake option
+    p = Parser(
+        prog="bake_cli.py",
+        description="Bake a slope-aware walk with Walker.",
+        epilog=BATCH_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,  # the epilog's lines as they are
+        add_help=False,
+    )  # --help is the table's, so a job file can be told it is no bake option
     for option in OPTIONS:
         option.add_to(p)
     return p

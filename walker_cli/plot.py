@@ -42,8 +42,10 @@ def write_plot(filepath, report, title=None, size=(9.0, 7.0), dpi=80):
 
     fig = Figure(figsize=size, dpi=dpi, layout="constrained")
     ax_slope, ax_weight, ax_ground = fig.subplots(3, 1, sharex=True)
-    fig.suptitle(title or f"{summary.get('action', 'bake')}: {summary['frames']} frames, "
-                 f"{summary.get('distance_m', s[-1]):.1f} m")
+    fig.suptitle(
+        title
+        or f"{summary.get('action', 'bake')}: {summary['frames']} frames, {summary.get('distance_m', s[-1]):.1f} m"
+    )
 
     ax_slope.plot(s, col["theta"], label="θ along the path")
     ax_slope.plot(s, col["phi"], label="φ across it")
@@ -57,8 +59,9 @@ def write_plot(filepath, report, title=None, size=(9.0, 7.0), dpi=80):
     ax_weight.set_ylabel("weight")
     ax_weight.legend(loc="upper right", fontsize="small")
 
-    ax_ground.plot(s, col["body_offset"] * 1000, color="tab:green",
-                   label="armature origin over the ground under it (mm)")
+    ax_ground.plot(
+        s, col["body_offset"] * 1000, color="tab:green", label="armature origin over the ground under it (mm)"
+    )
     ax_ground.set_ylabel("body offset (mm)")
     ax_ground.set_xlabel("distance along the path (m)")
     checked = summary.get("ground_error_frames") or []
@@ -69,8 +72,14 @@ def write_plot(filepath, report, title=None, size=(9.0, 7.0), dpi=80):
         if errors is not None and len(errors) == len(checked):
             err_ax.plot(s[at], errors, "o", color="tab:red", ms=4, label="ground error, Blender-checked (mm)")
         else:  # an older report: only the worst figure over the checked frames
-            err_ax.plot(s[at], np.full(len(at), summary["worst_ground_error_mm"]), "_", color="tab:red", ms=8,
-                        label="worst ground error over the checked frames (mm)")
+            err_ax.plot(
+                s[at],
+                np.full(len(at), summary["worst_ground_error_mm"]),
+                "_",
+                color="tab:red",
+                ms=8,
+                label="worst ground error over the checked frames (mm)",
+            )
         err_ax.set_ylabel("ground error (mm)", color="tab:red")
         top = max(1.0, float(summary["worst_ground_error_mm"]) * 1.2)
         err_ax.set_ylim(0, top)

@@ -17,10 +17,10 @@ CLI = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 
 
 @dataclass
 class Task:
-    label: str          # "job 2", "crowd 1": the entry's kind and place in the job file
-    out: str            # absolute
+    label: str  # "job 2", "crowd 1": the entry's kind and place in the job file
+    out: str  # absolute
     report: str | None  # absolute, when the entry asks for one
-    argv: list          # bake_cli.py's arguments, without --report
+    argv: list  # bake_cli.py's arguments, without --report
 
 
 def run_task(argv, report, cli):
@@ -30,8 +30,12 @@ def run_task(argv, report, cli):
     with tempfile.TemporaryDirectory(prefix="walker-") as tmp:
         report = report or os.path.join(tmp, "report.json")
         try:
-            p = subprocess.run([sys.executable, "-u", cli, *argv, f"--report={report}"], capture_output=True,
-                               text=True, stdin=subprocess.DEVNULL)
+            p = subprocess.run(
+                [sys.executable, "-u", cli, *argv, f"--report={report}"],
+                capture_output=True,
+                text=True,
+                stdin=subprocess.DEVNULL,
+            )
         except OSError as exc:
             return dict(ok=False, frames=None, seconds=time.perf_counter() - t0, error=f"cannot start: {exc}")
         seconds = time.perf_counter() - t0
@@ -39,8 +43,9 @@ def run_task(argv, report, cli):
             return dict(ok=False, frames=None, seconds=seconds, error=failure(p.returncode, p.stderr))
         with open(report, encoding="utf-8") as f:
             data = json.load(f)
-    return dict(ok=True, frames=sum(r["summary"]["frames"] for r in data.get("walkers", [data])),
-                seconds=seconds, error="")
+    return dict(
+        ok=True, frames=sum(r["summary"]["frames"] for r in data.get("walkers", [data])), seconds=seconds, error=""
+    )
 
 
 def failure(code, stderr):

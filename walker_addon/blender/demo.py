@@ -126,10 +126,18 @@ def assign_flat(ob, walks):
 def build_walks(ob, walks_data=None):
     """One Action per role (one OBJECT slot each); the flat walk is assigned to `ob`."""
     walks_data = walks_data or load_walks_preset()
-    return assign_flat(ob, {
-        role: cycle_action(ob, w["name"], w, [(ch["bone"], ch["path"], ch["index"], np.asarray(ch["values"], float))
-                                              for ch in w["channels"]])
-        for role, w in ((r, walks_data["walks"][r]) for r in ROLES)})
+    return assign_flat(
+        ob,
+        {
+            role: cycle_action(
+                ob,
+                w["name"],
+                w,
+                [(ch["bone"], ch["path"], ch["index"], np.asarray(ch["values"], float)) for ch in w["channels"]],
+            )
+            for role, w in ((r, walks_data["walks"][r]) for r in ROLES)
+        },
+    )
 
 
 # ------------------------------------------------------------------------------------ terrain

@@ -27,24 +27,36 @@ FRAME_SIZE = (320, 240)
 COUNT = 6
 COLUMNS = 3
 BODY_COLOR = (0.85, 0.35, 0.12, 1.0)
-VIEW_HEIGHT = 3.2        # metres of the world each frame shows, top to bottom (orthographic)
-CAMERA_DISTANCE = 12.0   # metres from the walker
-CAMERA_ELEVATION = 0.2   # radians above the horizontal, so the ground around the walker shows
-NEAR_CUT = 0.8           # metres in front of the walker where the view starts
-LOOK_ASIDE = 0.8         # metres to each side where the ground height picks the camera's side
+VIEW_HEIGHT = 3.2  # metres of the world each frame shows, top to bottom (orthographic)
+CAMERA_DISTANCE = 12.0  # metres from the walker
+CAMERA_ELEVATION = 0.2  # radians above the horizontal, so the ground around the walker shows
+NEAR_CUT = 0.8  # metres in front of the walker where the view starts
+LOOK_ASIDE = 0.8  # metres to each side where the ground height picks the camera's side
 SKY = (0.78, 0.86, 0.95)
-GAP = 4                  # pixels between frames
+GAP = 4  # pixels between frames
 
 # Render settings the preview changes, restored afterwards: (path from the scene, attribute).
 _SETTINGS = [
-    ("render", "engine"), ("render", "resolution_x"), ("render", "resolution_y"),
-    ("render", "resolution_percentage"), ("render", "pixel_aspect_x"), ("render", "pixel_aspect_y"),
-    ("render", "film_transparent"), ("render", "use_border"), ("render", "use_stamp"),
-    ("render.image_settings", "file_format"), ("render.image_settings", "color_mode"),
+    ("render", "engine"),
+    ("render", "resolution_x"),
+    ("render", "resolution_y"),
+    ("render", "resolution_percentage"),
+    ("render", "pixel_aspect_x"),
+    ("render", "pixel_aspect_y"),
+    ("render", "film_transparent"),
+    ("render", "use_border"),
+    ("render", "use_stamp"),
+    ("render.image_settings", "file_format"),
+    ("render.image_settings", "color_mode"),
     ("render.image_settings", "color_depth"),
-    ("display.shading", "light"), ("display.shading", "color_type"), ("display.shading", "show_shadows"),
-    ("display.shading", "show_cavity"), ("display.shading", "show_object_outline"),
-    ("view_settings", "view_transform"), ("view_settings", "look"), ("view_settings", "exposure"),
+    ("display.shading", "light"),
+    ("display.shading", "color_type"),
+    ("display.shading", "show_shadows"),
+    ("display.shading", "show_cavity"),
+    ("display.shading", "show_object_outline"),
+    ("view_settings", "view_transform"),
+    ("view_settings", "look"),
+    ("view_settings", "exposure"),
     ("view_settings", "gamma"),
     ("", "camera"),
 ]
@@ -98,8 +110,10 @@ def render_frames(armature, frames, scene, size=FRAME_SIZE):
             target, facing = _walker_view(armature, body, scene, frame)
             side = _low_side(scene, target, Vector((facing.y, -facing.x, 0.0)))
             look = side * np.cos(CAMERA_ELEVATION) + Vector((0.0, 0.0, np.sin(CAMERA_ELEVATION)))
-            cam.matrix_world = Matrix.Translation(target + look * CAMERA_DISTANCE) @ \
-                (-look).to_track_quat("-Z", "Y").to_matrix().to_4x4()
+            cam.matrix_world = (
+                Matrix.Translation(target + look * CAMERA_DISTANCE)
+                @ (-look).to_track_quat("-Z", "Y").to_matrix().to_4x4()
+            )
             bpy.ops.render.render(scene=scene.name)
             path = os.path.join(folder, f"frame_{k:03d}.png")
             result = next(i for i in bpy.data.images if i.type == "RENDER_RESULT")
@@ -135,8 +149,12 @@ def save_png(filepath, rgba):
         return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
 
     with open(filepath, "wb") as f:
-        f.write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-                + chunk(b"IDAT", zlib.compress(data.tobytes(), 9)) + chunk(b"IEND", b""))
+        f.write(
+            b"\x89PNG\r\n\x1a\n"
+            + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(data.tobytes(), 9))
+            + chunk(b"IEND", b"")
+        )
 
 
 # ------------------------------------------------------------------------------- the scene
@@ -294,16 +312,24 @@ def _compose(tiles, columns):
     for k, tile in enumerate(tiles):
         r, c = divmod(k, columns)
         y, x = GAP + r * (h + GAP), GAP + c * (w + GAP)
-        sheet[y:y + h, x:x + w] = tile
+        sheet[y : y + h, x : x + w] = tile
     sheet[..., 3] = 1.0
     return sheet
 
 
 # A 3x5 pixel font for the frame numbers.
 _GLYPHS = {
-    "0": "111101101101111", "1": "010110010010111", "2": "111001111100111", "3": "111001111001111",
-    "4": "101101111001001", "5": "111100111001111", "6": "111100111101111", "7": "111001001001001",
-    "8": "111101111101111", "9": "111101111001111", "-": "000000111000000",
+    "0": "111101101101111",
+    "1": "010110010010111",
+    "2": "111001111100111",
+    "3": "111001111001111",
+    "4": "101101111001001",
+    "5": "111100111001111",
+    "6": "111100111101111",
+    "7": "111001001001001",
+    "8": "111101111101111",
+    "9": "111101111001111",
+    "-": "000000111000000",
 }
 
 
@@ -319,6 +345,6 @@ def _label(tile, text, scale=3, margin=6):
     y0, x0 = margin, margin
     if y0 + bh + 2 * pad > tile.shape[0] or x0 + bw + 2 * pad > tile.shape[1]:
         return
-    tile[y0:y0 + bh + 2 * pad, x0:x0 + bw + 2 * pad, :3] = 1.0
-    region = tile[y0 + pad:y0 + pad + bh, x0 + pad:x0 + pad + bw, :3]
+    tile[y0 : y0 + bh + 2 * pad, x0 : x0 + bw + 2 * pad, :3] = 1.0
+    region = tile[y0 + pad : y0 + pad + bh, x0 + pad : x0 + pad + bw, :3]
     region[bitmap] = 0.0

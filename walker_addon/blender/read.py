@@ -23,22 +23,27 @@ def check_object(ob, kind, role):
     if ob is None:
         raise WalkerError(f"no {role} object given")
     if ob.type != kind:
-        raise WalkerError(f"{role} '{ob.name}' is {_a(ob.type.lower())}, not {_a(kind.lower())}; "
-                          f"pick {_a(kind.lower())} object")
+        raise WalkerError(
+            f"{role} '{ob.name}' is {_a(ob.type.lower())}, not {_a(kind.lower())}; pick {_a(kind.lower())} object"
+        )
     m = np.array(ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world)
     if not np.isfinite(m).all():
-        raise WalkerError(f"{role} '{ob.name}' has NaN or infinite values in its transform; "
-                          f"fix its location, rotation and scale")
+        raise WalkerError(
+            f"{role} '{ob.name}' has NaN or infinite values in its transform; fix its location, rotation and scale"
+        )
     if np.abs(m).max() > MAX_TRANSFORM:
-        raise WalkerError(f"{role} '{ob.name}' has values past {MAX_TRANSFORM:g} in its transform (Blender keeps "
-                          f"an infinite value as ±3.4e+38); fix its location, rotation and scale")
+        raise WalkerError(
+            f"{role} '{ob.name}' has values past {MAX_TRANSFORM:g} in its transform (Blender keeps "
+            f"an infinite value as ±3.4e+38); fix its location, rotation and scale"
+        )
     if kind == "ARMATURE":
         det = np.linalg.det(m[:3, :3])
         if abs(det) < 1e-12:
             raise WalkerError(f"{role} '{ob.name}' is scaled to zero; give it a non-zero scale")
         if det < 0:
-            raise WalkerError(f"{role} '{ob.name}' has a negative scale (it is mirrored); apply the scale "
-                              f"or make it positive")
+            raise WalkerError(
+                f"{role} '{ob.name}' has a negative scale (it is mirrored); apply the scale or make it positive"
+            )
     elif np.linalg.svd(m[:2, :3], compute_uv=False).min() < 1e-9:  # flat in Z is fine, not in X or Y
         raise WalkerError(f"{role} '{ob.name}' is scaled to zero in X or Y; give it a non-zero scale")
 
@@ -65,8 +70,10 @@ def rig(ob):
     names = [b.name for b in order]
     index = {n: i for i, n in enumerate(names)}
     pbs = [ob.pose.bones[n] for n in names]
-    current = {p: np.array([list(getattr(pb, p)) for pb in pbs], dtype=float).reshape(len(pbs), len(DEFAULTS[p]))
-               for p in PROPS}
+    current = {
+        p: np.array([list(getattr(pb, p)) for pb in pbs], dtype=float).reshape(len(pbs), len(DEFAULTS[p]))
+        for p in PROPS
+    }
     return Rig(
         names=names,
         parents=np.array([index[b.parent.name] if b.parent else -1 for b in order], dtype=int),
@@ -90,17 +97,21 @@ def check_chain(ob, rig, bones):
         if live:
             raise WalkerError(
                 f"bone '{name}' of armature '{ob.name}' has constraints ({', '.join(live)}) that place the feet; "
-                f"Walker evaluates keyed channels only: bake the constraints into the walks or mute them")
+                f"Walker evaluates keyed channels only: bake the constraints into the walks or mute them"
+            )
         if ob.data.bones[name].inherit_scale not in INHERIT_SCALE:
             raise WalkerError(
                 f"bone '{name}' of armature '{ob.name}' inherits scale as {ob.data.bones[name].inherit_scale}; "
-                f"Walker supports {', '.join(INHERIT_SCALE)}: change its Inherit Scale")
+                f"Walker supports {', '.join(INHERIT_SCALE)}: change its Inherit Scale"
+            )
     driven = {fc.data_path for fc in (ob.animation_data.drivers if ob.animation_data else ())}
     for name in chain:
         prefix = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
         if any(p.startswith(prefix) for p in driven):
-            raise WalkerError(f"bone '{name}' of armature '{ob.name}' has drivers on its transform; "
-                              f"Walker evaluates keyed channels only: remove or bake the drivers")
+            raise WalkerError(
+                f"bone '{name}' of armature '{ob.name}' has drivers on its transform; "
+                f"Walker evaluates keyed channels only: remove or bake the drivers"
+            )
 
 
 def walk_curves(action, ob, role):
@@ -109,11 +120,13 @@ def walk_curves(action, ob, role):
         raise WalkerError(f"no Action given for the {role} walk")
     slot = actions.object_slot(action, ob)
     if slot is None and len(action.slots) > 1:
-        raise WalkerError(f"Action '{action.name}' ({role} walk) has {len(action.slots)} slots and none is "
-                          f"assigned to or named after armature '{ob.name}'; rename the slot meant for this rig")
+        raise WalkerError(
+            f"Action '{action.name}' ({role} walk) has {len(action.slots)} slots and none is "
+            f"assigned to or named after armature '{ob.name}'; rename the slot meant for this rig"
+        )
     bag = actions.channelbag(action, slot) if slot else None
     found, foreign = {}, set()
-    for fc in (bag.fcurves if bag else ()):
+    for fc in bag.fcurves if bag else ():
         bone, prop = _pose_channel(fc)
         if prop not in PROPS or len(fc.keyframe_points) == 0:
             continue
@@ -122,12 +135,14 @@ def walk_curves(action, ob, role):
         else:
             foreign.add(bone)
     if not any(len(fc.keyframe_points) for fc in (bag.fcurves if bag else ())):
-        raise WalkerError(f"Action '{action.name}' ({role} walk) has no keys; key a walk cycle in it "
-                          f"or pick another Action")
+        raise WalkerError(
+            f"Action '{action.name}' ({role} walk) has no keys; key a walk cycle in it or pick another Action"
+        )
     if not found:
         raise WalkerError(
             f"Action '{action.name}' ({role} walk) has no keyed channels for the bones of armature "
-            f"'{ob.name}'; pick a walk made for this rig")
+            f"'{ob.name}'; pick a walk made for this rig"
+        )
     return found, sorted(foreign)
 
 
@@ -174,8 +189,11 @@ class CurveSampler:
             group = by_frames.setdefault(co[0::2].tobytes(), (co[0::2], [], []))
             group[1].append(k)
             group[2].append(co[1::2])
-        self.groups = [(frames, ks, np.array(vs, dtype=float)) for frames, ks, vs in by_frames.values()
-                       if len(frames) == 1 or (frames[1:] - frames[:-1]).min() >= KEY_GAP]
+        self.groups = [
+            (frames, ks, np.array(vs, dtype=float))
+            for frames, ks, vs in by_frames.values()
+            if len(frames) == 1 or (frames[1:] - frames[:-1]).min() >= KEY_GAP
+        ]
 
     def __call__(self, times):
         times = np.asarray(times, dtype=float)
@@ -212,8 +230,11 @@ def ground(ob, depsgraph):
     try:
         key = (ob.name, np.array(ob_eval.matrix_world), *_mesh_fingerprint(me))
         cached = _GROUND.get("last")
-        if cached is not None and len(cached[0]) == len(key) and all(
-                a == b if isinstance(a, str) else np.array_equal(a, b) for a, b in zip(cached[0], key)):
+        if (
+            cached is not None
+            and len(cached[0]) == len(key)
+            and all(a == b if isinstance(a, str) else np.array_equal(a, b) for a, b in zip(cached[0], key))
+        ):
             return cached[1].fresh()  # the very same triangles: the tree is reused, nothing counted
         me.calc_loop_triangles()
         tris = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
@@ -240,10 +261,18 @@ def _mesh_fingerprint(me):
     Positions and corners are attributes, read whole; a mesh without them (none Walker supports) is
     read through its vertices and loops instead.
     """
-    pos = _bulk(me, ("position", "FLOAT_VECTOR", "POINT", "vector"), (me.vertices, "co"),
-                np.empty(len(me.vertices) * 3, dtype=np.float32))  # Blender's own types: read in bulk
-    corners = _bulk(me, (".corner_vert", "INT", "CORNER", "value"), (me.loops, "vertex_index"),
-                    np.empty(len(me.loops), dtype=np.int32))
+    pos = _bulk(
+        me,
+        ("position", "FLOAT_VECTOR", "POINT", "vector"),
+        (me.vertices, "co"),
+        np.empty(len(me.vertices) * 3, dtype=np.float32),
+    )  # Blender's own types: read in bulk
+    corners = _bulk(
+        me,
+        (".corner_vert", "INT", "CORNER", "value"),
+        (me.loops, "vertex_index"),
+        np.empty(len(me.loops), dtype=np.int32),
+    )
     starts = np.empty(len(me.polygons), dtype=np.int32)
     me.polygons.foreach_get("loop_start", starts)
     return pos, corners, starts
@@ -268,8 +297,10 @@ def route(ob, depsgraph, warnings):
         raise WalkerError(f"path '{ob.name}' has no splines; draw a curve")
     spline = ob.data.splines[0]
     if len(ob.data.splines) > 1:
-        warnings.append(f"path '{ob.name}' has {len(ob.data.splines)} splines; the walker follows the first "
-                        f"and ignores the other {len(ob.data.splines) - 1}")
+        warnings.append(
+            f"path '{ob.name}' has {len(ob.data.splines)} splines; the walker follows the first "
+            f"and ignores the other {len(ob.data.splines) - 1}"
+        )
     if spline.type == "BEZIER":
         pts = _bezier_points(spline)
     elif spline.type == "POLY":
@@ -295,8 +326,11 @@ def _bezier_points(spline):
         spline.bezier_points.foreach_get(prop, a)
         key.append(a)
     cached = _BEZIER.get("last")
-    if cached is not None and cached[0][0] == key[0] and all(
-            np.array_equal(a, b) for a, b in zip(cached[0][1:], key[1:])):
+    if (
+        cached is not None
+        and cached[0][0] == key[0]
+        and all(np.array_equal(a, b) for a, b in zip(cached[0][1:], key[1:]))
+    ):
         return cached[1].copy()
     bp = list(spline.bezier_points)
     pairs = list(zip(bp[:-1], bp[1:])) + ([(bp[-1], bp[0])] if spline.use_cyclic_u else [])

@@ -131,8 +131,9 @@ def retarget_walk(src, src_map, src_pts, dst, dst_map, dst_pts, walk, plane):
     want = _wanted_rotations(s, t, mats)
     hips = _hips_position(s, t, mats, want, k)
     ankles = {side: _ankle_target(s, t, mats, k, _plane(plane), side) for side in "LR"}
-    poles = {side: knee_bend(mats, Leg(*(s.bone(f"{r}.{side}") for r in ("thigh", "shin", "foot"))))
-             for side in "LR"}  # each target knee bends toward the demo knee
+    poles = {
+        side: knee_bend(mats, Leg(*(s.bone(f"{r}.{side}") for r in ("thigh", "shin", "foot")))) for side in "LR"
+    }  # each target knee bends toward the demo knee
     out, reach, poses = _solve(t, want, hips, ankles, poles, 0.0)
     if reach > REACH:  # the hips lowered (once per walk) so that both legs reach
         out, _, _ = _solve(t, want, hips, ankles, poles, _needed_drop(t, poses, ankles))
@@ -160,8 +161,7 @@ def _hips_position(s, t, mats, want, k):
     stand_s = np.mean([src.rest[b][2, 3] for b in thighs_s]) - s.point("left_heel")[2]
     stand_t = np.mean([dst.rest[b][2, 3] for b in thighs_t]) - t.point("left_heel")[2]
     off_t = 0.5 * sum(dst.rest[b][:3, 3] for b in thighs_t) - dst.rest[hips_t][:3, 3]
-    return k * mid_s + np.array([0.0, 0.0, stand_t - k * stand_s]) - want[hips_t] @ (
-        dst.rest[hips_t][:3, :3].T @ off_t)
+    return k * mid_s + np.array([0.0, 0.0, stand_t - k * stand_s]) - want[hips_t] @ (dst.rest[hips_t][:3, :3].T @ off_t)
 
 
 def _ankle_target(s, t, mats, k, plane, side):

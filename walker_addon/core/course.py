@@ -16,16 +16,16 @@ class Course:
     """The route sampled at arc lengths `s`: each sample's place, heading, the ground under it and
     its slopes; for a bake, one sample a frame (`frames`) and the route's `grid` beside it."""
 
-    s: np.ndarray        # (N,) metres along the route
-    pos: np.ndarray      # (N, 2) world XY
+    s: np.ndarray  # (N,) metres along the route
+    pos: np.ndarray  # (N, 2) world XY
     heading: np.ndarray  # (N, 2) unit, horizontal
-    ground: np.ndarray   # (N, 3) the terrain's point under each sample
-    normal: np.ndarray   # (N, 3) its normal there
-    hit: np.ndarray      # (N,) whether the terrain has ground there
-    theta: np.ndarray    # (N,) slope along the heading, radians (uphill > 0)
-    phi: np.ndarray      # (N,) slope across it (ground rising to the left > 0)
-    frames: np.ndarray | None = None   # (N,) the frame of each sample, for a bake's course
-    grid: "Course | None" = None       # the route every GRID metres, from along()
+    ground: np.ndarray  # (N, 3) the terrain's point under each sample
+    normal: np.ndarray  # (N, 3) its normal there
+    hit: np.ndarray  # (N,) whether the terrain has ground there
+    theta: np.ndarray  # (N,) slope along the heading, radians (uphill > 0)
+    phi: np.ndarray  # (N,) slope across it (ground rising to the left > 0)
+    frames: np.ndarray | None = None  # (N,) the frame of each sample, for a bake's course
+    grid: "Course | None" = None  # the route every GRID metres, from along()
 
     @property
     def weights(self):
@@ -53,7 +53,7 @@ def along(route, ground, s_max=None):
     `s_max`, only as far as the first of those samples at or past it (the same samples, fewer casts)."""
     s = np.linspace(0.0, route.length, max(int(math.ceil(route.length / GRID)), 1) + 1)
     if s_max is not None:
-        s = s[:max(int(np.searchsorted(s, s_max, side="left")) + 1, 2)]
+        s = s[: max(int(np.searchsorted(s, s_max, side="left")) + 1, 2)]
     return sample(route, ground, s)
 
 
@@ -84,8 +84,9 @@ def footprint_slopes(grid, s, heading, window):
     integral = np.vstack([np.zeros(3), np.cumsum((n[:-1] + n[1:]) / 2 * ds, axis=0)])
     a = np.clip(s - window / 2, 0.0, grid.s[-1])
     b = np.clip(s + window / 2, 0.0, grid.s[-1])
-    mean = np.stack([np.interp(b, grid.s, integral[:, k]) - np.interp(a, grid.s, integral[:, k])
-                     for k in range(3)], axis=1)
+    mean = np.stack(
+        [np.interp(b, grid.s, integral[:, k]) - np.interp(a, grid.s, integral[:, k]) for k in range(3)], axis=1
+    )
     point = b - a < 1e-9  # a zero-length window (or route): the normal at the point itself
     mean[point] = np.stack([np.interp(s[point], grid.s, n[:, k]) for k in range(3)], axis=1)
     return slopes(heading, mean / np.linalg.norm(mean, axis=1, keepdims=True))

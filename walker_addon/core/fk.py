@@ -12,15 +12,15 @@ class Rig:
     """An armature's rest data and its pose bones' current values, as arrays."""
 
     names: list
-    parents: np.ndarray   # (B,) parent index or -1; parents come before children
-    rest: np.ndarray      # (B, 4, 4) bone.matrix_local, armature space
-    lengths: np.ndarray   # (B,)
+    parents: np.ndarray  # (B,) parent index or -1; parents come before children
+    rest: np.ndarray  # (B, 4, 4) bone.matrix_local, armature space
+    lengths: np.ndarray  # (B,)
     connected: np.ndarray  # (B,) bool: a connected bone's location is ignored
     inherit_rotation: np.ndarray  # (B,) bool
-    inherit_scale: list   # bone.inherit_scale: one of INHERIT_SCALE
+    inherit_scale: list  # bone.inherit_scale: one of INHERIT_SCALE
     local_location: np.ndarray  # (B,) bool
-    modes: list           # pose bone rotation_mode
-    current: dict         # prop -> (B, n) current pose-bone values, used where nothing is keyed
+    modes: list  # pose bone rotation_mode
+    current: dict  # prop -> (B, n) current pose-bone values, used where nothing is keyed
 
     def index(self, name):
         return self.names.index(name)
@@ -119,8 +119,8 @@ def armature_matrices(rig, layout, pose, bones, chunk=CHUNK):
         return _chain_matrices(rig, layout, pose, chain)
     out = {b: np.empty((n, 4, 4)) for b in chain}
     for a in range(0, n, chunk):
-        for b, m in _chain_matrices(rig, layout, pose[a:a + chunk], chain).items():
-            out[b][a:a + chunk] = m
+        for b, m in _chain_matrices(rig, layout, pose[a : a + chunk], chain).items():
+            out[b][a : a + chunk] = m
     return out
 
 

@@ -40,20 +40,25 @@ def stride(grid, contacts, root_head, forward):
 
 # Each base walk's ground plane, as its normal in the upright rig frame with the rig facing +X
 # (docs/method.md: the five walks are authored on flat ground and on 45° slopes).
-WALK_NORMALS = np.array([
-    (0.0, 0.0, 1.0),       # flat
-    (-1.0, 0.0, 1.0),      # uphill: the ground rises ahead
-    (1.0, 0.0, 1.0),       # downhill
-    (0.0, -1.0, 1.0),      # across, the left side (+Y when facing +X) high
-    (0.0, 1.0, 1.0),       # across, the right side high
-]) / np.array([1.0, np.sqrt(2), np.sqrt(2), np.sqrt(2), np.sqrt(2)])[:, None]
+WALK_NORMALS = (
+    np.array(
+        [
+            (0.0, 0.0, 1.0),  # flat
+            (-1.0, 0.0, 1.0),  # uphill: the ground rises ahead
+            (1.0, 0.0, 1.0),  # downhill
+            (0.0, -1.0, 1.0),  # across, the left side (+Y when facing +X) high
+            (0.0, 1.0, 1.0),  # across, the right side high
+        ]
+    )
+    / np.array([1.0, np.sqrt(2), np.sqrt(2), np.sqrt(2), np.sqrt(2)])[:, None]
+)
 # The same normals in the armature space of the demo rig, which faces -Y: the upright frame turned by
 # -90° about Z, (x, y, z) -> (y, -x, z) (an exact permutation, so each is still a unit vector to the bit).
 FACING_MINUS_Y = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 DEMO_WALK_NORMALS = WALK_NORMALS @ FACING_MINUS_Y.T
 
 PLANTED_HEIGHT = 0.03  # metres above the walk's own ground at which a foot still counts as planted
-FLAT_HEIGHT = 0.01     # metres: a planted foot is flat while both its heel and toe are this low
+FLAT_HEIGHT = 0.01  # metres: a planted foot is flat while both its heel and toe are this low
 
 
 def planted(grid, contacts, forward, travel, stride_value, normal):

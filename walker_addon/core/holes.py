@@ -19,8 +19,10 @@ class HeldGround:
     def __init__(self, ground, grid, route_name):
         hit = grid.hit
         if not hit.any():
-            raise WalkerError(f"terrain '{ground.name}' has no ground anywhere under path '{route_name}'; "
-                              f"move the path over the terrain")
+            raise WalkerError(
+                f"terrain '{ground.name}' has no ground anywhere under path '{route_name}'; "
+                f"move the path over the terrain"
+            )
         self.base = ground
         idx = np.arange(len(hit))
         last = np.maximum.accumulate(np.where(hit, idx, -1))

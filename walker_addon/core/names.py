@@ -27,7 +27,8 @@ WALK_PATTERNS = {
 _PRESETS = []
 # The roles a walk retargets, parents first (the heel and toe-end roles only place contact points).
 ROLES_RETARGET = ("hips", "spine", "chest", "neck", "head") + tuple(
-    f"{r}.{s}" for s in "LR" for r in ("upper_arm", "forearm", "thigh", "shin", "foot", "toe"))
+    f"{r}.{s}" for s in "LR" for r in ("upper_arm", "forearm", "thigh", "shin", "foot", "toe")
+)
 
 
 def rig_presets():
@@ -118,7 +119,8 @@ def resolve_contacts(bone_names, given=None):
         return found[0]["name"], found[2]
     raise WalkerError(
         "cannot find heel and toe bones on this armature; pass --contacts "
-        "left_heel=BONE:head,left_toe=BONE:tail,right_heel=BONE:head,right_toe=BONE:tail")
+        "left_heel=BONE:head,left_toe=BONE:tail,right_heel=BONE:head,right_toe=BONE:tail"
+    )
 
 
 def check_roles(mapping, what):

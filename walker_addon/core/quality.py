@@ -4,14 +4,14 @@ import numpy as np
 
 from .runs import intervals
 
-CONTACT_HEIGHT = 0.05   # GMD: a foot is in contact within 5 cm of the ground on two consecutive frames
-SKATE_SPEED = 0.5       # GMD: m/s of horizontal speed above which a foot in contact skates
-SKATE_WINDOW = 5        # frames
+CONTACT_HEIGHT = 0.05  # GMD: a foot is in contact within 5 cm of the ground on two consecutive frames
+SKATE_SPEED = 0.5  # GMD: m/s of horizontal speed above which a foot in contact skates
+SKATE_WINDOW = 5  # frames
 # Drift follows a contact point while it rests on the ground: within TOUCHING (the penetration
 # tolerance) of its lowest in the stance, if that lowest is within RESTING (the float target) of the
 # ground. A foot hovering a few millimetres while it slides counts; a heel lifting off does not.
-TOUCHING = 0.002        # metres
-RESTING = 0.005         # metres
+TOUCHING = 0.002  # metres
+RESTING = 0.005  # metres
 
 
 def _mm(value):
@@ -46,8 +46,8 @@ def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls):
         for s, e in intervals(planted[:, j]):
             worst = 0.0
             for c in (2 * j, 2 * j + 1):
-                lowest = max(gap[s:e + 1, c].min(), 0.0)
-                touching = np.flatnonzero(gap[s:e + 1, c] - lowest < TOUCHING) + s if lowest <= RESTING else []
+                lowest = max(gap[s : e + 1, c].min(), 0.0)
+                touching = np.flatnonzero(gap[s : e + 1, c] - lowest < TOUCHING) + s if lowest <= RESTING else []
                 if len(touching) > 1:
                     xy = points[touching, c, :2]
                     worst = max(worst, float(np.linalg.norm(xy - xy[0], axis=1).max()))
@@ -56,13 +56,15 @@ def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls):
     speed = np.zeros((n, 2))
     speed[1:] = np.linalg.norm(np.diff(balls[..., :2], axis=0), axis=2) * fps
     kernel = np.ones(SKATE_WINDOW) / SKATE_WINDOW
-    window = np.stack([np.convolve(np.pad(speed[:, j], SKATE_WINDOW // 2, mode="edge"), kernel, mode="valid")
-                       for j in range(2)], axis=1)
+    window = np.stack(
+        [np.convolve(np.pad(speed[:, j], SKATE_WINDOW // 2, mode="edge"), kernel, mode="valid") for j in range(2)],
+        axis=1,
+    )
     low = _height_over(balls, points, ground_z) < CONTACT_HEIGHT
     contact = low & np.vstack([low[1:], low[-1:]])
     skating = (contact & (speed > SKATE_SPEED) & (window > SKATE_SPEED)).any(axis=1)
 
-    jerk = np.diff(pelvis_z, 3) * fps ** 3 if n > 3 else np.zeros(1)
+    jerk = np.diff(pelvis_z, 3) * fps**3 if n > 3 else np.zeros(1)
     return {
         "penetration_max_mm": _mm(max(0.0, -gap.min())),
         "stance_float_max_mm": _mm(stance_gap.max()) if stance_gap.size else 0.0,
@@ -73,5 +75,5 @@ def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls):
         "skating_ratio": round(float(skating.mean()), 4),
         "knee_hyperextension_frames": int(hyperextended.any(axis=1).sum()),
         "pelvis_jerk_max_m_s3": round(float(np.abs(jerk).max()), 2),
-        "pelvis_jerk_rms_m_s3": round(float(np.sqrt(np.mean(jerk ** 2))), 2),
+        "pelvis_jerk_rms_m_s3": round(float(np.sqrt(np.mean(jerk**2))), 2),
     }

@@ -19,7 +19,7 @@ def rounded(a, digits):
     """
     a = np.asarray(a, dtype=float)
     out = np.round(a, digits)
-    scaled = a * 10.0 ** digits
+    scaled = a * 10.0**digits
     with np.errstate(invalid="ignore"):
         near = np.abs(np.abs(scaled - np.floor(scaled)) - 0.5) <= 1e-9 * np.maximum(1.0, np.abs(scaled))
     for i in zip(*np.nonzero(near)):
@@ -33,10 +33,10 @@ class Summary:
 
     action: str
     fps: float
-    strides: dict          # role -> metres per cycle (None where not derived)
+    strides: dict  # role -> metres per cycle (None where not derived)
     seconds: float
-    casts: int             # ray casts made
-    contacts: str          # the preset (or "given") the heel and toe points came from
+    casts: int  # ray casts made
+    contacts: str  # the preset (or "given") the heel and toe points came from
     warnings: list
     simplify: dict | None = None
 
@@ -50,13 +50,33 @@ def build_report(course, placed, played, summary):
 def _rows(course, placed):
     w, ground = course.weights, course.ground
     heading_deg = np.degrees(np.arctan2(course.heading[:, 1], course.heading[:, 0]))
-    columns = zip(np.asarray(course.frames).tolist(), rounded(np.degrees(course.theta), 4),
-                  rounded(np.degrees(course.phi), 4), rounded(w.fb, 5), rounded(w.lr, 5), rounded(course.pos, 5),
-                  rounded(heading_deg, 3), rounded(ground, 5), rounded(placed.offset - ground[:, 2], 5),
-                  np.asarray(placed.support).tolist(), np.asarray(placed.planted[:, :2], dtype=bool).tolist())
+    columns = zip(
+        np.asarray(course.frames).tolist(),
+        rounded(np.degrees(course.theta), 4),
+        rounded(np.degrees(course.phi), 4),
+        rounded(w.fb, 5),
+        rounded(w.lr, 5),
+        rounded(course.pos, 5),
+        rounded(heading_deg, 3),
+        rounded(ground, 5),
+        rounded(placed.offset - ground[:, 2], 5),
+        np.asarray(placed.support).tolist(),
+        np.asarray(placed.planted[:, :2], dtype=bool).tolist(),
+    )
     return [
-        {"frame": int(f), "theta": t, "phi": p, "w_fb": wf, "w_lr": wl, "position": xyz, "heading": h, "ground": g,
-         "body_offset": b, "support": CONTACT_ROLES[int(k)], "planted": pl}
+        {
+            "frame": int(f),
+            "theta": t,
+            "phi": p,
+            "w_fb": wf,
+            "w_lr": wl,
+            "position": xyz,
+            "heading": h,
+            "ground": g,
+            "body_offset": b,
+            "support": CONTACT_ROLES[int(k)],
+            "planted": pl,
+        }
         for f, t, p, wf, wl, xyz, h, g, b, k, pl in columns
     ]
 

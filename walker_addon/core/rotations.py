@@ -66,12 +66,15 @@ def matrix_to_euler(m, order="XYZ"):
 def quat_multiply(a, b):
     aw, ax, ay, az = np.moveaxis(a, -1, 0)
     bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ], axis=-1)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
 
 
 def matrix_to_quat(m):
@@ -83,12 +86,15 @@ def matrix_to_quat(m):
     d0, d1, d2 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
     s21, s02, s10 = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]
     a01, a02, a12 = m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1]
-    candidates = np.stack([
-        np.stack([1 + d0 + d1 + d2, s21, s02, s10], -1),
-        np.stack([s21, 1 + d0 - d1 - d2, a01, a02], -1),
-        np.stack([s02, a01, 1 - d0 + d1 - d2, a12], -1),
-        np.stack([s10, a02, a12, 1 - d0 - d1 + d2], -1),
-    ], -2)  # row k is 4 * q * q[k]
+    candidates = np.stack(
+        [
+            np.stack([1 + d0 + d1 + d2, s21, s02, s10], -1),
+            np.stack([s21, 1 + d0 - d1 - d2, a01, a02], -1),
+            np.stack([s02, a01, 1 - d0 + d1 - d2, a12], -1),
+            np.stack([s10, a02, a12, 1 - d0 - d1 + d2], -1),
+        ],
+        -2,
+    )  # row k is 4 * q * q[k]
     k = np.argmax(np.stack([d0 + d1 + d2, d0, d1, d2], -1), axis=-1)
     q = np.take_along_axis(candidates, k[..., None, None], axis=-2)[..., 0, :]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)

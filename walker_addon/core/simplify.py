@@ -78,5 +78,9 @@ def reduce(frames, values, tol):
 def max_error(frames, values, keys):
     """(C,) largest difference, over every frame, between values (F, C) and the keyed curves."""
     dense = np.asarray(values, dtype=np.float32).astype(float)
-    return np.array([np.abs(np.interp(frames, kf, np.float32(kv).astype(float)) - dense[:, k]).max()
-                     for k, (kf, kv) in enumerate(keys)])
+    return np.array(
+        [
+            np.abs(np.interp(frames, kf, np.float32(kv).astype(float)) - dense[:, k]).max()
+            for k, (kf, kv) in enumerate(keys)
+        ]
+    )

@@ -25,10 +25,10 @@ def weights(theta, phi):
 class Weights:
     """Per frame (or route sample), the blend weights and the side walks they choose (eq. 2-3)."""
 
-    fb: np.ndarray          # w_fb, toward the uphill or downhill walk
-    lr: np.ndarray          # w_lr, toward the left-high or right-high walk
-    uphill: np.ndarray      # θ >= 0: the uphill walk, else the downhill one
-    left_high: np.ndarray   # φ >= 0: the left-high walk, else the right-high one
+    fb: np.ndarray  # w_fb, toward the uphill or downhill walk
+    lr: np.ndarray  # w_lr, toward the left-high or right-high walk
+    uphill: np.ndarray  # θ >= 0: the uphill walk, else the downhill one
+    left_high: np.ndarray  # φ >= 0: the left-high walk, else the right-high one
 
     @classmethod
     def of(cls, theta, phi):

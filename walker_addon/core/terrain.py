@@ -72,10 +72,10 @@ class Ground:
         follow, by = todo[others], leads[which.ravel()[others]]  # the rest, and their cell's first point
         answered = np.zeros(len(follow), dtype=bool)
         for a in range(0, len(follow), POINTS):
-            f, lead = follow[a:a + POINTS], by[a:a + POINTS]
+            f, lead = follow[a : a + POINTS], by[a : a + POINTS]
             cand = np.flatnonzero(~np.isnan(pts[lead, 0]))
             p, n, t = pts[f], nrm[f], tri[f]
-            answered[a:a + POINTS] = self._planes(xy[f], cand, tri[lead[cand]], p, n, t)
+            answered[a : a + POINTS] = self._planes(xy[f], cand, tri[lead[cand]], p, n, t)
             pts[f], nrm[f], tri[f] = p, n, t
         again = follow[~answered]  # outside their cell's first triangle, or under a miss: cast too
         self._cast(xy, again, pts, nrm, tri)
@@ -95,7 +95,7 @@ class Ground:
 
     def _cast(self, xy, rows, pts, nrm, tri):
         for a in range(0, len(rows), RAYS):  # the rays' answers are Python objects: a batch at a time
-            self._rays(xy, rows[a:a + RAYS], pts, nrm, tri)
+            self._rays(xy, rows[a : a + RAYS], pts, nrm, tri)
 
     def _rays(self, xy, rows, pts, nrm, tri):
         """Cast the rays under xy[rows] into pts, nrm and tri (rows with no hit are left as they are)."""
@@ -158,8 +158,13 @@ class Ground:
         pts[cand, :2] = xy[cand]
         pts[cand, 2] = a[:, 2] + w1 * (b[:, 2] - a[:, 2]) + w2 * (c[:, 2] - a[:, 2])
         u, v = b - a, c - a  # their cross product, as np.cross works it out, without its overhead
-        n = np.column_stack([u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1], u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
-                             u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]])
+        n = np.column_stack(
+            [
+                u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
+                u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+                u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
+            ]
+        )
         nrm[cand] = n / np.linalg.norm(n, axis=1, keepdims=True)
         tri[cand] = t
         known[cand] = True

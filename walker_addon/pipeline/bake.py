@@ -42,8 +42,16 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     del pose, grounded  # the blended pose's matrices go before a million keys are written
     progress(0.8, "Writing the Action")
     action, played, simplified = output.write_checked(job, name, course, placed, progress)
-    summary = Summary(action.name, job.fps, dict(zip(ROLES, measured.strides)), time.perf_counter() - t0,
-                      job.ground.casts, job.preset, job.warnings, simplified)
+    summary = Summary(
+        action.name,
+        job.fps,
+        dict(zip(ROLES, measured.strides)),
+        time.perf_counter() - t0,
+        job.ground.casts,
+        job.preset,
+        job.warnings,
+        simplified,
+    )
     return Result(action, build_report(course, placed, played, summary), job.warnings)
 
 

@@ -1,6 +1,5 @@
 """Checks on a bake's course and on its result as Blender plays it."""
 
-
 import math
 from dataclasses import dataclass
 
@@ -34,10 +33,12 @@ def cliffs(job, c):
         frames = c.frames[[int(np.argmin(np.abs(c.s - s[i])))]]
     rises = f"rises {rise[i]:.2f} m" if rise[i] > 0 else f"drops {-rise[i]:.2f} m"
     how = f"the ground {rises} within {s[i + 1] - s[i]:.2f} m" if steep[i] else "the ground's normal is level"
-    raise WalkerError(f"terrain '{job.ground.name}' has a vertical cliff under path '{job.route.name}' "
-                      f"{s[i]:.2f} m along it, at frame{'s' if len(frames) > 1 else ''} {frame_ranges(frames)} "
-                      f"({how}); Walker cannot walk up or "
-                      f"down a wall: route the path around it or give the terrain a slope there")
+    raise WalkerError(
+        f"terrain '{job.ground.name}' has a vertical cliff under path '{job.route.name}' "
+        f"{s[i]:.2f} m along it, at frame{'s' if len(frames) > 1 else ''} {frame_ranges(frames)} "
+        f"({how}); Walker cannot walk up or "
+        f"down a wall: route the path around it or give the terrain a slope there"
+    )
 
 
 CHECK_FRAMES = 16
@@ -48,9 +49,9 @@ GROUND_TOLERANCE = 0.001  # metres
 class Playback:
     """What Blender's own evaluation of the baked Action showed on the frames it checked."""
 
-    frames: np.ndarray        # the frames checked
+    frames: np.ndarray  # the frames checked
     ground_error: np.ndarray  # metres the support is off the surface on each
-    model_error: np.ndarray   # metres the furthest contact point is from where Walker put it
+    model_error: np.ndarray  # metres the furthest contact point is from where Walker put it
 
 
 def warn_off_model(job, played):
@@ -61,7 +62,8 @@ def warn_off_model(job, played):
             f"as Blender plays the bake, a contact point is {worst * 1000:.1f} mm from where Walker put it "
             f"on frame {played.frames[played.model_error.argmax()]}, and the support "
             f"{played.ground_error.max() * 1000:.1f} mm off the ground: the rig does something Walker's FK "
-            f"does not model")
+            f"does not model"
+        )
 
 
 def grounding(job, frames, predicted, planted):

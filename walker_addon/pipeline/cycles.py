@@ -23,9 +23,9 @@ PHASE_TOLERANCE = 0.1  # of a cycle: walks whose feet land further apart than th
 class Cycles:
     """The five walks measured over one cycle."""
 
-    strides: list          # metres per cycle, ROLES order (None where no stride shows and --speed is given)
-    drift: np.ndarray      # (5, width) root travel per cycle, taken out of walks not in place
-    contacts: np.ndarray   # (planted, flat, height; walk, phase, foot): each walk's contact phases
+    strides: list  # metres per cycle, ROLES order (None where no stride shows and --speed is given)
+    drift: np.ndarray  # (5, width) root travel per cycle, taken out of walks not in place
+    contacts: np.ndarray  # (planted, flat, height; walk, phase, foot): each walk's contact phases
 
 
 def measure(job):
@@ -48,15 +48,17 @@ def strides(job):
     m = len(grid)
     all_pts, all_mats = job.contact_points(samples.reshape(-1, job.layout.width))  # the five walks in one FK
     for k, role in enumerate(ROLES):
-        pts = all_pts[k * m:(k + 1) * m]
-        root_head = None if root is None else all_mats[root][k * m:(k + 1) * m, :3, 3] @ job.upright.T
+        pts = all_pts[k * m : (k + 1) * m]
+        root_head = None if root is None else all_mats[root][k * m : (k + 1) * m, :3, 3] @ job.upright.T
         value, moves = gait.stride(grid, pts, root_head, np.array([1.0, 0.0, 0.0]))
-        planted.append(gait.planted(grid, pts, np.array([1.0, 0.0, 0.0]), value if moves else 0.0, value,
-                                    gait.WALK_NORMALS[k]))
+        planted.append(
+            gait.planted(grid, pts, np.array([1.0, 0.0, 0.0]), value if moves else 0.0, value, gait.WALK_NORMALS[k])
+        )
         if value is None and job.settings.speed is None:
             raise WalkerError(
                 f"walk '{job.walks[role].name}': its stance foot does not travel backward and its root does "
-                f"not move forward, so no stride can be derived; give --speed M/S or check --forward-axis")
+                f"not move forward, so no stride can be derived; give --speed M/S or check --forward-axis"
+            )
         values.append(value)
         if moves:
             drift[k, root_loc] = samples[k][-1, root_loc] - samples[k][0, root_loc]
@@ -72,31 +74,41 @@ def walk_warnings(job, drift):
     for (_, prop), sl in job.layout.slices.items():
         if prop == "rotation_quaternion":  # q and -q are one rotation
             gap[:, sl] = np.minimum(gap[:, sl], np.abs(ends[:, 1, sl] + ends[:, 0, sl]))
-    names_ = {i: f"{b} {p}[{i - sl.start}]" for (b, p), sl in job.layout.slices.items()
-              for i in range(sl.start, sl.stop)}
+    names_ = {
+        i: f"{b} {p}[{i - sl.start}]" for (b, p), sl in job.layout.slices.items() for i in range(sl.start, sl.stop)
+    }
     for k, role in enumerate(ROLES):
         worst = int(np.argmax(np.where(has[k], gap[k], 0.0)))
         if has[k, worst] and gap[k, worst] > CYCLIC_TOLERANCE:
             (fs, fe), walk = job.ranges[k], job.walks[role].name
-            out.append(f"walk '{walk}' is not cyclic: its last frame {fe:g} differs from its first {fs:g} "
-                       f"({names_[worst]} by {gap[k, worst]:.3g}), so the bake jumps at every cycle; "
-                       f"key its last frame as its first")
+            out.append(
+                f"walk '{walk}' is not cyclic: its last frame {fe:g} differs from its first {fs:g} "
+                f"({names_[worst]} by {gap[k, worst]:.3g}), so the bake jumps at every cycle; "
+                f"key its last frame as its first"
+            )
     lengths = [fe - fs for fs, fe in job.ranges]
     if max(lengths) > LENGTH_RATIO * min(lengths):
         listed = ", ".join(f"'{job.walks[r].name}' {n:g}" for r, n in zip(ROLES, lengths))
-        out.append(f"the walks' cycle lengths differ a lot (frames: {listed}); each plays at the flat walk's "
-                   f"{lengths[0]:g} frames a cycle, the others sped up or slowed down: make them one length")
+        out.append(
+            f"the walks' cycle lengths differ a lot (frames: {listed}); each plays at the flat walk's "
+            f"{lengths[0]:g} frames a cycle, the others sped up or slowed down: make them one length"
+        )
     lands = _landings(job, drift)
     for side, foot in (("left", 0), ("right", 1)):
         p0 = lands[0][foot]
         if p0 is None:
             continue
-        far = [k for k in range(1, len(ROLES)) if lands[k][foot] is not None
-               and abs((lands[k][foot] - p0 + 0.5) % 1.0 - 0.5) > PHASE_TOLERANCE]
+        far = [
+            k
+            for k in range(1, len(ROLES))
+            if lands[k][foot] is not None and abs((lands[k][foot] - p0 + 0.5) % 1.0 - 0.5) > PHASE_TOLERANCE
+        ]
         if far:
             at = [f"frame {_frame_at(job, k, lands[k][foot])} of '{job.walks[ROLES[k]].name}'" for k in [0, *far]]
-            out.append(f"the walks' contact frames differ a lot: the {side} foot lands on {', '.join(at)}; "
-                       f"blended out of step the feet slip: shift the cycles so the feet land together")
+            out.append(
+                f"the walks' contact frames differ a lot: the {side} foot lands on {', '.join(at)}; "
+                f"blended out of step the feet slip: shift the cycles so the feet land together"
+            )
     return out
 
 
@@ -110,12 +122,11 @@ def _landings(job, drift):
     out = []
     all_pts, _ = job.contact_points(samples.reshape(-1, job.layout.width))  # the five walks in one FK
     for k in range(len(ROLES)):
-        pts = all_pts[k * len(grid):(k + 1) * len(grid)]
+        pts = all_pts[k * len(grid) : (k + 1) * len(grid)]
         foot = pts.reshape(len(grid), 2, 2, 3).mean(axis=2)[..., 0]  # forward is +X in the upright frame
         back = np.gradient(foot, grid, axis=0)[:-1] < 0  # phase 1 is phase 0 again
         out.append([longest_circular_run_start(back[:, f]) for f in range(2)])
     return [[None if i is None else i / (len(grid) - 1) for i in walk] for walk in out]
-
 
 
 def _frame_at(job, k, phase):

@@ -78,7 +78,20 @@ def bake_recorded(ob, terrain, path, walks, settings, scene=None, progress=None)
         st.previous_action = before
     st.baked_action = result.action
     s = result.report["summary"]
-    st.last_summary = json.dumps({k: s[k] for k in ("action", "frames", "frame_range", "theta_range_deg",
-                                                     "phi_range_deg", "worst_ground_error_mm", "bake_seconds",
-                                                     "mode", "quality")})
+    st.last_summary = json.dumps(
+        {
+            k: s[k]
+            for k in (
+                "action",
+                "frames",
+                "frame_range",
+                "theta_range_deg",
+                "phi_range_deg",
+                "worst_ground_error_mm",
+                "bake_seconds",
+                "mode",
+                "quality",
+            )
+        }
+    )
     return result

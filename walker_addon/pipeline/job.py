@@ -1,6 +1,5 @@
 """One bake's inputs: the settings, and the rig, walks, terrain and path checked and read into arrays."""
 
-
 import math
 from dataclasses import dataclass, field
 
@@ -27,13 +26,13 @@ class Job:
     settings: Settings
     rig: object
     preset: str
-    contacts: dict        # role -> (bone index, "head" | "tail")
-    curves: dict          # role -> {(bone, prop, index): F-curve}
+    contacts: dict  # role -> (bone index, "head" | "tail")
+    curves: dict  # role -> {(bone, prop, index): F-curve}
     layout: Layout
-    ranges: list          # each walk's (frame_start, frame_end), in ROLES order
-    tilt: np.ndarray      # the object's rotation without its heading
-    upright: np.ndarray   # tilt and scale: armature space into the world's orientation at heading 0
-    legs: list            # per foot, its thigh, shin, foot and toe bones for leg IK (None: none found)
+    ranges: list  # each walk's (frame_start, frame_end), in ROLES order
+    tilt: np.ndarray  # the object's rotation without its heading
+    upright: np.ndarray  # tilt and scale: armature space into the world's orientation at heading 0
+    legs: list  # per foot, its thigh, shin, foot and toe bones for leg IK (None: none found)
     ground: object
     route: object
     fps: float
@@ -55,8 +54,10 @@ class Job:
             for r in ROLES:
                 if r not in self.samplers:
                     self.samplers[r] = read.CurveSampler(self.curves[r])
-            out = [self.layout.assemble(self.samplers[r](fs + phase * (fe - fs)), len(phase))
-                   for r, (fs, fe) in zip(ROLES, self.ranges)]
+            out = [
+                self.layout.assemble(self.samplers[r](fs + phase * (fe - fs)), len(phase))
+                for r, (fs, fe) in zip(ROLES, self.ranges)
+            ]
             self.sampled[key] = np.array([o[0] for o in out]), np.array([o[1] for o in out])
         samples, has = self.sampled[key]
         return samples.copy(), has.copy()
@@ -101,8 +102,10 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     for role in ROLES:
         curves[role], foreign = read.walk_curves(walks[role], armature, role)
         if foreign:
-            warnings.append(f"Action '{walks[role].name}' keys bones armature '{armature.name}' lacks, "
-                            f"ignored: {', '.join(foreign)}")
+            warnings.append(
+                f"Action '{walks[role].name}' keys bones armature '{armature.name}' lacks, "
+                f"ignored: {', '.join(foreign)}"
+            )
     keyed = {(b, p) for c in curves.values() for b, p, _ in c}
     contacts = {r: (rig.index(b), end) for r, (b, end) in points.items()}
     legs, fill = [None, None], {}
@@ -110,10 +113,15 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         legs = find_legs(rig, contacts)
         for side, leg in zip(("left", "right"), legs):
             if leg is None:
-                warnings.append(f"armature '{armature.name}' has no thigh and shin above the {side} foot's "
-                                f"heel and toe bones: leg IK, foot locking and alignment are off")
-        for b in ([] if None in legs else [b for leg in legs for b in (leg.thigh, leg.shin, leg.foot, leg.toe)
-                                           if b is not None]):
+                warnings.append(
+                    f"armature '{armature.name}' has no thigh and shin above the {side} foot's "
+                    f"heel and toe bones: leg IK, foot locking and alignment are off"
+                )
+        for b in (
+            []
+            if None in legs
+            else [b for leg in legs for b in (leg.thigh, leg.shin, leg.foot, leg.toe) if b is not None]
+        ):
             group = (rig.names[b], rotation_prop(rig.modes[b]))
             if group not in keyed:  # IK writes it: give it channels, playing its current pose elsewhere
                 keyed.add(group)
@@ -122,16 +130,29 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     ranges = [tuple(walks[r].frame_range) for r in ROLES]
     for role, (fs, fe) in zip(ROLES, ranges):
         if fe - fs < 1:
-            raise WalkerError(f"Action '{walks[role].name}' ({role} walk) spans {fe - fs:g} frames; "
-                              f"a cycle needs more than one")
+            raise WalkerError(
+                f"Action '{walks[role].name}' ({role} walk) spans {fe - fs:g} frames; a cycle needs more than one"
+            )
     depsgraph = bpy.context.evaluated_depsgraph_get()
     return Job(
-        armature=armature, walks=walks, settings=settings, rig=rig, preset=preset,
-        contacts=contacts, curves=curves, layout=layout, legs=legs if None not in legs else [None, None],
-        ranges=ranges, tilt=tilt, upright=tilt @ np.diag(np.array(armature.matrix_basis.to_scale())),
-        ground=read.ground(terrain, depsgraph), route=read.route(path, depsgraph, warnings),
+        armature=armature,
+        walks=walks,
+        settings=settings,
+        rig=rig,
+        preset=preset,
+        contacts=contacts,
+        curves=curves,
+        layout=layout,
+        legs=legs if None not in legs else [None, None],
+        ranges=ranges,
+        tilt=tilt,
+        upright=tilt @ np.diag(np.array(armature.matrix_basis.to_scale())),
+        ground=read.ground(terrain, depsgraph),
+        route=read.route(path, depsgraph, warnings),
         fps=scene.render.fps / scene.render.fps_base,
-        f0=scene.frame_start if settings.frame_start is None else settings.frame_start, warnings=warnings)
+        f0=scene.frame_start if settings.frame_start is None else settings.frame_start,
+        warnings=warnings,
+    )
 
 
 def _tilt(ob, axis):
@@ -145,8 +166,10 @@ def _tilt(ob, axis):
     rot = np.array(ob.matrix_basis.to_quaternion().to_matrix())
     f = rot @ np.array(AXES[axis], dtype=float)
     if math.hypot(f[0], f[1]) < 1e-3:
-        raise WalkerError(f"armature '{ob.name}': its forward axis {axis} points straight up or down; "
-                          f"pass the --forward-axis its character faces")
+        raise WalkerError(
+            f"armature '{ob.name}': its forward axis {axis} points straight up or down; "
+            f"pass the --forward-axis its character faces"
+        )
     psi = math.atan2(f[1], f[0])
     c, s = math.cos(psi), math.sin(psi)
     return np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) @ rot

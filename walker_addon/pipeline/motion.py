@@ -19,26 +19,26 @@ UP = np.array([0, 0, 1.0])
 class Grounded:
     """The paper's grounding of the blended pose, with what the feet stage builds on."""
 
-    body: plant.Body        # the object's rotation and route position per frame
-    yaw: np.ndarray         # (F,) the heading's angle
-    points: np.ndarray      # (F, 4, 3) world heel and toe points with the body at height 0
-    ground_z: np.ndarray    # (F, 4) the terrain's height under them
-    offset: np.ndarray      # (F,) the body height that lands the support point
-    support: np.ndarray     # (F,) which contact point that is
-    mats: dict | None       # the blended pose's armature-space matrices (FK)
-    stance: plant.Stance    # the walks' contact phases, blended as the pose is
+    body: plant.Body  # the object's rotation and route position per frame
+    yaw: np.ndarray  # (F,) the heading's angle
+    points: np.ndarray  # (F, 4, 3) world heel and toe points with the body at height 0
+    ground_z: np.ndarray  # (F, 4) the terrain's height under them
+    offset: np.ndarray  # (F,) the body height that lands the support point
+    support: np.ndarray  # (F,) which contact point that is
+    mats: dict | None  # the blended pose's armature-space matrices (FK)
+    stance: plant.Stance  # the walks' contact phases, blended as the pose is
 
 
 @dataclass
 class Placed:
     """Where the bake puts the body and feet, and how well they sit."""
 
-    pose: np.ndarray        # (F, width) the channels to key
-    offset: np.ndarray      # (F,) the body height
-    support: np.ndarray     # (F,) the contact point nearest the ground
-    points: np.ndarray      # (F, 4, 3) the heel and toe points in the world
-    planted: np.ndarray     # (F, 2) the feet the blended walks plant
-    figures: dict           # quality figures: "paper", and "full" in full mode
+    pose: np.ndarray  # (F, width) the channels to key
+    offset: np.ndarray  # (F,) the body height
+    support: np.ndarray  # (F,) the contact point nearest the ground
+    points: np.ndarray  # (F, 4, 3) the heel and toe points in the world
+    planted: np.ndarray  # (F, 2) the feet the blended walks plant
+    figures: dict  # quality figures: "paper", and "full" in full mode
 
     @property
     def held(self):
@@ -69,31 +69,35 @@ def ground(job, cycles, course, pose):
     at = np.round(gait.phases(len(pose), job.cycle) * (cycles.contacts.shape[2] - 1)).astype(int)
     planted, flat, height = (w.blend(list(g[:, at])) for g in cycles.contacts)
     normal = np.stack([w.blend(gait.WALK_NORMALS[:, k]) for k in range(3)], axis=1)
-    stance = plant.Stance(planted > 0.5, flat > 0.5, height,
-                          unit(np.einsum("fij,fj->fi", rotation_about_z(yaw), normal)))
+    stance = plant.Stance(
+        planted > 0.5, flat > 0.5, height, unit(np.einsum("fij,fj->fi", rotation_about_z(yaw), normal))
+    )
     return Grounded(body, yaw, points, ground_z, offset, support, mats, stance)
 
 
 def paper(job, course, pose, g):
     """The paper's placement: the body at the grounding's offset, the pose as blended."""
     points = g.points + UP * g.offset[:, None, None]
-    figures = {"paper": _figures(job, course, points, g.ground_z, g.stance.planted, g.mats, g.offset,
-                                 np.zeros((len(pose), 2), dtype=bool))}
+    figures = {
+        "paper": _figures(
+            job, course, points, g.ground_z, g.stance.planted, g.mats, g.offset, np.zeros((len(pose), 2), dtype=bool)
+        )
+    }
     return Placed(pose, g.offset, g.support, points, g.stance.planted, figures)
 
 
 def feet(job, course, g, placed):
     """Full mode on top of the paper's placement: the feet locked, aligned and reached by leg IK."""
     posed = plant.Posed(job.rig, job.layout, placed.pose, g.mats, job.legs)
-    pose, offset, hyper = plant.plant(posed, g.body, g.stance, g.points, g.ground_z, job.ground,
-                                      job.settings.uses, job.fps)
+    pose, offset, hyper = plant.plant(
+        posed, g.body, g.stance, g.points, g.ground_z, job.ground, job.settings.uses, job.fps
+    )
     g.mats = posed.mats = None  # let the paper pose's matrices go before the planted pose's are worked out
     up_pts, mats = job.contact_points(pose)
     points = _world(up_pts, g.yaw, course.pos) + UP * offset[:, None, None]
     ground_z = _ground_under(job, points, course.frames)
     support = np.argmin(points[..., 2] - ground_z, axis=1)
-    figures = {**placed.figures,
-               "full": _figures(job, course, points, ground_z, g.stance.planted, mats, offset, hyper)}
+    figures = {**placed.figures, "full": _figures(job, course, points, ground_z, g.stance.planted, mats, offset, hyper)}
     return Placed(pose, offset, support, points, g.stance.planted, figures)
 
 
@@ -106,8 +110,14 @@ def _figures(job, course, points, ground_z, planted, mats, offset, hyper):
 def _world(up_pts, yaw, pos):
     """World points (F, k, 3) of upright-frame points turned by the heading and moved to the route."""
     cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    return np.stack([cos * up_pts[..., 0] - sin * up_pts[..., 1] + pos[:, :1],
-                     sin * up_pts[..., 0] + cos * up_pts[..., 1] + pos[:, 1:], up_pts[..., 2]], axis=-1)
+    return np.stack(
+        [
+            cos * up_pts[..., 0] - sin * up_pts[..., 1] + pos[:, :1],
+            sin * up_pts[..., 0] + cos * up_pts[..., 1] + pos[:, 1:],
+            up_pts[..., 2],
+        ],
+        axis=-1,
+    )
 
 
 def _ground_under(job, world, frames):
@@ -115,9 +125,11 @@ def _ground_under(job, world, frames):
     under, _, hit = job.ground.cast(world[..., :2].reshape(-1, 2), normals=False)
     hit = hit.reshape(world.shape[:2])
     if not hit.all():
-        raise WalkerError(f"terrain '{job.ground.name}' has no ground under the feet at frames "
-                          f"{frame_ranges(frames[~hit.all(axis=1)])}; extend the terrain, keep the path inside it, "
-                          f"or pass --holes hold to walk on over the gaps")
+        raise WalkerError(
+            f"terrain '{job.ground.name}' has no ground under the feet at frames "
+            f"{frame_ranges(frames[~hit.all(axis=1)])}; extend the terrain, keep the path inside it, "
+            f"or pass --holes hold to walk on over the gaps"
+        )
     return under[:, 2].reshape(world.shape[:2])
 
 

@@ -47,8 +47,12 @@ def _simplified(job, frames, keyed):
         return keyed, None
     dense = np.column_stack([ch[3] for ch in keyed])
     keys = simplify.reduce(frames, dense, tol)
-    summary = {"tolerance": tol, "dense_keys": dense.size, "keys": int(sum(len(kf) for kf, _ in keys)),
-               "max_error": float(simplify.max_error(frames, dense, keys).max())}
+    summary = {
+        "tolerance": tol,
+        "dense_keys": dense.size,
+        "keys": int(sum(len(kf) for kf, _ in keys)),
+        "max_error": float(simplify.max_error(frames, dense, keys).max()),
+    }
     return [(path, i, group, kv, kf) for (path, i, group, _), (kf, kv) in zip(keyed, keys)], summary
 
 

@@ -23,14 +23,17 @@ def plan_course(job, cycles):
     window = _window(settings, cycles.strides)
     _refuse_too_long(job.route.length / (step if step else max(cycles.strides) / job.cycle), n_max)
     grid = _grid(job, cycles, step, window, n_max)
-    s = course.arc_lengths(job.route, grid, cycles.strides, job.cycle, step, min(n_max or MAX_FRAMES + 1,
-                                                                                 MAX_FRAMES + 1))
+    s = course.arc_lengths(
+        job.route, grid, cycles.strides, job.cycle, step, min(n_max or MAX_FRAMES + 1, MAX_FRAMES + 1)
+    )
     _refuse_too_long(len(s), None)
     frames = job.f0 + np.arange(len(s))
     _refuse_past_blender(job, frames)
     if n_max is not None and len(s) < n_max:
-        job.warnings.append(f"the walker reaches the end of path '{job.route.name}' at frame "
-                            f"{frames[-1]}, before frame {settings.frame_end}")
+        job.warnings.append(
+            f"the walker reaches the end of path '{job.route.name}' at frame "
+            f"{frames[-1]}, before frame {settings.frame_end}"
+        )
     c = course.sample(job.route, job.ground, s)
     c.frames, c.grid = frames, grid
     if window is not None:
@@ -76,15 +79,19 @@ def _grid(job, cycles, step, window, n_max):
 def _refuse_too_long(frames, n_max):
     """Refuse a bake of MAX_FRAMES or more before it is sampled (`frames` the path would take)."""
     if frames >= MAX_FRAMES and (n_max is None or n_max >= MAX_FRAMES):
-        raise WalkerError(f"the bake would run {MAX_FRAMES:,} frames or more, and Walker bakes at most "
-                          f"{MAX_FRAMES - 1:,}; give a shorter path, a faster --speed or an earlier --frame-end")
+        raise WalkerError(
+            f"the bake would run {MAX_FRAMES:,} frames or more, and Walker bakes at most "
+            f"{MAX_FRAMES - 1:,}; give a shorter path, a faster --speed or an earlier --frame-end"
+        )
 
 
 def _refuse_past_blender(job, frames):
     limit = bpy.types.Scene.bl_rna.properties["frame_current"].hard_max
     if frames[-1] > limit:
-        raise WalkerError(f"the bake would key frames {job.f0}-{frames[-1]}, past Blender's last frame {limit}; "
-                          f"give an earlier --frame-start or an earlier --frame-end")
+        raise WalkerError(
+            f"the bake would key frames {job.f0}-{frames[-1]}, past Blender's last frame {limit}; "
+            f"give an earlier --frame-start or an earlier --frame-end"
+        )
 
 
 def _check_ground(job, c):
@@ -92,13 +99,16 @@ def _check_ground(job, c):
     cliffs."""
     steep = np.degrees(np.maximum(np.abs(c.theta), np.abs(c.phi))) > 45
     if steep.any():
-        job.warnings.append(f"slopes past 45° at frames {frame_ranges(c.frames[steep])}: "
-                            f"the weights are clamped to 1")
+        job.warnings.append(f"slopes past 45° at frames {frame_ranges(c.frames[steep])}: the weights are clamped to 1")
     where = f"terrain '{job.ground.name}' has no ground under path '{job.route.name}' at frames"
     if not c.hit.all():
-        raise WalkerError(f"{where} {frame_ranges(c.frames[~c.hit])}; fill the holes, keep the path over "
-                          f"the terrain, or pass --holes hold to walk on over them")
+        raise WalkerError(
+            f"{where} {frame_ranges(c.frames[~c.hit])}; fill the holes, keep the path over "
+            f"the terrain, or pass --holes hold to walk on over them"
+        )
     if job.settings.holes == "hold" and job.ground.holes(c.pos).any():
-        job.warnings.append(f"{where} {frame_ranges(c.frames[job.ground.holes(c.pos)])}: the walker holds the "
-                            f"last ground before them (--holes hold)")
+        job.warnings.append(
+            f"{where} {frame_ranges(c.frames[job.ground.holes(c.pos)])}: the walker holds the "
+            f"last ground before them (--holes hold)"
+        )
     checks.cliffs(job, c)

@@ -10,21 +10,21 @@ HOLES = ("error", "hold")  # what a bake does over a hole in the terrain under t
 
 @dataclass
 class Settings:
-    frame_start: int | None = None   # default: the scene's start
-    frame_end: int | None = None     # default: where the walker reaches the end of the path
-    speed: float | None = None       # m/s; default: stride-matched
-    forward_axis: str = "-Y"         # the armature's local axis its character faces
-    contacts: dict | None = None     # {role: "BONE:head|tail"}; default: found from bone names
-    action_name: str | None = None   # default: "<armature>_walk"
+    frame_start: int | None = None  # default: the scene's start
+    frame_end: int | None = None  # default: where the walker reaches the end of the path
+    speed: float | None = None  # m/s; default: stride-matched
+    forward_axis: str = "-Y"  # the armature's local axis its character faces
+    contacts: dict | None = None  # {role: "BONE:head|tail"}; default: found from bone names
+    action_name: str | None = None  # default: "<armature>_walk"
     replace: bool = False
-    paper: bool = False              # the paper's method only: switches off everything below
-    foot_ik: bool = True             # plant the feet by two-bone leg IK
-    foot_align: bool = True          # pitch and roll planted feet to the surface
-    foot_lock: bool = True           # keep planted feet fixed in the world for their stance
-    smoothing: bool = True           # slopes from the footprint, not one point
+    paper: bool = False  # the paper's method only: switches off everything below
+    foot_ik: bool = True  # plant the feet by two-bone leg IK
+    foot_align: bool = True  # pitch and roll planted feet to the surface
+    foot_lock: bool = True  # keep planted feet fixed in the world for their stance
+    smoothing: bool = True  # slopes from the footprint, not one point
     smoothing_window: float | None = None  # metres along the path; default: the flat walk's stride
-    simplify: float | None = None    # fewer keys, each curve within this of the dense bake; None: every frame
-    holes: str = "error"             # no ground under the path: "error", or "hold" the last ground over it
+    simplify: float | None = None  # fewer keys, each curve within this of the dense bake; None: every frame
+    holes: str = "error"  # no ground under the path: "error", or "hold" the last ground over it
 
     def uses(self, feature):
         """Whether a feature beyond the paper is on: its own switch, unless paper mode is."""

@@ -55,9 +55,12 @@ class WALKER_OT_bake(bpy.types.Operator):
         s = result.report["summary"]
         for w in result.warnings:
             self.report({"WARNING"}, w)
-        self.report({"INFO"}, f"Baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
-                              f"φ {s['phi_range_deg']}°, ground error ≤ {s['worst_ground_error_mm']} mm, "
-                              f"{s['bake_seconds']} s")
+        self.report(
+            {"INFO"},
+            f"Baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "
+            f"φ {s['phi_range_deg']}°, ground error ≤ {s['worst_ground_error_mm']} mm, "
+            f"{s['bake_seconds']} s",
+        )
         return {"FINISHED"}
 
 
@@ -103,9 +106,13 @@ class WALKER_OT_add_demo(bpy.types.Operator):
 
     rig: bpy.props.EnumProperty(
         name="Rig",
-        items=[("walker", "Walker Demo Rig", "The demo rig the five walks were made on"),
-               ("rigify-metarig", "Rigify Metarig", "Rigify's human metarig, with the five walks retargeted")],
-        default="walker", description="The armature the demo walks on")
+        items=[
+            ("walker", "Walker Demo Rig", "The demo rig the five walks were made on"),
+            ("rigify-metarig", "Rigify Metarig", "Rigify's human metarig, with the five walks retargeted"),
+        ],
+        default="walker",
+        description="The armature the demo walks on",
+    )
 
     @classmethod
     def poll(cls, context):
@@ -122,8 +129,9 @@ class WALKER_OT_add_demo(bpy.types.Operator):
         ob = built["armature"]
         fill(ob, built["walks"], built["terrain"], built["path"])
         st = ob.walker
-        self.report({"INFO"}, f"Added the Walker demo: armature '{ob.name}', terrain '{st.terrain.name}', "
-                              f"path '{st.path.name}'")
+        self.report(
+            {"INFO"}, f"Added the Walker demo: armature '{ob.name}', terrain '{st.terrain.name}', path '{st.path.name}'"
+        )
         return {"FINISHED"}
 
 
@@ -150,8 +158,10 @@ class WALKER_OT_assign_walks(bpy.types.Operator):
                 setattr(st, role, bpy.data.actions[found[role]])
                 filled.append(f"{role}: {found[role]}")
         if not filled:
-            raise WalkerError(f"No Action of armature '{ob.name}' matched an empty slot by name "
-                              f"(flat, uphill, downhill, left_high, right_high); pick them by hand")
+            raise WalkerError(
+                f"No Action of armature '{ob.name}' matched an empty slot by name "
+                f"(flat, uphill, downhill, left_high, right_high); pick them by hand"
+            )
         self.report({"INFO"}, "Assigned " + ", ".join(filled))
         return {"FINISHED"}
 
@@ -202,6 +212,12 @@ class WALKER_OT_analyze_course(bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (WALKER_OT_bake, WALKER_OT_clear_bake, WALKER_OT_add_demo, WALKER_OT_assign_walks,
-           WALKER_OT_detect_contacts, WALKER_OT_analyze_course)
+classes = (
+    WALKER_OT_bake,
+    WALKER_OT_clear_bake,
+    WALKER_OT_add_demo,
+    WALKER_OT_assign_walks,
+    WALKER_OT_detect_contacts,
+    WALKER_OT_analyze_course,
+)
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -20,14 +20,16 @@ def _walk_poll(self, action):
 
 class WalkerPoint(bpy.types.PropertyGroup):
     bone: StringProperty(name="Bone", description="The bone whose head or tail is this contact point")
-    end: EnumProperty(name="End", items=[("head", "Head", "The bone's head"), ("tail", "Tail", "The bone's tail")],
-                      default="head")
+    end: EnumProperty(
+        name="End", items=[("head", "Head", "The bone's head"), ("tail", "Tail", "The bone's tail")], default="head"
+    )
 
 
 def _walk_pointer(role):
     label, text = WALK_LABELS[role]
-    return PointerProperty(name=label, description=text + " (only Actions that key this rig)",
-                           type=bpy.types.Action, poll=_walk_poll)
+    return PointerProperty(
+        name=label, description=text + " (only Actions that key this rig)", type=bpy.types.Action, poll=_walk_poll
+    )
 
 
 class WalkerSettings(bpy.types.PropertyGroup):
@@ -37,50 +39,95 @@ class WalkerSettings(bpy.types.PropertyGroup):
     cross_left_high: _walk_pointer("cross_left_high")
     cross_right_high: _walk_pointer("cross_right_high")
 
-    terrain: PointerProperty(name="Terrain", type=bpy.types.Object, description="The mesh the walker walks on",
-                             poll=lambda self, ob: ob.type == "MESH")
-    path: PointerProperty(name="Path", type=bpy.types.Object, description="The curve the walker follows",
-                          poll=lambda self, ob: ob.type == "CURVE")
+    terrain: PointerProperty(
+        name="Terrain",
+        type=bpy.types.Object,
+        description="The mesh the walker walks on",
+        poll=lambda self, ob: ob.type == "MESH",
+    )
+    path: PointerProperty(
+        name="Path",
+        type=bpy.types.Object,
+        description="The curve the walker follows",
+        poll=lambda self, ob: ob.type == "CURVE",
+    )
     use_scene_start: BoolProperty(name="Scene Start", default=True, description="Start on the scene's first frame")
     frame_start: IntProperty(name="Start", default=1, description="The first baked frame")
-    to_path_end: BoolProperty(name="Until the End of the Path", default=True,
-                              description="Bake until the walker reaches the end of the path")
+    to_path_end: BoolProperty(
+        name="Until the End of the Path", default=True, description="Bake until the walker reaches the end of the path"
+    )
     frame_end: IntProperty(name="End", default=250, description="The last baked frame at most")
-    speed_mode: EnumProperty(name="Speed", default="STRIDE", items=[
-        ("STRIDE", "Stride-Matched", "Advance by the blended stride, so feet in stance do not slide"),
-        ("FIXED", "Fixed", "Walk at a fixed speed")])
-    speed: FloatProperty(name="Speed", default=1.3, min=0.01, soft_max=5.0, unit="VELOCITY",
-                         description="Walking speed in metres per second")
-    holes: EnumProperty(name="Holes", default="error", items=[
-        ("error", "Stop", "Stop with an error naming the frames where the path has no ground under it"),
-        ("hold", "Hold Last Ground", "Walk on over holes on the last ground before them, with a warning")],
-        description="What to do where the terrain has no ground under the path")
-    forward_axis: EnumProperty(name="Forward Axis", items=AXIS_ITEMS, default="-Y",
-                               description="The armature's local axis its character faces")
+    speed_mode: EnumProperty(
+        name="Speed",
+        default="STRIDE",
+        items=[
+            ("STRIDE", "Stride-Matched", "Advance by the blended stride, so feet in stance do not slide"),
+            ("FIXED", "Fixed", "Walk at a fixed speed"),
+        ],
+    )
+    speed: FloatProperty(
+        name="Speed",
+        default=1.3,
+        min=0.01,
+        soft_max=5.0,
+        unit="VELOCITY",
+        description="Walking speed in metres per second",
+    )
+    holes: EnumProperty(
+        name="Holes",
+        default="error",
+        items=[
+            ("error", "Stop", "Stop with an error naming the frames where the path has no ground under it"),
+            ("hold", "Hold Last Ground", "Walk on over holes on the last ground before them, with a warning"),
+        ],
+        description="What to do where the terrain has no ground under the path",
+    )
+    forward_axis: EnumProperty(
+        name="Forward Axis", items=AXIS_ITEMS, default="-Y", description="The armature's local axis its character faces"
+    )
 
     left_heel: PointerProperty(type=WalkerPoint, name="Left Heel")
     left_toe: PointerProperty(type=WalkerPoint, name="Left Toe")
     right_heel: PointerProperty(type=WalkerPoint, name="Right Heel")
     right_toe: PointerProperty(type=WalkerPoint, name="Right Toe")
-    paper: BoolProperty(name="Paper Mode", default=False,
-                        description="The paper's method only: the blend and the body-height correction")
-    foot_ik: BoolProperty(name="Leg IK", default=True,
-                          description="Plant the feet by two-bone leg IK (stance locking needs it)")
-    foot_align: BoolProperty(name="Align Feet", default=True,
-                             description="Pitch and roll planted feet to the surface, at most 45°")
-    foot_lock: BoolProperty(name="Lock Stance", default=True,
-                            description="Keep planted feet fixed in the world for their whole stance")
-    smoothing: BoolProperty(name="Smooth Slopes", default=True,
-                            description="Take the slopes from the terrain under the whole footprint")
-    smoothing_window: FloatProperty(name="Window", default=0.0, min=0.0, soft_max=5.0, unit="LENGTH",
-                                    description="Footprint length along the path (0: one stride of the flat walk)")
+    paper: BoolProperty(
+        name="Paper Mode",
+        default=False,
+        description="The paper's method only: the blend and the body-height correction",
+    )
+    foot_ik: BoolProperty(
+        name="Leg IK", default=True, description="Plant the feet by two-bone leg IK (stance locking needs it)"
+    )
+    foot_align: BoolProperty(
+        name="Align Feet", default=True, description="Pitch and roll planted feet to the surface, at most 45°"
+    )
+    foot_lock: BoolProperty(
+        name="Lock Stance", default=True, description="Keep planted feet fixed in the world for their whole stance"
+    )
+    smoothing: BoolProperty(
+        name="Smooth Slopes", default=True, description="Take the slopes from the terrain under the whole footprint"
+    )
+    smoothing_window: FloatProperty(
+        name="Window",
+        default=0.0,
+        min=0.0,
+        soft_max=5.0,
+        unit="LENGTH",
+        description="Footprint length along the path (0: one stride of the flat walk)",
+    )
 
     action_name: StringProperty(name="Action Name", description="Name of the baked Action (empty: <armature>_walk)")
-    replace: BoolProperty(name="Replace Existing", default=False,
-                          description="Replace an Action of that name; this rig's own last bake is always replaced")
+    replace: BoolProperty(
+        name="Replace Existing",
+        default=False,
+        description="Replace an Action of that name; this rig's own last bake is always replaced",
+    )
     baked_action: PointerProperty(type=bpy.types.Action, name="Baked Action", description="The last bake")
-    previous_action: PointerProperty(type=bpy.types.Action, name="Previous Action",
-                                     description="The Action assigned before the bake, restored by Clear Bake")
+    previous_action: PointerProperty(
+        type=bpy.types.Action,
+        name="Previous Action",
+        description="The Action assigned before the bake, restored by Clear Bake",
+    )
     last_summary: StringProperty(name="Last Bake", description="Summary of the last bake, as JSON")
 
     def walks(self):

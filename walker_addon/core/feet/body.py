@@ -3,7 +3,7 @@ not otherwise reach its foot."""
 
 import numpy as np
 
-LOWEST = 0.3                    # the body crouches by at most this fraction of the leg to reach a foot
+LOWEST = 0.3  # the body crouches by at most this fraction of the leg to reach a foot
 
 
 def gaussian(values, sigma):

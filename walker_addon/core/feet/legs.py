@@ -6,8 +6,8 @@ import numpy as np
 
 from ..rotations import rotation_between, unit
 
-REACH = 0.999                   # never straighten a leg past this fraction of its length
-SLIDE = 0.001                   # metres a leg may fall short of a locked foot before the lock gives way
+REACH = 0.999  # never straighten a leg past this fraction of its length
+SLIDE = 0.001  # metres a leg may fall short of a locked foot before the lock gives way
 
 
 @dataclass
@@ -27,7 +27,7 @@ def feet_and_toes(rig, contacts):
         a, b = rig.chain([contacts[heel][0]]), rig.chain([contacts[toe][0]])
         shared = [x for x in a if x in set(b)]
         foot = shared[-1] if shared else -1
-        below = b[b.index(foot) + 1:] if foot in b else []  # the toe point's ancestors under the foot
+        below = b[b.index(foot) + 1 :] if foot in b else []  # the toe point's ancestors under the foot
         out.append((foot, below[0] if below else None))
     return out
 
@@ -80,8 +80,8 @@ def place_knee(hip, target, l1, l2, bend, reach):
     d = np.linalg.norm(to, axis=-1)
     direction = unit(to)
     dc = np.clip(d, np.abs(l1 - l2) + 1e-6, (l1 + l2) * reach)
-    a = (l1 ** 2 - l2 ** 2 + dc ** 2) / (2 * dc)
-    h = np.sqrt(np.maximum(l1 ** 2 - a ** 2, 0.0))
+    a = (l1**2 - l2**2 + dc**2) / (2 * dc)
+    h = np.sqrt(np.maximum(l1**2 - a**2, 0.0))
     return hip + direction * a[..., None] + bend * h[..., None], hip + direction * dc[..., None], d
 
 
@@ -92,7 +92,7 @@ def reach_excess(hip, targets, lengths, planted):
     """
     dxy = np.linalg.norm(targets[..., :2] - hip[..., :2], axis=-1)
     longest = lengths * REACH
-    dz_max = np.sqrt(np.maximum(longest ** 2 - dxy ** 2, 0.0))
+    dz_max = np.sqrt(np.maximum(longest**2 - dxy**2, 0.0))
     excess = (hip[..., 2] - targets[..., 2]) - dz_max
     return np.where(planted, np.maximum(excess, 0.0), 0.0).max(axis=1)
 
@@ -105,7 +105,7 @@ def within_reach(hip, targets, lengths, planted):
     rise = hip[..., 2] - targets[..., 2]
     flat = targets[..., :2] - hip[..., :2]
     dxy = np.linalg.norm(flat, axis=-1)
-    allowed = np.sqrt(np.maximum(longest ** 2 - rise ** 2, 0.0))
+    allowed = np.sqrt(np.maximum(longest**2 - rise**2, 0.0))
     slide = planted & (np.hypot(dxy, rise) > longest + SLIDE)
     out = targets.copy()
     out[slide, :2] = hip[slide, :2] + flat[slide] * (allowed[slide] / np.maximum(dxy[slide], 1e-9))[:, None]

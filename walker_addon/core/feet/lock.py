@@ -25,7 +25,7 @@ def ramps(mask, length):
 
 def _runs(mask, s, e):
     """The longest run of True in mask[s:e + 1], as absolute (start, end), or None."""
-    runs = [(a + s, b + s) for a, b in intervals(mask[s:e + 1])]
+    runs = [(a + s, b + s) for a, b in intervals(mask[s : e + 1])]
     return max(runs, key=lambda r: r[1] - r[0]) if runs else None
 
 
@@ -174,8 +174,10 @@ def _hold(f, edge, step, lower, run, points, ankle, d, t):
 
 def _ease(st, d, t):
     """The correction eased in before touch-down and out into the swing (in place)."""
-    for frames, stance, edges, length in (_spans(st.s - st.into, st.s - 1) + (st.s, st.into),
-                                          _spans(st.e + 1, st.e + st.out) + (st.e, st.out)):
+    for frames, stance, edges, length in (
+        _spans(st.s - st.into, st.s - 1) + (st.s, st.into),
+        _spans(st.e + 1, st.e + st.out) + (st.e, st.out),
+    ):
         x = smoothstep(1 - np.abs(frames - edges[stance]) / (length[stance] + 1))
         axis, angle = rotation_axis_angle(d[edges])
         d[frames] = axis_angle_matrix(axis[stance], angle[stance] * x)

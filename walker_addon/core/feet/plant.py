@@ -83,8 +83,21 @@ def plant(posed, frame, stance, points0, ground_z, ground, uses, fps):
     """
     release, sigma = max(2, int(round(0.2 * fps))), max(1.0, 0.1 * fps)
     ik = uses("foot_ik") and all(posed.legs)
-    feet = [_correct_foot(j, posed, frame, stance, points0[:, 2 * j:2 * j + 2], ground_z[:, 2 * j:2 * j + 2],
-                          ground, uses, release, ik) for j in range(2)]
+    feet = [
+        _correct_foot(
+            j,
+            posed,
+            frame,
+            stance,
+            points0[:, 2 * j : 2 * j + 2],
+            ground_z[:, 2 * j : 2 * j + 2],
+            ground,
+            uses,
+            release,
+            ik,
+        )
+        for j in range(2)
+    ]
     need = np.stack([np.where(stance.planted[:, j], f.lowest, np.nan) for j, f in enumerate(feet)], axis=1)
     z = body.body_height(need, None, sigma)
     n = len(posed.pose)
@@ -96,9 +109,15 @@ def plant(posed, frame, stance, points0, ground_z, ground, uses, fps):
     hyper, origin = np.zeros((n, 2), dtype=bool), frame.origin(z)
     for a in range(0, n, IK_CHUNK):  # each frame's legs follow from its own goals: a chunk at a time
         f = slice(a, a + IK_CHUNK)
-        hyper[f] = _solve_legs(posed, f, goal[f], [foot.turn[f] for foot in feet],
-                               [None if foot.bend is None else foot.bend[f] for foot in feet],
-                               frame.rot[f], origin[f])
+        hyper[f] = _solve_legs(
+            posed,
+            f,
+            goal[f],
+            [foot.turn[f] for foot in feet],
+            [None if foot.bend is None else foot.bend[f] for foot in feet],
+            frame.rot[f],
+            origin[f],
+        )
     return posed.pose, z, hyper
 
 
@@ -131,11 +150,18 @@ def _lock(j, posed, frame, stance, pts, ankle, under, ground, uses, release):
     balls = frame.to_world(mats[leg.toe][:, :3, 3]) if leg.toe is not None else None
 
     def settle(frames, pivots):
-        return sole.lay(ground, pts[frames], None if balls is None else balls[frames], pivots,
-                        stance.normal_assumed[frames], uses("foot_align"))
+        return sole.lay(
+            ground,
+            pts[frames],
+            None if balls is None else balls[frames],
+            pivots,
+            stance.normal_assumed[frames],
+            uses("foot_align"),
+        )
 
-    d, t, bend = lock.lock(pts, ankle, rot, unit_columns(frame.rot), under, stance.planted[:, j],
-                           stance.flat[:, j], release, settle, balls)
+    d, t, bend = lock.lock(
+        pts, ankle, rot, unit_columns(frame.rot), under, stance.planted[:, j], stance.flat[:, j], release, settle, balls
+    )
     if bend is not None:
         pts = np.stack([pts[:, 0], toes.bent(pts[:, 1], balls, rot, bend)], axis=1)
     return d, t, bend, pts
@@ -148,8 +174,13 @@ def _turn_feet(posed, frame, feet):
             mats = posed.mats
             m = mats[leg.foot].copy()
             m[:, :3, :3] = inverse3(frame.rot) @ foot.turn @ frame.rot @ mats[leg.foot][:, :3, :3]
-            write_rotation(posed.rig, posed.layout, posed.pose, leg.foot,
-                           local_rotation(posed.rig, posed.layout, posed.pose, leg.foot, mats[leg.shin], m))
+            write_rotation(
+                posed.rig,
+                posed.layout,
+                posed.pose,
+                leg.foot,
+                local_rotation(posed.rig, posed.layout, posed.pose, leg.foot, mats[leg.shin], m),
+            )
 
 
 def _ankle_goals(posed, frame, stance, feet, need, z, sigma, ground):
@@ -158,9 +189,14 @@ def _ankle_goals(posed, frame, stance, feet, need, z, sigma, ground):
     toward the hip and put down again on the ground there."""
     mats, legs = posed.mats, posed.legs
     hips = np.stack([frame.to_world(mats[leg.thigh][:, :3, 3]) for leg in legs], axis=1)
-    lengths = np.stack([np.linalg.norm(mats[leg.shin][:, :3, 3] - mats[leg.thigh][:, :3, 3], axis=1)
-                        + np.linalg.norm(mats[leg.foot][:, :3, 3] - mats[leg.shin][:, :3, 3], axis=1)
-                        for leg in legs], axis=1)
+    lengths = np.stack(
+        [
+            np.linalg.norm(mats[leg.shin][:, :3, 3] - mats[leg.thigh][:, :3, 3], axis=1)
+            + np.linalg.norm(mats[leg.foot][:, :3, 3] - mats[leg.shin][:, :3, 3], axis=1)
+            for leg in legs
+        ],
+        axis=1,
+    )
     excess = reach_excess(hips + UP * z[:, None, None], _targets(stance, feet, z), lengths, stance.planted)
     if excess.any():
         z = body.body_height(need, np.minimum(excess, body.LOWEST * lengths.min(axis=1)), sigma)
@@ -210,12 +246,19 @@ def _solve_legs(posed, frames, goal, foot_world, toe_bends, body_rot, origin):
         hyper[:, j] = hyperextended({**mats, **solved}, leg, bend)
         if toe_bends[j] is not None:  # the toe turned in the foot's frame: unit(new foot) B unit(old foot)^T
             solved[leg.toe] = mats[leg.toe].copy()
-            solved[leg.toe][:, :3, :3] = (unit_columns(solved[leg.foot][:, :3, :3]) @ toe_bends[j]
-                                          @ np.transpose(unit_columns(mats[leg.foot][:, :3, :3]), (0, 2, 1))
-                                          @ mats[leg.toe][:, :3, :3])
+            solved[leg.toe][:, :3, :3] = (
+                unit_columns(solved[leg.foot][:, :3, :3])
+                @ toe_bends[j]
+                @ np.transpose(unit_columns(mats[leg.foot][:, :3, :3]), (0, 2, 1))
+                @ mats[leg.toe][:, :3, :3]
+            )
         parent = mats[int(rig.parents[leg.thigh])] if rig.parents[leg.thigh] >= 0 else None
-        for bone, up in ((leg.thigh, parent), (leg.shin, solved[leg.thigh]), (leg.foot, solved[leg.shin]),
-                         (leg.toe, solved[leg.foot])):
+        for bone, up in (
+            (leg.thigh, parent),
+            (leg.shin, solved[leg.thigh]),
+            (leg.foot, solved[leg.shin]),
+            (leg.toe, solved[leg.foot]),
+        ):
             if bone in solved:
                 write_rotation(rig, layout, pose, bone, local_rotation(rig, layout, pose, bone, up, solved[bone]))
     return hyper

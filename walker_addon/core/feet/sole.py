@@ -55,8 +55,9 @@ def lay(ground, points, balls, pivots, normal_assumed, align):
     if align:
         for _ in range(2):
             g, nrm, ok = under(placed(q, sole))
-            q[ok] = sole_align(sole[ok, 0], sole[ok, 1], g[ok, 0], g[ok, 1], normal_assumed[ok],
-                               unit(nrm[ok].mean(axis=1)))
+            q[ok] = sole_align(
+                sole[ok, 0], sole[ok, 1], g[ok, 0], g[ok, 1], normal_assumed[ok], unit(nrm[ok].mean(axis=1))
+            )
     heel, tip = placed(q, points).transpose(1, 0, 2)
     axis, angle = np.zeros((k, 3)), np.zeros(k)
     if balls is not None and align:

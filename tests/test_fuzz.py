@@ -205,24 +205,26 @@ def test_fuzzed_full_mode_bakes_plant_the_demo_rig_on_the_ground(clean_bpy, terr
     full_mode_baked(ob, height_field(terrain), B.curve("Path", path["points"], path["kind"]), walks, **opts)
 
 
-def test_stance_lock_at_a_fast_fixed_speed_across_a_slope(clean_bpy):
-    """2 m at --speed 3 (twice the walk's own speed) over a plane sloping 31° (15° down the path, 29°
-    across it). Found by fuzzing the full mode: the planted left foot is left 14.6 mm above the ground
-    on frame 11, and the report's stance_float_max_mm says 14.6 too."""
-    ob, walks = demo_rig()
-    terrain = height_field({"cells": 2, "amp": 0.0, "seed": 0, "tilt": -0.5})
-    result = full_mode_baked(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 2, 0)]), walks, speed=3.0, frame_end=11)
-    assert not isinstance(result, WalkerError), result
-
-
-def test_stance_lock_at_a_fast_fixed_speed_over_rough_ground(clean_bpy):
-    """3 m at --speed 4 (three times the walk's own speed) over 3 m cells of random heights. Found by
-    fuzzing the full mode: a contact point 5.4 mm under the ground on frame 17, and the report's
-    penetration_max_mm says 5.3."""
-    ob, walks = demo_rig()
-    terrain = height_field({"cells": 10, "amp": 2.0, "seed": 0, "tilt": 0.0})
-    result = full_mode_baked(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 3, 0)]), walks, speed=4.0, frame_end=18)
-    assert not isinstance(result, WalkerError), result
+def test_a_fixed_speed_past_the_walks_play_rate_is_refused_on_uneven_ground(clean_bpy):
+    """Found by fuzzing the full mode, which left feet off the ground when the walks played at their
+    own cadence: 2 m at --speed 3 over a plane sloping 31° (15° down the path, 29° across it) left the
+    planted left foot 14.6 mm above it; 3 m at --speed 4 over 3 m cells of random heights put a contact
+    point 5.4 mm under it. The walks cannot play that fast, so both are refused, naming the speeds they
+    can cover; at such a speed the bake plants its feet."""
+    slope = {"cells": 2, "amp": 0.0, "seed": 0, "tilt": -0.5}
+    rough = {"cells": 10, "amp": 2.0, "seed": 0, "tilt": 0.0}
+    for terrain, length, frames, fast, covered in (
+        (slope, 2, 11, 3.0, "--speed 0.76 to 1.51 m/s"),
+        (rough, 3, 18, 4.0, "--speed 0.89 to 1.75 m/s"),
+    ):
+        for speed in (fast, float(covered.split()[3])):
+            ob, walks = demo_rig()
+            path = B.curve("Path", [(0, 0, 0), (0, length, 0)])
+            result = full_mode_baked(ob, height_field(terrain), path, walks, speed=speed, frame_end=frames)
+            if speed == fast:
+                assert isinstance(result, WalkerError) and f"which covers {covered};" in str(result), result
+            else:
+                assert not isinstance(result, WalkerError), result
 
 
 def demo_rig_on_flat_ground():
@@ -234,10 +236,11 @@ def demo_rig_on_flat_ground():
 
 
 def test_stance_lock_at_a_fast_fixed_speed(clean_bpy):
-    """2 m at --speed 3, twice the walk's own speed: a locked foot the leg cannot hold slides
-    (found by fuzzing: it was left 23.9 mm off the ground)."""
+    """2 m at --speed 1.8, the fastest the walks play (1.34x their own 1.344 m/s; found by fuzzing
+    at --speed 3, where a locked foot was left 23.9 mm off the ground)."""
     ob, walks, terrain = demo_rig_on_flat_ground()
-    check(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 2, 0)]), walks, speed=3.0)
+    result = check(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 2, 0)]), walks, speed=1.8)
+    assert not isinstance(result, WalkerError), result
 
 
 def test_stance_lock_on_a_path_that_turns_right_back(clean_bpy):

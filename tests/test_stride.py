@@ -1,4 +1,5 @@
-"""Stride-matched speed: a foot in stance stays put on a straight path, in-place or root-motion walks."""
+"""Speed: stride-matched, a foot in stance stays put on a straight path, in-place or root-motion walks; a
+fixed speed plays the walks at the cadence that matches it, within their play rates."""
 
 import math
 
@@ -9,6 +10,7 @@ import pytest
 from evaluate import contact_points
 
 from walker_addon.blender import actions
+from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
 from walker_addon.pipeline import Settings, bake
 
@@ -48,6 +50,38 @@ def test_in_place_stance_foot_does_not_slide(clean_bpy):
         drift, whole = stance_drift(ob, frames, B.CONTACTS, side, start, 24)
         assert whole >= 4, (side, whole)
         assert drift < 1e-5, (side, drift)
+
+
+def test_a_fixed_speed_plays_the_walks_at_the_cadence_that_matches_it(clean_bpy):
+    """At --speed 1.5, 1.25x the walks' own 1.2 m/s, they play 1.25x as fast (a cycle every 19.2
+    frames), so as Blender plays the bake each heel stays put through every whole stance; played at
+    their own cadence (24 frames a cycle) each stance would slide a quarter stride."""
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    settings = Settings(contacts=B.CONTACTS, speed=1.5)
+    result = bake(ob, B.plane(), B.line(heading_deg=35.0, length=6.0), walks, settings)
+    frames = np.arange(1, result.report["summary"]["frames"] + 1)
+    for side, start in (("L", 0.0), ("R", 0.5)):
+        drift, whole = stance_drift(ob, frames, B.CONTACTS, side, start, 24 / 1.25)
+        assert whole >= 4, (side, whole)
+        assert drift < 1e-5, (side, drift)
+
+
+def test_a_speed_beyond_the_walks_play_rates_is_refused(clean_bpy):
+    """The walks play at most 1.4x faster or 0.7x slower than keyed: beyond that a fixed speed is
+    refused before anything is written, naming the speeds the walks can cover."""
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    before, plane, path = {a.name for a in bpy.data.actions}, B.plane(), B.line(length=5.0)
+    for speed in (2.0, 0.5):
+        with pytest.raises(WalkerError) as err:
+            bake(ob, plane, path, walks, Settings(contacts=B.CONTACTS, speed=speed))
+        assert str(err.value) == (
+            f"--speed {speed:g} m/s is beyond what the walks can cover along path 'Path': at their own cadence "
+            f"they walk 1.20 m/s there, and Walker plays them at most 1.4x faster or 0.7x slower, which covers "
+            f"--speed 0.84 to 1.68 m/s; or leave --speed out to match their stride"
+        )
+    assert {a.name for a in bpy.data.actions} == before
 
 
 def root_motion_rig(static_base=False):
@@ -110,8 +144,8 @@ def test_root_motion_walks_use_their_root_travel(clean_bpy, static_base):
 def test_speed_override(clean_bpy):
     ob = B.rig()
     walks = B.five_walks(ob)
-    result = bake(ob, B.plane(), B.line(length=5.0), walks, Settings(contacts=B.CONTACTS, speed=2.0))
+    result = bake(ob, B.plane(), B.line(length=5.0), walks, Settings(contacts=B.CONTACTS, speed=1.5))
     rows = result.report["frames"]
     step = np.diff([r["position"][0] for r in rows])
-    assert np.allclose(step, 2.0 / 24.0, atol=2e-5)  # 24 fps in the factory scene; positions rounded to 10 µm
-    assert result.report["summary"]["frames"] == math.floor(5.0 / (2.0 / 24.0)) + 1
+    assert np.allclose(step, 1.5 / 24.0, atol=2e-5)  # 24 fps in the factory scene; positions rounded to 10 µm
+    assert result.report["summary"]["frames"] == math.floor(5.0 / (1.5 / 24.0)) + 1

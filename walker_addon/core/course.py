@@ -25,6 +25,7 @@ class Course:
     theta: np.ndarray  # (N,) slope along the heading, radians (uphill > 0)
     phi: np.ndarray  # (N,) slope across it (ground rising to the left > 0)
     frames: np.ndarray | None = None  # (N,) the frame of each sample, for a bake's course
+    phase: np.ndarray | None = None  # (N,) the walk cycles' phase on each frame, in [0, 1)
     grid: "Course | None" = None  # the route every GRID metres, from along()
 
     @property

@@ -5,9 +5,20 @@ import numpy as np
 ROOT_MOTION_MIN = 0.01  # metres of forward root travel per cycle that mark a walk as not in place
 
 
+PLAY_RATES = (0.7, 1.4)  # at a fixed --speed, the walks play at most this much slower or faster than keyed
+
+
 def phases(n_frames, cycle_len):
     """Phase in [0, 1) of frames f0 .. f0 + n - 1: ((f - f0) mod L) / L."""
     return np.mod(np.arange(n_frames), cycle_len) / cycle_len
+
+
+def paced_phases(step, stride):
+    """Phase in [0, 1) of each frame at a fixed speed (docs/method.md eq. 9b): the walks play at the
+    cadence that makes the blended stride (F,) cover `step` metres a frame, so a planted foot keeps
+    up with the body; the cycles played by frame f are the sum of step / stride over the frames."""
+    per_frame = step / stride
+    return np.mod(np.r_[0.0, np.cumsum((per_frame[:-1] + per_frame[1:]) / 2)], 1.0)
 
 
 def stride_grid(cycle_len):

@@ -112,11 +112,13 @@ def blend_pose(samples, has, layout, w_fb, w_lr, uphill, left_high):
 CHUNK = 256  # frames blended at a time by blend_pose_at: small enough for the CPU cache
 
 
-def blend_pose_at(samples, index, has, layout, w_fb, w_lr, uphill, left_high, chunk=CHUNK):
+def blend_pose_at(samples, index, has, layout, w_fb, w_lr, uphill, left_high, chunk=CHUNK, frac=None):
     """blend_pose of samples[:, index] without building that (5, frames, width) array: `samples` are
     the walks at each distinct phase, `index` (frames,) each frame's phase. The hemisphere alignment
     (per sample) is done once per phase and the blend CHUNK frames at a time; the result is the same,
-    kept in float32: Blender keys it in that precision, and a long bake's pose is its largest array."""
+    kept in float32: Blender keys it in that precision, and a long bake's pose is its largest array.
+    With `frac` (frames,), each frame's samples are interpolated linearly from phase `index` toward
+    the next one, by that fraction."""
     samples, quats, aa = _aligned(samples, layout)
     n_phases, width = samples.shape[1:]
     rows = samples.reshape(-1, width)  # walk k at phase p is row k * n_phases + p
@@ -124,11 +126,16 @@ def blend_pose_at(samples, index, has, layout, w_fb, w_lr, uphill, left_high, ch
     pose = np.empty((len(index), width), dtype=np.float32)  # the precision Blender keys it in
     for a in range(0, len(index), chunk):
         b = min(a + chunk, len(index))
-        at = index[a:b]
+        at, part = index[a:b], None if frac is None else frac[a:b, None]
+
+        def walk(k, at=at, part=part):  # each frame's samples of walk k (chunk,)
+            row = rows[k * n_phases + at]
+            return row if part is None else row + (rows[k * n_phases + at + 1] - row) * part
+
         side = np.where(left_high[a:b], LEFT_HIGH, RIGHT_HIGH)  # blend()'s np.where choices, as rows
         along = np.where(uphill[a:b], UPHILL, DOWNHILL)
         wl = w_lr[a:b, None] * has[side]
-        a_lr = rows[side * n_phases + at] * wl + rows[FLAT * n_phases + at] * (1 - wl)
+        a_lr = walk(side) * wl + walk(FLAT) * (1 - wl)
         wf = w_fb[a:b, None] * has[along]
-        pose[a:b] = _finish(rows[along * n_phases + at] * wf + a_lr * (1 - wf), quats, aa)
+        pose[a:b] = _finish(walk(along) * wf + a_lr * (1 - wf), quats, aa)
     return pose

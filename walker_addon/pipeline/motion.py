@@ -1,6 +1,7 @@
 """The motion stages: the blended pose on every frame (docs/method.md eq. 2-3), the paper's grounding
 of it (§3.1), and full mode's feet on top."""
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,6 +14,7 @@ from ..core.pose import blend_pose_at
 from ..core.rotations import rotation_about_z, unit
 
 UP = np.array([0, 0, 1.0])
+PHASES_PER_FRAME = 4  # the walks sampled this finely for a paced bake of many distinct phases
 
 
 @dataclass
@@ -47,13 +49,18 @@ class Placed:
 
 
 def blend(job, cycles, course):
-    """(F, width) the blended pose: every walk sampled once per distinct phase, blended per frame."""
-    n = len(course.frames)
-    phase_u, phase_idx = np.unique(np.round(gait.phases(n, job.cycle), 9), return_inverse=True)
+    """(F, width) the blended pose: every walk sampled once per distinct phase, blended per frame.
+    Frames with more distinct phases than PHASES_PER_FRAME a frame of the cycle (a long bake at a
+    paced --speed) take the walks sampled that finely, interpolated linearly."""
+    phase_u, phase_idx = np.unique(np.round(course.phase, 9), return_inverse=True)
+    frac, grid = None, int(math.ceil(PHASES_PER_FRAME * job.cycle))
+    if len(phase_u) > grid + 1:
+        phase_idx = np.minimum(np.floor(course.phase * grid).astype(int), grid - 1)
+        frac, phase_u = course.phase * grid - phase_idx, np.arange(grid + 1) / grid
     samples, has = job.sample(phase_u)
     samples -= phase_u[None, :, None] * cycles.drift[:, None, :]
     w = course.weights
-    return blend_pose_at(samples, phase_idx, has, job.layout, w.fb, w.lr, w.uphill, w.left_high)
+    return blend_pose_at(samples, phase_idx, has, job.layout, w.fb, w.lr, w.uphill, w.left_high, frac=frac)
 
 
 def ground(job, cycles, course, pose):
@@ -66,7 +73,7 @@ def ground(job, cycles, course, pose):
     points = _world(up_pts, yaw, course.pos)
     ground_z = _ground_under(job, points, course.frames)
     offset, support = ground_offsets(points, ground_z)
-    at = np.round(gait.phases(len(pose), job.cycle) * (cycles.contacts.shape[2] - 1)).astype(int)
+    at = np.round(course.phase * (cycles.contacts.shape[2] - 1)).astype(int)
     planted, flat, height = (w.blend(list(g[:, at])) for g in cycles.contacts)
     normal = np.stack([w.blend(gait.WALK_NORMALS[:, k]) for k in range(3)], axis=1)
     stance = plant.Stance(

@@ -6,7 +6,7 @@ import math
 import bpy
 import numpy as np
 
-from ..core import course, holes
+from ..core import course, gait, holes
 from ..core.errors import WalkerError, frame_ranges
 from . import checks
 
@@ -39,6 +39,7 @@ def plan_course(job, cycles):
     if window is not None:
         c = c.with_slopes(*course.footprint_slopes(grid, s, c.heading, window))
     _check_ground(job, c)
+    c.phase = _phases(job, cycles, c, step)
     return c
 
 
@@ -112,3 +113,30 @@ def _check_ground(job, c):
             f"last ground before them (--holes hold)"
         )
     checks.cliffs(job, c)
+
+
+def _phases(job, cycles, c, step):
+    """Each frame's phase: at the walks' own cadence when the walker keeps to their stride (or a walk
+    shows none), else played faster or slower so the blended stride matches --speed."""
+    if step is None or None in cycles.strides:
+        return gait.phases(len(c.frames), job.cycle)
+    stride = c.weights.blend(cycles.strides)
+    _refuse_unreachable_speed(job, stride * job.fps / job.cycle)
+    return gait.paced_phases(step, stride)
+
+
+def _refuse_unreachable_speed(job, own):
+    """Refuse a --speed the walks cannot reach within gait.PLAY_RATES, `own` (F,) being the speed
+    (m/s) the blended walk covers at its own cadence on each frame; name the speeds they can."""
+    slow, fast = gait.PLAY_RATES
+    speed, lowest, highest = job.settings.speed, slow * own.max() * (1 - 1e-6), fast * own.min() * (1 + 1e-6)
+    if lowest <= speed <= highest:
+        return
+    lowest, highest = math.ceil(lowest * 100) / 100, math.floor(highest * 100) / 100  # speeds that bake
+    covered = f"--speed {lowest:.2f} to {highest:.2f} m/s" if lowest <= highest else "no one speed all along it"
+    walk = f"{own.min():.2f}" + ("" if f"{own.min():.2f}" == f"{own.max():.2f}" else f" to {own.max():.2f}")
+    raise WalkerError(
+        f"--speed {speed:g} m/s is beyond what the walks can cover along path '{job.route.name}': at their own "
+        f"cadence they walk {walk} m/s there, and Walker plays them at most {fast:g}x faster or {slow:g}x "
+        f"slower, which covers {covered}; or leave --speed out to match their stride"
+    )

@@ -71,7 +71,7 @@ class WalkerSettings(bpy.types.PropertyGroup):
         min=0.01,
         soft_max=5.0,
         unit="VELOCITY",
-        description="Walking speed in metres per second",
+        description="Walking speed in metres per second; the walks play up to 1.4x faster or 0.7x slower to match it",
     )
     holes: EnumProperty(
         name="Holes",

@@ -178,6 +178,7 @@ def test_settings_survive_save_and_reload(scene, tmp_path):
         "paper": True,
         "action_name": "HeroBake",
         "replace": True,
+        "allow_ground_error": 12.5,
         "baked_action": extra[0],
         "previous_action": extra[1],
         "last_summary": '{"action": "old_bake"}',

@@ -9,6 +9,7 @@ import pytest
 from evaluate import gaps
 from mathutils import Vector
 
+from walker_addon.core.errors import WalkerError
 from walker_addon.pipeline import Settings, bake
 
 
@@ -45,13 +46,39 @@ def test_object_delta_transforms_are_honoured(clean_bpy):
     assert math.degrees(math.atan2(facing.y, facing.x)) == pytest.approx(40.0, abs=0.01)
 
 
-def test_blender_check_reports_what_the_pipeline_does_not_model(clean_bpy):
-    """An object constraint Walker knows nothing of clamps the body: the report's figure shows it."""
+def test_blender_check_refuses_what_the_pipeline_does_not_model(clean_bpy):
+    """An object constraint Walker knows nothing of clamps the body: Blender's playback check sees the
+    contact points far from where Walker put them and the bake is refused, nothing written; accepted
+    on purpose with --allow-ground-error, it bakes, and the warning and the report say so."""
     terrain = B.tilted_plane(20.0, 0.0)
     ob = B.rig()
     walks = B.five_walks(ob)
     con = ob.constraints.new("LIMIT_LOCATION")
     con.use_max_z, con.max_z = True, -0.5
-    result = bake(ob, terrain, B.line(heading_deg=180.0, length=4.0), walks, Settings(contacts=B.CONTACTS))
+
+    def state():
+        return {a.name for a in bpy.data.actions}, ob.animation_data and ob.animation_data.action
+
+    before, path = state(), B.line(heading_deg=180.0, length=4.0)
+    with pytest.raises(WalkerError) as err:
+        bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS))
+    said = str(err.value)
+    assert (
+        said.startswith("as Blender plays the bake, a contact point is ")
+        and " mm from where Walker put it on frame " in said
+    )
+    assert "; nothing was written. The rig does something Walker's FK does not model" in said
+    assert state() == before
+    result = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, allow_ground_error=5000.0))
     assert result.report["summary"]["worst_ground_error_mm"] > 100
-    assert any("Walker's FK does not model" in w for w in result.warnings)
+    assert result.report["summary"]["allowed_ground_error_mm"] == 5000.0
+    assert any(w.endswith("accepted by --allow-ground-error 5000") for w in result.warnings), result.warnings
+
+
+def test_allow_ground_error_must_be_a_positive_number(clean_bpy):
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    for value in (-1.0, 0.0, float("nan")):
+        with pytest.raises(WalkerError) as err:
+            bake(ob, B.plane(), B.line(length=2.0), walks, Settings(contacts=B.CONTACTS, allow_ground_error=value))
+        assert str(err.value) == f"--allow-ground-error {value} must be a positive number of millimetres"

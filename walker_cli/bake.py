@@ -253,6 +253,7 @@ def bake_one(args, armature, terrain, path, walks, saved):
         smoothing=args.smoothing,
         smoothing_window=args.smoothing_window,
         holes=args.holes,
+        allow_ground_error=args.allow_ground_error,
     )
     settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
     settings.simplify = args.simplify

@@ -127,6 +127,13 @@ OPTIONS = (
         choices=("error", "hold"),
     ),
     Option(
+        "--allow-ground-error",
+        "accept a ground error of up to MM millimetres on purpose (default: refuse a planted foot more than 5 mm "
+        "off the ground, or Blender playing a contact point more than 2 mm from where Walker put it)",
+        type=float,
+        metavar="MM",
+    ),
+    Option(
         "--simplify",
         "write fewer keys, every curve within TOL of the dense bake on every frame",
         type=float,

@@ -26,6 +26,7 @@ class Course:
     phi: np.ndarray  # (N,) slope across it (ground rising to the left > 0)
     frames: np.ndarray | None = None  # (N,) the frame of each sample, for a bake's course
     phase: np.ndarray | None = None  # (N,) the walk cycles' phase on each frame, in [0, 1)
+    paced: bool = False  # the phases are paced to a fixed --speed (gait.paced_phases)
     grid: "Course | None" = None  # the route every GRID metres, from along()
 
     @property

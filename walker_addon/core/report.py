@@ -39,6 +39,7 @@ class Summary:
     contacts: str  # the preset (or "given") the heel and toe points came from
     warnings: list
     simplify: dict | None = None
+    allowed_ground_error_mm: float | None = None  # what --allow-ground-error accepted, when given
 
 
 def build_report(course, placed, played, summary):
@@ -108,4 +109,6 @@ def _summary(course, placed, played, summary):
     }
     if summary.simplify:
         out["simplify"] = summary.simplify
+    if summary.allowed_ground_error_mm is not None:
+        out["allowed_ground_error_mm"] = summary.allowed_ground_error_mm
     return out

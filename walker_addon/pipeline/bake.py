@@ -11,7 +11,7 @@ from ..blender import read, write
 from ..core import course as courses
 from ..core.pose import ROLES
 from ..core.report import Summary, build_report
-from . import cycles, motion, output
+from . import checks, cycles, motion, output
 from .job import prepare
 from .plan import plan_course
 from .settings import Result, Settings
@@ -25,12 +25,12 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     t0 = time.perf_counter()
     progress = progress or _silent
     settings = settings or Settings()
+    progress(0.0, "Reading the rig, walks, terrain and path")
     name = settings.action_name or f"{armature.name}_walk"
     write.check_action_name(name, settings.replace, set(walks.values()))
-    progress(0.0, "Reading the rig, walks, terrain and path")
     job = prepare(armature, terrain, path, walks, settings, scene)
-    measured = cycles.measure(job)
     progress(0.2, "Sampling the course")
+    measured = cycles.measure(job)
     course = plan_course(job, measured)
     progress(0.4, f"Blending {len(course.frames)} frames")
     pose = motion.blend(job, measured, course)
@@ -40,8 +40,10 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     if job.legs[0] is not None:
         placed = motion.feet(job, course, grounded, placed)
     del pose, grounded  # the blended pose's matrices go before a million keys are written
+    checks.refuse_off_ground(job, course, placed)
     progress(0.8, "Writing the Action")
     action, played, simplified = output.write_checked(job, name, course, placed, progress)
+    placed.pose = None  # the report is built without it: a long bake's pose is its largest array
     summary = Summary(
         action.name,
         job.fps,
@@ -51,6 +53,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         job.preset,
         job.warnings,
         simplified,
+        settings.allow_ground_error,
     )
     return Result(action, build_report(course, placed, played, summary), job.warnings)
 

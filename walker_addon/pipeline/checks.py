@@ -42,7 +42,6 @@ def cliffs(job, c):
 
 
 CHECK_FRAMES = 16
-GROUND_TOLERANCE = 0.001  # metres
 
 
 @dataclass
@@ -54,16 +53,83 @@ class Playback:
     model_error: np.ndarray  # metres the furthest contact point is from where Walker put it
 
 
-def warn_off_model(job, played):
-    """Warn where Blender puts a contact point elsewhere than Walker's pipeline did."""
-    worst = played.model_error.max()
-    if worst > GROUND_TOLERANCE:
-        job.warnings.append(
-            f"as Blender plays the bake, a contact point is {worst * 1000:.1f} mm from where Walker put it "
-            f"on frame {played.frames[played.model_error.argmax()]}, and the support "
-            f"{played.ground_error.max() * 1000:.1f} mm off the ground: the rig does something Walker's FK "
-            f"does not model"
+GROUND_LIMIT = 0.005  # metres a planted foot may be off the ground, or any contact point under it
+MODEL_LIMIT = 0.002  # metres Blender may put a contact point from where Walker put it
+
+
+def _limit(job, own):
+    """The limit in metres: the check's own, or what --allow-ground-error accepts if that is more."""
+    allowed = job.settings.allow_ground_error
+    return own if allowed is None else max(own, allowed / 1000)
+
+
+def refuse_off_ground(job, course, placed):
+    """Refuse a bake whose planted feet Walker's own model leaves more than GROUND_LIMIT off the
+    ground, or with a contact point that far under it, where the leg IK puts them on the ground (with
+    --no-foot-ik the feet go where the blend puts them), before anything is written; an error
+    --allow-ground-error accepts is warned of instead."""
+    if not placed.ik:
+        return
+    gap = placed.points[..., 2] - placed.ground_z  # (F, 4)
+    under = np.maximum(-gap, 0.0).max(axis=1)
+    off = np.where(placed.planted, np.abs(gap.reshape(-1, 2, 2).min(axis=2)), 0.0).max(axis=1)
+    worst = np.maximum(under, off)
+    if worst.max() <= GROUND_LIMIT:
+        return
+    f = int(worst.argmax())
+    what = (
+        f"a contact point is {under[f] * 1000:.1f} mm under the ground"
+        if under[f] >= off[f]
+        else (f"a planted foot is {off[f] * 1000:.1f} mm off the ground")
+    )
+    said = (
+        f"{what} on frame {course.frames[f]} (more than {GROUND_LIMIT * 1000:g} mm off on frames "
+        f"{frame_ranges(course.frames[worst > GROUND_LIMIT])}): the leg cannot put the foot on the ground there"
+    )
+    _refuse_or_accept(
+        job,
+        said,
+        worst.max(),
+        GROUND_LIMIT,
+        "the ground may be too steep or rough there for the walks: smooth it or route the path around it",
+    )
+
+
+def refuse_played(job, played, ik):
+    """Refuse a bake that Blender plays with a contact point more than MODEL_LIMIT from where Walker
+    put it, or (where the leg IK plants the feet) a planted foot more than GROUND_LIMIT off the
+    ground, on a checked frame."""
+    model, ground = played.model_error, played.ground_error
+    if model.max() > MODEL_LIMIT:
+        f = int(model.argmax())
+        said = (
+            f"as Blender plays the bake, a contact point is {model[f] * 1000:.1f} mm from where Walker put it on "
+            f"frame {played.frames[f]}, and the support {ground[f] * 1000:.1f} mm off the ground"
         )
+        _refuse_or_accept(
+            job,
+            said,
+            model.max(),
+            MODEL_LIMIT,
+            "the rig does something Walker's FK does not model "
+            "(an object constraint, a driver, a modifier on the rig): remove it or bake it first",
+        )
+    if ik and ground.max() > GROUND_LIMIT:
+        f = int(ground.argmax())
+        said = f"as Blender plays the bake, a planted foot is {ground[f] * 1000:.1f} mm off the ground on frame "
+        said += str(played.frames[f])
+        _refuse_or_accept(job, said, ground.max(), GROUND_LIMIT, "the rig does something Walker's model leaves out")
+
+
+def _refuse_or_accept(job, said, worst, own, cause):
+    """Raise `said`, with its likely cause and how to accept it, unless --allow-ground-error covers `worst`."""
+    if worst <= _limit(job, own):
+        job.warnings.append(f"{said}; accepted by --allow-ground-error {job.settings.allow_ground_error:g}")
+        return
+    raise WalkerError(
+        f"{said}; nothing was written. {cause[0].upper()}{cause[1:]}, or pass --allow-ground-error "
+        f"{math.ceil(worst * 1000)} to accept it"
+    )
 
 
 def grounding(job, frames, predicted, planted):

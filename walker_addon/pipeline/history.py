@@ -50,6 +50,7 @@ def bake_settings(st):
         smoothing=st.smoothing,
         smoothing_window=st.smoothing_window or None,
         holes=st.holes,
+        allow_ground_error=st.allow_ground_error or None,
     )
 
 

@@ -89,6 +89,9 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     names.check_roles(walks, "Action")
     if settings.simplify is not None and not (settings.simplify > 0 and math.isfinite(settings.simplify)):
         raise WalkerError(f"--simplify {settings.simplify} must be a positive tolerance")
+    allowed = settings.allow_ground_error
+    if allowed is not None and not (allowed > 0 and math.isfinite(allowed)):
+        raise WalkerError(f"--allow-ground-error {allowed} must be a positive number of millimetres")
     if settings.holes not in HOLES:
         raise WalkerError(f"--holes {settings.holes!r} must be one of {', '.join(HOLES)}")
     if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):

@@ -14,7 +14,7 @@ from ..core.pose import blend_pose_at
 from ..core.rotations import rotation_about_z, unit
 
 UP = np.array([0, 0, 1.0])
-PHASES_PER_FRAME = 4  # the walks sampled this finely for a paced bake of many distinct phases
+PHASES_PER_FRAME = 4  # the walks sampled this finely for a bake at a paced --speed
 
 
 @dataclass
@@ -39,8 +39,10 @@ class Placed:
     offset: np.ndarray  # (F,) the body height
     support: np.ndarray  # (F,) the contact point nearest the ground
     points: np.ndarray  # (F, 4, 3) the heel and toe points in the world
+    ground_z: np.ndarray  # (F, 4) the terrain's height under them
     planted: np.ndarray  # (F, 2) the feet the blended walks plant
     figures: dict  # quality figures: "paper", and "full" in full mode
+    ik: bool = False  # the leg IK puts the planted feet on the ground
 
     @property
     def held(self):
@@ -49,12 +51,12 @@ class Placed:
 
 
 def blend(job, cycles, course):
-    """(F, width) the blended pose: every walk sampled once per distinct phase, blended per frame.
-    Frames with more distinct phases than PHASES_PER_FRAME a frame of the cycle (a long bake at a
-    paced --speed) take the walks sampled that finely, interpolated linearly."""
+    """(F, width) the blended pose: every walk sampled once per distinct phase, blended per frame; at
+    a paced --speed, whose phases fall anywhere, sampled PHASES_PER_FRAME times a frame of the cycle
+    and interpolated linearly."""
     phase_u, phase_idx = np.unique(np.round(course.phase, 9), return_inverse=True)
     frac, grid = None, int(math.ceil(PHASES_PER_FRAME * job.cycle))
-    if len(phase_u) > grid + 1:
+    if course.paced:
         phase_idx = np.minimum(np.floor(course.phase * grid).astype(int), grid - 1)
         frac, phase_u = course.phase * grid - phase_idx, np.arange(grid + 1) / grid
     samples, has = job.sample(phase_u)
@@ -90,7 +92,7 @@ def paper(job, course, pose, g):
             job, course, points, g.ground_z, g.stance.planted, g.mats, g.offset, np.zeros((len(pose), 2), dtype=bool)
         )
     }
-    return Placed(pose, g.offset, g.support, points, g.stance.planted, figures)
+    return Placed(pose, g.offset, g.support, points, g.ground_z, g.stance.planted, figures)
 
 
 def feet(job, course, g, placed):
@@ -105,7 +107,7 @@ def feet(job, course, g, placed):
     ground_z = _ground_under(job, points, course.frames)
     support = np.argmin(points[..., 2] - ground_z, axis=1)
     figures = {**placed.figures, "full": _figures(job, course, points, ground_z, g.stance.planted, mats, offset, hyper)}
-    return Placed(pose, offset, support, points, g.stance.planted, figures)
+    return Placed(pose, offset, support, points, ground_z, g.stance.planted, figures, job.settings.uses("foot_ik"))
 
 
 def _figures(job, course, points, ground_z, planted, mats, offset, hyper):

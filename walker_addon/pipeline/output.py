@@ -19,9 +19,9 @@ def write_checked(job, name, course, placed, progress):
     def check():  # with the Action assigned, before it takes its name: an interruption here leaves none
         progress(0.9, "Checking the grounding as Blender plays the bake")
         played.append(checks.grounding(job, course.frames, placed.points, placed.held))
+        checks.refuse_played(job, played[0], placed.ik)
 
     action = write.write_bake(job.armature, name, course.frames, keyed, set(job.walks.values()), check)
-    checks.warn_off_model(job, played[0])
     return action, played[0], simplified
 
 

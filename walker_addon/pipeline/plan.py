@@ -39,7 +39,7 @@ def plan_course(job, cycles):
     if window is not None:
         c = c.with_slopes(*course.footprint_slopes(grid, s, c.heading, window))
     _check_ground(job, c)
-    c.phase = _phases(job, cycles, c, step)
+    c.phase, c.paced = _phases(job, cycles, c, step)
     return c
 
 
@@ -116,13 +116,13 @@ def _check_ground(job, c):
 
 
 def _phases(job, cycles, c, step):
-    """Each frame's phase: at the walks' own cadence when the walker keeps to their stride (or a walk
-    shows none), else played faster or slower so the blended stride matches --speed."""
+    """(each frame's phase, whether paced): at the walks' own cadence when the walker keeps to their
+    stride (or a walk shows none), else played faster or slower so the blended stride matches --speed."""
     if step is None or None in cycles.strides:
-        return gait.phases(len(c.frames), job.cycle)
+        return gait.phases(len(c.frames), job.cycle), False
     stride = c.weights.blend(cycles.strides)
     _refuse_unreachable_speed(job, stride * job.fps / job.cycle)
-    return gait.paced_phases(step, stride)
+    return gait.paced_phases(step, stride), True
 
 
 def _refuse_unreachable_speed(job, own):

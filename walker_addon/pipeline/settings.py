@@ -23,6 +23,7 @@ class Settings:
     foot_lock: bool = True  # keep planted feet fixed in the world for their stance
     smoothing: bool = True  # slopes from the footprint, not one point
     smoothing_window: float | None = None  # metres along the path; default: the flat walk's stride
+    allow_ground_error: float | None = None  # mm of ground error accepted on purpose; None: the checks' own
     simplify: float | None = None  # fewer keys, each curve within this of the dense bake; None: every frame
     holes: str = "error"  # no ground under the path: "error", or "hold" the last ground over it
 

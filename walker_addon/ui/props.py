@@ -122,6 +122,14 @@ class WalkerSettings(bpy.types.PropertyGroup):
         default=False,
         description="Replace an Action of that name; this rig's own last bake is always replaced",
     )
+    allow_ground_error: FloatProperty(
+        name="Accept Ground Error",
+        default=0.0,
+        min=0.0,
+        soft_max=100.0,
+        description="Millimetres of ground error to accept on purpose (0: refuse a planted foot more than 5 mm off "
+        "the ground, or Blender playing a contact point more than 2 mm from where Walker put it)",
+    )
     baked_action: PointerProperty(type=bpy.types.Action, name="Baked Action", description="The last bake")
     previous_action: PointerProperty(
         type=bpy.types.Action,

@@ -256,8 +256,9 @@ def demo_rig_on_flat_ground():
 
 
 def test_stance_lock_at_a_fast_fixed_speed(clean_bpy):
-    """2 m at --speed 1.8, the fastest the walks play (1.34x their own 1.344 m/s; found by fuzzing
-    at --speed 3, where a locked foot was left 23.9 mm off the ground)."""
+    """2 m at --speed 1.8, 1.34x the demo walk's own 1.344 m/s (its 1.4 m stride a 25-frame cycle at
+    the factory scene's 24 fps), near the fastest it plays, 1.88 m/s; found by fuzzing at --speed 3,
+    where a locked foot was left 23.9 mm off the ground."""
     ob, walks, terrain = demo_rig_on_flat_ground()
     result = check(ob, terrain, B.curve("Path", [(0, 0, 0), (0, 2, 0)]), walks, speed=1.8)
     assert not isinstance(result, WalkerError), result

@@ -78,7 +78,7 @@ def test_a_speed_beyond_the_walks_play_rates_is_refused(clean_bpy):
             bake(ob, plane, path, walks, Settings(contacts=B.CONTACTS, speed=speed))
         assert str(err.value) == (
             f"--speed {speed:g} m/s is beyond what the walks can cover along path 'Path': at their own cadence "
-            f"they walk 1.20 m/s there, and Walker plays them at most 1.4x faster or 0.7x slower, which covers "
+            f"they walk 1.20 m/s there, and Walker plays them at 0.7x to 1.4x their keyed rate, which covers "
             f"--speed 0.84 to 1.68 m/s; or leave --speed out to match their stride"
         )
     assert {a.name for a in bpy.data.actions} == before

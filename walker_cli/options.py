@@ -6,6 +6,7 @@ Standard library and numpy only (the walk roles), so `--help` and the batch runn
 import argparse
 from dataclasses import dataclass
 
+from walker_addon.choices import AXES, DEMO_RIGS, HOLES
 from walker_addon.core.pose import ROLES
 
 
@@ -91,7 +92,7 @@ OPTIONS = (
     Option(
         "--rig",
         "with --demo: the demo rig, or Rigify's human metarig with the walks retargeted",
-        choices=("walker", "rigify-metarig"),
+        choices=DEMO_RIGS,
         default="walker",
     ),
     Option("--armature", "armature object (default: the only armature)", walker=True),
@@ -105,7 +106,7 @@ OPTIONS = (
     Option(
         "--forward-axis",
         "the armature's local axis its character faces (default -Y)",
-        choices=("-Y", "Y", "-X", "X", "-Z", "Z"),
+        choices=tuple(AXES),
         walker=True,
     ),
     Option("--action-name", "name of the new Action (default: <armature>_walk)", walker=True),
@@ -124,7 +125,7 @@ OPTIONS = (
     Option(
         "--holes",
         "no ground under the path: stop with an error (default), or hold the last ground over it",
-        choices=("error", "hold"),
+        choices=HOLES,
     ),
     Option(
         "--allow-ground-error",

@@ -59,35 +59,30 @@ def write_plot(filepath, report, title=None, size=(9.0, 7.0), dpi=80):
     ax_weight.set_ylabel("weight")
     ax_weight.legend(loc="upper right", fontsize="small")
 
-    ax_ground.plot(
-        s, col["body_offset"] * 1000, color="tab:green", label="armature origin over the ground under it (mm)"
-    )
-    ax_ground.set_ylabel("body offset (mm)")
-    ax_ground.set_xlabel("distance along the path (m)")
-    checked = summary.get("ground_error_frames") or []
-    errors = summary.get("ground_errors_mm")
-    if checked:
-        at = np.searchsorted(frames, checked).clip(0, len(frames) - 1)
-        err_ax = ax_ground.twinx()
-        if errors is not None and len(errors) == len(checked):
-            err_ax.plot(s[at], errors, "o", color="tab:red", ms=4, label="ground error, Blender-checked (mm)")
-        else:  # an older report: only the worst figure over the checked frames
-            err_ax.plot(
-                s[at],
-                np.full(len(at), summary["worst_ground_error_mm"]),
-                "_",
-                color="tab:red",
-                ms=8,
-                label="worst ground error over the checked frames (mm)",
-            )
-        err_ax.set_ylabel("ground error (mm)", color="tab:red")
-        top = max(1.0, float(summary["worst_ground_error_mm"]) * 1.2)
-        err_ax.set_ylim(0, top)
-        lines = ax_ground.get_legend_handles_labels()
-        more = err_ax.get_legend_handles_labels()
-        ax_ground.legend(lines[0] + more[0], lines[1] + more[1], loc="upper right", fontsize="small")
-    else:
-        ax_ground.legend(loc="upper right", fontsize="small")
+    _grounding(ax_ground, s, col["body_offset"], frames, summary)
     for ax in (ax_slope, ax_weight, ax_ground):
         ax.grid(True, color="0.9")
     fig.savefig(filepath, format="png")
+
+
+def _grounding(ax, s, offset, frames, summary):
+    """The body offset along the path, and the ground error Blender measured on the checked frames."""
+    ax.plot(s, offset * 1000, color="tab:green", label="armature origin over the ground under it (mm)")
+    ax.set_ylabel("body offset (mm)")
+    ax.set_xlabel("distance along the path (m)")
+    checked = summary.get("ground_error_frames") or []
+    errors = summary.get("ground_errors_mm")
+    if not checked:
+        ax.legend(loc="upper right", fontsize="small")
+        return
+    at = np.searchsorted(frames, checked).clip(0, len(frames) - 1)
+    err_ax = ax.twinx()
+    if errors is not None and len(errors) == len(checked):
+        err_ax.plot(s[at], errors, "o", color="tab:red", ms=4, label="ground error, Blender-checked (mm)")
+    else:  # an older report: only the worst figure over the checked frames
+        worst = np.full(len(at), summary["worst_ground_error_mm"])
+        err_ax.plot(s[at], worst, "_", color="tab:red", ms=8, label="worst ground error over the checked frames (mm)")
+    err_ax.set_ylabel("ground error (mm)", color="tab:red")
+    err_ax.set_ylim(0, max(1.0, float(summary["worst_ground_error_mm"]) * 1.2))
+    lines, more = ax.get_legend_handles_labels(), err_ax.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], loc="upper right", fontsize="small")

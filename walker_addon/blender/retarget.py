@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from ..choices import DEMO_RIGS
 from ..core import names
 from ..core.feet.legs import REACH, Leg, knee_bend, place_knee
 from ..core.feet.lock import smoothstep
@@ -36,7 +37,6 @@ from . import demo, read
 PLANES = dict(zip(ROLES, DEMO_WALK_NORMALS))
 PIVOT_BLEND = 0.004  # m of heel-over-toe height over which the foot's reference moves from heel to toe
 STRAIGHTEST = 0.99999  # the IK's limit (fraction of thigh + shin); past REACH the hips come down first
-RIGS = ("walker", "rigify-metarig")
 
 
 # ------------------------------------------------------------------------------------ the metarig
@@ -325,8 +325,8 @@ def apply_demo_walks(target, scene, walks_data=None):
 
 def build_demo(scene=None, rig="walker"):
     """demo.build_demo with the chosen rig: 'walker' (the demo rig) or 'rigify-metarig'."""
-    if rig not in RIGS:
-        raise ValueError(f"rig {rig!r} must be one of {', '.join(RIGS)}")
+    if rig not in DEMO_RIGS:
+        raise ValueError(f"rig {rig!r} must be one of {', '.join(DEMO_RIGS)}")
     scene = scene or bpy.context.scene
     built = demo.build_demo(scene)
     if rig == "walker":

@@ -104,7 +104,8 @@ def _finish(pose, quats, aa):
 
 
 def blend_pose(samples, has, layout, w_fb, w_lr, uphill, left_high):
-    """The blended pose (frames, width): linear columns as they are, rotations per docs/method.md."""
+    """The blended pose (frames, width): linear columns as they are, rotations per docs/method.md; the
+    bake uses blend_pose_at, and the tests this, its plain form, as the reference."""
     samples, quats, aa = _aligned(samples, layout)
     return _finish(blend(samples, has, w_fb, w_lr, uphill, left_high), quats, aa)
 

@@ -1,4 +1,4 @@
-"""The one bake: read -> course -> weights -> pose -> grounding -> feet -> write and verify -> report.
+"""The one bake: read -> the walks -> course -> weights -> pose -> grounding -> feet -> write and verify -> report.
 
 Each stage is a function of its own over all frames at once, taking and returning small records
 (docs/architecture.md says which module holds which)."""

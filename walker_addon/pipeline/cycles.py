@@ -40,8 +40,7 @@ def strides(job):
     grid = gait.stride_grid(job.cycle)
     samples, _ = job.sample(grid)
     # Root motion is carried by the topmost bone over both feet whose location is keyed.
-    chains = [set(job.rig.chain([b])) for b, _ in job.contacts.values()]
-    carriers = [b for b in sorted(set.intersection(*chains)) if (job.rig.names[b], "location") in job.layout.slices]
+    carriers = [b for b in sorted(job.over_both_feet()) if (job.rig.names[b], "location") in job.layout.slices]
     root = carriers[0] if carriers else None
     root_loc = job.layout.slices.get((job.rig.names[root], "location")) if root is not None else None
     values, drift, planted = [], np.zeros((5, job.layout.width)), []

@@ -7,6 +7,7 @@ import bpy
 import numpy as np
 
 from ..blender import read
+from ..choices import AXES, HOLES
 from ..core import names
 from ..core.errors import WalkerError
 from ..core.feet.channels import rotation_prop
@@ -14,7 +15,7 @@ from ..core.feet.legs import feet_and_toes, find_legs
 from ..core.fk import armature_matrices, bone_point
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import PROPS, ROLES, Layout
-from .settings import AXES, HOLES, Settings
+from .settings import Settings
 
 
 @dataclass
@@ -40,6 +41,10 @@ class Job:
     warnings: list
     sampled: dict = field(default_factory=dict, repr=False)  # phases' bytes -> job.sample's arrays
     samplers: dict = field(default_factory=dict, repr=False)  # role -> its walk's read.CurveSampler
+
+    def over_both_feet(self):
+        """The bones over both feet's heel and toe points: the root, the pelvis and what lies between."""
+        return set.intersection(*[set(self.rig.chain([b])) for b, _ in self.contacts.values()])
 
     @property
     def cycle(self):
@@ -87,55 +92,14 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     if armature.parent is not None:
         raise WalkerError(f"armature '{armature.name}' is parented to '{armature.parent.name}'; clear its parent first")
     names.check_roles(walks, "Action")
-    if settings.simplify is not None and not (settings.simplify > 0 and math.isfinite(settings.simplify)):
-        raise WalkerError(f"--simplify {settings.simplify} must be a positive tolerance")
-    allowed = settings.allow_ground_error
-    if allowed is not None and not (allowed > 0 and math.isfinite(allowed)):
-        raise WalkerError(f"--allow-ground-error {allowed} must be a positive number of millimetres")
-    if settings.holes not in HOLES:
-        raise WalkerError(f"--holes {settings.holes!r} must be one of {', '.join(HOLES)}")
-    if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
-        raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
+    _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)
-
     rig = read.rig(armature)
     preset, points = names.resolve_contacts(rig.names, settings.contacts)
     read.check_chain(armature, rig, [rig.index(bone) for bone, _ in points.values()])
-    curves = {}
-    for role in ROLES:
-        curves[role], foreign = read.walk_curves(walks[role], armature, role)
-        if foreign:
-            warnings.append(
-                f"Action '{walks[role].name}' keys bones armature '{armature.name}' lacks, "
-                f"ignored: {', '.join(foreign)}"
-            )
-    keyed = {(b, p) for c in curves.values() for b, p, _ in c}
+    curves = _walk_curves(armature, walks, warnings)
     contacts = {r: (rig.index(b), end) for r, (b, end) in points.items()}
-    legs, fill = [None, None], {}
-    if any(settings.uses(f) for f in ("foot_ik", "foot_align", "foot_lock")):
-        legs = find_legs(rig, contacts)
-        for side, leg in zip(("left", "right"), legs):
-            if leg is None:
-                warnings.append(
-                    f"armature '{armature.name}' has no thigh and shin above the {side} foot's "
-                    f"heel and toe bones: leg IK, foot locking and alignment are off"
-                )
-        for b in (
-            []
-            if None in legs
-            else [b for leg in legs for b in (leg.thigh, leg.shin, leg.foot, leg.toe) if b is not None]
-        ):
-            group = (rig.names[b], rotation_prop(rig.modes[b]))
-            if group not in keyed:  # IK writes it: give it channels, playing its current pose elsewhere
-                keyed.add(group)
-                fill[group] = rig.current[group[1]][b]
-    layout = Layout(sorted(keyed, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
-    ranges = [tuple(walks[r].frame_range) for r in ROLES]
-    for role, (fs, fe) in zip(ROLES, ranges):
-        if fe - fs < 1:
-            raise WalkerError(
-                f"Action '{walks[role].name}' ({role} walk) spans {fe - fs:g} frames; a cycle needs more than one"
-            )
+    legs, layout = _legs_and_layout(armature, settings, rig, contacts, curves, warnings)
     depsgraph = bpy.context.evaluated_depsgraph_get()
     return Job(
         armature=armature,
@@ -146,8 +110,8 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         contacts=contacts,
         curves=curves,
         layout=layout,
-        legs=legs if None not in legs else [None, None],
-        ranges=ranges,
+        legs=legs,
+        ranges=_ranges(walks),
         tilt=tilt,
         upright=tilt @ np.diag(np.array(armature.matrix_basis.to_scale())),
         ground=read.ground(terrain, depsgraph),
@@ -156,6 +120,64 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         f0=scene.frame_start if settings.frame_start is None else settings.frame_start,
         warnings=warnings,
     )
+
+
+def _check_settings(settings):
+    if settings.simplify is not None and not (settings.simplify > 0 and math.isfinite(settings.simplify)):
+        raise WalkerError(f"--simplify {settings.simplify} must be a positive tolerance")
+    allowed = settings.allow_ground_error
+    if allowed is not None and not (allowed > 0 and math.isfinite(allowed)):
+        raise WalkerError(f"--allow-ground-error {allowed} must be a positive number of millimetres")
+    if settings.holes not in HOLES:
+        raise WalkerError(f"--holes {settings.holes!r} must be one of {', '.join(HOLES)}")
+    if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
+        raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
+
+
+def _walk_curves(armature, walks, warnings):
+    """role -> the walk's {(bone, prop, index): F-curve}, warning of bones the armature lacks."""
+    curves = {}
+    for role in ROLES:
+        curves[role], foreign = read.walk_curves(walks[role], armature, role)
+        if foreign:
+            warnings.append(
+                f"Action '{walks[role].name}' keys bones armature '{armature.name}' lacks, "
+                f"ignored: {', '.join(foreign)}"
+            )
+    return curves
+
+
+def _legs_and_layout(armature, settings, rig, contacts, curves, warnings):
+    """(per foot its Leg, or [None, None] without two; the pose's channel Layout): the channels the
+    walks key, and the leg bones' rotations the IK writes, playing their current pose elsewhere."""
+    keyed = {(b, p) for c in curves.values() for b, p, _ in c}
+    legs, fill = [None, None], {}
+    if any(settings.uses(f) for f in ("foot_ik", "foot_align", "foot_lock")):
+        legs = find_legs(rig, contacts)
+        for side, leg in zip(("left", "right"), legs):
+            if leg is None:
+                warnings.append(
+                    f"armature '{armature.name}' has no thigh and shin above the {side} foot's "
+                    f"heel and toe bones: leg IK, foot locking and alignment are off"
+                )
+    legs = legs if None not in legs else [None, None]
+    for b in [b for leg in legs if leg for b in (leg.thigh, leg.shin, leg.foot, leg.toe) if b is not None]:
+        group = (rig.names[b], rotation_prop(rig.modes[b]))
+        if group not in keyed:
+            keyed.add(group)
+            fill[group] = rig.current[group[1]][b]
+    return legs, Layout(sorted(keyed, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
+
+
+def _ranges(walks):
+    """Each walk's (frame_start, frame_end), in ROLES order; a walk of one frame or less is refused."""
+    ranges = [tuple(walks[r].frame_range) for r in ROLES]
+    for role, (fs, fe) in zip(ROLES, ranges):
+        if fe - fs < 1:
+            raise WalkerError(
+                f"Action '{walks[role].name}' ({role} walk) spans {fe - fs:g} frames; a cycle needs more than one"
+            )
+    return ranges
 
 
 def _tilt(ob, axis):

@@ -144,6 +144,5 @@ def _ground_under(job, world, frames):
 
 def _pelvis(job):
     """The deepest bone over both feet: the pelvis whose height the jerk figure follows."""
-    chains = [set(job.rig.chain([b])) for b, _ in job.contacts.values()]
-    shared = set.intersection(*chains)
+    shared = job.over_both_feet()
     return max(shared) if shared else job.contacts["left_heel"][0]

@@ -133,10 +133,10 @@ def _refuse_unreachable_speed(job, own):
     if lowest <= speed <= highest:
         return
     lowest, highest = math.ceil(lowest * 100) / 100, math.floor(highest * 100) / 100  # speeds that bake
-    covered = f"--speed {lowest:.2f} to {highest:.2f} m/s" if lowest <= highest else "no one speed all along it"
+    covered = f"--speed {lowest:.2f} to {highest:.2f} m/s" if lowest <= highest else "no single speed all along it"
     walk = f"{own.min():.2f}" + ("" if f"{own.min():.2f}" == f"{own.max():.2f}" else f" to {own.max():.2f}")
     raise WalkerError(
         f"--speed {speed:g} m/s is beyond what the walks can cover along path '{job.route.name}': at their own "
-        f"cadence they walk {walk} m/s there, and Walker plays them at most {fast:g}x faster or {slow:g}x "
-        f"slower, which covers {covered}; or leave --speed out to match their stride"
+        f"cadence they walk {walk} m/s there, and Walker plays them at {slow:g}x to {fast:g}x their keyed rate, "
+        f"which covers {covered}; or leave --speed out to match their stride"
     )

@@ -2,11 +2,6 @@
 
 from dataclasses import dataclass, field
 
-# The armature local axes a character may face, Blender's -Y first (the panel's enum keeps this order).
-AXES = {"-Y": (0, -1, 0), "Y": (0, 1, 0), "-X": (-1, 0, 0), "X": (1, 0, 0), "-Z": (0, 0, -1), "Z": (0, 0, 1)}
-
-HOLES = ("error", "hold")  # what a bake does over a hole in the terrain under the path
-
 
 @dataclass
 class Settings:

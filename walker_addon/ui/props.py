@@ -6,10 +6,10 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
 from ..blender import read
+from ..choices import AXES
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
 from ..pipeline.history import WALK_LABELS
-from ..pipeline.settings import AXES
 
 AXIS_ITEMS = [(a, a, f"The character faces its armature's local {a} axis") for a in AXES]
 

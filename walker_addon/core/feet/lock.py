@@ -19,7 +19,7 @@ def ramps(mask, length):
     for s, e in intervals(mask):
         for frames, edge in ((np.arange(max(s - length, 0), s), s), (np.arange(e + 1, min(e + 1 + length, len(w))), e)):
             t = 1 - np.abs(frames - edge) / (length + 1)
-            w[frames] = np.maximum(w[frames], t * t * (3 - 2 * t))
+            w[frames] = np.maximum(w[frames], smoothstep(t))
     return w
 
 

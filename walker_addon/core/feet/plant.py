@@ -74,12 +74,12 @@ class Foot:
     lowest: np.ndarray
 
 
-def plant(posed, frame, stance, points0, ground_z, ground, uses, fps):
+def plant(posed, placement, stance, points0, ground_z, ground, uses, fps):
     """(pose, body height (F,), hyperextended (F, 2)) of full mode; `posed.pose` is changed in place
     (a long bake's pose is the largest array it has).
 
-    frame: the Body; points0: (F, 4, 3) world heel/toe points with the body at height 0, ground_z
-    (F, 4) the terrain's height under them; uses: Settings.uses.
+    placement: the Body, the object's transform; points0: (F, 4, 3) world heel/toe points with the body
+    at height 0, ground_z (F, 4) the terrain's height under them; uses: Settings.uses.
     """
     release, sigma = max(2, int(round(0.2 * fps))), max(1.0, 0.1 * fps)
     ik = uses("foot_ik") and all(posed.legs)
@@ -87,7 +87,7 @@ def plant(posed, frame, stance, points0, ground_z, ground, uses, fps):
         _correct_foot(
             j,
             posed,
-            frame,
+            placement,
             stance,
             points0[:, 2 * j : 2 * j + 2],
             ground_z[:, 2 * j : 2 * j + 2],
@@ -103,10 +103,10 @@ def plant(posed, frame, stance, points0, ground_z, ground, uses, fps):
     n = len(posed.pose)
     if not ik:
         if uses("foot_align"):
-            _turn_feet(posed, frame, feet)
+            _turn_feet(posed, placement, feet)
         return posed.pose, z, np.zeros((n, 2), dtype=bool)
-    z, goal = _ankle_goals(posed, frame, stance, feet, need, z, sigma, ground)
-    hyper, origin = np.zeros((n, 2), dtype=bool), frame.origin(z)
+    z, goal = _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground)
+    hyper, origin = np.zeros((n, 2), dtype=bool), placement.origin(z)
     for a in range(0, n, IK_CHUNK):  # each frame's legs follow from its own goals: a chunk at a time
         f = slice(a, a + IK_CHUNK)
         hyper[f] = _solve_legs(
@@ -115,20 +115,20 @@ def plant(posed, frame, stance, points0, ground_z, ground, uses, fps):
             goal[f],
             [foot.turn[f] for foot in feet],
             [None if foot.bend is None else foot.bend[f] for foot in feet],
-            frame.rot[f],
+            placement.rot[f],
             origin[f],
         )
     return posed.pose, z, hyper
 
 
-def _correct_foot(j, posed, frame, stance, pts, under, ground, uses, release, ik):
-    """Foot j locked through its stances (with the IK), or else aligned frame by frame, or left as is."""
+def _correct_foot(j, posed, placement, stance, pts, under, ground, uses, release, ik):
+    """Foot j locked through its stances (with the IK), or else aligned frame by placement, or left as is."""
     n, leg, mats = len(pts), posed.legs[j], posed.mats
-    ankle = frame.to_world(mats[leg.foot][:, :3, 3]) if leg else pts.mean(axis=1)
+    ankle = placement.to_world(mats[leg.foot][:, :3, 3]) if leg else pts.mean(axis=1)
     w = lock.ramps(stance.planted[:, j], release)
     bend = None  # the toe bone's turn in the foot's own frame (F, 3, 3), where the rig has one
     if uses("foot_lock") and ik:
-        d, t, bend, pts = _lock(j, posed, frame, stance, pts, ankle, under, ground, uses, release)
+        d, t, bend, pts = _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release)
     elif uses("foot_align"):  # no lock: turn each frame's foot about its lowest point
         cast, normal, hit = ground.cast(pts[..., :2].reshape(-1, 2))
         gap = pts[..., 2] - np.where(hit, cast[:, 2], pts[..., 2].ravel()).reshape(n, 2)
@@ -143,11 +143,11 @@ def _correct_foot(j, posed, frame, stance, pts, under, ground, uses, release, ik
     return Foot(pts, ankle + t, d, bend, w, lowest)
 
 
-def _lock(j, posed, frame, stance, pts, ankle, under, ground, uses, release):
+def _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release):
     """lock.lock's corrections of foot j (turn, shift, toe bend) and its heel and toe with the toe bent."""
     leg, mats = posed.legs[j], posed.mats
-    rot = unit_columns(frame.rot @ mats[leg.foot][:, :3, :3])
-    balls = frame.to_world(mats[leg.toe][:, :3, 3]) if leg.toe is not None else None
+    rot = unit_columns(placement.rot @ mats[leg.foot][:, :3, :3])
+    balls = placement.to_world(mats[leg.toe][:, :3, 3]) if leg.toe is not None else None
 
     def settle(frames, pivots):
         return sole.lay(
@@ -160,20 +160,29 @@ def _lock(j, posed, frame, stance, pts, ankle, under, ground, uses, release):
         )
 
     d, t, bend = lock.lock(
-        pts, ankle, rot, unit_columns(frame.rot), under, stance.planted[:, j], stance.flat[:, j], release, settle, balls
+        pts,
+        ankle,
+        rot,
+        unit_columns(placement.rot),
+        under,
+        stance.planted[:, j],
+        stance.flat[:, j],
+        release,
+        settle,
+        balls,
     )
     if bend is not None:
         pts = np.stack([pts[:, 0], toes.bent(pts[:, 1], balls, rot, bend)], axis=1)
     return d, t, bend, pts
 
 
-def _turn_feet(posed, frame, feet):
+def _turn_feet(posed, placement, feet):
     """Alignment without the IK: each foot bone turned about its ankle."""
     for leg, foot in zip(posed.legs, feet):
         if leg:
             mats = posed.mats
             m = mats[leg.foot].copy()
-            m[:, :3, :3] = inverse3(frame.rot) @ foot.turn @ frame.rot @ mats[leg.foot][:, :3, :3]
+            m[:, :3, :3] = inverse3(placement.rot) @ foot.turn @ placement.rot @ mats[leg.foot][:, :3, :3]
             write_rotation(
                 posed.rig,
                 posed.layout,
@@ -183,12 +192,12 @@ def _turn_feet(posed, frame, feet):
             )
 
 
-def _ankle_goals(posed, frame, stance, feet, need, z, sigma, ground):
+def _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground):
     """(body height, world ankle goals (F, 2, 3)): the body lowered where a planted foot is out of
     reach (crouching by at most body.LOWEST of the leg), and a lock the leg still cannot hold slid
     toward the hip and put down again on the ground there."""
     mats, legs = posed.mats, posed.legs
-    hips = np.stack([frame.to_world(mats[leg.thigh][:, :3, 3]) for leg in legs], axis=1)
+    hips = np.stack([placement.to_world(mats[leg.thigh][:, :3, 3]) for leg in legs], axis=1)
     lengths = np.stack(
         [
             np.linalg.norm(mats[leg.shin][:, :3, 3] - mats[leg.thigh][:, :3, 3], axis=1)

@@ -1,0 +1,8 @@
+"""The choices a bake's settings take. Free of bpy, so the command line offers them before it imports bpy."""
+
+# The armature local axes a character may face, Blender's -Y first (the panel's enum keeps this order).
+AXES = {"-Y": (0, -1, 0), "Y": (0, 1, 0), "-X": (-1, 0, 0), "X": (1, 0, 0), "-Z": (0, 0, -1), "Z": (0, 0, 1)}
+
+HOLES = ("error", "hold")  # what a bake does over a hole in the terrain under the path
+
+DEMO_RIGS = ("walker", "rigify-metarig")  # the rigs the embedded demo walks on

@@ -4,6 +4,7 @@ Each test is named in the catalogue. Errors are WalkerError (the CLI prints them
 2, the panel reports them and changes nothing); warnings are in the result and the report.
 """
 
+import hashlib
 import math
 import os
 import signal
@@ -579,3 +580,68 @@ def test_ctrl_c_leaves_no_partial_output(saved, tmp_path, stage):
     assert p.returncode == 130, stderr
     assert "walker: interrupted; nothing was written" in stderr
     assert sorted(os.listdir(tmp_path)) == ["shot.blend"]
+
+
+def md5(path):
+    with open(path, "rb") as f:
+        return hashlib.md5(f.read()).hexdigest()
+
+
+def under_blender_b(blend, *args):
+    """bake_cli.py as `blender -b BLEND --python bake_cli.py -- ARGS` runs it: BLEND open, no --blend."""
+    code = (
+        f"import bpy, sys, runpy; bpy.ops.wm.open_mainfile(filepath={blend!r}); "
+        f"sys.argv = ['blender', '-b', {blend!r}, '--python', {CLI!r}, '--', *{list(args)!r}]; "
+        f"runpy.run_path({CLI!r}, run_name='__main__')"
+    )
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+# option given the file, the option it clashes with, the file as given (IN: the input, OUT: --out), how run
+SAME_FILE = {
+    "report is the input": ("--report", "--blend", "IN", "cli"),
+    "preview is the input, through '..'": ("--preview", "--blend", "DOTDOT", "cli"),
+    "plot is the input, through a symlink": ("--plot", "--blend", "LINK", "cli"),
+    "out is the input, through a symlink": ("--out", "--blend", "LINK", "cli"),
+    "report is the out": ("--report", "--out", "OUT", "cli"),
+    "preview is the out, through '..'": ("--preview", "--out", "OUTDOTDOT", "cli"),
+    "plot is the preview": ("--plot", "--preview", "PNG", "cli"),
+    "out is the file Blender opened": ("--out", "the file Blender opened (-b)", "IN", "-b"),
+    "report is the file Blender opened": ("--report", "the file Blender opened (-b)", "LINK", "-b"),
+}
+
+
+@pytest.mark.parametrize("case", list(SAME_FILE))
+def test_outputs_that_are_one_file_or_the_input_are_refused(saved, tmp_path, case):
+    """--out, --report, --preview and --plot are each a file of their own, none of them the input
+    (--blend, or the file Blender opened with -b), compared by real path: refused before anything is
+    baked, naming both options and the file; the input is unchanged and no file appears."""
+    option, other, given, how = SAME_FILE[case]
+    os.symlink(saved, tmp_path / "link.blend")
+    out, png = str(tmp_path / "o.blend"), str(tmp_path / "o.png")
+    up = os.path.join(str(tmp_path), "..", tmp_path.name)
+    path = {
+        "IN": saved,
+        "DOTDOT": os.path.join(up, "shot.blend"),
+        "LINK": str(tmp_path / "link.blend"),
+        "OUT": out,
+        "OUTDOTDOT": os.path.join(up, "o.blend"),
+        "PNG": png,
+    }[given]
+    outputs = {"--out": out, "--preview": png, option: path}
+    args = [word for pair in outputs.items() for word in pair] + ["--contacts", CONTACTS]
+    before, listed = md5(saved), sorted(os.listdir(tmp_path))
+    p = cli("--blend", saved, *args) if how == "cli" else under_blender_b(saved, *args)
+    one_line_error(
+        p,
+        f"{option} and {other} are the same file '{os.path.realpath(path)}'; "
+        + (
+            f"the input is never written: give {option} a file of its own"
+            if given in ("IN", "DOTDOT", "LINK")
+            else "give each output a file of its own"
+        ),
+    )
+    assert "walker: baked" not in p.stdout
+    assert md5(saved) == before
+    assert sorted(os.listdir(tmp_path)) == listed
+    assert os.readlink(tmp_path / "link.blend") == saved

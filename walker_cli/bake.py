@@ -59,7 +59,9 @@ def main(argv=None):
 def run(args):
     """Every walker's objects and walks found before any is baked, every output written after all are."""
     check_writable(args)
+    check_distinct(args, [("--blend", args.blend)])
     bpy = import_bpy()
+    check_distinct(args, [("the file Blender opened (-b)", bpy.data.filepath)])  # never written either
     if args.plot:
         from walker_cli import plot
 
@@ -91,6 +93,37 @@ def check_writable(args):
             raise InputError(f"cannot write '{path}': folder '{folder}' does not exist or is not writable")
         if os.path.isdir(path):
             raise InputError(f"cannot write '{path}': it is a folder; give a file name")
+
+
+def check_distinct(args, inputs):
+    """Refuse outputs that are one file, or an input: `inputs` are (option, path), a path None or "" when
+    not given. Files are compared by their real paths (symlinks and '..' resolved), and files that exist
+    by what they are (a hard link, or another spelling on a case-insensitive disk)."""
+    given = [(BY_DEST[dest].name, getattr(args, dest)) for dest in OUTPUTS]
+    outputs = [(option, path) for option, path in given if path]
+    inputs = [(option, path) for option, path in inputs if path]
+    for k, (option, path) in enumerate(outputs):
+        for other, before in inputs:
+            if same_file(path, before):
+                raise InputError(
+                    f"{option} and {other} are the same file '{os.path.realpath(path)}'; "
+                    f"the input is never written: give {option} a file of its own"
+                )
+        for other, before in outputs[:k]:
+            if same_file(path, before):
+                raise InputError(
+                    f"{option} and {other} are the same file '{os.path.realpath(path)}'; "
+                    "give each output a file of its own"
+                )
+
+
+def same_file(a, b):
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist (yet)
+        return False
 
 
 def import_bpy():
@@ -128,8 +161,6 @@ def from_file(args):
     if args.blend:
         if not os.path.isfile(args.blend):
             raise InputError(f"--blend '{args.blend}' does not exist")
-        if os.path.abspath(args.blend) == os.path.abspath(args.out):
-            raise InputError("--out is the input file; write the bake to another file")
         try:
             bpy.ops.wm.open_mainfile(filepath=args.blend, load_ui=False, use_scripts=args.trust_scripts)
         except RuntimeError as exc:

@@ -6,7 +6,8 @@
     python scripts/bake_cli.py batch JOBS.toml [--workers N] [--scheduler ADDRESS] [--skip-existing]
                                               [--flamenco-job FILE.json]
 
-Exit codes: 0 baked, 2 bad input (one line on stderr), 1 unexpected failure, 130 interrupted;
+Exit codes: 0 baked, 2 bad input (one line on stderr), 1 unexpected failure, 130 interrupted (Ctrl-C),
+143 terminated (SIGTERM);
 batch: walker_cli/batch.py.
 The command line itself is the walker_cli package beside the add-on (not shipped with it).
 """

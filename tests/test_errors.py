@@ -5,6 +5,7 @@ Each test is named in the catalogue. Errors are WalkerError (the CLI prints them
 """
 
 import hashlib
+import json
 import math
 import os
 import signal
@@ -529,57 +530,176 @@ def test_interrupted_bake_leaves_the_file_as_it_was(hero, stage):
     assert ob.animation_data.action == walks["flat"]
 
 
-SIGINT_RUN = """
-import os, sys, time
+PAUSED_RUN = """
+import os, sys
 sys.path.insert(0, {scripts!r})
 import bake_cli
-from walker_cli import bake as cli
+from walker_cli import outputs
 stage = {stage!r}
+
+def pause():  # until the test has done what it does here (sent a signal, changed a file) and said go
+    print("READY", flush=True)
+    sys.stdin.readline()
+
 if stage == "bake":
     import walker_addon.pipeline.checks as wc
     real = wc.grounding
-    def slow(*a):  # with the new Action written and assigned, before it is named
-        print("READY", flush=True); time.sleep(60); return real(*a)
-    wc.grounding = slow
-else:
-    real_write = cli.atomic_write
-    def atomic_write(path, write):
-        def slow(tmp):  # the whole temporary file written, not yet renamed into place
-            write(tmp); print("READY", flush=True); time.sleep(60)
-        return real_write(path, slow)
-    cli.atomic_write = atomic_write
+    def grounding(*a):  # with the new Action written and assigned, before it is named
+        pause(); return real(*a)
+    wc.grounding = grounding
+elif stage == "rename":
+    real_replace = os.replace
+    def replace(*a):  # every output written, the first renamed into place, the others not yet
+        real_replace(*a); os.replace = real_replace; pause()
+    os.replace = replace
+else:  # an output's path: its temporary file written whole, not yet renamed into place
+    real_write = outputs.Outputs.write
+    def write(self, path, write):
+        def then_pause(tmp):
+            write(tmp)
+            if path == stage:
+                pause()
+        return real_write(self, path, then_pause)
+    outputs.Outputs.write = write
 sys.exit(bake_cli.main(["bake_cli.py", *{args!r}]))
 """
 
 
-@pytest.mark.parametrize("stage", ["bake", "save"])
-def test_ctrl_c_leaves_no_partial_output(saved, tmp_path, stage):
-    """SIGINT to a CLI bake, while the Action is being checked or while the output is being saved:
-    exit 130, and no output file, temporary or final, is left."""
-    out = str(tmp_path / "out.blend")
-    code = SIGINT_RUN.format(
-        scripts=os.path.join(ROOT, "scripts"),
-        stage=stage,
-        args=["--blend", saved, "--out", out, "--contacts", CONTACTS],
-    )
+def paused(stage, args, then):
+    """The CLI run with `args`, paused at `stage` (see PAUSED_RUN) while `then(process)` acts, then let go:
+    (returncode, stdout, stderr)."""
+    code = PAUSED_RUN.format(scripts=os.path.join(ROOT, "scripts"), stage=stage, args=args)
     p = subprocess.Popen(
-        [sys.executable, "-u", "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
+        [sys.executable, "-u", "-c", code],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
     )
     try:
         for line in p.stdout:
             if line.startswith("READY"):
                 break
         assert p.poll() is None, p.stderr.read()
-        if stage == "save":
-            assert [n for n in os.listdir(tmp_path) if n.startswith(".out.blend.")]  # it was being written
-        p.send_signal(signal.SIGINT)
-        stdout, stderr = p.communicate(timeout=60)
+        then(p)
+        stdout, stderr = p.communicate("go\n", timeout=120)
     finally:
         if p.poll() is None:
             p.kill()
-    assert p.returncode == 130, stderr
+    return p.returncode, stdout, stderr
+
+
+def every_output(tmp_path, saved):
+    """The CLI's arguments writing all four outputs into tmp_path, and those outputs by option."""
+    files = {
+        "--out": str(tmp_path / "out.blend"),
+        "--report": str(tmp_path / "report.json"),
+        "--preview": str(tmp_path / "preview.png"),
+        "--plot": str(tmp_path / "plot.png"),
+    }
+    return ["--blend", saved, "--contacts", CONTACTS, *(w for pair in files.items() for w in pair)], files
+
+
+def temporaries(folder):
+    return sorted(n for n in os.listdir(folder) if n.startswith("."))
+
+
+@pytest.mark.parametrize("stage", ["bake", "--out", "--report", "--preview", "--plot"])
+def test_ctrl_c_leaves_no_partial_output(saved, tmp_path, stage):
+    """SIGINT to a CLI bake writing a .blend, a report, a preview and a plot: while the Action is being
+    checked, or once the temporary file of the .blend, of the report, of the preview or of the plot is
+    written whole (the ones before it too) but none is renamed into place: exit 130, the input as it was,
+    and no output file, temporary or final, left."""
+    args, files = every_output(tmp_path, saved)
+    before = md5(saved)
+    written = list(files)[: list(files).index(stage) + 1] if stage in files else []
+
+    def interrupt(p):
+        for option in written:  # it was being written: the temporary files so far, and nothing in place
+            assert [n for n in temporaries(tmp_path) if n.startswith("." + os.path.basename(files[option]))]
+        assert len(temporaries(tmp_path)) == len(written)
+        assert sorted(os.listdir(tmp_path)) == sorted(["shot.blend", *temporaries(tmp_path)])
+        p.send_signal(signal.SIGINT)
+
+    code, stdout, stderr = paused(files.get(stage, stage), args, interrupt)
+    assert code == 130, stderr
     assert "walker: interrupted; nothing was written" in stderr
     assert sorted(os.listdir(tmp_path)) == ["shot.blend"]
+    assert md5(saved) == before
+
+
+@pytest.mark.parametrize("stage", ["bake", "--plot"])
+def test_sigterm_leaves_no_temporary_file(saved, tmp_path, stage):
+    """SIGTERM cleans up as Ctrl-C does: while the Action is being checked, or with every output's
+    temporary file written and none renamed, exit 143, no half-made Action saved, no file left."""
+    args, files = every_output(tmp_path, saved)
+    before = md5(saved)
+    code, stdout, stderr = paused(files.get(stage, stage), args, lambda p: p.send_signal(signal.SIGTERM))
+    assert code == 143, stderr
+    assert "walker: terminated (SIGTERM); nothing was written" in stderr
+    assert "Traceback" not in stderr
+    assert sorted(os.listdir(tmp_path)) == ["shot.blend"]
+    assert md5(saved) == before
+
+
+def test_ctrl_c_while_the_outputs_are_renamed_waits_for_all_of_them(saved, tmp_path):
+    """The outputs are renamed into place the .blend last; a SIGINT between two renames waits until all
+    are in place (exit 130, saying so): never some outputs without the others, never a report or a
+    picture beside no .blend or a .blend without them."""
+    args, files = every_output(tmp_path, saved)
+
+    def interrupt(p):
+        assert os.path.exists(files["--report"]) and not os.path.exists(files["--out"])
+        p.send_signal(signal.SIGINT)
+
+    code, stdout, stderr = paused("rename", args, interrupt)
+    assert code == 130, stderr
+    assert "walker: interrupted; every output was already in place, complete" in stderr
+    assert sorted(os.listdir(tmp_path)) == sorted(["shot.blend", *(os.path.basename(f) for f in files.values())])
+    with open(files["--report"], encoding="utf-8") as f:
+        assert json.load(f)["summary"]["action"] == "Hero_walk"
+    for png in (files["--preview"], files["--plot"]):
+        with open(png, "rb") as f:
+            assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    bpy.ops.wm.open_mainfile(filepath=files["--out"], load_ui=False)
+    assert bpy.data.objects["Hero"].animation_data.action.name == "Hero_walk"
+
+
+UNWRITABLE = {
+    # what happens during the bake, the output it spoils, the message
+    "the report's path made a folder": ("--report", "mkdir", "it is a folder; give a file name"),
+    "the report's folder removed": ("--report", "rmdir", "No such file or directory"),
+    "the preview's folder removed": ("--preview", "rmdir", "No such file or directory"),
+    "the .blend's folder removed": ("--out", "rmdir", "No such file or directory"),
+}
+
+
+@pytest.mark.parametrize("case", list(UNWRITABLE))
+def test_an_output_that_cannot_be_written_leaves_none(saved, tmp_path, case):
+    """Every output's folder exists and is writable when the CLI checks it, before baking; during the
+    bake one output becomes unwritable. It stops with one line, exit 2, and writes none of the others:
+    no .blend beside a missing report, no temporary file."""
+    option, how, message = UNWRITABLE[case]
+    args, files = every_output(tmp_path, saved)
+    spoilt = tmp_path / "spoilt"
+    spoilt.mkdir()
+    files[option] = str(spoilt / os.path.basename(files[option]))
+    args = ["--blend", saved, "--contacts", CONTACTS, *(w for pair in files.items() for w in pair)]
+    before = md5(saved)
+    code, stdout, stderr = paused(
+        "bake", args, lambda p: os.mkdir(files[option]) if how == "mkdir" else os.rmdir(spoilt)
+    )
+    assert code == 2, stderr
+    lines = stderr.strip().splitlines()
+    errors = [line for line in lines if line.startswith("walker: error: ")]
+    assert errors == [f"walker: error: cannot write '{files[option]}': {message}"], stderr
+    assert not [line for line in lines if "Traceback" in line]
+    left = ["shot.blend", "spoilt"] if how == "mkdir" else ["shot.blend"]
+    assert sorted(os.listdir(tmp_path)) == left
+    if how == "mkdir":
+        assert os.listdir(spoilt) == [os.path.basename(files[option])] and os.listdir(files[option]) == []
+    assert md5(saved) == before
 
 
 def md5(path):

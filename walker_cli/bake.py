@@ -9,8 +9,9 @@ import argparse
 import atexit
 import json
 import os
+import re
 import sys
-import tempfile
+import time
 import traceback
 from typing import NamedTuple
 
@@ -18,6 +19,7 @@ from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
 from walker_cli import batch
 from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError, bake_parser
+from walker_cli.outputs import Outputs, Terminated, sigterm_raises
 
 
 class Bake(NamedTuple):
@@ -41,19 +43,21 @@ def main(argv=None):
     argv = script_args(sys.argv if argv is None else argv)
     if argv[:1] == ["batch"]:
         return batch.main(argv[1:])
-    try:
-        return run(bake_parser().parse_args(argv))
-    except SystemExit:
-        raise
-    except BaseException as exc:  # noqa: BLE001 - every failure becomes an exit code
-        if isinstance(exc, (WalkerError, InputError)):
-            print(f"walker: error: {exc}", file=sys.stderr)
-            return 2
-        if isinstance(exc, KeyboardInterrupt):
-            print("walker: interrupted; nothing was written", file=sys.stderr)
-            return 130
-        traceback.print_exc()
-        return 1
+    with sigterm_raises():  # SIGTERM cleans up as Ctrl-C does
+        try:
+            return run(bake_parser().parse_args(argv))
+        except SystemExit:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - every failure becomes an exit code
+            if isinstance(exc, (WalkerError, InputError)):
+                print(f"walker: error: {exc}", file=sys.stderr)
+                return 2
+            if isinstance(exc, KeyboardInterrupt):  # Ctrl-C, or SIGTERM (Terminated)
+                what = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
+                print(f"walker: {what}; {str(exc) or 'nothing was written'}", file=sys.stderr)
+                return 143 if isinstance(exc, Terminated) else 130
+            traceback.print_exc()
+            return 1
 
 
 def run(args):
@@ -76,11 +80,14 @@ def run(args):
     if args.demo:
         scene = bpy.context.scene
         scene.frame_start, scene.frame_end = results[0].report["summary"]["frame_range"]
-    atomic_write(args.out, lambda tmp: bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True))
-    if args.report:
-        report = {"walkers": [r.report for r in results]} if args.walkers else results[0].report
-        atomic_write(args.report, lambda tmp: write_json(tmp, report))
-    pictures(args, bakes[0].armature, results[0])  # after saving: the pictures cannot touch the saved file
+    with Outputs(last=args.out) as outputs:  # every output renamed into place once all are written
+        outputs.write(args.out, lambda tmp: save_blend(bpy, tmp))
+        if args.report:
+            report = {"walkers": [r.report for r in results]} if args.walkers else results[0].report
+            outputs.write(args.report, lambda tmp: write_json(tmp, report))
+        said = pictures(args, bakes[0].armature, results[0], outputs)  # after saving: cannot touch the .blend
+    for line in said:
+        print(line)
     for result in results:
         print_summary(result.report["summary"], args.out)
     return 0
@@ -295,25 +302,26 @@ def bake_one(args, armature, terrain, path, walks, saved):
     return result
 
 
-def pictures(args, armature, result):
-    """--preview and --plot of one bake (a crowd's first walker)."""
+def pictures(args, armature, result, outputs):
+    """--preview and --plot of one bake (a crowd's first walker), written through `outputs`: the lines
+    that say so, to print once they are in place."""
+    said = []
     if args.preview:
-        import time
-
         from walker_addon.blender import preview
 
         t0 = time.perf_counter()
         frames = preview.spread_frames([row["frame"] for row in result.report["frames"]])
-        atomic_write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
-        print(
+        outputs.write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
+        said.append(
             f"walker: preview of frames {', '.join(map(str, frames))} in {time.perf_counter() - t0:.1f} s "
             f"-> {args.preview}"
         )
     if args.plot:
         from walker_cli import plot
 
-        atomic_write(args.plot, lambda tmp: plot.write_plot(tmp, result.report))
-        print(f"walker: plot -> {args.plot}")
+        outputs.write(args.plot, lambda tmp: plot.write_plot(tmp, result.report))
+        said.append(f"walker: plot -> {args.plot}")
+    return said
 
 
 def print_summary(s, out):
@@ -353,21 +361,14 @@ def print_quality(quality):
         print(f"| {label} | " + " | ".join(str(quality[m][key]) for m in modes) + " |")
 
 
-def atomic_write(path, write):
-    """Write through a temporary file in the target folder, then rename, so no partial file remains."""
-    folder, base = os.path.split(os.path.abspath(path))
-    tmp = None
+def save_blend(bpy, path):
+    """The open file saved as a copy to `path` (a new file: Blender leaves a .blend1 backup of one it saves
+    over); Blender's failure to write it is an OSError, as any other output's is."""
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=os.path.splitext(base)[1], dir=folder)
-        os.close(fd)
-        os.remove(tmp)  # only the unique name is wanted: Blender leaves a .blend1 backup of a file it saves over
-        write(tmp)  # a new file, with an ordinary file's mode
-        os.replace(tmp, path)
-    except OSError as exc:  # the folder went away, the disk is full, ...: one line, and nothing left behind
-        raise InputError(f"cannot write '{path}': {exc.strerror or exc}") from None
-    finally:  # an interruption (Ctrl-C) included
-        if tmp is not None and os.path.exists(tmp):
-            os.remove(tmp)
+        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+    except RuntimeError as exc:  # "Error: Cannot open file FILE@ for writing: No such file or directory"
+        said = str(exc).strip().removeprefix("Error: ")
+        raise OSError(re.sub(r"^Cannot open file .* for writing: ", "", said)) from None
 
 
 def write_json(path, data):

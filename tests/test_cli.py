@@ -212,3 +212,95 @@ def test_existing_action_needs_replace(scene_file, tmp_path):
     assert p.returncode == 2 and "already exists; pass --replace" in p.stderr
     p = run(*base_args(out, str(tmp_path / "fourth.blend")), "--action-name", "walk_for_another_rig", "--replace")
     assert p.returncode == 0, p.stderr
+
+
+@pytest.fixture
+def crowd_file(clean_bpy, tmp_path):
+    """Two rigs, A and B, sharing the five walks, a sixth flat walk, a plane and a path for each."""
+    a = B.rig("A")
+    B.rig("B")
+    B.five_walks(a)
+    B.walk(a, "walk_flat_b", stride=1.1)
+    B.plane("Ground", size=60.0)
+    B.line("P1", (-4, -2, 0), 0.0, 4.0)
+    B.line("P2", (-4, 2, 0), 0.0, 4.0)
+    path = str(tmp_path / "crowd.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    return path
+
+
+def crowd_args(blend, out, walkers, *extra):
+    return ["--blend", blend, "--out", out, "--flat", "walk_flat", "--terrain", "Ground", "--contacts", CONTACTS] + [
+        "--walkers",
+        json.dumps(walkers),
+        *extra,
+    ]
+
+
+A1, B2 = {"armature": "A", "path": "P1"}, {"armature": "B", "path": "P2"}
+CROWD_CLASHES = {
+    "an armature twice": (
+        [A1, B2, {"armature": "A", "path": "P2"}],
+        [],
+        "--walkers items 1 and 3 both walk armature 'A'; each armature walks once per crowd",
+    ),
+    "one action_name twice, with --replace": (
+        [{**A1, "action_name": "crowd_walk"}, {**B2, "action_name": "crowd_walk"}],
+        ["--replace"],
+        "--walkers items 1 and 2 both write Action 'crowd_walk' (item 1: action_name; item 2: action_name), "
+        "so one bake would replace the other; give each walker its own action_name",
+    ),
+    "one action_name twice, without --replace": (
+        [{**A1, "action_name": "crowd_walk"}, {**B2, "action_name": "crowd_walk"}],
+        [],
+        "--walkers items 1 and 2 both write Action 'crowd_walk'",
+    ),
+    "one --action-name for the crowd, with --replace": (
+        [A1, B2],
+        ["--action-name", "crowd_walk", "--replace"],
+        "--walkers items 1 and 2 both write Action 'crowd_walk' (item 1: action_name; item 2: action_name)",
+    ),
+    "an action_name that is another's default, with --replace": (
+        [{**A1, "action_name": "B_walk"}, B2],
+        ["--replace"],
+        "--walkers items 1 and 2 both write Action 'B_walk' (item 1: action_name; item 2: the default, "
+        "<armature>_walk), so one bake would replace the other; give each walker its own action_name",
+    ),
+    "an action_name that is another's base walk, with --replace": (
+        [{**A1, "action_name": "walk_flat_b"}, {**B2, "flat": "walk_flat_b"}],
+        ["--replace"],
+        "--walkers item 1 writes Action 'walk_flat_b' (action_name), item 2's flat walk; "
+        "give item 1 another action_name",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(CROWD_CLASHES))
+def test_crowd_walkers_that_would_undo_each_other_are_refused(crowd_file, tmp_path, case):
+    """A crowd whose walkers would lose a bake (an armature baked twice, one Action written twice or
+    over another walker's base walk) is refused before any is baked: one line naming the walkers by
+    their item in --walkers and the armature or Action, no bake's warning, no file written."""
+    walkers, extra, message = CROWD_CLASHES[case]
+    out = str(tmp_path / "crowd_baked.blend")
+    before = md5(crowd_file)
+    p = run(*crowd_args(crowd_file, out, walkers, *extra))
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("walker: error: "), p.stderr  # no bake ran: none warned
+    assert message in lines[0]
+    assert "walker: baked" not in p.stdout
+    assert md5(crowd_file) == before
+    assert os.listdir(tmp_path) == ["crowd.blend"]
+
+
+def test_crowd_walkers_with_their_own_actions_all_bake(crowd_file, tmp_path):
+    """The crowd check refuses clashes only: A under its default name and B under a name of its own, on
+    the sixth flat walk, both baked, and every base walk kept."""
+    out = str(tmp_path / "crowd_baked.blend")
+    walkers = [A1, {**B2, "action_name": "A_walk_2", "flat": "walk_flat_b"}]
+    p = run(*crowd_args(crowd_file, out, walkers, "--replace"))
+    assert p.returncode == 0, p.stderr
+    bpy.ops.wm.open_mainfile(filepath=out, load_ui=False)
+    assert bpy.data.objects["A"].animation_data.action.name == "A_walk"
+    assert bpy.data.objects["B"].animation_data.action.name == "A_walk_2"
+    assert {"walk_flat", "walk_flat_b"} <= {a.name for a in bpy.data.actions}

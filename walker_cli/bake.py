@@ -76,7 +76,10 @@ def run(args):
         walker_addon.register_settings()
         atexit.register(walker_addon.unregister_settings)  # pip bpy 4.5 hangs on exit with a poll callback registered
     bakes = demo(args) if args.demo else from_file(args)
-    results = [bake_one(*b) for b in bakes]
+    settings = [settings_for(b.args, b.saved) for b in bakes]
+    if args.walkers:
+        check_crowd(bakes, settings)  # before any is baked
+    results = [bake_one(b, s) for b, s in zip(bakes, settings)]
     if args.demo:
         scene = bpy.context.scene
         scene.frame_start, scene.frame_end = results[0].report["summary"]["frame_range"]
@@ -270,10 +273,55 @@ def parse_contacts(text):
     return out
 
 
-def bake_one(args, armature, terrain, path, walks, saved):
-    """One walker's bake: every option not given comes from the armature's saved Walker settings
+def check_crowd(bakes, settings):
+    """Refuse a crowd in which one walker's bake would undo another's: an armature walking twice (its
+    second bake would replace its first), two walkers writing one Action, or a walker writing another's
+    base walk (--replace would replace it, or the second of them is refused once the first is baked)."""
+    for k, walker in enumerate(bakes, 1):
+        for j, other in enumerate(bakes[: k - 1], 1):
+            if other.armature == walker.armature:
+                raise InputError(
+                    f"--walkers items {j} and {k} both walk armature '{walker.armature.name}'; "
+                    "each armature walks once per crowd"
+                )
+    written = {}
+    for k, (walker, st) in enumerate(zip(bakes, settings), 1):
+        name = action_name(walker, st)
+        if name in written:
+            j = written[name]
+            raise InputError(
+                f"--walkers items {j} and {k} both write Action '{name}' (item {j}: "
+                f"{name_from(bakes[j - 1])}; item {k}: {name_from(walker)}), so one bake would replace the "
+                "other; give each walker its own action_name"
+            )
+        written[name] = k
+    for j, other in enumerate(bakes, 1):
+        for role, walk in other.walks.items():
+            k = written.get(walk.name)
+            if k is not None and k != j:  # a walker's own base walk is refused by its bake
+                raise InputError(
+                    f"--walkers item {k} writes Action '{walk.name}' ({name_from(bakes[k - 1])}), item {j}'s "
+                    f"{role.replace('_', ' ')} walk; give item {k} another action_name"
+                )
+
+
+def action_name(bake, settings):
+    """The Action a bake writes: as bake() names it."""
+    return settings.action_name or f"{bake.armature.name}_walk"
+
+
+def name_from(bake):
+    """Where a walker's Action name comes from, for an error."""
+    if bake.args.action_name:
+        return "action_name"
+    if bake.saved.action_name:
+        return "the armature's Walker settings"
+    return "the default, <armature>_walk"
+
+
+def settings_for(args, saved):
+    """A walker's bake Settings: every option not given comes from the armature's saved Walker settings
     (their defaults if none)."""
-    from walker_addon.pipeline.history import bake_recorded
     from walker_addon.pipeline.settings import Settings
 
     given = dict(
@@ -294,7 +342,15 @@ def bake_one(args, armature, terrain, path, walks, saved):
     )
     settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
     settings.simplify = args.simplify
-    result = bake_recorded(armature, terrain, path, walks, settings)
+    return settings
+
+
+def bake_one(bake, settings):
+    """One walker's bake, with its Settings."""
+    from walker_addon.pipeline.history import bake_recorded
+
+    args = bake.args
+    result = bake_recorded(bake.armature, bake.terrain, bake.path, bake.walks, settings)
     if not args.contacts:
         print(f"walker: heel and toe points: the {result.report['summary']['contacts']} bone names")
     for w in result.warnings:

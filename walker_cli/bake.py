@@ -9,8 +9,9 @@ import argparse
 import atexit
 import json
 import os
+import re
 import sys
-import tempfile
+import time
 import traceback
 from typing import NamedTuple
 
@@ -18,6 +19,7 @@ from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
 from walker_cli import batch
 from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError, bake_parser
+from walker_cli.outputs import Outputs, Terminated, sigterm_raises
 
 
 class Bake(NamedTuple):
@@ -41,25 +43,29 @@ def main(argv=None):
     argv = script_args(sys.argv if argv is None else argv)
     if argv[:1] == ["batch"]:
         return batch.main(argv[1:])
-    try:
-        return run(bake_parser().parse_args(argv))
-    except SystemExit:
-        raise
-    except BaseException as exc:  # noqa: BLE001 - every failure becomes an exit code
-        if isinstance(exc, (WalkerError, InputError)):
-            print(f"walker: error: {exc}", file=sys.stderr)
-            return 2
-        if isinstance(exc, KeyboardInterrupt):
-            print("walker: interrupted; nothing was written", file=sys.stderr)
-            return 130
-        traceback.print_exc()
-        return 1
+    with sigterm_raises():  # SIGTERM cleans up as Ctrl-C does
+        try:
+            return run(bake_parser().parse_args(argv))
+        except SystemExit:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - every failure becomes an exit code
+            if isinstance(exc, (WalkerError, InputError)):
+                print(f"walker: error: {exc}", file=sys.stderr)
+                return 2
+            if isinstance(exc, KeyboardInterrupt):  # Ctrl-C, or SIGTERM (Terminated)
+                what = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
+                print(f"walker: {what}; {str(exc) or 'nothing was written'}", file=sys.stderr)
+                return 143 if isinstance(exc, Terminated) else 130
+            traceback.print_exc()
+            return 1
 
 
 def run(args):
     """Every walker's objects and walks found before any is baked, every output written after all are."""
     check_writable(args)
+    check_distinct(args, [("--blend", args.blend)])
     bpy = import_bpy()
+    check_distinct(args, [("the file Blender opened (-b)", bpy.data.filepath)])  # never written either
     if args.plot:
         from walker_cli import plot
 
@@ -70,15 +76,21 @@ def run(args):
         walker_addon.register_settings()
         atexit.register(walker_addon.unregister_settings)  # pip bpy 4.5 hangs on exit with a poll callback registered
     bakes = demo(args) if args.demo else from_file(args)
-    results = [bake_one(*b) for b in bakes]
+    settings = [settings_for(b.args, b.saved) for b in bakes]
+    if args.walkers:
+        check_crowd(bakes, settings)  # before any is baked
+    results = [bake_one(b, s) for b, s in zip(bakes, settings)]
     if args.demo:
         scene = bpy.context.scene
         scene.frame_start, scene.frame_end = results[0].report["summary"]["frame_range"]
-    atomic_write(args.out, lambda tmp: bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True))
-    if args.report:
-        report = {"walkers": [r.report for r in results]} if args.walkers else results[0].report
-        atomic_write(args.report, lambda tmp: write_json(tmp, report))
-    pictures(args, bakes[0].armature, results[0])  # after saving: the pictures cannot touch the saved file
+    with Outputs(last=args.out) as outputs:  # every output renamed into place once all are written
+        outputs.write(args.out, lambda tmp: save_blend(bpy, tmp))
+        if args.report:
+            report = {"walkers": [r.report for r in results]} if args.walkers else results[0].report
+            outputs.write(args.report, lambda tmp: write_json(tmp, report))
+        said = pictures(args, bakes[0].armature, results[0], outputs)  # after saving: cannot touch the .blend
+    for line in said:
+        print(line)
     for result in results:
         print_summary(result.report["summary"], args.out)
     return 0
@@ -91,6 +103,37 @@ def check_writable(args):
             raise InputError(f"cannot write '{path}': folder '{folder}' does not exist or is not writable")
         if os.path.isdir(path):
             raise InputError(f"cannot write '{path}': it is a folder; give a file name")
+
+
+def check_distinct(args, inputs):
+    """Refuse outputs that are one file, or an input: `inputs` are (option, path), a path None or "" when
+    not given. Files are compared by their real paths (symlinks and '..' resolved), and files that exist
+    by what they are (a hard link, or another spelling on a case-insensitive disk)."""
+    given = [(BY_DEST[dest].name, getattr(args, dest)) for dest in OUTPUTS]
+    outputs = [(option, path) for option, path in given if path]
+    inputs = [(option, path) for option, path in inputs if path]
+    for k, (option, path) in enumerate(outputs):
+        for other, before in inputs:
+            if same_file(path, before):
+                raise InputError(
+                    f"{option} and {other} are the same file '{os.path.realpath(path)}'; "
+                    f"the input is never written: give {option} a file of its own"
+                )
+        for other, before in outputs[:k]:
+            if same_file(path, before):
+                raise InputError(
+                    f"{option} and {other} are the same file '{os.path.realpath(path)}'; "
+                    "give each output a file of its own"
+                )
+
+
+def same_file(a, b):
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist (yet)
+        return False
 
 
 def import_bpy():
@@ -128,8 +171,6 @@ def from_file(args):
     if args.blend:
         if not os.path.isfile(args.blend):
             raise InputError(f"--blend '{args.blend}' does not exist")
-        if os.path.abspath(args.blend) == os.path.abspath(args.out):
-            raise InputError("--out is the input file; write the bake to another file")
         try:
             bpy.ops.wm.open_mainfile(filepath=args.blend, load_ui=False, use_scripts=args.trust_scripts)
         except RuntimeError as exc:
@@ -232,10 +273,55 @@ def parse_contacts(text):
     return out
 
 
-def bake_one(args, armature, terrain, path, walks, saved):
-    """One walker's bake: every option not given comes from the armature's saved Walker settings
+def check_crowd(bakes, settings):
+    """Refuse a crowd in which one walker's bake would undo another's: an armature walking twice (its
+    second bake would replace its first), two walkers writing one Action, or a walker writing another's
+    base walk (--replace would replace it, or the second of them is refused once the first is baked)."""
+    for k, walker in enumerate(bakes, 1):
+        for j, other in enumerate(bakes[: k - 1], 1):
+            if other.armature == walker.armature:
+                raise InputError(
+                    f"--walkers items {j} and {k} both walk armature '{walker.armature.name}'; "
+                    "each armature walks once per crowd"
+                )
+    written = {}
+    for k, (walker, st) in enumerate(zip(bakes, settings), 1):
+        name = action_name(walker, st)
+        if name in written:
+            j = written[name]
+            raise InputError(
+                f"--walkers items {j} and {k} both write Action '{name}' (item {j}: "
+                f"{name_from(bakes[j - 1])}; item {k}: {name_from(walker)}), so one bake would replace the "
+                "other; give each walker its own action_name"
+            )
+        written[name] = k
+    for j, other in enumerate(bakes, 1):
+        for role, walk in other.walks.items():
+            k = written.get(walk.name)
+            if k is not None and k != j:  # a walker's own base walk is refused by its bake
+                raise InputError(
+                    f"--walkers item {k} writes Action '{walk.name}' ({name_from(bakes[k - 1])}), item {j}'s "
+                    f"{role.replace('_', ' ')} walk; give item {k} another action_name"
+                )
+
+
+def action_name(bake, settings):
+    """The Action a bake writes: as bake() names it."""
+    return settings.action_name or f"{bake.armature.name}_walk"
+
+
+def name_from(bake):
+    """Where a walker's Action name comes from, for an error."""
+    if bake.args.action_name:
+        return "action_name"
+    if bake.saved.action_name:
+        return "the armature's Walker settings"
+    return "the default, <armature>_walk"
+
+
+def settings_for(args, saved):
+    """A walker's bake Settings: every option not given comes from the armature's saved Walker settings
     (their defaults if none)."""
-    from walker_addon.pipeline.history import bake_recorded
     from walker_addon.pipeline.settings import Settings
 
     given = dict(
@@ -257,7 +343,15 @@ def bake_one(args, armature, terrain, path, walks, saved):
     )
     settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
     settings.simplify = args.simplify
-    result = bake_recorded(armature, terrain, path, walks, settings)
+    return settings
+
+
+def bake_one(bake, settings):
+    """One walker's bake, with its Settings."""
+    from walker_addon.pipeline.history import bake_recorded
+
+    args = bake.args
+    result = bake_recorded(bake.armature, bake.terrain, bake.path, bake.walks, settings)
     if not args.contacts:
         print(f"walker: heel and toe points: the {result.report['summary']['contacts']} bone names")
     for w in result.warnings:
@@ -265,25 +359,26 @@ def bake_one(args, armature, terrain, path, walks, saved):
     return result
 
 
-def pictures(args, armature, result):
-    """--preview and --plot of one bake (a crowd's first walker)."""
+def pictures(args, armature, result, outputs):
+    """--preview and --plot of one bake (a crowd's first walker), written through `outputs`: the lines
+    that say so, to print once they are in place."""
+    said = []
     if args.preview:
-        import time
-
         from walker_addon.blender import preview
 
         t0 = time.perf_counter()
         frames = preview.spread_frames([row["frame"] for row in result.report["frames"]])
-        atomic_write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
-        print(
+        outputs.write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
+        said.append(
             f"walker: preview of frames {', '.join(map(str, frames))} in {time.perf_counter() - t0:.1f} s "
             f"-> {args.preview}"
         )
     if args.plot:
         from walker_cli import plot
 
-        atomic_write(args.plot, lambda tmp: plot.write_plot(tmp, result.report))
-        print(f"walker: plot -> {args.plot}")
+        outputs.write(args.plot, lambda tmp: plot.write_plot(tmp, result.report))
+        said.append(f"walker: plot -> {args.plot}")
+    return said
 
 
 def print_summary(s, out):
@@ -323,21 +418,14 @@ def print_quality(quality):
         print(f"| {label} | " + " | ".join(str(quality[m][key]) for m in modes) + " |")
 
 
-def atomic_write(path, write):
-    """Write through a temporary file in the target folder, then rename, so no partial file remains."""
-    folder, base = os.path.split(os.path.abspath(path))
-    tmp = None
+def save_blend(bpy, path):
+    """The open file saved as a copy to `path` (a new file: Blender leaves a .blend1 backup of one it saves
+    over); Blender's failure to write it is an OSError, as any other output's is."""
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=os.path.splitext(base)[1], dir=folder)
-        os.close(fd)
-        os.remove(tmp)  # only the unique name is wanted: Blender leaves a .blend1 backup of a file it saves over
-        write(tmp)  # a new file, with an ordinary file's mode
-        os.replace(tmp, path)
-    except OSError as exc:  # the folder went away, the disk is full, ...: one line, and nothing left behind
-        raise InputError(f"cannot write '{path}': {exc.strerror or exc}") from None
-    finally:  # an interruption (Ctrl-C) included
-        if tmp is not None and os.path.exists(tmp):
-            os.remove(tmp)
+        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+    except RuntimeError as exc:  # "Error: Cannot open file FILE@ for writing: No such file or directory"
+        said = str(exc).strip().removeprefix("Error: ")
+        raise OSError(re.sub(r"^Cannot open file .* for writing: ", "", said)) from None
 
 
 def write_json(path, data):

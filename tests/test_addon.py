@@ -270,6 +270,23 @@ def test_poll_messages_name_what_the_armature_lacks(scene):
     assert poll_message("bake") == "Walker needs the uphill walk"
 
 
+@pytest.mark.parametrize("rig", ["walker", "rigify-metarig"])
+def test_add_demo_leaves_its_armature_active_and_ready_to_bake(scene, rig):
+    """Add Walker Demo then Bake Walk, nothing clicked in between: the rig added is the active object,
+    the only one selected, and the bake runs (the metarig's used to leave no active object)."""
+    other = B.plane("Ground")  # something else in the scene, active and selected before the demo is added
+    bpy.context.view_layer.objects.active = other
+    other.select_set(True)
+    assert bpy.ops.walker.add_demo(rig=rig) == {"FINISHED"}
+    ob = bpy.context.active_object
+    assert ob is not None and ob.type == "ARMATURE" and ob.walker.terrain is not None
+    assert "heel.02.L" in ob.data.bones if rig == "rigify-metarig" else "heel.L" in ob.data.bones
+    assert [o.name for o in bpy.context.selected_objects] == [ob.name]
+    assert bpy.ops.walker.bake.poll()
+    assert bpy.ops.walker.bake() == {"FINISHED"}
+    assert ob.animation_data.action.name == f"{ob.name}_walk"
+
+
 def test_add_demo_poll_needs_object_mode(scene):
     B.rig("Hero")  # leaves it active
     bpy.ops.object.mode_set(mode="EDIT")

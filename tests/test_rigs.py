@@ -140,6 +140,14 @@ def test_rigify_is_not_left_registered(metarig_demo):
 
     assert "rigify" not in bpy.context.preferences.addons
     assert not addon_utils.check("rigify")[1]
+    left = [
+        f"{name}: {f.__module__}.{f.__name__}"
+        for name in dir(bpy.app.handlers)
+        if isinstance(getattr(bpy.app.handlers, name), list)
+        for f in getattr(bpy.app.handlers, name)
+        if f.__module__.startswith("rigify")
+    ]
+    assert left == []  # Rigify's unregister leaves its load_post handler; retarget.py removes it
     ob = metarig_demo["armature"]
     assert ob.type == "ARMATURE" and "heel.02.L" in ob.data.bones and "spine.006" in ob.data.bones
     assert set(metarig_demo["walks"]) == set(ROLES)

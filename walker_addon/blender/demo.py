@@ -68,17 +68,22 @@ def _link(scene, ob):
     return ob
 
 
+def make_active(ob):
+    """`ob` the active object of the view layer and the only one selected."""
+    view_layer = bpy.context.view_layer
+    for other in list(view_layer.objects):
+        other.select_set(False)
+    view_layer.objects.active = ob
+    ob.select_set(True)
+
+
 def build_rig(scene, rig_data=None):
     """An armature object built from the rig preset (bones in armature space, no connections)."""
     rig_data = rig_data or load_rig_preset()
     name = rig_data.get("name", "Walker")
     arm = bpy.data.armatures.new(name)
     ob = _link(scene, bpy.data.objects.new(name, arm))
-    view_layer = bpy.context.view_layer
-    for other in list(view_layer.objects):
-        other.select_set(False)
-    view_layer.objects.active = ob
-    ob.select_set(True)
+    make_active(ob)
     bpy.ops.object.mode_set(mode="EDIT")
     try:
         ebones = {}

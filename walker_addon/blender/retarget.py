@@ -45,6 +45,7 @@ def add_rigify_metarig(scene, name="metarig"):
     import addon_utils
 
     was_enabled = "rigify" in bpy.context.preferences.addons
+    handlers = _handlers()
     if not was_enabled:
         addon_utils.enable("rigify", default_set=True)
     try:
@@ -57,8 +58,27 @@ def add_rigify_metarig(scene, name="metarig"):
     finally:
         if not was_enabled:
             addon_utils.disable("rigify", default_set=True)
+            _remove_new_handlers(handlers)
     ob.name = name
     return ob
+
+
+def _handlers():
+    """Every app handler list (bpy.app.handlers.load_post, ...) by name, with the functions it holds."""
+    return {
+        name: list(getattr(bpy.app.handlers, name))
+        for name in dir(bpy.app.handlers)
+        if isinstance(getattr(bpy.app.handlers, name), list)
+    }
+
+
+def _remove_new_handlers(before):
+    """Remove the app handlers added since `before`: Rigify's unregister leaves its load_post handler
+    (versioning_5_0, Blender 5.0) registered, which would then run on every file opened."""
+    for name, funcs in _handlers().items():
+        for func in funcs:
+            if func not in before.get(name, ()):
+                getattr(bpy.app.handlers, name).remove(func)
 
 
 # ------------------------------------------------------------------------------------ retarget
@@ -324,12 +344,14 @@ def apply_demo_walks(target, scene, walks_data=None):
 
 
 def build_demo(scene=None, rig="walker"):
-    """demo.build_demo with the chosen rig: 'walker' (the demo rig) or 'rigify-metarig'."""
+    """demo.build_demo with the chosen rig: 'walker' (the demo rig) or 'rigify-metarig'; the armature is
+    left the active object, and the only one selected, so Bake Walk can follow at once."""
     if rig not in RIGS:
         raise ValueError(f"rig {rig!r} must be one of {', '.join(RIGS)}")
     scene = scene or bpy.context.scene
     built = demo.build_demo(scene)
     if rig == "walker":
+        demo.make_active(built["armature"])
         return built
     old = built["armature"]
     for act in built["walks"].values():
@@ -340,5 +362,6 @@ def build_demo(scene=None, rig="walker"):
     bpy.context.view_layer.update()
     ob = add_rigify_metarig(scene)
     built["armature"] = ob
-    built["walks"] = apply_demo_walks(ob, scene)
+    built["walks"] = apply_demo_walks(ob, scene)  # builds and removes the demo rig: no active object left
+    demo.make_active(ob)
     return built

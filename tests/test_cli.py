@@ -1,5 +1,6 @@
 """scripts/bake_cli.py end to end, in fresh processes: saved files, the demo, and bad input."""
 
+import ctypes
 import hashlib
 import json
 import os
@@ -14,6 +15,7 @@ import pytest
 
 from walker_addon.blender import actions
 from walker_addon.core.pose import ROLES
+from walker_cli import quiet
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
@@ -120,6 +122,31 @@ def test_demo(tmp_path):
     a = ob.matrix_world.translation.copy()
     scene.frame_set(scene.frame_start + 100)
     assert (ob.matrix_world.translation - a).length > 3.0  # it walks when played
+
+
+def test_blender_noise_is_dropped_and_every_other_line_passed_on(clean_bpy, tmp_path, capfd):
+    """quiet.filtered: Blender's "Saved copy as" line (a real save's, printed from C) and EGL errors are
+    dropped; any other line written to file descriptor 1 or 2, from C or Python, comes out on its own."""
+    libc = ctypes.CDLL(None)
+    capfd.readouterr()
+    with quiet.filtered():
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / ".x.blend.abc123.blend"), copy=True)
+        os.write(2, b"EGL Error (0x3009): EGL_BAD_MATCH: Arguments are inconsistent.\n")
+        os.write(2, b"Error: a real one\n")
+        libc.printf(b"from C, buffered\n")
+        print("from Python")
+    out, err = capfd.readouterr()
+    assert os.path.getsize(tmp_path / ".x.blend.abc123.blend") > 1000
+    assert "Saved" not in out + err and "EGL" not in out + err and "abc123" not in out + err
+    assert sorted(out.splitlines()) == ["from C, buffered", "from Python"]
+    assert err.splitlines() == ["Error: a real one"]
+    with pytest.raises(RuntimeError):  # a failing save: its error still gets out, and the descriptors come back
+        with quiet.filtered():
+            os.write(2, b"Error: cannot write\n")
+            raise RuntimeError("save failed")
+    os.write(1, b"after\n")
+    out, err = capfd.readouterr()
+    assert out == "after\n" and err == "Error: cannot write\n"
 
 
 def test_open_file_in_place_of_blend(scene_file, tmp_path):

@@ -2,6 +2,7 @@
 the preview leaves the scene as it was, and a plot without matplotlib says how to get it."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -43,6 +44,13 @@ def test_cli_writes_both_pictures_for_the_demo(tmp_path):
     assert p.returncode == 0, p.stderr
     for path in (out, pv, pl):
         assert os.path.getsize(path) > 1000, path
+    # Walker's own lines only: no Blender line naming the temporary file it saved, no EGL noise.
+    said = p.stdout + p.stderr
+    assert "Saved copy as" not in said and "EGL Error" not in said, said
+    assert not re.search(r"\.(demo\.blend|preview\.png|plot\.png)\.\w+", said), said
+    assert p.stderr == "", p.stderr
+    assert all(line.startswith(("walker: ", "|")) for line in p.stdout.splitlines()), p.stdout
+    assert f"-> {pv}" in p.stdout and f"-> {out}" in p.stdout
     assert not [n for n in os.listdir(tmp_path) if n.startswith(".") and n.endswith(".png")], "temporary files left"
     sheet = pixels(pv)
     assert sheet.var() > 0.002, "the preview is blank"

@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
-from walker_cli import batch
+from walker_cli import batch, quiet
 from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError, bake_parser
 
 
@@ -74,7 +74,7 @@ def run(args):
     if args.demo:
         scene = bpy.context.scene
         scene.frame_start, scene.frame_end = results[0].report["summary"]["frame_range"]
-    atomic_write(args.out, lambda tmp: bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True))
+    atomic_write(args.out, lambda tmp: save_copy(bpy, tmp))
     if args.report:
         report = {"walkers": [r.report for r in results]} if args.walkers else results[0].report
         atomic_write(args.report, lambda tmp: write_json(tmp, report))
@@ -82,6 +82,12 @@ def run(args):
     for result in results:
         print_summary(result.report["summary"], args.out)
     return 0
+
+
+def save_copy(bpy, path):
+    """The open file saved as a copy to `path`, without Blender's line naming that temporary file."""
+    with quiet.filtered():
+        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
 
 
 def check_writable(args):
@@ -273,7 +279,8 @@ def pictures(args, armature, result):
 
         t0 = time.perf_counter()
         frames = preview.spread_frames([row["frame"] for row in result.report["frames"]])
-        atomic_write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
+        with quiet.filtered():  # a headless Workbench render prints EGL errors that are no failure
+            atomic_write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
         print(
             f"walker: preview of frames {', '.join(map(str, frames))} in {time.perf_counter() - t0:.1f} s "
             f"-> {args.preview}"

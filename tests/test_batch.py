@@ -254,6 +254,83 @@ def test_crowd_of_20_walkers_in_one_pass(shots):
     assert f"crowd 1  baked/crowd.blend  {frames} " in p.stdout
 
 
+def test_missing_output_folders_are_made_and_one_that_cannot_be_fails_its_job(shots, tmp_path):
+    """The batch makes the folders of out, report and plot (the single CLI refuses a missing folder);
+    where a folder cannot be made (a file is in the way), that job fails and the others run."""
+    (tmp_path / "blocked").write_text("a file, not a folder")
+    jobs = tmp_path / "jobs.toml"
+    jobs.write_text(
+        DEFAULTS
+        + job(
+            str(shots / "hero.blend"),
+            "new/deep/a.blend",
+            armature="Hero",
+            path="Short",
+            report="reports/a.json",
+            plot="plots/a.png",
+        )
+        + job(str(shots / "hero.blend"), "blocked/b.blend", armature="Hero", path="Short")
+    )
+    p = batch(jobs)
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert "1 of 2 jobs failed: job 2" in p.stderr
+    assert f"job 2: FAILED: cannot create the output folder '{tmp_path / 'blocked'}': " in p.stdout
+    for made in ("new/deep/a.blend", "reports/a.json", "plots/a.png"):
+        assert os.path.getsize(tmp_path / made) > 100, made
+    assert os.listdir(tmp_path / "new" / "deep") == ["a.blend"]
+
+
+def test_flamenco_job_makes_the_output_folders_for_the_farm(tmp_path):
+    """The farm's bake_cli.py refuses a missing folder, so writing the submission makes them (empty)."""
+    jobs = tmp_path / "jobs.toml"
+    jobs.write_text(job("shots/a.blend", "farm/out/a.blend", report="farm/reports/a.json"))
+    p = batch(jobs, "--flamenco-job", tmp_path / "job.json")
+    assert p.returncode == 0, p.stderr
+    assert os.listdir(tmp_path / "farm" / "out") == [] and os.listdir(tmp_path / "farm" / "reports") == []
+    (tmp_path / "blocked").write_text("a file, not a folder")
+    jobs.write_text(job("shots/a.blend", "blocked/a.blend"))
+    p = batch(jobs, "--flamenco-job", tmp_path / "job2.json")
+    assert p.returncode == 2 and not os.path.exists(tmp_path / "job2.json")
+    assert p.stderr == (
+        f"walker: error: job 1: cannot create the output folder '{tmp_path / 'blocked'}': File exists\n"
+    ), p.stderr
+
+
+def readme_job_file():
+    """The job file the README shows under Batch baking, verbatim."""
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as f:
+        text = f.read()
+    section = text[text.index("## Batch baking") :]
+    return section[section.index("```toml\n") + len("```toml\n") : section.index("```\n", section.index("```toml"))]
+
+
+def test_readme_job_file_example_runs_as_given(clean_bpy, tmp_path):
+    """The README's example job file, as it stands there, over the two shots it names: shots/a.blend
+    (Hero, Ground, Route, the walks by name) and shots/c.blend (A1 and A2 on P1 and P2); baked/ does not
+    exist beforehand."""
+    shots = tmp_path / "shots"
+    shots.mkdir()
+    B.five_walks(B.rig("Hero"))
+    B.bumpy("Ground")
+    B.curve("Route", [(-6, -3, 0), (-1, 2, 0), (4, -2, 0)], "BEZIER")
+    bpy.ops.wm.save_as_mainfile(filepath=str(shots / "a.blend"))
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    crowd = [B.rig("A1"), B.rig("A2")]
+    B.five_walks(crowd[0])
+    B.bumpy("Ground")
+    B.line("P1", (-8, -4, 0), 20.0, 4.0)
+    B.line("P2", (-8, 4, 0), -20.0, 4.0)
+    bpy.ops.wm.save_as_mainfile(filepath=str(shots / "c.blend"))
+    jobs = tmp_path / "jobs.toml"
+    jobs.write_text(readme_job_file())
+    assert "[[crowd]]" in jobs.read_text() and 'blend = "shots/a.blend"' in jobs.read_text()
+    p = batch(jobs)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert sorted(os.listdir(tmp_path / "baked")) == ["a.blend", "c.blend"]
+    assert sorted(keys(tmp_path / "baked" / "a.blend")) == ["Hero_walk"]
+    assert sorted(keys(tmp_path / "baked" / "c.blend")) == ["A1_walk", "A2_walk"]
+
+
 def test_dask_local_cluster(shots):
     distributed = pytest.importorskip("distributed")
     folder = shots.parent / "dask"

@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 
 from walker_cli import farm, jobfile
 from walker_cli.options import InputError, Parser
-from walker_cli.task import CLI, run_task
+from walker_cli.task import CLI, make_folders, run_task
 
 
 def run_local(tasks, cli, workers, done):
@@ -95,6 +95,9 @@ def arguments(argv):
 
 
 def write_flamenco_job(args, tasks):
+    for t in tasks:  # the farm's bake_cli.py refuses a missing folder; the farm sees these paths too
+        if (why := make_folders(t.outputs)) is not None:
+            raise InputError(f"{t.label}: {why}")
     submission = farm.flamenco_job(tasks, CLI, os.path.basename(args.jobs))
     with open(args.flamenco_job, "w", encoding="utf-8") as f:
         json.dump(submission, f, indent=1, ensure_ascii=False)
@@ -102,15 +105,22 @@ def write_flamenco_job(args, tasks):
 
 
 def run_tasks(args, tasks, results):
-    """Bake the tasks (but those --skip-existing skips), filling `results`; return the Progress."""
-    todo = []
+    """Bake the tasks (but those --skip-existing skips), filling `results`; return the Progress.
+
+    Each task's output folders are made first (bake_cli.py itself refuses a missing one); a folder that
+    cannot be made fails its job only."""
+    todo, unmade = [], []
     for t in tasks:
         if args.skip_existing and os.path.exists(t.out):
             results[t.label] = dict(ok=True, skipped=True, frames=None, seconds=0.0, error="")
             print(f"walker: {t.label}: skipped, {t.out} exists", flush=True)
+        elif (why := make_folders(t.outputs)) is not None:
+            unmade.append((t, dict(ok=False, frames=None, seconds=0.0, error=why)))
         else:
             todo.append(t)
-    progress = Progress(len(todo), results)
+    progress = Progress(len(todo) + len(unmade), results)
+    for t, result in unmade:
+        progress(t, result)
     if args.scheduler:
         farm.run_dask(todo, CLI, args.scheduler, progress)
     elif todo:

@@ -144,7 +144,8 @@ def task(where, fields, walkers):
     argv = [word for key, value in fields.items() if key != "report" for word in _words(BY_DEST[key], value)]
     if walkers is not None:
         argv.append("--walkers=" + json.dumps(walkers, ensure_ascii=False))
-    return Task(where, fields["out"], fields.get("report"), argv)
+    outputs = tuple(fields[key] for key in OUTPUTS if fields.get(key) is not None)
+    return Task(where, fields["out"], fields.get("report"), argv, outputs)
 
 
 def _words(option, value):

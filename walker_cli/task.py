@@ -21,6 +21,7 @@ class Task:
     out: str  # absolute
     report: str | None  # absolute, when the entry asks for one
     argv: list  # bake_cli.py's arguments, without --report
+    outputs: tuple = ()  # absolute: every file the bake writes (out, report, preview, plot)
 
 
 def run_task(argv, report, cli):
@@ -46,6 +47,17 @@ def run_task(argv, report, cli):
     return dict(
         ok=True, frames=sum(r["summary"]["frames"] for r in data.get("walkers", [data])), seconds=seconds, error=""
     )
+
+
+def make_folders(outputs):
+    """Create the folders `outputs` go in, where missing: None, or why one could not be made."""
+    for path in outputs:
+        folder = os.path.dirname(path)
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as exc:
+            return f"cannot create the output folder '{folder}': {exc.strerror or exc}"
+    return None
 
 
 def failure(code, stderr):

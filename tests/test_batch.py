@@ -1,10 +1,13 @@
 """`bake_cli.py batch`: job files, parallel workers, failures, safe loading, resuming, crowds, Dask, Flamenco."""
 
+import contextlib
 import hashlib
+import importlib.util
 import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -331,21 +334,79 @@ def test_readme_job_file_example_runs_as_given(clean_bpy, tmp_path):
     assert sorted(keys(tmp_path / "baked" / "c.blend")) == ["A1_walk", "A2_walk"]
 
 
-def test_dask_local_cluster(shots):
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def started(cmd, log, **kw):
+    """A process of our own in its own session (a dask worker's nanny starts the worker as its child),
+    killed with its whole group at the end, whatever happened."""
+    with open(log, "w") as out:
+        proc = subprocess.Popen(
+            cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, **kw
+        )
+    try:
+        yield proc
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=20)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            pass
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the group's stragglers, if any
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=20)
+
+
+def wait_for_port(port, proc, log, seconds=60):
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, open(log).read()
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.2)
+    raise AssertionError(f"nothing listens on 127.0.0.1:{port}:\n" + open(log).read())
+
+
+def test_dask_cluster_started_as_the_readme_says(shots, tmp_path):
+    """`dask scheduler` and `dask worker` as separate processes, as the README starts them (loopback
+    only): neither has Walker on its path, and the batch's jobs run, each failing or baking on its own."""
     distributed = pytest.importorskip("distributed")
+    dask = os.path.join(os.path.dirname(sys.executable), "dask")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # no Walker on either's path
     folder = shots.parent / "dask"
     jobs = write_jobs(
         folder,
         job("../shots/hero.blend", "baked/route.blend", armature="Hero", path="Route")
         + job("../shots/missing.blend", "baked/missing.blend", armature="Hero"),
     )
-    with distributed.LocalCluster(
-        n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-    ) as cluster:
-        p = batch(jobs, "--scheduler", cluster.scheduler_address)
-    assert p.returncode == 3, p.stdout + p.stderr
-    assert "1 of 2 jobs failed: job 2" in p.stderr
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    scheduler_log, worker_log = tmp_path / "scheduler.log", tmp_path / "worker.log"
+    loopback = ["--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"]  # --no-dashboard still binds 0.0.0.0
+    scheduler = [dask, "scheduler", "--port", str(port), *loopback]
+    worker = [dask, "worker", address, "--nworkers", "1", "--nthreads", "1", *loopback]
+    with started(scheduler, scheduler_log, cwd=tmp_path, env=env) as sp:
+        wait_for_port(port, sp, scheduler_log)
+        with started(worker, worker_log, cwd=ROOT, env=env):
+            with distributed.Client(address, timeout=60) as client:
+                client.wait_for_workers(1, timeout=60)
+                assert client.run_on_scheduler(importlib.util.find_spec, "walker_cli") is None
+                assert list(client.run(importlib.util.find_spec, "walker_cli").values()) == [None]
+            p = batch(jobs, "--scheduler", address)
+    said = p.stdout + p.stderr + scheduler_log.read_text() + worker_log.read_text()
+    assert p.returncode == 3, said
+    assert "1 of 2 jobs failed: job 2" in p.stderr, said
+    assert "missing.blend' does not exist" in p.stdout, said
+    assert "ModuleNotFoundError" not in said and "deserialization" not in said, said
     assert os.listdir(folder / "baked") == ["route.blend"]
+    assert "Hero_walk" in keys(folder / "baked" / "route.blend")
     p = batch(jobs, "--scheduler", "tcp://127.0.0.1:9", env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"})
     assert p.returncode == 2 and "cannot reach the scheduler" in p.stderr
 

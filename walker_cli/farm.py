@@ -4,15 +4,21 @@ dask.distributed is imported by run_dask alone, so the rest of the batch runs wi
 """
 
 import json
+import subprocess
 import sys
 import uuid
 
 from walker_cli.options import InputError
-from walker_cli.task import run_task
+from walker_cli.task import command, result_of
 
 
 def run_dask(tasks, cli, address, done):
-    """Each task submitted to a Dask cluster, whose worker runs the bake in its own process."""
+    """Each task submitted to a Dask cluster, whose worker runs the bake in its own process.
+
+    The scheduler unpickles every task it is given, and has no Walker on its path: a task is
+    subprocess.run (the standard library's) of plain strings, task.command(): this Python (which must be
+    at the same path on the workers) running walker_cli/task.py, which runs the bake as the local
+    workers do and prints the result; the CompletedProcess is read here."""
     try:
         from distributed import Client
         from distributed import as_completed as dask_completed
@@ -25,14 +31,24 @@ def run_dask(tasks, cli, address, done):
     batch = uuid.uuid4().hex[:8]
     with client:
         futures = {
-            client.submit(run_task, t.argv, t.report, cli, key=f"walker-{batch}-{k}", pure=False): t
+            client.submit(
+                subprocess.run,
+                command(t.argv, t.report, cli),
+                capture_output=True,
+                text=True,
+                stdin=subprocess.DEVNULL,
+                key=f"walker-{batch}-{k}",
+                pure=False,
+            ): t
             for k, t in enumerate(tasks)
         }
         for fut in dask_completed(futures):
             try:
-                result = fut.result()
+                p = fut.result()
+                result = result_of(p.returncode, p.stdout, p.stderr)
             except Exception as exc:  # noqa: BLE001 - a lost worker fails its job, not the batch
-                result = dict(ok=False, frames=None, seconds=0.0, error=f"dask: {type(exc).__name__}: {exc}")
+                said = " ".join(str(exc).split())  # one line in the table
+                result = dict(ok=False, frames=None, seconds=0.0, error=f"dask: {type(exc).__name__}: {said}")
             done(futures[fut], result)
 
 

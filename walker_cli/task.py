@@ -1,6 +1,8 @@
 """One bake of a batch: its bake_cli.py command line, and running it in a fresh process.
 
-Standard library only: a Dask worker imports this module to run a task, and needs nothing more.
+Standard library only, and a script too: `python task.py JSON` runs one task and prints its result as
+JSON, which is how a Dask worker runs it (walker_cli/farm.py), so no Walker module is ever unpickled or
+imported by the Dask scheduler or worker processes.
 """
 
 import json
@@ -13,6 +15,7 @@ from dataclasses import dataclass
 
 # The command line each task runs, here, on a Dask worker (the same path) and in a Flamenco task.
 CLI = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts", "bake_cli.py")
+SCRIPT = os.path.abspath(__file__)  # this file, which a Dask worker runs as a script (main below)
 
 
 @dataclass
@@ -67,3 +70,33 @@ def failure(code, stderr):
     if code < 0:
         return f"killed by signal {-code}" + (f" ({lines[-1]})" if lines else "")
     return f"exit {code}: " + (said[-1] if said else lines[-1] if lines else "no message")
+
+
+def command(argv, report, cli, python=sys.executable):
+    """The command line that runs one task through main() below and prints its result as JSON."""
+    return [python, "-u", SCRIPT, json.dumps(dict(argv=argv, report=report, cli=cli), ensure_ascii=False)]
+
+
+def result_of(code, stdout, stderr):
+    """The result of a task run by command(): {ok, frames, seconds, error}."""
+    lines = stdout.strip().splitlines()
+    if code == 0 and lines:
+        try:
+            result = json.loads(lines[-1])
+        except ValueError:
+            pass
+        else:
+            if isinstance(result, dict) and {"ok", "frames", "seconds", "error"} <= result.keys():
+                return result
+    return dict(ok=False, frames=None, seconds=0.0, error="the task runner failed: " + failure(code, stderr))
+
+
+def main(args):
+    """`python task.py JSON`, JSON giving argv, report and cli: the task run, its result printed as JSON."""
+    task = json.loads(args[0])
+    print(json.dumps(run_task(task["argv"], task["report"], task["cli"]), ensure_ascii=False))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -27,7 +27,10 @@ find_python() {
 
 stamp="$venv/.requirements"
 if ! "$venv/bin/python" -c "import bpy, sys; sys.exit(bpy.app.version_string.split()[0] != '$version')" >/dev/null 2>&1; then
-  py=$(find_python) || { echo "setup_env: Blender $version's bpy needs Python $want, which is not installed" >&2; exit 1; }
+  py=$(find_python) || {
+    echo "setup_env: Blender $version's bpy needs Python $want: no python$want on PATH or in pyenv (see the README's Two commands)" >&2
+    exit 1
+  }
   rm -rf "$venv"
   "$py" -m venv "$venv"
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "bpy==$version" >&2

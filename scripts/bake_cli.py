@@ -16,7 +16,18 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from walker_cli.bake import main  # noqa: E402 - found through the repository root put on sys.path above
+from walker_cli import interpreter  # noqa: E402 - found through the repository root put on sys.path above
+
+if sys.version_info < (3, 11):  # noqa: UP036 - under an older Python, Walker's own modules would not import
+    sys.exit(interpreter.refuse("is Python {}.{}, older than 3.11".format(*sys.version_info[:2])))
+try:
+    from walker_cli.bake import main
+except ModuleNotFoundError as exc:  # a Python without numpy (and, most likely, without bpy)
+    if (exc.name or "").partition(".")[0] in ("walker_cli", "walker_addon"):
+        raise  # Walker itself is broken: the traceback says where
+    import importlib.util
+
+    sys.exit(interpreter.refuse("has no " + ("bpy" if importlib.util.find_spec("bpy") is None else exc.name)))
 
 if __name__ == "__main__":
     sys.exit(main())

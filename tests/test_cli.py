@@ -221,6 +221,42 @@ def test_bad_input_exits_2_with_one_line(scene_file, tmp_path, case):
     assert os.listdir(tmp_path) == ["shot.blend"], "a partial output was left behind"
 
 
+SYSTEM_PYTHON = "/usr/bin/python3"
+WRONG_PYTHON = (
+    "has no bpy: run bake_cli.py with .venv/bpy-5.0.1/bin/python (./scripts/demo.sh or scripts/setup_env.sh "
+    "5.0.1 sets it up), or under Blender: blender -b IN.blend --python scripts/bake_cli.py -- ..."
+)
+
+
+def system_python_without_bpy():
+    if not os.path.exists(SYSTEM_PYTHON):
+        pytest.skip(f"no {SYSTEM_PYTHON}")
+    if subprocess.run([SYSTEM_PYTHON, "-c", "import bpy"], capture_output=True).returncode == 0:
+        pytest.skip(f"{SYSTEM_PYTHON} has bpy")
+    return SYSTEM_PYTHON
+
+
+@pytest.mark.parametrize("command", ["bake", "batch"])
+@pytest.mark.parametrize("python", ["system", "venv without bpy"])
+def test_a_python_without_bpy_is_told_which_python_to_use(tmp_path, python, command):
+    """/usr/bin/python3 (no bpy, no numpy), and this venv's Python with bpy hidden (from the bake's bpy
+    import, and the batch's check before any job): one line naming the Python the README sets up."""
+    jobs = tmp_path / "jobs.toml"
+    jobs.write_text('[[job]]\nblend = "a.blend"\nout = "baked/a.blend"\n')
+    argv = ["--demo", "--out", str(tmp_path / "demo.blend")] if command == "bake" else ["batch", str(jobs)]
+    if python == "system":
+        exe = system_python_without_bpy()
+        cmd = [exe, CLI, *argv]
+    else:
+        exe = sys.executable
+        hide = f"import runpy, sys; sys.modules['bpy'] = None; sys.argv = [{CLI!r}, *{argv!r}]; "
+        cmd = [exe, "-c", hide + f"runpy.run_path({CLI!r}, run_name='__main__')"]
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert p.stderr == f"walker: error: this Python ({exe}) {WRONG_PYTHON}\n", p.stderr
+    assert p.stdout == "" and sorted(os.listdir(tmp_path)) == ["jobs.toml"]
+
+
 def test_unwritable_output_is_refused_before_baking(scene_file, tmp_path):
     p = run(*base_args(scene_file, str(tmp_path / "missing_dir" / "x.blend")))
     assert p.returncode == 2 and "cannot write" in p.stderr

@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
-from walker_cli import batch, quiet
+from walker_cli import batch, interpreter, quiet
 from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError, bake_parser
 
 
@@ -103,7 +103,7 @@ def import_bpy():
     try:
         import bpy
     except ImportError:
-        raise InputError("bpy is not importable; run under Blender or install it: pip install bpy") from None
+        raise InputError(interpreter.wrong_python("has no bpy")) from None
     return bpy
 
 

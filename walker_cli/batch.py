@@ -10,13 +10,14 @@ jobs failed (named on stderr), 130 interrupted.
 dask.distributed is imported for --scheduler alone (walker_cli/farm.py), and never by the add-on.
 """
 
+import importlib.util
 import json
 import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 
-from walker_cli import farm, jobfile
+from walker_cli import farm, interpreter, jobfile
 from walker_cli.options import InputError, Parser
 from walker_cli.task import CLI, make_folders, run_task
 
@@ -133,9 +134,11 @@ def main(argv):
     try:
         args = arguments(argv)
         tasks = jobfile.load(args.jobs)
-        if args.flamenco_job:
+        if args.flamenco_job:  # the farm's Blender bakes: this Python needs no bpy
             write_flamenco_job(args, tasks)
             return 0
+        if importlib.util.find_spec("bpy") is None:  # every job's bake_cli.py runs under this Python
+            raise InputError(interpreter.wrong_python("has no bpy"))
         results = {}
         progress = run_tasks(args, tasks, results)
     except InputError as exc:

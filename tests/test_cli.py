@@ -132,13 +132,20 @@ def test_blender_noise_is_dropped_and_every_other_line_passed_on(clean_bpy, tmp_
     with quiet.filtered():
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / ".x.blend.abc123.blend"), copy=True)
         os.write(2, b"EGL Error (0x3009): EGL_BAD_MATCH: Arguments are inconsistent.\n")
+        os.write(1, b"00:00.714  gpu.vulkan       | WARNING Unable to initialize a Vulkan 1.1 instance.\n")
+        os.write(1, b"00:00.715  gpu.vulkan       | ERROR Something else went wrong.\n")
         os.write(2, b"Error: a real one\n")
         libc.printf(b"from C, buffered\n")
         print("from Python")
     out, err = capfd.readouterr()
     assert os.path.getsize(tmp_path / ".x.blend.abc123.blend") > 1000
     assert "Saved" not in out + err and "EGL" not in out + err and "abc123" not in out + err
-    assert sorted(out.splitlines()) == ["from C, buffered", "from Python"]
+    assert "Unable to initialize" not in out + err
+    assert sorted(out.splitlines()) == [
+        "00:00.715  gpu.vulkan       | ERROR Something else went wrong.",
+        "from C, buffered",
+        "from Python",
+    ]
     assert err.splitlines() == ["Error: a real one"]
     with pytest.raises(RuntimeError):  # a failing save: its error still gets out, and the descriptors come back
         with quiet.filtered():

@@ -40,11 +40,14 @@ def test_cli_writes_both_pictures_for_the_demo(tmp_path):
         text=True,
         cwd=ROOT,
         timeout=300,
+        # the environment a shell gives it: bpy 5.3, imported here, sets OCIO in C's, where a child
+        # would inherit it and say "color_management | Using config from OCIO: ..."
+        env=dict(os.environ),
     )
     assert p.returncode == 0, p.stderr
     for path in (out, pv, pl):
         assert os.path.getsize(path) > 1000, path
-    # Walker's own lines only: no Blender line naming the temporary file it saved, no EGL noise.
+    # Walker's own lines only: no Blender line naming the temporary file it saved, no EGL or Vulkan noise.
     said = p.stdout + p.stderr
     assert "Saved copy as" not in said and "EGL Error" not in said, said
     assert not re.search(r"\.(demo\.blend|preview\.png|plot\.png)\.\w+", said), said

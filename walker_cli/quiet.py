@@ -3,7 +3,8 @@
 Blender prints from C straight to the process's file descriptors 1 and 2, where redirecting Python's
 sys.stdout catches nothing: saving prints `Info: Saved copy as ".OUT.blend.k3j9x2.blend"` (the
 temporary file's name, on every save), and a headless Workbench render prints `EGL Error (0x3009):
-EGL_BAD_MATCH: ...` lines that look like failures but are not (the render comes out right). `filtered`
+EGL_BAD_MATCH: ...` lines (and, on Blender 5.1+, `gpu.vulkan | WARNING Unable to initialize a Vulkan
+1.1 instance.`) that look like failures but are not (the render comes out right). `filtered`
 points both descriptors (and sys.stdout and sys.stderr, through which bpy writes an operator's reports)
 at temporary files for the duration of such a call, then writes back, each to its own stream, every
 line that is not one of those (an error of Blender's included).
@@ -20,6 +21,8 @@ import tempfile
 NOISE = (
     re.compile(rb'^Info: Saved (copy )?as "[^"]*"\s*$'),  # wm.save_as_mainfile, naming the temporary file
     re.compile(rb"^EGL Error \(0x[0-9A-Fa-f]+\): "),  # a Workbench render without a display
+    # ... and Blender 5.1+ trying Vulkan first, before it falls back to OpenGL
+    re.compile(rb"^[\d:.]+\s+gpu\.vulkan\s+\| WARNING Unable to initialize a Vulkan [\d.]+ instance\.\s*$"),
 )
 
 

@@ -1,10 +1,13 @@
 """`bake_cli.py batch`: job files, parallel workers, failures, safe loading, resuming, crowds, Dask, Flamenco."""
 
+import contextlib
 import hashlib
+import importlib.util
 import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -254,21 +257,156 @@ def test_crowd_of_20_walkers_in_one_pass(shots):
     assert f"crowd 1  baked/crowd.blend  {frames} " in p.stdout
 
 
-def test_dask_local_cluster(shots):
+def test_missing_output_folders_are_made_and_one_that_cannot_be_fails_its_job(shots, tmp_path):
+    """The batch makes the folders of out, report and plot (the single CLI refuses a missing folder);
+    where a folder cannot be made (a file is in the way), that job fails and the others run."""
+    (tmp_path / "blocked").write_text("a file, not a folder")
+    jobs = tmp_path / "jobs.toml"
+    jobs.write_text(
+        DEFAULTS
+        + job(
+            str(shots / "hero.blend"),
+            "new/deep/a.blend",
+            armature="Hero",
+            path="Short",
+            report="reports/a.json",
+            plot="plots/a.png",
+        )
+        + job(str(shots / "hero.blend"), "blocked/b.blend", armature="Hero", path="Short")
+    )
+    p = batch(jobs)
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert "1 of 2 jobs failed: job 2" in p.stderr
+    assert f"job 2: FAILED: cannot create the output folder '{tmp_path / 'blocked'}': " in p.stdout
+    for made in ("new/deep/a.blend", "reports/a.json", "plots/a.png"):
+        assert os.path.getsize(tmp_path / made) > 100, made
+    assert os.listdir(tmp_path / "new" / "deep") == ["a.blend"]
+
+
+def test_flamenco_job_makes_the_output_folders_for_the_farm(tmp_path):
+    """The farm's bake_cli.py refuses a missing folder, so writing the submission makes them (empty)."""
+    jobs = tmp_path / "jobs.toml"
+    jobs.write_text(job("shots/a.blend", "farm/out/a.blend", report="farm/reports/a.json"))
+    p = batch(jobs, "--flamenco-job", tmp_path / "job.json")
+    assert p.returncode == 0, p.stderr
+    assert os.listdir(tmp_path / "farm" / "out") == [] and os.listdir(tmp_path / "farm" / "reports") == []
+    (tmp_path / "blocked").write_text("a file, not a folder")
+    jobs.write_text(job("shots/a.blend", "blocked/a.blend"))
+    p = batch(jobs, "--flamenco-job", tmp_path / "job2.json")
+    assert p.returncode == 2 and not os.path.exists(tmp_path / "job2.json")
+    assert p.stderr == (
+        f"walker: error: job 1: cannot create the output folder '{tmp_path / 'blocked'}': File exists\n"
+    ), p.stderr
+
+
+def readme_job_file():
+    """The job file the README shows under Batch baking, verbatim."""
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as f:
+        text = f.read()
+    section = text[text.index("## Batch baking") :]
+    return section[section.index("```toml\n") + len("```toml\n") : section.index("```\n", section.index("```toml"))]
+
+
+def test_readme_job_file_example_runs_as_given(clean_bpy, tmp_path):
+    """The README's example job file, as it stands there, over the two shots it names: shots/a.blend
+    (Hero, Ground, Route, the walks by name) and shots/c.blend (A1 and A2 on P1 and P2); baked/ does not
+    exist beforehand."""
+    shots = tmp_path / "shots"
+    shots.mkdir()
+    B.five_walks(B.rig("Hero"))
+    B.bumpy("Ground")
+    B.curve("Route", [(-6, -3, 0), (-1, 2, 0), (4, -2, 0)], "BEZIER")
+    bpy.ops.wm.save_as_mainfile(filepath=str(shots / "a.blend"))
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    crowd = [B.rig("A1"), B.rig("A2")]
+    B.five_walks(crowd[0])
+    B.bumpy("Ground")
+    B.line("P1", (-8, -4, 0), 20.0, 4.0)
+    B.line("P2", (-8, 4, 0), -20.0, 4.0)
+    bpy.ops.wm.save_as_mainfile(filepath=str(shots / "c.blend"))
+    jobs = tmp_path / "jobs.toml"
+    jobs.write_text(readme_job_file())
+    assert "[[crowd]]" in jobs.read_text() and 'blend = "shots/a.blend"' in jobs.read_text()
+    p = batch(jobs)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert sorted(os.listdir(tmp_path / "baked")) == ["a.blend", "c.blend"]
+    assert sorted(keys(tmp_path / "baked" / "a.blend")) == ["Hero_walk"]
+    assert sorted(keys(tmp_path / "baked" / "c.blend")) == ["A1_walk", "A2_walk"]
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def started(cmd, log, **kw):
+    """A process of our own in its own session (a dask worker's nanny starts the worker as its child),
+    killed with its whole group at the end, whatever happened."""
+    with open(log, "w") as out:
+        proc = subprocess.Popen(
+            cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, **kw
+        )
+    try:
+        yield proc
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=20)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            pass
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the group's stragglers, if any
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=20)
+
+
+def wait_for_port(port, proc, log, seconds=60):
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, open(log).read()
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.2)
+    raise AssertionError(f"nothing listens on 127.0.0.1:{port}:\n" + open(log).read())
+
+
+def test_dask_cluster_started_as_the_readme_says(shots, tmp_path):
+    """`dask scheduler` and `dask worker` as separate processes, as the README starts them (loopback
+    only): neither has Walker on its path, and the batch's jobs run, each failing or baking on its own."""
     distributed = pytest.importorskip("distributed")
+    dask = os.path.join(os.path.dirname(sys.executable), "dask")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # no Walker on either's path
     folder = shots.parent / "dask"
     jobs = write_jobs(
         folder,
         job("../shots/hero.blend", "baked/route.blend", armature="Hero", path="Route")
         + job("../shots/missing.blend", "baked/missing.blend", armature="Hero"),
     )
-    with distributed.LocalCluster(
-        n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-    ) as cluster:
-        p = batch(jobs, "--scheduler", cluster.scheduler_address)
-    assert p.returncode == 3, p.stdout + p.stderr
-    assert "1 of 2 jobs failed: job 2" in p.stderr
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    scheduler_log, worker_log = tmp_path / "scheduler.log", tmp_path / "worker.log"
+    loopback = ["--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"]  # --no-dashboard still binds 0.0.0.0
+    scheduler = [dask, "scheduler", "--port", str(port), *loopback]
+    worker = [dask, "worker", address, "--nworkers", "1", "--nthreads", "1", *loopback]
+    with started(scheduler, scheduler_log, cwd=tmp_path, env=env) as sp:
+        wait_for_port(port, sp, scheduler_log)
+        with started(worker, worker_log, cwd=ROOT, env=env):
+            with distributed.Client(address, timeout=60) as client:
+                client.wait_for_workers(1, timeout=60)
+                assert client.run_on_scheduler(importlib.util.find_spec, "walker_cli") is None
+                assert list(client.run(importlib.util.find_spec, "walker_cli").values()) == [None]
+            p = batch(jobs, "--scheduler", address)
+    said = p.stdout + p.stderr + scheduler_log.read_text() + worker_log.read_text()
+    assert p.returncode == 3, said
+    assert "1 of 2 jobs failed: job 2" in p.stderr, said
+    assert "missing.blend' does not exist" in p.stdout, said
+    assert "ModuleNotFoundError" not in said and "deserialization" not in said, said
     assert os.listdir(folder / "baked") == ["route.blend"]
+    assert "Hero_walk" in keys(folder / "baked" / "route.blend")
     p = batch(jobs, "--scheduler", "tcp://127.0.0.1:9", env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"})
     assert p.returncode == 2 and "cannot reach the scheduler" in p.stderr
 

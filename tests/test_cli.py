@@ -1,5 +1,6 @@
 """scripts/bake_cli.py end to end, in fresh processes: saved files, the demo, and bad input."""
 
+import ctypes
 import hashlib
 import json
 import os
@@ -14,6 +15,7 @@ import pytest
 
 from walker_addon.blender import actions
 from walker_addon.core.pose import ROLES
+from walker_cli import quiet
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
@@ -122,6 +124,38 @@ def test_demo(tmp_path):
     assert (ob.matrix_world.translation - a).length > 3.0  # it walks when played
 
 
+def test_blender_noise_is_dropped_and_every_other_line_passed_on(clean_bpy, tmp_path, capfd):
+    """quiet.filtered: Blender's "Saved copy as" line (a real save's, printed from C) and EGL errors are
+    dropped; any other line written to file descriptor 1 or 2, from C or Python, comes out on its own."""
+    libc = ctypes.CDLL(None)
+    capfd.readouterr()
+    with quiet.filtered():
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / ".x.blend.abc123.blend"), copy=True)
+        os.write(2, b"EGL Error (0x3009): EGL_BAD_MATCH: Arguments are inconsistent.\n")
+        os.write(1, b"00:00.714  gpu.vulkan       | WARNING Unable to initialize a Vulkan 1.1 instance.\n")
+        os.write(1, b"00:00.715  gpu.vulkan       | ERROR Something else went wrong.\n")
+        os.write(2, b"Error: a real one\n")
+        libc.printf(b"from C, buffered\n")
+        print("from Python")
+    out, err = capfd.readouterr()
+    assert os.path.getsize(tmp_path / ".x.blend.abc123.blend") > 1000
+    assert "Saved" not in out + err and "EGL" not in out + err and "abc123" not in out + err
+    assert "Unable to initialize" not in out + err
+    assert sorted(out.splitlines()) == [
+        "00:00.715  gpu.vulkan       | ERROR Something else went wrong.",
+        "from C, buffered",
+        "from Python",
+    ]
+    assert err.splitlines() == ["Error: a real one"]
+    with pytest.raises(RuntimeError):  # a failing save: its error still gets out, and the descriptors come back
+        with quiet.filtered():
+            os.write(2, b"Error: cannot write\n")
+            raise RuntimeError("save failed")
+    os.write(1, b"after\n")
+    out, err = capfd.readouterr()
+    assert out == "after\n" and err == "Error: cannot write\n"
+
+
 def test_open_file_in_place_of_blend(scene_file, tmp_path):
     """As under `blender -b IN.blend --python bake_cli.py -- ...`: the open file is the input. The input
     is left as it was, and the output holds the bake, assigned to Hero, keyed on every frame, which
@@ -192,6 +226,42 @@ def test_bad_input_exits_2_with_one_line(scene_file, tmp_path, case):
     assert "Traceback" not in p.stdout + p.stderr
     assert not os.path.exists(out)
     assert os.listdir(tmp_path) == ["shot.blend"], "a partial output was left behind"
+
+
+SYSTEM_PYTHON = "/usr/bin/python3"
+WRONG_PYTHON = (
+    "has no bpy: run bake_cli.py with .venv/bpy-5.0.1/bin/python (./scripts/demo.sh or scripts/setup_env.sh "
+    "5.0.1 sets it up), or under Blender: blender -b IN.blend --python scripts/bake_cli.py -- ..."
+)
+
+
+def system_python_without_bpy():
+    if not os.path.exists(SYSTEM_PYTHON):
+        pytest.skip(f"no {SYSTEM_PYTHON}")
+    if subprocess.run([SYSTEM_PYTHON, "-c", "import bpy"], capture_output=True).returncode == 0:
+        pytest.skip(f"{SYSTEM_PYTHON} has bpy")
+    return SYSTEM_PYTHON
+
+
+@pytest.mark.parametrize("command", ["bake", "batch"])
+@pytest.mark.parametrize("python", ["system", "venv without bpy"])
+def test_a_python_without_bpy_is_told_which_python_to_use(tmp_path, python, command):
+    """/usr/bin/python3 (no bpy, no numpy), and this venv's Python with bpy hidden (from the bake's bpy
+    import, and the batch's check before any job): one line naming the Python the README sets up."""
+    jobs = tmp_path / "jobs.toml"
+    jobs.write_text('[[job]]\nblend = "a.blend"\nout = "baked/a.blend"\n')
+    argv = ["--demo", "--out", str(tmp_path / "demo.blend")] if command == "bake" else ["batch", str(jobs)]
+    if python == "system":
+        exe = system_python_without_bpy()
+        cmd = [exe, CLI, *argv]
+    else:
+        exe = sys.executable
+        hide = f"import runpy, sys; sys.modules['bpy'] = None; sys.argv = [{CLI!r}, *{argv!r}]; "
+        cmd = [exe, "-c", hide + f"runpy.run_path({CLI!r}, run_name='__main__')"]
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert p.stderr == f"walker: error: this Python ({exe}) {WRONG_PYTHON}\n", p.stderr
+    assert p.stdout == "" and sorted(os.listdir(tmp_path)) == ["jobs.toml"]
 
 
 def test_unwritable_output_is_refused_before_baking(scene_file, tmp_path):

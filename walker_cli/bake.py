@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
-from walker_cli import batch
+from walker_cli import batch, interpreter, quiet
 from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError, bake_parser
 from walker_cli.outputs import Outputs, Terminated, sigterm_raises
 
@@ -140,7 +140,7 @@ def import_bpy():
     try:
         import bpy
     except ImportError:
-        raise InputError("bpy is not importable; run under Blender or install it: pip install bpy") from None
+        raise InputError(interpreter.wrong_python("has no bpy")) from None
     return bpy
 
 
@@ -368,7 +368,8 @@ def pictures(args, armature, result, outputs):
 
         t0 = time.perf_counter()
         frames = preview.spread_frames([row["frame"] for row in result.report["frames"]])
-        outputs.write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
+        with quiet.filtered():  # a headless Workbench render prints EGL errors that are no failure
+            outputs.write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
         said.append(
             f"walker: preview of frames {', '.join(map(str, frames))} in {time.perf_counter() - t0:.1f} s "
             f"-> {args.preview}"
@@ -420,9 +421,11 @@ def print_quality(quality):
 
 def save_blend(bpy, path):
     """The open file saved as a copy to `path` (a new file: Blender leaves a .blend1 backup of one it saves
-    over); Blender's failure to write it is an OSError, as any other output's is."""
+    over), without Blender's line naming that temporary file; Blender's failure to write it is an
+    OSError, as any other output's is."""
     try:
-        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+        with quiet.filtered():
+            bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
     except RuntimeError as exc:  # "Error: Cannot open file FILE@ for writing: No such file or directory"
         said = str(exc).strip().removeprefix("Error: ")
         raise OSError(re.sub(r"^Cannot open file .* for writing: ", "", said)) from None

@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import tracemalloc
 
 import bpy
@@ -577,6 +578,8 @@ def paused(stage, args, then):
         text=True,
         cwd=ROOT,
     )
+    watchdog = threading.Timer(300, p.kill)  # a run that never pauses fails the test, not the whole suite
+    watchdog.start()
     try:
         for line in p.stdout:
             if line.startswith("READY"):
@@ -585,6 +588,7 @@ def paused(stage, args, then):
         then(p)
         stdout, stderr = p.communicate("go\n", timeout=120)
     finally:
+        watchdog.cancel()
         if p.poll() is None:
             p.kill()
     return p.returncode, stdout, stderr

@@ -368,8 +368,7 @@ def pictures(args, armature, result, outputs):
 
         t0 = time.perf_counter()
         frames = preview.spread_frames([row["frame"] for row in result.report["frames"]])
-        with quiet.filtered():  # a headless Workbench render prints EGL errors that are no failure
-            outputs.write(args.preview, lambda tmp: preview.write_preview(tmp, armature, frames))
+        outputs.write(args.preview, lambda tmp: render_preview(preview, tmp, armature, frames))
         said.append(
             f"walker: preview of frames {', '.join(map(str, frames))} in {time.perf_counter() - t0:.1f} s "
             f"-> {args.preview}"
@@ -417,6 +416,13 @@ def print_quality(quality):
     print("| figure | " + " | ".join(modes) + " |\n|---|" + "---|" * len(modes))
     for key, label in QUALITY_COLUMNS:
         print(f"| {label} | " + " | ".join(str(quality[m][key]) for m in modes) + " |")
+
+
+def render_preview(preview, path, armature, frames):
+    """The contact sheet rendered to `path`, without the EGL errors a headless Workbench render prints,
+    which are no failure."""
+    with quiet.filtered():
+        preview.write_preview(path, armature, frames)
 
 
 def save_blend(bpy, path):

@@ -5,7 +5,7 @@ import builders as B
 import numpy as np
 import pytest
 
-from walker_addon.blender import actions, demo, read
+from walker_addon.blender import actions, demo, read, retarget
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.names import guess_walks, resolve_contacts
 from walker_addon.pipeline import Settings, bake
@@ -61,15 +61,9 @@ def test_frame_range(clean_bpy):
 
 
 def test_heel_and_toe_found_on_the_rigify_metarig(clean_bpy):
-    import addon_utils  # importable once bpy is
-
-    addon_utils.enable("rigify", default_set=True)  # as retarget.py does; without it pip bpy 4.5 hangs on exit
-    try:
-        bpy.ops.object.armature_human_metarig_add()
-        names = read.rig(bpy.context.object).names
-        preset, points = resolve_contacts(names)
-    finally:
-        addon_utils.disable("rigify", default_set=True)
+    # Rigify's own metarig operator, with Rigify enabled for the call only and nothing of it left behind
+    names = read.rig(retarget.add_rigify_metarig(bpy.context.scene)).names
+    preset, points = resolve_contacts(names)
     assert preset == "Rigify metarig"
     assert points["left_heel"] == ("heel.02.L", "head") and points["right_toe"] == ("toe.R", "tail")
 

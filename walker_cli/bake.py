@@ -7,6 +7,7 @@ bpy is imported only once the arguments and the output folders are checked, so t
 
 import argparse
 import atexit
+import dataclasses
 import json
 import os
 import re
@@ -320,30 +321,11 @@ def name_from(bake):
 
 
 def settings_for(args, saved):
-    """A walker's bake Settings: every option not given comes from the armature's saved Walker settings
-    (their defaults if none)."""
-    from walker_addon.pipeline.settings import Settings
-
-    given = dict(
-        frame_start=args.frame_start,
-        frame_end=args.frame_end,
-        speed=args.speed,
-        forward_axis=args.forward_axis,
-        contacts=parse_contacts(args.contacts),
-        action_name=args.action_name,
-        replace=args.replace or None,
-        paper=args.paper or None,
-        foot_ik=args.foot_ik,
-        foot_align=args.foot_align,
-        foot_lock=args.foot_lock,
-        smoothing=args.smoothing,
-        smoothing_window=args.smoothing_window,
-        holes=args.holes,
-        allow_ground_error=args.allow_ground_error,
-    )
-    settings = Settings(**{k: getattr(saved, k) if v is None else v for k, v in given.items()})
-    settings.simplify = args.simplify
-    return settings
+    """A walker's bake Settings: each option given on the command line, else the armature's saved Walker
+    setting in `saved` (the defaults if none). Every field of Settings is an option."""
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(saved)}
+    given.update(contacts=parse_contacts(args.contacts), replace=args.replace or None, paper=args.paper or None)
+    return dataclasses.replace(saved, **{k: v for k, v in given.items() if v is not None})
 
 
 def bake_one(bake, settings):

@@ -67,33 +67,29 @@ def test_cli_writes_both_pictures_for_the_demo(tmp_path):
     assert bpy.context.scene.camera.name == "Camera"
 
 
+def scene_state(scene):
+    """What a preview must give back: the file's data, the camera, frame and render settings."""
+    return (
+        [set(getattr(bpy.data, k)) for k in DATA],
+        scene.camera,
+        scene.frame_current,
+        scene.render.engine,
+        scene.render.resolution_x,
+        scene.render.filepath,
+        scene.display.shading.color_type,
+        scene.view_settings.view_transform,
+    )
+
+
 def test_preview_changes_with_the_frame_and_restores_the_scene(baked):
     armature, result = baked
     scene = bpy.context.scene
     frames = [row["frame"] for row in result.report["frames"]]
     scene.frame_set(frames[3])
-    before = (
-        [set(getattr(bpy.data, k)) for k in DATA],
-        scene.camera,
-        scene.frame_current,
-        scene.render.engine,
-        scene.render.resolution_x,
-        scene.render.filepath,
-        scene.display.shading.color_type,
-        scene.view_settings.view_transform,
-    )
+    before = scene_state(scene)
     a = preview.contact_sheet(armature, [frames[0]], size=SMALL)
     b = preview.contact_sheet(armature, [frames[len(frames) // 2]], size=SMALL)
-    after = (
-        [set(getattr(bpy.data, k)) for k in DATA],
-        scene.camera,
-        scene.frame_current,
-        scene.render.engine,
-        scene.render.resolution_x,
-        scene.render.filepath,
-        scene.display.shading.color_type,
-        scene.view_settings.view_transform,
-    )
+    after = scene_state(scene)
     assert after == before
     assert a.shape == b.shape == (SMALL[1] + 2 * preview.GAP, SMALL[0] + 2 * preview.GAP, 4)
     assert a[..., :3].var() > 0.002 and b[..., :3].var() > 0.002

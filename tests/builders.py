@@ -50,11 +50,12 @@ def foot_track(phase, stride, lift=0.08):
     return y, z
 
 
-def walk(ob, name, stride=1.2, length=24, lean=0.0, bob=0.0, start=1, chest_euler=None):
-    """A keyed in-place cycle: feet by location, hips leaning `lean` rad about X, frames start..start+length."""
+def walk(ob, name, stride=1.2, length=24, lean=0.0, bob=0.0, start=1, chest_euler=None, cycles=1):
+    """A keyed in-place cycle: feet by location, hips leaning `lean` rad about X, frames start..start+length
+    (`cycles` of them keyed one after another: a take)."""
     action, slot = actions.new_action(name, ob)
     bag = actions.channelbag(action, slot, create=True)
-    frames = start + np.arange(length + 1, dtype=float)
+    frames = start + np.arange(cycles * length + 1, dtype=float)
     phase = (frames - start) / length
     for side, shift in (("L", 0.0), ("R", 0.5)):
         y, z = foot_track(phase + shift, stride)

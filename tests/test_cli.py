@@ -204,6 +204,7 @@ BAD = {
     "zero-length path": (["--path", "Dot"], "path 'Dot' has zero length"),
     "terrain the rays miss": (["--path", "OffEdge"], "no ground under path 'OffEdge' at frames"),
     "reversed range": (["--frame-start", "10", "--frame-end", "5"], "empty or reversed"),
+    "start before Blender's first frame": (["--frame-start", "-1048575"], "before Blender's first frame -1048574"),
     "bad contacts": (["--contacts", "left_heel=nope:head"], "contacts lacks"),
 }
 
@@ -226,6 +227,26 @@ def test_bad_input_exits_2_with_one_line(scene_file, tmp_path, case):
     assert "Traceback" not in p.stdout + p.stderr
     assert not os.path.exists(out)
     assert os.listdir(tmp_path) == ["shot.blend"], "a partial output was left behind"
+
+
+def test_a_nan_key_in_a_walk_exits_2_with_one_line(scene_file, tmp_path):
+    """A NaN key in a walk, written in bulk as an importer writes keys: exit 2 and one line naming the
+    Action, the channel and the frame; no numpy warning, no output file."""
+    walk = bpy.data.actions["walk_uphill"]
+    fc = actions.channelbag(walk, walk.slots[0]).fcurves.find('pose.bones["foot.L"].location', index=2)
+    co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+    fc.keyframe_points.foreach_get("co", co)
+    co[7] = np.nan  # the key at frame 4
+    fc.keyframe_points.foreach_set("co", co)
+    blend, out = str(tmp_path / "nan.blend"), str(tmp_path / "never.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    p = run(*base_args(blend, out))
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.splitlines() == [
+        "walker: error: Action 'walk_uphill' (uphill walk) has a key of nan at frame 4 in "
+        'pose.bones["foot.L"].location[2]; Walker takes keys and handles within ±1e+08: fix or delete that key'
+    ]
+    assert not os.path.exists(out)
 
 
 SYSTEM_PYTHON = "/usr/bin/python3"

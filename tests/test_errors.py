@@ -12,10 +12,12 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 import tracemalloc
 
 import bpy
 import builders as B
+import evaluate
 import numpy as np
 import pytest
 from mathutils import Matrix
@@ -23,7 +25,9 @@ from mathutils import Matrix
 from walker_addon.blender import actions
 from walker_addon.core.errors import WalkerError
 from walker_addon.pipeline import Settings, bake
+from walker_addon.pipeline.job import MAX_CYCLE
 from walker_addon.pipeline.plan import MAX_FRAMES
+from walker_addon.ui import props
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
@@ -196,6 +200,119 @@ def test_walk_contact_frames_differ(hero):
         "frame 10 of 'walk_uphill'",
     )
     warned(result, "the right foot lands on frame 13 of 'walk_flat', frame 22 of 'walk_uphill'")
+
+
+def channel(walk, data_path, index):
+    return actions.channelbag(walk, walk.slots[0]).fcurves.find(data_path, index=index)
+
+
+def plays_on_the_ground(ob, terrain, result):
+    """Blender plays every frame of the bake with the lowest contact point within 1 mm of the terrain."""
+    first, last = (int(f) for f in result.action.frame_range)
+    frames = np.arange(first, last + 1)
+    lowest = evaluate.gaps(ob, terrain, B.CONTACTS, frames).min(axis=1)
+    assert np.abs(lowest).max() < 1e-3, f"frame {frames[np.abs(lowest).argmax()]}: {lowest}"
+    return frames
+
+
+def test_walk_manual_range_picks_the_cycle(hero):
+    """A Manual Frame Range picks the cycle out of a longer take, as Blender's NLA plays it: a take of
+    two cycles (frames 1-49) ranged over 13-37 bakes as that cycle keyed alone does, and Blender plays
+    every frame with the feet on the ground."""
+    ob, walks = hero
+    take = B.walk(ob, "take", cycles=2)
+    take.use_frame_range = True
+    take.frame_start, take.frame_end = 13, 37
+    alone = take.copy()
+    alone.use_frame_range = False
+    for fc in actions.channelbag(alone, alone.slots[0]).fcurves:
+        for key in [k for k in fc.keyframe_points if not 13 <= k.co.x <= 37][::-1]:
+            fc.keyframe_points.remove(key)
+    terrain, path = B.bumpy(), B.line(length=4.0)
+    of_alone = evaluate.keys(bake(ob, terrain, path, {**walks, "flat": alone}, settings(action_name="alone")).action)
+    result = bake(ob, terrain, path, {**walks, "flat": take}, settings())
+    plays_on_the_ground(ob, terrain, result)
+    of_take = evaluate.keys(result.action)
+    assert of_take.keys() == of_alone.keys()
+    for channel_key, co in of_take.items():
+        np.testing.assert_allclose(co, of_alone[channel_key], atol=1e-6, err_msg=str(channel_key))
+
+
+def test_walk_range_past_its_keys(hero):
+    """A frame range reaching past the walk's keys would hold a pose for part of each cycle: refused,
+    naming the Action, its range and its keys' span; channels a Cycles modifier repeats hold nowhere."""
+    ob, walks = hero
+    flat = walks["flat"]
+    flat.use_frame_range = True
+    for start, end in ((1, 40), (-5, 25)):
+        flat.frame_start, flat.frame_end = start, end
+        refused(
+            ob,
+            B.plane(),
+            B.line(length=3.0),
+            walks,
+            f"Action 'walk_flat' (flat walk) plays frames {start}-{end} but its channels are keyed over 1-25, "
+            "so it would hold a pose for part of each cycle; set its Manual Frame Range to the walk cycle, "
+            "within its keys",
+        )
+    flat.frame_start, flat.frame_end = 1, 49  # two turns of a cyclic walk
+    for fc in actions.channelbag(flat, flat.slots[0]).fcurves:
+        fc.modifiers.new("CYCLES")
+    terrain = B.bumpy()
+    plays_on_the_ground(ob, terrain, bake(ob, terrain, B.line(length=4.0), walks, settings()))
+
+
+def test_walk_cycle_too_long(hero):
+    """A walk keyed or ranged over 500,000 frames is refused at once (it ran out of memory asking for
+    1.8 TiB), naming the Action, its length and the bound."""
+    ob, walks = hero
+    message = (
+        "Action 'walk_uphill' (uphill walk) spans 500,000 frames, and Walker takes a walk cycle of at most "
+        f"{MAX_CYCLE:,} frames; set its Manual Frame Range to one cycle or pick another Action"
+    )
+    uphill = walks["uphill"]
+    uphill.use_frame_range = True
+    uphill.frame_start, uphill.frame_end = 1, 500_001
+    for keyed in (False, True):
+        if keyed:
+            uphill.use_frame_range = False
+            actions.write_fcurve(
+                actions.channelbag(uphill, uphill.slots[0]), 'pose.bones["chest"].location', 0, [1, 500_001], [0, 0]
+            )
+        start = time.perf_counter()
+        refused(ob, B.plane(), B.line(length=3.0), walks, message)
+        assert time.perf_counter() - start < 0.5
+
+
+@pytest.mark.parametrize(
+    "what, value, shown",
+    [
+        ("co", math.nan, "a key of nan"),
+        ("co", math.inf, "a key of inf"),
+        ("co", -1e30, "a key of -1e+30"),
+        ("handle_right", math.nan, "a key's right handle of nan"),
+        ("handle_left", -math.inf, "a key's left handle of -inf"),
+    ],
+)
+def test_walk_key_nan_or_infinite(hero, what, value, shown):
+    """A NaN, infinite or absurd key or handle in a walk, written in bulk as an importer writes keys:
+    one line naming the Action, the channel and the frame (it blamed the stride, or baked)."""
+    ob, walks = hero
+    fc = channel(walks["uphill"], 'pose.bones["foot.L"].location', 2)
+    if what != "co":
+        fc.keyframe_points[4].interpolation = "BEZIER"
+    co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+    fc.keyframe_points.foreach_get(what, co)
+    co[2 * 4 + 1] = value  # the key at frame 5
+    fc.keyframe_points.foreach_set(what, co)
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        walks,
+        f"Action 'walk_uphill' (uphill walk) has {shown} at frame 5 in pose.bones[\"foot.L\"].location[2]; "
+        "Walker takes keys and handles within ±1e+08: fix or delete that key",
+    )
 
 
 # ------------------------------------------------------------------------------------- the terrain
@@ -400,6 +517,30 @@ def test_frame_range_empty_or_reversed(hero):
         frame_start=5,
         frame_end=4,
     )
+
+
+def test_frame_start_before_blenders_first_frame(hero):
+    """Blender plays frames from Scene.frame_current's minimum, -1048574 (frame_set clamps there; a
+    scene's own range starts at 0 at the least): a --frame-start before it is refused (the bake's keys
+    there played as frame -1048574's), a negative one after it bakes and plays on the ground. The
+    panel's Start and End stop at the same frames."""
+    ob, walks = hero
+    first = bpy.types.Scene.bl_rna.properties["frame_current"].hard_min
+    assert first == -1048574
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        walks,
+        "--frame-start -1048575 is before Blender's first frame -1048574; give a --frame-start of -1048574 or later",
+        frame_start=first - 1,
+    )
+    terrain = B.plane()
+    result = bake(ob, terrain, B.line(length=3.0), walks, settings(frame_start=-20))
+    assert plays_on_the_ground(ob, terrain, result)[0] == -20
+    for prop in ("frame_start", "frame_end"):
+        bounds = props.WalkerSettings.__annotations__[prop].keywords
+        assert (bounds["min"], bounds["max"]) == (first, 1048574)
 
 
 def test_frame_range_of_a_million_frames(hero):

@@ -146,6 +146,43 @@ def walk_curves(action, ob, role):
     return found, sorted(foreign)
 
 
+def check_keys(action, role, curves):
+    """Refuse a key or handle of a walk's channels that is NaN, infinite or past MAX_TRANSFORM (Blender
+    evaluates such a channel to NaN or infinity), naming the Action, the channel and the key's frame."""
+    for fc in curves.values():
+        got = {}
+        for prop in KEY_PARTS:
+            got[prop] = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+            fc.keyframe_points.foreach_get(prop, got[prop])
+        for prop, what in KEY_PARTS.items():
+            bad = np.flatnonzero(~(np.abs(got[prop]) <= MAX_TRANSFORM))  # NaN compares false
+            if len(bad):
+                raise WalkerError(
+                    f"Action '{action.name}' ({role} walk) has a {what} of {got[prop][bad[0]]:g} at frame "
+                    f"{got['co'][bad[0] // 2 * 2]:g} in {fc.data_path}[{fc.array_index}]; Walker takes keys and "
+                    f"handles within ±{MAX_TRANSFORM:g}: fix or delete that key"
+                )
+
+
+KEY_PARTS = {"co": "key", "handle_left": "key's left handle", "handle_right": "key's right handle"}
+
+
+def key_span(curves):
+    """(first, last) frame the walk's channels are keyed over, leaving out channels a Cycles modifier
+    repeats (they hold nowhere); None when every channel repeats."""
+    held = [fc for fc in curves.values() if not any(m.type == "CYCLES" and not m.mute for m in fc.modifiers)]
+    if not held:
+        return None
+    return min(fc.keyframe_points[0].co.x for fc in held), max(fc.keyframe_points[-1].co.x for fc in held)
+
+
+def playable_frames():
+    """(first, last): the frames Blender plays (`frame_set` clamps to Scene.frame_current's range,
+    which reaches below the scene's own frame_start minimum of 0)."""
+    current = bpy.types.Scene.bl_rna.properties["frame_current"]
+    return current.hard_min, current.hard_max
+
+
 def keys_rig(action, ob):
     """Whether `action` keys any pose bone of armature `ob` (for pickers: only walks for this rig)."""
     if ob is None or ob.type != "ARMATURE":

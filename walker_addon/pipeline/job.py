@@ -17,6 +17,8 @@ from ..core.grounding import CONTACT_ROLES
 from ..core.pose import PROPS, ROLES, Layout
 from .settings import Settings
 
+MAX_CYCLE = 5_000  # frames: a walk cycle is about a second; 5,000 frames is over 3 minutes at 24 fps
+
 
 @dataclass
 class Job:
@@ -111,7 +113,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         curves=curves,
         layout=layout,
         legs=legs,
-        ranges=_ranges(walks),
+        ranges=_ranges(walks, curves),
         tilt=tilt,
         upright=tilt @ np.diag(np.array(armature.matrix_basis.to_scale())),
         ground=read.ground(terrain, depsgraph),
@@ -123,6 +125,12 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
 
 
 def _check_settings(settings):
+    first, _ = read.playable_frames()
+    if settings.frame_start is not None and settings.frame_start < first:
+        raise WalkerError(
+            f"--frame-start {settings.frame_start} is before Blender's first frame {first}; "
+            f"give a --frame-start of {first} or later"
+        )
     if settings.simplify is not None and not (settings.simplify > 0 and math.isfinite(settings.simplify)):
         raise WalkerError(f"--simplify {settings.simplify} must be a positive tolerance")
     allowed = settings.allow_ground_error
@@ -139,6 +147,7 @@ def _walk_curves(armature, walks, warnings):
     curves = {}
     for role in ROLES:
         curves[role], foreign = read.walk_curves(walks[role], armature, role)
+        read.check_keys(walks[role], role, curves[role])
         if foreign:
             warnings.append(
                 f"Action '{walks[role].name}' keys bones armature '{armature.name}' lacks, "
@@ -169,13 +178,26 @@ def _legs_and_layout(armature, settings, rig, contacts, curves, warnings):
     return legs, Layout(sorted(keyed, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
 
 
-def _ranges(walks):
-    """Each walk's (frame_start, frame_end), in ROLES order; a walk of one frame or less is refused."""
+def _ranges(walks, curves):
+    """Each walk's (frame_start, frame_end), in ROLES order: the cycle Blender's NLA plays (a Manual
+    Frame Range picks it out of a longer take). Refused: one of one frame or less or of more than
+    MAX_CYCLE, and one reaching past the walk's keys, where it would hold a pose."""
     ranges = [tuple(walks[r].frame_range) for r in ROLES]
     for role, (fs, fe) in zip(ROLES, ranges):
+        walk = f"Action '{walks[role].name}' ({role} walk)"
         if fe - fs < 1:
+            raise WalkerError(f"{walk} spans {fe - fs:g} frames; a cycle needs more than one")
+        if fe - fs > MAX_CYCLE:
             raise WalkerError(
-                f"Action '{walks[role].name}' ({role} walk) spans {fe - fs:g} frames; a cycle needs more than one"
+                f"{walk} spans {fe - fs:,g} frames, and Walker takes a walk cycle of at most {MAX_CYCLE:,} "
+                f"frames; set its Manual Frame Range to one cycle or pick another Action"
+            )
+        span = read.key_span(curves[role])
+        if span is not None and (fs < span[0] - read.KEY_GAP or fe > span[1] + read.KEY_GAP):
+            raise WalkerError(
+                f"{walk} plays frames {fs:g}-{fe:g} but its channels are keyed over {span[0]:g}-{span[1]:g}, "
+                f"so it would hold a pose for part of each cycle; set its Manual Frame Range to the walk "
+                f"cycle, within its keys"
             )
     return ranges
 

@@ -3,9 +3,9 @@ from the footprint unless smoothing is off), checked for frames the walker canno
 
 import math
 
-import bpy
 import numpy as np
 
+from ..blender import read
 from ..core import course, gait, holes
 from ..core.errors import WalkerError, frame_ranges
 from . import checks
@@ -87,7 +87,7 @@ def _refuse_too_long(frames, n_max):
 
 
 def _refuse_past_blender(job, frames):
-    limit = bpy.types.Scene.bl_rna.properties["frame_current"].hard_max
+    _, limit = read.playable_frames()
     if frames[-1] > limit:
         raise WalkerError(
             f"the bake would key frames {job.f0}-{frames[-1]}, past Blender's last frame {limit}; "

@@ -11,6 +11,7 @@ from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
 from ..pipeline.history import WALK_LABELS
 
+FIRST_FRAME, LAST_FRAME = read.playable_frames()
 AXIS_ITEMS = [(a, a, f"The character faces its armature's local {a} axis") for a in AXES]
 
 
@@ -52,11 +53,15 @@ class WalkerSettings(bpy.types.PropertyGroup):
         poll=lambda self, ob: ob.type == "CURVE",
     )
     use_scene_start: BoolProperty(name="Scene Start", default=True, description="Start on the scene's first frame")
-    frame_start: IntProperty(name="Start", default=1, description="The first baked frame")
+    frame_start: IntProperty(
+        name="Start", default=1, min=FIRST_FRAME, max=LAST_FRAME, description="The first baked frame"
+    )
     to_path_end: BoolProperty(
         name="Until the End of the Path", default=True, description="Bake until the walker reaches the end of the path"
     )
-    frame_end: IntProperty(name="End", default=250, description="The last baked frame at most")
+    frame_end: IntProperty(
+        name="End", default=250, min=FIRST_FRAME, max=LAST_FRAME, description="The last baked frame at most"
+    )
     speed_mode: EnumProperty(
         name="Speed",
         default="STRIDE",

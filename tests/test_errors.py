@@ -267,17 +267,17 @@ def test_walk_cycle_too_long(hero):
     1.8 TiB), naming the Action, its length and the bound."""
     ob, walks = hero
     message = (
-        "Action 'walk_uphill' (uphill walk) spans 500,000 frames, and Walker takes a walk cycle of at most "
+        "Action 'walk_flat' (flat walk) spans 500,000 frames, and Walker takes a walk cycle of at most "
         f"{MAX_CYCLE:,} frames; set its Manual Frame Range to one cycle or pick another Action"
     )
-    uphill = walks["uphill"]
-    uphill.use_frame_range = True
-    uphill.frame_start, uphill.frame_end = 1, 500_001
+    flat = walks["flat"]
+    flat.use_frame_range = True
+    flat.frame_start, flat.frame_end = 1, 500_001
     for keyed in (False, True):
         if keyed:
-            uphill.use_frame_range = False
+            flat.use_frame_range = False
             actions.write_fcurve(
-                actions.channelbag(uphill, uphill.slots[0]), 'pose.bones["chest"].location', 0, [1, 500_001], [0, 0]
+                actions.channelbag(flat, flat.slots[0]), 'pose.bones["chest"].location', 0, [1, 500_001], [0, 0]
             )
         start = time.perf_counter()
         refused(ob, B.plane(), B.line(length=3.0), walks, message)

@@ -1,3 +1,4 @@
 """Walker, a Blender extension: this package root only hands registration on to walker_addon."""
 
-from .walker_addon import register, unregister  # noqa: F401
+if __package__:  # pytest imports this file without a package when the checkout's folder is no Python name
+    from .walker_addon import register, unregister  # noqa: F401

@@ -85,3 +85,17 @@ def test_a_failed_run_fails(root):
     p = run_test_sh(root, VERSION, "9.9.9", "--", "--no-such-pytest-option")
     assert p.returncode == 1, p.stdout + p.stderr
     assert f"== passed: none; failed: {VERSION}; skipped: 1" in p.stdout
+
+
+def test_tests_run_in_a_checkout_whose_folder_name_is_no_python_name(tmp_path):
+    """A clone into `walker-main` runs the tests: pytest imports the package root there without a package."""
+    top = tmp_path / "walker-main"
+    shutil.copytree(ROOT, top, ignore=shutil.ignore_patterns(".venv", ".git", "__pycache__", ".pytest_cache"))
+    run = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_manifest.py"],
+        cwd=top,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]

@@ -179,6 +179,7 @@ def test_settings_survive_save_and_reload(scene, tmp_path):
         "action_name": "HeroBake",
         "replace": True,
         "allow_ground_error": 12.5,
+        "verify_all": True,
         "baked_action": extra[0],
         "previous_action": extra[1],
         "last_summary": '{"action": "old_bake"}',

@@ -6,3 +6,5 @@ AXES = {"-Y": (0, -1, 0), "Y": (0, 1, 0), "-X": (-1, 0, 0), "X": (1, 0, 0), "-Z"
 HOLES = ("error", "hold")  # what a bake does over a hole in the terrain under the path
 
 DEMO_RIGS = ("walker", "rigify-metarig")  # the rigs the embedded demo walks on
+
+VERIFY = ("risky", "all")  # the frames the playback check plays: the risky ones and a spread, or every one

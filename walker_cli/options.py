@@ -6,7 +6,7 @@ Standard library and numpy only (the walk roles), so `--help` and the batch runn
 import argparse
 from dataclasses import dataclass
 
-from walker_addon.choices import AXES, DEMO_RIGS, HOLES
+from walker_addon.choices import AXES, DEMO_RIGS, HOLES, VERIFY
 from walker_addon.core.pose import ROLES
 
 
@@ -133,6 +133,11 @@ OPTIONS = (
         "off the ground, or Blender playing a contact point more than 2 mm from where Walker put it)",
         type=float,
         metavar="MM",
+    ),
+    Option(
+        "--verify",
+        "the frames Blender plays to check the bake: the risky ones and a spread (default), or all of them",
+        choices=VERIFY,
     ),
     Option(
         "--simplify",

@@ -11,6 +11,12 @@ def _range(a):
     return [round(float(np.min(a)), 3), round(float(np.max(a)), 3)]
 
 
+def _spans(frames):
+    """[[first, last]] of each run of consecutive frames in the sorted frames given."""
+    frames = np.asarray(frames, dtype=int)
+    return [[int(run[0]), int(run[-1])] for run in np.split(frames, np.flatnonzero(np.diff(frames) != 1) + 1)]
+
+
 def rounded(a, digits):
     """`a` as (nested) lists of Python floats, each exactly `round(float(v), digits)`.
 
@@ -97,6 +103,7 @@ def _summary(course, placed, played, summary):
         "worst_ground_error_mm": round(float(played.ground_error.max()) * 1000, 4),
         "ground_error_frames": [int(f) for f in played.frames],
         "ground_errors_mm": [round(float(e) * 1000, 4) for e in played.ground_error],  # one per frame above
+        "playback": {"verify": played.verify, "frames_checked": len(played.frames), "frames": _spans(played.frames)},
         "distance_m": round(distance, 4),
         "mean_speed_m_s": round(distance / duration, 4) if duration > 0 else 0.0,
         "strides_m": {k: None if v is None else round(v, 4) for k, v in summary.strides.items()},

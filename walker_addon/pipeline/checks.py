@@ -9,6 +9,7 @@ from ..blender import read
 from ..core import course, holes
 from ..core.errors import WalkerError, frame_ranges
 from ..core.grounding import CONTACT_ROLES
+from ..core.runs import intervals
 
 CLIFF_SLOPE = math.tan(math.radians(80))  # ground rising or falling steeper than this is a cliff
 
@@ -41,13 +42,19 @@ def cliffs(job, c):
     )
 
 
-CHECK_FRAMES = 16
+SPREAD_FRAMES = 16  # frames spread evenly over the bake, which the default check always plays
+# The default check plays at most CHECK_MIN frames, or CHECK_SHARE of a longer bake's: Blender's
+# frame_set costs about four times a full-mode bake's own time a frame (benchmarks/bench_bake.py),
+# so this keeps the check near a tenth of the bake.
+CHECK_MIN = 64
+CHECK_SHARE = 0.02
 
 
 @dataclass
 class Playback:
     """What Blender's own evaluation of the baked Action showed on the frames it checked."""
 
+    verify: str  # the rule that chose the frames: Settings.verify
     frames: np.ndarray  # the frames checked
     ground_error: np.ndarray  # metres the support is off the surface on each
     model_error: np.ndarray  # metres the furthest contact point is from where Walker put it
@@ -95,6 +102,19 @@ def refuse_off_ground(job, course, placed):
     )
 
 
+def refuse_simplified(job, frames, moved):
+    """Refuse, before anything is written, --simplify keys that put a contact point more than
+    MODEL_LIMIT from where the dense bake puts it on any frame (`moved`, metres a frame)."""
+    if moved.max() <= MODEL_LIMIT:
+        return
+    f, tol = int(moved.argmax()), job.settings.simplify
+    said = (
+        f"--simplify {tol:g} puts a contact point {moved[f] * 1000:.1f} mm from where the dense bake puts it on frame "
+        f"{frames[f]} (more than {MODEL_LIMIT * 1000:g} mm on frames {frame_ranges(frames[moved > MODEL_LIMIT])})"
+    )
+    _refuse_or_accept(job, said, moved.max(), MODEL_LIMIT, f"lower --simplify {tol:g} or leave it out")
+
+
 def refuse_played(job, played, ik):
     """Refuse a bake that Blender plays with a contact point more than MODEL_LIMIT from where Walker
     put it, or (where the leg IK plants the feet) a planted foot more than GROUND_LIMIT off the
@@ -111,14 +131,24 @@ def refuse_played(job, played, ik):
             said,
             model.max(),
             MODEL_LIMIT,
-            "the rig does something Walker's FK does not model "
-            "(an object constraint, a driver, a modifier on the rig): remove it or bake it first",
+            _simplified(
+                "the rig does something Walker's FK does not model "
+                "(an object constraint, a driver, a modifier on the rig): remove it or bake it first",
+                job,
+            ),
         )
     if ik and ground.max() > GROUND_LIMIT:
         f = int(ground.argmax())
         said = f"as Blender plays the bake, a planted foot is {ground[f] * 1000:.1f} mm off the ground on frame "
         said += str(played.frames[f])
-        _refuse_or_accept(job, said, ground.max(), GROUND_LIMIT, "the rig does something Walker's model leaves out")
+        cause = _simplified("the rig does something Walker's model leaves out", job)
+        _refuse_or_accept(job, said, ground.max(), GROUND_LIMIT, cause)
+
+
+def _simplified(cause, job):
+    """The playback check's likely cause, --simplify first when it is set: its keys are interpolated."""
+    tol = job.settings.simplify
+    return cause if tol is None else f"--simplify {tol:g} may put it there: lower it or leave it out; or {cause}"
 
 
 def _refuse_or_accept(job, said, worst, own, cause):
@@ -132,22 +162,62 @@ def _refuse_or_accept(job, said, worst, own, cause):
     )
 
 
-def grounding(job, frames, predicted, planted):
-    """Blender's own evaluation of the baked Action on a few frames spread over the bake.
+def checked_rows(course, placed, verify):
+    """The rows (sorted) of the frames the playback check plays: every one for verify "all"; else the
+    SPREAD_FRAMES spread evenly, then risky_rows in their order, up to the budget (CHECK_MIN, or
+    CHECK_SHARE of the frames): the same bake checks the same frames every time."""
+    n = len(course.frames)
+    if verify == "all":
+        return np.arange(n)
+    spread = np.linspace(0, n - 1, min(SPREAD_FRAMES, n)).round().astype(int)
+    ranked = np.concatenate([spread, risky_rows(course, placed)])
+    _, first = np.unique(ranked, return_index=True)  # each row where it first comes in the ranking
+    return np.sort(ranked[np.sort(first)[: max(CHECK_MIN, math.ceil(CHECK_SHARE * n))]])
+
+
+def risky_rows(course, placed):
+    """Rows Walker's own figures mark as risky, the riskiest first: the first and last frame; the
+    frames where its model has a planted foot furthest off the ground, each foot moves fastest, the
+    ground is steepest along and across the path, the weights and the body height change most; then
+    each stance's first and last frame and the frame after it, where the lock lets the foot go, the
+    fastest-moving foot's first."""
+    n = len(course.frames)
+    points = placed.points
+    speed = np.linalg.norm(np.diff(points, axis=0, prepend=points[:1]), axis=2).reshape(n, 2, 2).max(axis=2)
+    gap = np.abs(points[..., 2] - placed.ground_z).reshape(n, 2, 2).min(axis=2)
+    w = course.weights
+    change = np.abs(np.diff(w.fb, prepend=w.fb[0])) + np.abs(np.diff(w.lr, prepend=w.lr[0]))
+    tops = [0, n - 1, np.argmax(np.where(placed.planted, gap, 0.0).max(axis=1)), *np.argmax(speed, axis=0)]
+    tops += [
+        np.argmax(np.abs(a))
+        for a in (course.theta, course.phi, change, np.diff(placed.offset, prepend=placed.offset[0]))
+    ]
+    edges, how_fast = [], []
+    for foot in range(2):
+        for s, e in intervals(placed.planted[:, foot]):
+            rows = [s, e] + ([e + 1] if e + 1 < n else [])
+            edges += rows
+            how_fast += [speed[r, foot] for r in rows]
+    edges = np.array(edges, dtype=int)[np.argsort(-np.array(how_fast), kind="stable")]
+    return np.concatenate([np.array(tops, dtype=int), edges])
+
+
+def grounding(job, course, placed):
+    """Blender's own evaluation of the baked Action on the frames checked_rows picks.
 
     A Playback: the frames, how far the support is from the surface on each as Blender plays it (the
     lowest contact point; in full mode the lowest point of each planted foot, where a foot is
     planted), and how far Blender puts any contact point from where Walker's pipeline put it, which
     catches whatever the numpy pipeline does not model the way Blender plays it.
     """
-    check = np.unique(np.linspace(frames[0], frames[-1], min(CHECK_FRAMES, len(frames))).round().astype(int))
+    rows, planted = checked_rows(course, placed, job.settings.verify), placed.held
     points = [(job.rig.names[b], end) for b, end in (job.contacts[r] for r in CONTACT_ROLES)]
-    pts = read.evaluated_points(job.armature, points, check)
+    pts = read.evaluated_points(job.armature, points, course.frames[rows])
     under, _, hit = job.ground.cast(pts[..., :2].reshape(-1, 2), normals=False)
     gap = np.where(hit, pts[..., 2].ravel() - under[:, 2], np.inf).reshape(pts.shape[:2])
-    rows = check - frames[0]
     error = np.abs(gap.min(axis=1))
     if planted is not None:
         feet = np.where(planted[rows], np.abs(gap.reshape(len(rows), 2, 2).min(axis=2)), 0.0)
         error = np.where(planted[rows].any(axis=1), feet.max(axis=1), error)
-    return Playback(check, error, np.linalg.norm(pts - predicted[rows], axis=2).max(axis=1))
+    model = np.linalg.norm(pts - placed.points[rows], axis=2).max(axis=1)
+    return Playback(job.settings.verify, course.frames[rows], error, model)

@@ -51,6 +51,7 @@ def bake_settings(st):
         smoothing_window=st.smoothing_window or None,
         holes=st.holes,
         allow_ground_error=st.allow_ground_error or None,
+        verify="all" if st.verify_all else "risky",
     )
 
 

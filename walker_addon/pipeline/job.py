@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 
 from ..blender import read
-from ..choices import AXES, HOLES
+from ..choices import AXES, HOLES, VERIFY
 from ..core import names
 from ..core.errors import WalkerError
 from ..core.feet.channels import rotation_prop
@@ -130,6 +130,8 @@ def _check_settings(settings):
         raise WalkerError(f"--allow-ground-error {allowed} must be a positive number of millimetres")
     if settings.holes not in HOLES:
         raise WalkerError(f"--holes {settings.holes!r} must be one of {', '.join(HOLES)}")
+    if settings.verify not in VERIFY:
+        raise WalkerError(f"--verify {settings.verify!r} must be one of {', '.join(VERIFY)}")
     if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
         raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
 

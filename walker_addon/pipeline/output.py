@@ -7,18 +7,29 @@ from mathutils import Euler
 
 from ..blender import write
 from ..core import simplify
-from ..core.rotations import matrix_to_euler, matrix_to_quat, quat_multiply, quat_to_axis_angle, quat_to_matrix
+from ..core.rotations import (
+    axis_angle_to_quat,
+    euler_to_matrix,
+    matrix_to_euler,
+    matrix_to_quat,
+    quat_multiply,
+    quat_to_axis_angle,
+    quat_to_matrix,
+)
 from . import checks
 
 
 def write_checked(job, name, course, placed, progress):
     """(the new Action, its checks.Playback, the simplify summary or None)."""
     keyed, simplified = _simplified(job, course.frames, channels(job, course, placed))
+    if simplified:
+        moved = np.linalg.norm(_played_points(job, course.frames, keyed) - placed.points, axis=2).max(axis=1)
+        checks.refuse_simplified(job, course.frames, moved)
     played = []
 
     def check():  # with the Action assigned, before it takes its name: an interruption here leaves none
         progress(0.9, "Checking the grounding as Blender plays the bake")
-        played.append(checks.grounding(job, course.frames, placed.points, placed.held))
+        played.append(checks.grounding(job, course, placed))
         checks.refuse_played(job, played[0], placed.ik)
 
     action = write.write_bake(job.armature, name, course.frames, keyed, set(job.walks.values()), check)
@@ -54,6 +65,25 @@ def _simplified(job, frames, keyed):
         "max_error": float(simplify.max_error(frames, dense, keys).max()),
     }
     return [(path, i, group, kv, kf) for (path, i, group, _), (kf, kv) in zip(keyed, keys)], summary
+
+
+def _played_points(job, frames, keyed):
+    """(F, 4, 3) the heel and toe points in the world on every frame as Blender will interpolate the
+    simplified keys: Walker's FK of the curves, each LINEAR between its float32 keys."""
+    values = np.column_stack([np.interp(frames, kf, np.float32(kv).astype(float)) for _, _, _, kv, kf in keyed])
+    ob, n = job.armature, len(frames)
+    rotation = values[:, 3 : len(keyed) - job.layout.width]
+    pose = values[:, len(keyed) - job.layout.width :]  # the pose channels come last, in the layout's order
+    mode = ob.rotation_mode
+    if mode == "QUATERNION":
+        turn = np.array(ob.delta_rotation_quaternion.to_matrix()) @ quat_to_matrix(rotation)
+    elif mode == "AXIS_ANGLE":
+        turn = quat_to_matrix(axis_angle_to_quat(rotation))
+    else:
+        turn = np.array(Euler(ob.delta_rotation_euler, mode).to_matrix()) @ euler_to_matrix(rotation, mode)
+    upright, _ = job.contact_points(pose)  # tilt @ scale @ the armature-space points
+    world = np.einsum("fij,jk,fpk->fpi", turn, job.tilt.T, upright)
+    return world + (values[:, :3] + np.array(ob.delta_location)).reshape(n, 1, 3)
 
 
 def _object_rotation(ob, tilt, yaw):

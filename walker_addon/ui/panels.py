@@ -123,6 +123,7 @@ class WALKER_PT_output(_ArmaturePanel, bpy.types.Panel):
         layout.prop(st, "action_name", placeholder=f"{ob.name}_walk")
         layout.prop(st, "replace")
         layout.prop(st, "allow_ground_error")
+        layout.prop(st, "verify_all")
         row = layout.row(align=True)
         row.operator("walker.bake", icon="RENDER_ANIMATION")
         row.operator("walker.clear_bake", icon="TRASH", text="")

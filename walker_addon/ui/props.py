@@ -130,6 +130,11 @@ class WalkerSettings(bpy.types.PropertyGroup):
         description="Millimetres of ground error to accept on purpose (0: refuse a planted foot more than 5 mm off "
         "the ground, or Blender playing a contact point more than 2 mm from where Walker put it)",
     )
+    verify_all: BoolProperty(
+        name="Verify Every Frame",
+        default=False,
+        description="Check every frame as Blender plays the bake, not only the risky ones and a spread (slower)",
+    )
     baked_action: PointerProperty(type=bpy.types.Action, name="Baked Action", description="The last bake")
     previous_action: PointerProperty(
         type=bpy.types.Action,

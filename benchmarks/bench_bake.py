@@ -39,7 +39,7 @@ import numpy as np  # noqa: E402
 
 from walker_addon.blender import actions, demo  # noqa: E402
 from walker_addon.core.pose import ROLES  # noqa: E402
-from walker_addon.pipeline import Settings, bake  # noqa: E402
+from walker_addon.pipeline import Settings, bake, checks  # noqa: E402
 
 CONTACTS = {
     "left_heel": "heel.L:head",
@@ -221,6 +221,25 @@ def walker_bake(scene, frames, paper, **extra):
     return time.perf_counter() - t0, result
 
 
+def check_share(scene, frames, verify):
+    """(seconds of the whole full-mode bake, seconds of its playback check, frames checked) of one bake
+    of `frames` frames with Settings.verify `verify`; the check is timed by wrapping checks.grounding."""
+    timed, real = [], checks.grounding
+
+    def grounding(job, course, placed):
+        t0 = time.perf_counter()
+        played = real(job, course, placed)
+        timed.append(time.perf_counter() - t0)
+        return played
+
+    checks.grounding = grounding
+    try:
+        seconds, result = walker_bake(scene, frames, False, verify=verify)
+    finally:
+        checks.grounding = real
+    return seconds, timed[0], result.report["summary"]["playback"]["frames_checked"]
+
+
 def rss_mb():
     """The process's peak resident size so far, MB (ru_maxrss is in kB on Linux, bytes on macOS)."""
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -298,7 +317,16 @@ def _memory_process(mode, frames, bones, tris):
     return tuple(json.loads(done.stdout.strip().splitlines()[-1]))
 
 
-def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_000, quick=False, out=print, repeat=3):
+def main(
+    frames=(1000, 4000, 16000),
+    bones=60,
+    tris=500_000,
+    memory_frames=100_000,
+    quick=False,
+    out=print,
+    repeat=3,
+    check_frames=4000,
+):
     """Run the benchmark; returns its rows. `quick` leaves out the memory run. Every bake, Walker's and
     Blender's alike, is timed `repeat` times and the fastest kept (on a shared machine the slower runs
     measure the other work)."""
@@ -334,6 +362,12 @@ def main(frames=(1000, 4000, 16000), bones=60, tris=500_000, memory_frames=100_0
         out(
             f"{n} frames: paper {n / row['paper']:.0f} frames/s, full {n / row['full']:.0f} frames/s, "
             f"nla.bake {n / row['nla']:.0f} frames/s (the fastest of {repeat})"
+        )
+    for verify in ("risky", "all") if check_frames else ():
+        seconds, check, n = min(check_share(scene, check_frames, verify) for _ in range(repeat))
+        out(
+            f"playback check, --verify {verify}: {n} of {check_frames} frames in {check:.3f} s, "
+            f"{check / seconds:.1%} of the {seconds:.3f} s full-mode bake ({check / n * 1000:.2f} ms a frame)"
         )
     memory = (
         None
@@ -381,6 +415,7 @@ if __name__ == "__main__":
     ap.add_argument("--bones", type=int, default=60)
     ap.add_argument("--tris", type=int, default=500_000)
     ap.add_argument("--memory-frames", type=int, default=100_000, help="0: no memory run")
+    ap.add_argument("--check-frames", type=int, default=4000, help="frames of the playback check's bakes; 0: none")
     ap.add_argument("--repeat", type=int, default=3, help="times each bake is timed; the fastest is kept")
     ap.add_argument("--memory-run", choices=("paper", "full"), help=argparse.SUPPRESS)  # one memory run, as JSON
     a = ap.parse_args()
@@ -388,4 +423,4 @@ if __name__ == "__main__":
         built = build_scene(a.bones, a.tris, a.memory_frames + 200)
         print(json.dumps(memory_run(built, a.memory_frames, a.memory_run == "paper")))
     else:
-        main(a.frames, a.bones, a.tris, a.memory_frames, repeat=max(1, a.repeat))
+        main(a.frames, a.bones, a.tris, a.memory_frames, repeat=max(1, a.repeat), check_frames=a.check_frames)

@@ -67,7 +67,7 @@ def test_benchmark_figures_are_its_bakes_and_times(bench_bake, monkeypatch):
     monkeypatch.setattr(bench_bake, "walker_bake", walker_bake)
     monkeypatch.setattr(bench_bake, "nla_bake", nla_bake)
     lines = []
-    rows, memory = bench_bake.main(frames=[200], bones=60, tris=20000, quick=True, out=lines.append)
+    rows, memory = bench_bake.main(frames=[200], bones=60, tris=20000, quick=True, out=lines.append, check_frames=200)
     assert memory is None and len(rows) == 1
     row = rows[0]
     assert row["frames"] == 200
@@ -75,8 +75,10 @@ def test_benchmark_figures_are_its_bakes_and_times(bench_bake, monkeypatch):
 
     # What ran: a 50-frame warm-up, then three paper and three full bakes of 200 frames, all over one
     # frame range, each keying every channel on every frame; then nla.bake three times over that range.
-    assert [(r["asked"], r["paper"]) for r in walker_runs] == [(50, True)] + [(200, True)] * 3 + [(200, False)] * 3
-    timed = walker_runs[1:]
+    # Then the playback check's full-mode bakes, three with --verify risky and three with all.
+    expected = [(50, True)] + [(200, True)] * 3 + [(200, False)] * 3 + [(200, False)] * 6
+    assert [(r["asked"], r["paper"]) for r in walker_runs] == expected
+    timed = walker_runs[1:7]
     assert [r["mode"] for r in timed] == ["paper"] * 3 + ["full"] * 3  # full mode really planted the feet
     assert {r["frames"] for r in timed} == {200}
     ranges = {r["range"] for r in timed}
@@ -122,7 +124,18 @@ def test_benchmark_figures_are_its_bakes_and_times(bench_bake, monkeypatch):
     ratios = np.array([_number(cells[4]), _number(cells[5])])
     np.testing.assert_allclose(ratios, [row["nla"] / row["paper"], row["nla"] / row["full"]], atol=0.05)
     np.testing.assert_allclose(ratios, fps[:2] / fps[2], rtol=0.02, atol=0.05)  # the columns agree
-    casts = [float(v) for v in cells[6].split(",")]
+    # The check's share: the frames the report says it played, at most the default's budget, or all.
+    for line, verify in zip(lines[2:4], ("risky", "all")):
+        m = re.fullmatch(
+            rf"playback check, --verify {verify}: (\d+) of 200 frames in ([\d.]+) s, ([\d.]+)% of the "
+            r"([\d.]+) s full-mode bake \(([\d.]+) ms a frame\)",
+            line,
+        )
+        assert m, line
+        checked, check, share, bake = int(m[1]), float(m[2]), float(m[3]), float(m[4])
+        assert checked == 200 if verify == "all" else 16 < checked <= 64
+        assert 0 < check < bake and share == pytest.approx(100 * check / bake, rel=0.05)  # of figures rounded to 1 ms
+        casts = [float(v) for v in cells[6].split(",")]
     np.testing.assert_allclose(casts, [row["paper_casts"], row["full_casts"]], atol=0.005)
 
 

@@ -47,7 +47,7 @@ SPREAD_FRAMES = 16  # frames spread evenly over the bake, which the default chec
 # frame_set costs about four times a full-mode bake's own time a frame (benchmarks/bench_bake.py),
 # so this keeps the check near a tenth of the bake.
 CHECK_MIN = 64
-CHECK_SHARE = 0.02
+CHECK_SHARE = 0.015
 
 
 @dataclass

@@ -8,12 +8,9 @@ from . import actions
 
 def check_action_name(name, replace, base_actions):
     """Refuse a name that is taken (unless replacing) or that belongs to a base walk."""
-    old = bpy.data.actions.get(name)
-    if old is None:
-        return
-    if old in base_actions:
+    if name in {a.name for a in base_actions}:  # a linked walk's too: its name would then pick the bake
         raise WalkerError(f"output Action '{name}' is one of the base walks; choose another --action-name")
-    if not replace:
+    if _local_action(name) is not None and not replace:
         raise WalkerError(f"an Action named '{name}' already exists; pass --replace or choose another --action-name")
 
 
@@ -29,8 +26,11 @@ def write_bake(ob, name, frames, channels, base_actions, check=None):
     """
     ad = ob.animation_data
     before = (ad.action, ad.action_slot) if ad else None
-    keep = [a for a in base_actions if a.users == 1 and not a.use_fake_user and before and before[0] == a]
-    old, action = bpy.data.actions.get(name), None
+    played = before[0] if before else None
+    keep = [  # a linked walk is kept by its library
+        a for a in base_actions if a == played and a.users == 1 and not a.use_fake_user and a.library is None
+    ]
+    old, action = _local_action(name), None
     try:
         if old is not None:
             old.name = _free_name("walker.replaced")  # short: a name at Blender's length limit stays free
@@ -57,10 +57,16 @@ def write_bake(ob, name, frames, channels, base_actions, check=None):
     return action
 
 
+def _local_action(name):
+    """The file's own Action `name`, or None. A linked one of that name is its library's, which keeps it
+    (it cannot be renamed or removed here): the new Action takes the name beside it."""
+    return bpy.data.actions.get((name, None))
+
+
 def _free_name(base):
     """`base`, or `base.001`, `base.002` ...: the first name no Action has."""
     name, k = base, 0
-    while bpy.data.actions.get(name) is not None:
+    while _local_action(name) is not None:
         k += 1
         name = f"{base}.{k:03d}"
     return name

@@ -27,8 +27,8 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     settings = settings or Settings()
     progress(0.0, "Reading the rig, walks, terrain and path")
     name = settings.action_name or f"{armature.name}_walk"
-    write.check_action_name(name, settings.replace, set(walks.values()))
     job = prepare(armature, terrain, path, walks, settings, scene)
+    write.check_action_name(name, settings.replace, set(walks.values()))
     progress(0.2, "Sampling the course")
     measured = cycles.measure(job)
     course = plan_course(job, measured)

@@ -91,6 +91,12 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     read.check_object(armature, "ARMATURE", "armature")
     if armature.parent is not None:
         raise WalkerError(f"armature '{armature.name}' is parented to '{armature.parent.name}'; clear its parent first")
+    if armature.library is not None:  # Blender keeps none of a linked object's changes: its Action is its library's
+        raise WalkerError(
+            f"armature '{armature.name}' is linked from library '{armature.library.filepath}', so it cannot "
+            "be given a new Action; make a library override (Object > Library Override > Make) or make it "
+            "local (Object > Relations > Make Local)"
+        )
     names.check_roles(walks, "Action")
     _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)

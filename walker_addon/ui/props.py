@@ -11,6 +11,9 @@ from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
 from ..pipeline.history import WALK_LABELS
 
+# Every setting can be set on a library override of a linked rig, and its bake record is kept there:
+# Blender saves only an override's overridable properties.
+OVERRIDE = {"LIBRARY_OVERRIDABLE"}
 AXIS_ITEMS = [(a, a, f"The character faces its armature's local {a} axis") for a in AXES]
 
 
@@ -19,16 +22,25 @@ def _walk_poll(self, action):
 
 
 class WalkerPoint(bpy.types.PropertyGroup):
-    bone: StringProperty(name="Bone", description="The bone whose head or tail is this contact point")
+    bone: StringProperty(
+        override=OVERRIDE, name="Bone", description="The bone whose head or tail is this contact point"
+    )
     end: EnumProperty(
-        name="End", items=[("head", "Head", "The bone's head"), ("tail", "Tail", "The bone's tail")], default="head"
+        override=OVERRIDE,
+        name="End",
+        items=[("head", "Head", "The bone's head"), ("tail", "Tail", "The bone's tail")],
+        default="head",
     )
 
 
 def _walk_pointer(role):
     label, text = WALK_LABELS[role]
     return PointerProperty(
-        name=label, description=text + " (only Actions that key this rig)", type=bpy.types.Action, poll=_walk_poll
+        override=OVERRIDE,
+        name=label,
+        description=text + " (only Actions that key this rig)",
+        type=bpy.types.Action,
+        poll=_walk_poll,
     )
 
 
@@ -40,24 +52,32 @@ class WalkerSettings(bpy.types.PropertyGroup):
     cross_right_high: _walk_pointer("cross_right_high")
 
     terrain: PointerProperty(
+        override=OVERRIDE,
         name="Terrain",
         type=bpy.types.Object,
         description="The mesh the walker walks on",
         poll=lambda self, ob: ob.type == "MESH",
     )
     path: PointerProperty(
+        override=OVERRIDE,
         name="Path",
         type=bpy.types.Object,
         description="The curve the walker follows",
         poll=lambda self, ob: ob.type == "CURVE",
     )
-    use_scene_start: BoolProperty(name="Scene Start", default=True, description="Start on the scene's first frame")
-    frame_start: IntProperty(name="Start", default=1, description="The first baked frame")
-    to_path_end: BoolProperty(
-        name="Until the End of the Path", default=True, description="Bake until the walker reaches the end of the path"
+    use_scene_start: BoolProperty(
+        override=OVERRIDE, name="Scene Start", default=True, description="Start on the scene's first frame"
     )
-    frame_end: IntProperty(name="End", default=250, description="The last baked frame at most")
+    frame_start: IntProperty(override=OVERRIDE, name="Start", default=1, description="The first baked frame")
+    to_path_end: BoolProperty(
+        override=OVERRIDE,
+        name="Until the End of the Path",
+        default=True,
+        description="Bake until the walker reaches the end of the path",
+    )
+    frame_end: IntProperty(override=OVERRIDE, name="End", default=250, description="The last baked frame at most")
     speed_mode: EnumProperty(
+        override=OVERRIDE,
         name="Speed",
         default="STRIDE",
         items=[
@@ -66,6 +86,7 @@ class WalkerSettings(bpy.types.PropertyGroup):
         ],
     )
     speed: FloatProperty(
+        override=OVERRIDE,
         name="Speed",
         default=1.3,
         min=0.01,
@@ -74,6 +95,7 @@ class WalkerSettings(bpy.types.PropertyGroup):
         description="Walking speed in metres per second; the walks play up to 1.4x faster or 0.7x slower to match it",
     )
     holes: EnumProperty(
+        override=OVERRIDE,
         name="Holes",
         default="error",
         items=[
@@ -83,31 +105,49 @@ class WalkerSettings(bpy.types.PropertyGroup):
         description="What to do where the terrain has no ground under the path",
     )
     forward_axis: EnumProperty(
-        name="Forward Axis", items=AXIS_ITEMS, default="-Y", description="The armature's local axis its character faces"
+        override=OVERRIDE,
+        name="Forward Axis",
+        items=AXIS_ITEMS,
+        default="-Y",
+        description="The armature's local axis its character faces",
     )
 
-    left_heel: PointerProperty(type=WalkerPoint, name="Left Heel")
-    left_toe: PointerProperty(type=WalkerPoint, name="Left Toe")
-    right_heel: PointerProperty(type=WalkerPoint, name="Right Heel")
-    right_toe: PointerProperty(type=WalkerPoint, name="Right Toe")
+    left_heel: PointerProperty(override=OVERRIDE, type=WalkerPoint, name="Left Heel")
+    left_toe: PointerProperty(override=OVERRIDE, type=WalkerPoint, name="Left Toe")
+    right_heel: PointerProperty(override=OVERRIDE, type=WalkerPoint, name="Right Heel")
+    right_toe: PointerProperty(override=OVERRIDE, type=WalkerPoint, name="Right Toe")
     paper: BoolProperty(
+        override=OVERRIDE,
         name="Paper Mode",
         default=False,
         description="The paper's method only: the blend and the body-height correction",
     )
     foot_ik: BoolProperty(
-        name="Leg IK", default=True, description="Plant the feet by two-bone leg IK (stance locking needs it)"
+        override=OVERRIDE,
+        name="Leg IK",
+        default=True,
+        description="Plant the feet by two-bone leg IK (stance locking needs it)",
     )
     foot_align: BoolProperty(
-        name="Align Feet", default=True, description="Pitch and roll planted feet to the surface, at most 45°"
+        override=OVERRIDE,
+        name="Align Feet",
+        default=True,
+        description="Pitch and roll planted feet to the surface, at most 45°",
     )
     foot_lock: BoolProperty(
-        name="Lock Stance", default=True, description="Keep planted feet fixed in the world for their whole stance"
+        override=OVERRIDE,
+        name="Lock Stance",
+        default=True,
+        description="Keep planted feet fixed in the world for their whole stance",
     )
     smoothing: BoolProperty(
-        name="Smooth Slopes", default=True, description="Take the slopes from the terrain under the whole footprint"
+        override=OVERRIDE,
+        name="Smooth Slopes",
+        default=True,
+        description="Take the slopes from the terrain under the whole footprint",
     )
     smoothing_window: FloatProperty(
+        override=OVERRIDE,
         name="Window",
         default=0.0,
         min=0.0,
@@ -116,13 +156,17 @@ class WalkerSettings(bpy.types.PropertyGroup):
         description="Footprint length along the path (0: one stride of the flat walk)",
     )
 
-    action_name: StringProperty(name="Action Name", description="Name of the baked Action (empty: <armature>_walk)")
+    action_name: StringProperty(
+        override=OVERRIDE, name="Action Name", description="Name of the baked Action (empty: <armature>_walk)"
+    )
     replace: BoolProperty(
+        override=OVERRIDE,
         name="Replace Existing",
         default=False,
         description="Replace an Action of that name; this rig's own last bake is always replaced",
     )
     allow_ground_error: FloatProperty(
+        override=OVERRIDE,
         name="Accept Ground Error",
         default=0.0,
         min=0.0,
@@ -130,13 +174,16 @@ class WalkerSettings(bpy.types.PropertyGroup):
         description="Millimetres of ground error to accept on purpose (0: refuse a planted foot more than 5 mm off "
         "the ground, or Blender playing a contact point more than 2 mm from where Walker put it)",
     )
-    baked_action: PointerProperty(type=bpy.types.Action, name="Baked Action", description="The last bake")
+    baked_action: PointerProperty(
+        override=OVERRIDE, type=bpy.types.Action, name="Baked Action", description="The last bake"
+    )
     previous_action: PointerProperty(
+        override=OVERRIDE,
         type=bpy.types.Action,
         name="Previous Action",
         description="The Action assigned before the bake, restored by Clear Bake",
     )
-    last_summary: StringProperty(name="Last Bake", description="Summary of the last bake, as JSON")
+    last_summary: StringProperty(override=OVERRIDE, name="Last Bake", description="Summary of the last bake, as JSON")
 
     def walks(self):
         return {role: getattr(self, role) for role in ROLES}
@@ -158,7 +205,7 @@ classes = (WalkerPoint, WalkerSettings)
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
-    bpy.types.Object.walker = PointerProperty(type=WalkerSettings, name="Walker")
+    bpy.types.Object.walker = PointerProperty(override=OVERRIDE, type=WalkerSettings, name="Walker")
 
 
 def unregister():

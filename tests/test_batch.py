@@ -466,3 +466,35 @@ def test_flamenco_job_type_compiles_to_the_cli_contract(shots, tmp_path):
     p = subprocess.run([sys.executable, CLI, "-b", *args], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert sorted(os.listdir(folder / "baked")) == ["route.blend", "route.json"]
+
+
+def test_crowd_clashes_in_a_job_file_are_refused_before_any_job_runs(shots):
+    """A [[crowd]] whose walkers would lose a bake is refused up front, by the command line's own crowd
+    check, on what the job file says: one line per crowd naming the entry, its walkers, the armature or
+    Action, and where the name comes from; exit 2, no job run, no file written."""
+    folder = shots.parent / "clashes"
+    crowd = '[[crowd]]\nblend = "../shots/crowd.blend"\nout = "baked/c{}.blend"\n{}walkers = [{}]\n'
+    a0, a1 = '{ armature = "A0", path = "P0" }', '{ armature = "A1", path = "P1"'
+    jobs = write_jobs(
+        folder,
+        job("../shots/hero.blend", "baked/fine.blend", armature="Hero", path="Route")
+        + crowd.format(1, "", f'{a0}, {a1}, action_name = "A0_walk" }}')
+        + crowd.format(2, 'action_name = "crowd_walk"\nreplace = true\n', f"{a0}, {a1} }}")
+        + crowd.format(3, "", f'{a0}, {a1} }}, {{ armature = "A0", path = "P2" }}')
+        + crowd.format(
+            4, 'flat = "walk_flat"\n', f'{{ armature = "A0", path = "P0", action_name = "walk_flat" }}, {a1} }}'
+        ),
+    )
+    p = batch(jobs)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert p.stderr.splitlines() == [
+        "walker: error: crowd 1: walkers 1 and 2 both write Action 'A0_walk' (walker 1: the default, "
+        "<armature>_walk; walker 2: action_name), so one bake would replace the other; give each walker its "
+        "own action_name",
+        "walker: error: crowd 2: walkers 1 and 2 both write Action 'crowd_walk' (walker 1: action_name; "
+        "walker 2: action_name), so one bake would replace the other; give each walker its own action_name",
+        "walker: error: crowd 3: walkers 1 and 3 both walk armature 'A0'; each armature walks once per crowd",
+        "walker: error: crowd 4: walker 1 writes Action 'walk_flat' (action_name), walker 2's flat walk; "
+        "give walker 1 another action_name",
+    ]
+    assert p.stdout == "" and os.listdir(folder / "baked") == []

@@ -107,17 +107,29 @@ def run(*args):
 
 @pytest.mark.parametrize("build", [override_shot, hierarchy_shot, local_object_shot], ids=lambda b: b.__name__)
 def test_an_override_or_a_local_object_of_linked_data_is_baked_and_kept(library, tmp_path, build):
-    """Baked from the command line with linked walks, terrain and path, the output reopened: the rig
+    """Baked from the command line with linked walks, terrain and path, the rig picked as the file's only
+    armature (the linked one behind an override does not count), the output reopened: the rig
     plays a local Action 'Hero_walk' (the library's is still there, untouched), which has a user and
     is in the Walker record, and Blender's own evaluation of every frame puts the lowest heel or toe
     point within 1 mm of the linked terrain."""
     shot = save(build, library, tmp_path)
     out, report = str(tmp_path / "out.blend"), str(tmp_path / "report.json")
     p = run(
-        "--blend", shot, "--out", out, "--report", report, "--armature", "Hero", "--terrain", "Ground",
-        "--path", "Path", "--contacts", CONTACTS,
-    )  # fmt: skip
+        "--blend",
+        shot,
+        "--out",
+        out,
+        "--report",
+        report,
+        "--terrain",
+        "Ground",
+        "--path",
+        "Path",
+        "--contacts",
+        CONTACTS,
+    )
     assert p.returncode == 0, p.stderr
+    assert "walker: armature: 'Hero' (the only armature in the file)" in p.stdout  # an override hides its linked rig
     bpy.ops.wm.open_mainfile(filepath=out, load_ui=False)
     hero = bpy.data.objects[("Hero", None)]
     assert (hero.override_library is not None) == (build is not local_object_shot)

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
-from walker_cli import batch, interpreter, quiet
+from walker_cli import batch, crowds, interpreter, quiet
 from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError, bake_parser
 from walker_cli.outputs import Outputs, Terminated, sigterm_raises
 
@@ -227,9 +227,10 @@ def pick_object(name, kind, role, saved=None):
     if saved is not None:
         print(f"walker: {role}: '{saved.name}' (from the armature's Walker settings)")
         return saved
-    found = [ob for ob in bpy.data.objects if ob.type == kind]
+    overridden = {ob.override_library.reference for ob in bpy.data.objects if ob.override_library}
+    found = [ob for ob in bpy.data.objects if ob.type == kind and ob not in overridden]  # the override stands for it
     if len(found) != 1:
-        listed = ", ".join(sorted(o.name for o in found)) or "none"
+        listed = ", ".join(sorted(o.name_full for o in found)) or "none"
         raise InputError(f"give --{role}: the file has {len(found)} {kind.lower()} objects ({listed})")
     print(f"walker: {role}: '{found[0].name}' (the only {kind.lower()} in the file)")
     return found[0]
@@ -275,40 +276,19 @@ def parse_contacts(text):
 
 
 def check_crowd(bakes, settings):
-    """Refuse a crowd in which one walker's bake would undo another's: an armature walking twice (its
-    second bake would replace its first), two walkers writing one Action, or a walker writing another's
-    base walk (--replace would replace it, or the second of them is refused once the first is baked)."""
-    for k, walker in enumerate(bakes, 1):
-        for j, other in enumerate(bakes[: k - 1], 1):
-            if other.armature == walker.armature:
-                raise InputError(
-                    f"--walkers items {j} and {k} both walk armature '{walker.armature.name}'; "
-                    "each armature walks once per crowd"
-                )
-    written = {}
-    for k, (walker, st) in enumerate(zip(bakes, settings), 1):
-        name = action_name(walker, st)
-        if name in written:
-            j = written[name]
-            raise InputError(
-                f"--walkers items {j} and {k} both write Action '{name}' (item {j}: "
-                f"{name_from(bakes[j - 1])}; item {k}: {name_from(walker)}), so one bake would replace the "
-                "other; give each walker its own action_name"
-            )
-        written[name] = k
-    for j, other in enumerate(bakes, 1):
-        for role, walk in other.walks.items():
-            k = written.get(walk.name)
-            if k is not None and k != j:  # a walker's own base walk is refused by its bake
-                raise InputError(
-                    f"--walkers item {k} writes Action '{walk.name}' ({name_from(bakes[k - 1])}), item {j}'s "
-                    f"{role.replace('_', ' ')} walk; give item {k} another action_name"
-                )
+    """Refuse a crowd in which one walker's bake would undo another's (walker_cli/crowds.py)."""
+    walkers = [
+        crowds.Walker(b.armature.name, action_name(b, st), name_from(b), {r: w.name for r, w in b.walks.items()})
+        for b, st in zip(bakes, settings)
+    ]
+    error = crowds.clash(walkers, "--walkers ", "item")
+    if error is not None:
+        raise InputError(error)
 
 
 def action_name(bake, settings):
     """The Action a bake writes: as bake() names it."""
-    return settings.action_name or f"{bake.armature.name}_walk"
+    return settings.action_name or crowds.default_action(bake.armature.name)
 
 
 def name_from(bake):
@@ -317,7 +297,7 @@ def name_from(bake):
         return "action_name"
     if bake.saved.action_name:
         return "the armature's Walker settings"
-    return "the default, <armature>_walk"
+    return crowds.BY_DEFAULT
 
 
 def settings_for(args, saved):

@@ -8,6 +8,8 @@ import json
 import os
 import tomllib
 
+from walker_addon.core.pose import ROLES
+from walker_cli import crowds
 from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError
 from walker_cli.task import Task
 
@@ -48,6 +50,8 @@ def load(path):
     if not entries and not errors:
         errors.append(f"{path}: no [[job]] or [[crowd]] entries")
     errors += check_outputs(entries)
+    clashes = (check_crowd(where, fields, walkers) for where, fields, walkers in entries if walkers)
+    errors += [line for line in clashes if line is not None]
     if errors:
         raise InputError("\n".join(errors))
     return [task(where, fields, walkers) for where, fields, walkers in entries]
@@ -103,21 +107,36 @@ def check_walkers(where, walkers, errors):
     if not isinstance(walkers, list) or not walkers:
         errors.append(f"{where}: field 'walkers' must be a list of {{ armature = ..., path = ... }}, one per walker")
         return None
-    good, seen = [], {}
+    good = []
     for k, walker in enumerate(walkers, 1):
         at = f"{where} walker {k}"
         fields = check_fields(at, walker, WALKER_OPTIONS, errors)
         if isinstance(walker, dict) and "armature" not in walker:
             errors.append(f"{at}: field 'armature' is missing")
-        elif "armature" in fields:  # a walker that is no table, or a bad armature, has its error already
-            if fields["armature"] in seen:
-                errors.append(
-                    f"{at}: field 'armature' '{fields['armature']}' is walker "
-                    f"{seen[fields['armature']]}'s too; each armature walks once per crowd"
-                )
-            seen.setdefault(fields["armature"], k)
         good.append(fields)
     return good
+
+
+def check_crowd(where, fields, walkers):
+    """A crowd's first clash, or None: the command line's crowd check (walker_cli/crowds.py) on what the
+    job file says of each walker: its armature, the Action it writes (its action_name, else the crowd's,
+    else <armature>_walk) and the walks it names. What only the .blend tells (an armature's saved Action
+    name, walks found by name) the bake checks when the job runs."""
+    if any("armature" not in w for w in walkers):  # a walker without one has its error already
+        return None
+    known = []
+    for walker in walkers:
+        given = {**fields, **walker}
+        name = given.get("action_name")
+        known.append(
+            crowds.Walker(
+                given["armature"],
+                name or crowds.default_action(given["armature"]),
+                "action_name" if name else crowds.BY_DEFAULT,
+                {role: given[role] for role in ROLES if role in given},
+            )
+        )
+    return crowds.clash(known, f"{where}: ", "walker")
 
 
 def check_outputs(entries):

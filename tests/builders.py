@@ -86,8 +86,9 @@ def five_walks(ob, lengths=(24,) * 5, strides=(1.2, 0.8, 0.9, 1.0, 1.0)):
     }
 
 
-def grid_mesh(name, z):
-    """A quad grid over the square z is sampled on, z[i, j] at x = xs[j], y = xs[i]."""
+def grid_mesh(name, z, smooth=True):
+    """A quad grid over the square z is sampled on, z[i, j] at x = xs[j], y = xs[i]; shaded smooth, as
+    the demo's terrain is (Walker takes its slopes as the mesh shades), unless `smooth` is False."""
     xs, heights = z
     x, y = np.meshgrid(xs, xs)
     n = len(xs)
@@ -96,6 +97,8 @@ def grid_mesh(name, z):
     quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 4)
     me = bpy.data.meshes.new(name)
     me.from_pydata(verts.tolist(), [], quads.tolist())
+    if smooth:
+        me.shade_smooth()
     return link(bpy.data.objects.new(name, me))
 
 
@@ -230,3 +233,14 @@ def demo_course(modes=None):
         walk["channels"] = kept
     walks = demo.build_walks(ob, data)
     return dict(armature=ob, walks=walks, terrain=demo.build_terrain(scene), path=demo.build_path(scene))
+
+
+def ramp(slope_deg, rise=6.0, name="Ramp"):
+    """Flat ground, a ramp of `slope_deg` rising `rise` from x = 0 along +X, and a plateau: three
+    flat-shaded quads 10 m wide, so the edges between them are as sharp as they look."""
+    run = rise / math.tan(math.radians(slope_deg))
+    profile = [(-10.0, 0.0), (0.0, 0.0), (run, rise), (10.0, rise)]
+    verts = [(x, y, z) for y in (-5.0, 5.0) for x, z in profile]
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(verts, [], [(i, i + 1, i + 5, i + 4) for i in range(3)])
+    return link(bpy.data.objects.new(name, me))

@@ -16,6 +16,7 @@ import tracemalloc
 
 import bpy
 import builders as B
+import evaluate
 import numpy as np
 import pytest
 from mathutils import Matrix
@@ -301,6 +302,151 @@ def test_terrain_slopes_past_45(hero):
     warned(result, "slopes past 45° at frames 1-")
     assert "the weights are clamped to 1" in warned(result, "slopes past 45°")
     assert max(r["w_fb"] for r in result.report["frames"]) == 1.0
+
+
+def key_rise(ob, prop="location", frame=60):
+    """Key `ob`'s `prop` at frame 1 as it is and at `frame` 0.5 m higher (or 1.0 for a value)."""
+    ob.keyframe_insert(prop, frame=1)
+    if prop == "location":
+        ob.location.z += 0.5
+    else:
+        setattr(ob, prop, getattr(ob, prop) + 1.0)
+    ob.keyframe_insert(prop, frame=frame)
+
+
+def scene_time_nodes(terrain):
+    """Geometry nodes that raise the terrain by the scene's time (seconds): nothing is keyed."""
+    tree = bpy.data.node_groups.new("Tide", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    n_in, n_out = tree.nodes.new("NodeGroupInput"), tree.nodes.new("NodeGroupOutput")
+    time, offset = tree.nodes.new("GeometryNodeInputSceneTime"), tree.nodes.new("ShaderNodeCombineXYZ")
+    move = tree.nodes.new("GeometryNodeSetPosition")
+    tree.links.new(time.outputs["Seconds"], offset.inputs["Z"])
+    tree.links.new(offset.outputs[0], move.inputs["Offset"])
+    tree.links.new(n_in.outputs[0], move.inputs["Geometry"])
+    tree.links.new(move.outputs[0], n_out.inputs[0])
+    terrain.modifiers.new("Tide", "NODES").node_group = tree
+
+
+def shape_key_swell(terrain):
+    terrain.shape_key_add(name="Basis")
+    swell = terrain.shape_key_add(name="Swell")
+    for v in swell.data:
+        v.co.z += 0.5
+    swell.value = 0.0
+    key_rise(swell, "value")
+
+
+def animated_raft():
+    raft = B.link(bpy.data.objects.new("Raft", None))
+    key_rise(raft)
+    return raft
+
+
+def animated_parent(terrain):
+    terrain.parent = animated_raft()
+
+
+def child_of_raft(terrain):
+    terrain.constraints.new("CHILD_OF").target = animated_raft()
+
+
+MOVING = {
+    "location": (key_rise, "its location is animated"),
+    "driver": (
+        lambda t: setattr(t.driver_add("location", 2).driver, "expression", "frame / 100"),
+        "its location is driven",
+    ),
+    "parent": (animated_parent, "its parent 'Raft' moves: its location is animated"),
+    "constraint": (child_of_raft, "its constraint 'Child Of' (Child Of)"),
+    "shape keys": (shape_key_swell, 'its shape keys\' key_blocks["Swell"].value is animated'),
+    "modifier input": (
+        lambda t: key_rise(t.modifiers.new("Sink", "DISPLACE"), "strength"),
+        'its modifiers["Sink"].strength is animated',
+    ),
+    "wave": (lambda t: t.modifiers.new("Swell", "WAVE"), "its modifier 'Swell' changes with time"),
+    "scene time": (scene_time_nodes, "its modifier 'Tide' changes with time"),
+}
+
+
+@pytest.mark.parametrize("case", list(MOVING))
+def test_terrain_that_moves_over_the_bake(hero, case):
+    ob, walks = hero
+    terrain = B.bumpy("Sea", size=20.0, n=20)
+    setup, cause = MOVING[case]
+    setup(terrain)
+    refused(
+        ob,
+        terrain,
+        B.line(length=4.0),
+        walks,
+        f"terrain 'Sea' moves over the bake ({cause}); Walker casts against the terrain of one frame: "
+        f"bake its animation out or apply it",
+    )
+
+
+def test_terrain_keyed_but_still_bakes(hero):
+    """A keyed constant (or a key that changes after the bake's frames) moves nothing the walker walks
+    on: the bake goes on, and plays on the ground on every frame."""
+    ob, walks = hero
+    terrain = B.bumpy("Sea", size=20.0, n=20)
+    terrain.keyframe_insert("location", frame=1)
+    terrain.keyframe_insert("location", frame=500)
+    result = bake(ob, terrain, B.line(length=4.0), walks, settings())
+    frames = [r["frame"] for r in result.report["frames"]]
+    lowest = evaluate.gaps(ob, terrain, B.CONTACTS, frames).min(axis=1)
+    assert np.abs(lowest).max() < 1e-3
+
+
+def test_terrain_that_moves_on_the_command_line(clean_bpy, tmp_path):
+    ob = B.rig("Hero")
+    B.five_walks(ob)
+    key_rise(B.bumpy("Ground", size=20.0, n=20))
+    B.line("Route", length=4.0)
+    blend, out = str(tmp_path / "tide.blend"), str(tmp_path / "out.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    args = [sys.executable, CLI, "--blend", blend, "--contacts", CONTACTS, "--out", out]
+    p = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip() == (
+        "walker: error: terrain 'Ground' moves over the bake (its location is animated); Walker casts against "
+        "the terrain of one frame: bake its animation out or apply it"
+    )
+    assert os.listdir(tmp_path) == ["tide.blend"]
+
+
+def far_course(km, name="Road"):
+    """A bumpy terrain and a 6 m path `km` kilometres from the origin, and the rig standing there."""
+    offset = Matrix.Translation((km * 800.0, km * 600.0, 0.0))
+    terrain = B.bumpy("Far", size=20.0, n=20)
+    terrain.matrix_world = offset
+    path = B.line(name, length=6.0)
+    path.matrix_world = offset
+    return terrain, path, offset.translation
+
+
+def test_path_far_from_the_origin(hero):
+    """Blender keys positions as float32: 100 km out (80 km in X) they round by 3.9 mm, most of the
+    5 mm a foot may be off, and are refused before the bake; 30 km out (24 km in X), by 1 mm at most,
+    they bake, and play on the ground on every frame."""
+    ob, walks = hero
+    terrain, path, at = far_course(100)
+    ob.location = at
+    refused(
+        ob,
+        terrain,
+        path,
+        walks,
+        "path 'Road' runs 100.0 km from the world origin, where Blender's single-precision keys round positions "
+        "by up to 3.9 mm; move the scene nearer the origin (within 32.8 km)",
+    )
+    terrain, path, at = far_course(30, "Lane")
+    ob.location = at
+    result = bake(ob, terrain, path, walks, settings())
+    frames = [r["frame"] for r in result.report["frames"]]
+    lowest = evaluate.gaps(ob, terrain, B.CONTACTS, frames).min(axis=1)
+    assert np.abs(lowest).max() < 1e-3
 
 
 # ------------------------------------------------------------------------------------- the path

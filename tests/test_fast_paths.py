@@ -51,7 +51,7 @@ def test_reused_casts_answer_as_rays_do(clean_bpy):
     near = xy + rng.uniform(-0.003, 0.003, xy.shape)  # mostly in the same 1 cm cells and triangles
     again = ground.cast(near)
     assert ground.reused > 300 and ground.casts + ground.reused == 1000
-    plain = Ground(ground.verts, ground.tris, vertex_normals=ground.vertex_normals).cast(near)
+    plain = Ground(ground.verts, ground.tris, corner_normals=ground.corner_normals).cast(near)
     for a, b in zip(again, plain):
         np.testing.assert_allclose(a, b, atol=2e-5)  # the tree stores float32
     np.testing.assert_allclose(ground.cast(xy)[0], first[0], atol=2e-5)

@@ -2,12 +2,15 @@
 
 import math
 
+import bpy
 import builders as B
 import numpy as np
 import pytest
+from evaluate import gaps
 from mathutils import Matrix, Vector
 
 from walker_addon.pipeline import Settings, bake
+from walker_addon.pipeline.bake import analyze
 
 
 def expected_slopes(terrain, heading_deg):
@@ -91,3 +94,71 @@ def test_slopes_past_45_are_clamped_with_a_warning(clean_bpy):
     assert rows[0]["theta"] == pytest.approx(55.0, abs=1e-3)
     assert all(r["w_fb"] == 1.0 for r in rows)
     assert any("past 45" in w and "frames 1-" in w for w in result.warnings)
+
+
+def steep_warnings(result):
+    return [w for w in result.warnings if w.startswith("slopes past 45°")]
+
+
+@pytest.mark.parametrize("slope", [75.0, 60.0])
+@pytest.mark.parametrize("paper", [True, False])
+def test_a_flat_shaded_ramp_gives_its_faces_slope(clean_bpy, slope, paper):
+    """Flat faces and sharp edges slope as their faces: vertex normals averaged over the ramp's edges
+    made a 75° ramp 37.5°. The bake plays with its lowest contact point on the ramp on every frame."""
+    terrain = B.ramp(slope)
+    ob = B.rig()
+    path = B.line(start=(-3.0, 0.0, 0.0), length=8.0)
+    result = bake(ob, terrain, path, B.five_walks(ob), Settings(contacts=B.CONTACTS, paper=paper))
+    low, high = result.report["summary"]["theta_range_deg"]
+    assert abs(low) < 0.01 and high == pytest.approx(slope, abs=0.5)
+    assert any("the weights are clamped to 1" in w for w in steep_warnings(result)), result.warnings
+    frames = [r["frame"] for r in result.report["frames"]]
+    lowest = gaps(ob, terrain, B.CONTACTS, frames).min(axis=1)
+    assert np.abs(lowest).max() < 1e-3, f"frame {frames[np.abs(lowest).argmax()]}"
+
+
+def hill(smooth):
+    """A gentle hill (up to about 17°) as a subdivided grid, shaded smooth or flat."""
+    xs = np.linspace(-10, 10, 41)
+    x, y = np.meshgrid(xs, xs)
+    return B.grid_mesh("Hill", (xs, 1.5 * np.exp(-(x**2 + y**2) / 18.0)), smooth=smooth)
+
+
+def test_a_smooth_shaded_hill_still_interpolates(clean_bpy):
+    """Smooth faces blend their corners' normals: θ changes little from frame to frame over the hill's
+    0.5 m faces, where the same hill shaded flat jumps at every edge (slopes from one point, to see it)."""
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    steps = {}
+    for smooth in (True, False):
+        terrain = hill(smooth)
+        path = B.line(start=(-8.0, 0.5, 0.0), length=16.0)
+        result = bake(
+            ob, terrain, path, walks, Settings(contacts=B.CONTACTS, smoothing=False, action_name=f"w{smooth}")
+        )
+        theta = np.array([r["theta"] for r in result.report["frames"]])
+        steps[smooth] = np.abs(np.diff(theta)).max()
+        bpy.data.objects.remove(terrain)
+    assert steps[True] < 0.5 < 2.0 < steps[False], steps
+
+
+def test_a_short_steep_stretch_is_warned_of(clean_bpy):
+    """A 60° rise of 5 cm (3 cm along the path) under the path: shorter than a frame's step and averaged
+    away by the footprint, it is still warned of, in full and paper mode, at a fixed speed, and by analyze()."""
+    terrain = B.ramp(60.0, rise=0.05)
+    ob = B.rig()
+    walks = B.five_walks(ob)
+    path = B.line(start=(-3.0, 0.0, 0.0), length=8.0)
+    averaged = "slopes past 45° under path 'Path' near frames "
+    cases = [({}, averaged), ({"paper": True}, averaged), ({"speed": 1.0}, averaged)]
+    cases.append(({"paper": True, "speed": 1.0}, "the weights are clamped to 1"))  # a frame lands on it
+    for i, (kw, message) in enumerate(cases):
+        result = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, action_name=f"w{i}", **kw))
+        said = [w for w in steep_warnings(result) if message in w]
+        assert len(said) == 1, (kw, result.warnings)
+        assert said[0] in result.report["summary"]["warnings"]
+        if message == averaged:
+            assert "(60.0° at most), too short a stretch for the walker's slopes there" in said[0], said
+            assert said[0].endswith("smooth the terrain or route the path around it if the walk looks wrong there")
+    lines = analyze(terrain, path)["lines"]
+    assert any(line.startswith("Steeper than 45° at 3.0-3.0 m") for line in lines), lines

@@ -218,11 +218,13 @@ class CurveSampler:
 
 
 def ground(ob, depsgraph):
-    """The terrain as a BVH tree of its evaluated (modifiers applied) world-space triangles.
+    """The terrain as a BVH tree of its evaluated (modifiers applied) world-space triangles, with the
+    normals its face corners shade with (flat faces and sharp edges keep their face's normal).
 
     The tree of the last terrain read is kept: when the evaluated mesh has the very same vertex
-    positions, face corners and face starts (all its triangles follow from those) and the same world
-    matrix, it is reused. Those three are read as whole arrays, far faster than the triangles.
+    positions, face corners, face starts and corner normals (its triangles and their shading follow
+    from those) and the same world matrix, it is reused. Those are read as whole arrays, far faster
+    than the triangles.
     """
     check_object(ob, "MESH", "terrain")
     ob_eval = ob.evaluated_get(depsgraph)
@@ -239,15 +241,15 @@ def ground(ob, depsgraph):
         me.calc_loop_triangles()
         tris = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
         me.loop_triangles.foreach_get("vertices", tris)
-        normals = np.empty(len(me.vertices) * 3, dtype=np.float32)
-        me.vertex_normals.foreach_get("vector", normals)
+        tri_corners = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
+        me.loop_triangles.foreach_get("loops", tri_corners)
     finally:
         ob_eval.to_mesh_clear()
-    m, verts = key[1], key[2]
+    m, verts, normals = key[1], key[2], key[5]
     verts = verts.astype(float).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
     normals = normals.astype(float).reshape(-1, 3) @ np.linalg.inv(m[:3, :3])  # by the inverse transpose
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    result = Ground(verts, tris.reshape(-1, 3), ob.name, normals)
+    result = Ground(verts, tris.reshape(-1, 3), ob.name, normals[tri_corners].reshape(-1, 3, 3))
     _GROUND["last"] = (key, result)
     return result.fresh()
 
@@ -256,7 +258,8 @@ _GROUND = {}  # the last terrain read: (its fingerprint, its Ground); re-bakes o
 
 
 def _mesh_fingerprint(me):
-    """(vertex positions, face corners' vertices, face starts) of a mesh, as float32 and int32 arrays.
+    """(vertex positions, face corners' vertices, face starts, corner normals) of a mesh, as float32
+    and int32 arrays.
 
     Positions and corners are attributes, read whole; a mesh without them (none Walker supports) is
     read through its vertices and loops instead.
@@ -275,7 +278,9 @@ def _mesh_fingerprint(me):
     )
     starts = np.empty(len(me.polygons), dtype=np.int32)
     me.polygons.foreach_get("loop_start", starts)
-    return pos, corners, starts
+    normals = np.empty(len(me.loops) * 3, dtype=np.float32)  # the shading: flat faces, sharp edges
+    me.corner_normals.foreach_get("vector", normals)
+    return pos, corners, starts, normals
 
 
 def _bulk(me, attribute, fallback, out):
@@ -384,3 +389,103 @@ def evaluated_points(ob, points, frames):
     finally:
         scene.frame_set(current[0], subframe=current[1])
     return out
+
+
+STILL = 1e-6  # metres: a terrain whose evaluated vertices move less than this between frames is still
+MOTION_SAMPLES = 5  # frames spread over the bake on which the terrain is evaluated and compared
+
+
+def check_still_terrain(ob, frames):
+    """Refuse a terrain whose evaluated world geometry changes over the bake's `frames`: Walker casts
+    against the terrain of one frame. What could move it (animation, drivers, constraints, a parent's,
+    time-dependent modifiers) names the cause; evaluating the terrain on a few frames tells whether it
+    does (a keyed constant passes, a Scene Time node does not)."""
+    causes = _motion_causes(ob)
+    if not causes:
+        return
+    scene = bpy.context.scene
+    current = scene.frame_current, scene.frame_subframe
+    check = np.unique(np.r_[current[0], np.linspace(frames[0], frames[-1], MOTION_SAMPLES).round()]).astype(int)
+    try:
+        shapes = [_world_positions(ob, scene, f) for f in check]
+    finally:
+        scene.frame_set(current[0], subframe=current[1])
+    moves = [len(s) != len(shapes[0]) or np.abs(s - shapes[0]).max() > STILL for s in shapes[1:]]
+    if any(moves):
+        raise WalkerError(
+            f"terrain '{ob.name}' moves over the bake ({causes[0]}); Walker casts against the terrain of "
+            f"one frame: bake its animation out or apply it"
+        )
+
+
+def _world_positions(ob, scene, frame):
+    """(n, 3) world positions of the terrain's evaluated vertices on `frame`."""
+    scene.frame_set(int(frame))
+    ob_eval = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    me = ob_eval.to_mesh()
+    try:
+        pos = np.empty(len(me.vertices) * 3, dtype=np.float32)
+        me.vertices.foreach_get("co", pos)
+    finally:
+        ob_eval.to_mesh_clear()
+    m = np.array(ob_eval.matrix_world)
+    return pos.astype(float).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+
+
+def _motion_causes(ob):
+    """What could change the terrain's evaluated world geometry from frame to frame, in words."""
+    causes = []
+    owner = ob
+    while owner is not None:
+        whose = "its" if owner is ob else f"its parent '{owner.name}' moves: its"
+        causes += [f"{whose} {what}" for what in _animated(owner)]
+        causes += [
+            f"{whose} constraint '{c.name}' ({c.type.replace('_', ' ').title()})"
+            for c in owner.constraints
+            if c.enabled and c.influence > 0
+        ]
+        owner = owner.parent
+    causes += [f"its mesh's {what}" for what in _animated(ob.data)]
+    if ob.data.shape_keys is not None:
+        causes += [f"its shape keys' {what}" for what in _animated(ob.data.shape_keys)]
+    for mod in ob.modifiers:
+        if mod.show_viewport and _time_dependent(mod):
+            causes.append(f"its modifier '{mod.name}' changes with time")
+    return causes
+
+
+def _animated(id_block):
+    """'location is animated', 'modifiers["Wave"].height is driven': the properties of an ID block its
+    Action, NLA strips or drivers change."""
+    ad = id_block.animation_data
+    if ad is None:
+        return []
+    found = [f"{d.data_path} is driven" for d in ad.drivers if not d.mute]
+    bag = actions.channelbag(ad.action, ad.action_slot) if ad.action and ad.action_slot else None
+    found += [f"{fc.data_path} is animated" for fc in (bag.fcurves if bag else ()) if not fc.mute]
+    found += [f"NLA track '{t.name}' animates it" for t in ad.nla_tracks if not t.mute and t.strips]
+    return list(dict.fromkeys(found))
+
+
+_TIME_MODIFIERS = {"WAVE", "OCEAN", "BUILD", "EXPLODE", "DYNAMIC_PAINT", "CLOTH", "SOFT_BODY", "FLUID"}
+
+
+def _time_dependent(mod):
+    """A modifier that changes with the frame by itself: a simulation, a wave, a Scene Time node."""
+    if mod.type in _TIME_MODIFIERS:
+        return True
+    return mod.type == "NODES" and mod.node_group is not None and _uses_time(mod.node_group, set())
+
+
+def _uses_time(tree, seen):
+    """Whether a node tree, or a group inside it, reads the scene's time or simulates."""
+    seen.add(tree.name)
+    if tree.animation_data is not None and _animated(tree):
+        return True
+    for node in tree.nodes:
+        if node.bl_idname in {"GeometryNodeInputSceneTime", "GeometryNodeSimulationInput"}:
+            return True
+        inner = getattr(node, "node_tree", None)
+        if inner is not None and inner.name not in seen and _uses_time(inner, seen):
+            return True
+    return False

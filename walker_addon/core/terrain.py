@@ -16,12 +16,13 @@ POINTS = 65536  # points answered per batch
 class Ground:
     """World-space triangles; `cast` drops rays from above the terrain's bounds.
 
-    With vertex normals, the normal at a hit is interpolated across its triangle from the normals of
-    the triangle's vertices, so slopes change smoothly from one triangle to the next instead of
-    jumping at every edge; without them it is the triangle's own normal.
+    With corner normals ((T, 3, 3): the normal each triangle's corners shade with), the normal at a
+    hit is interpolated across its triangle from them: as the mesh is shaded, smooth faces change
+    slope smoothly from one triangle to the next, flat faces and sharp edges keep their face's own
+    normal. Without them it is the triangle's own normal.
     """
 
-    def __init__(self, verts, tris, name="terrain", vertex_normals=None):
+    def __init__(self, verts, tris, name="terrain", corner_normals=None):
         verts = np.asarray(verts, dtype=float)
         if len(tris) == 0:
             raise WalkerError(f"terrain '{name}' has no faces; give it a mesh with faces")
@@ -29,7 +30,7 @@ class Ground:
             raise WalkerError(f"terrain '{name}' has NaN or infinite coordinates; fix its transform")
         self.name = name
         self.verts, self.tris = verts, np.asarray(tris)
-        self.vertex_normals = None if vertex_normals is None else np.asarray(vertex_normals, dtype=float)
+        self.corner_normals = None if corner_normals is None else np.asarray(corner_normals, dtype=float)
         self.tree = BVHTree.FromPolygons(verts.tolist(), self.tris.tolist())
         self.top = float(verts[:, 2].max()) + 1.0
         self.depth = self.top - float(verts[:, 2].min()) + 1.0
@@ -88,7 +89,7 @@ class Ground:
             return pts, None, hit
         for b in batches:
             h, n = hit[b], nrm[b]
-            if self.vertex_normals is not None and h.any():
+            if self.corner_normals is not None and h.any():
                 n[h] = self._interpolated(pts[b][h], tri[b][h], np.sign(n[h, 2:3]))
             n[h] *= np.where(n[h, 2:3] < 0, -1.0, 1.0)
         return pts, nrm, hit
@@ -171,7 +172,7 @@ class Ground:
         return known
 
     def _interpolated(self, pts, tri, face_up):
-        """Vertex normals blended by the barycentric weights of each point in its triangle."""
+        """Corner normals blended by the barycentric weights of each point in its triangle."""
         a, b, c = (self.verts[self.tris[tri, i]] for i in range(3))
         v0, v1, v2 = b - a, c - a, pts - a
         d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)
@@ -179,7 +180,7 @@ class Ground:
         den = d00 * d11 - d01 * d01
         w1 = (d11 * d20 - d01 * d21) / den
         w2 = (d00 * d21 - d01 * d20) / den
-        vn = self.vertex_normals[self.tris[tri]]  # (n, 3 vertices, 3)
+        vn = self.corner_normals[tri]  # (n, 3 corners, 3)
         vn = vn * np.where((vn @ np.array([0.0, 0.0, 1.0])) * face_up < 0, -1.0, 1.0)[..., None]  # one side
         n = vn[:, 0] * (1 - w1 - w2)[:, None] + vn[:, 1] * w1[:, None] + vn[:, 2] * w2[:, None]
         return n / np.linalg.norm(n, axis=1, keepdims=True)

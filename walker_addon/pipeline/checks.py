@@ -15,7 +15,7 @@ CLIFF_SLOPE = math.tan(math.radians(80))  # ground rising or falling steeper tha
 
 def cliffs(job, c):
     """Refuse ground under the path that rises or falls at once: a wall, or a face whose normal is level."""
-    grid = c.grid if c.grid is not None else course.along(job.route, job.ground, c.s[-1] + course.GRID)
+    grid = c.grid
     s, z, hit = grid.s, grid.ground[:, 2], grid.hit
     if isinstance(job.ground, holes.HeldGround):  # only the terrain's own ground: holds are warned of
         hit = hit & ~job.ground.holes(grid.pos)
@@ -55,6 +55,23 @@ class Playback:
 
 GROUND_LIMIT = 0.005  # metres a planted foot may be off the ground, or any contact point under it
 MODEL_LIMIT = 0.002  # metres Blender may put a contact point from where Walker put it
+ROUNDING_LIMIT = GROUND_LIMIT / 5  # metres Blender's float32 keys may round the walker's position by
+# The farthest coordinate whose float32 rounding (half its spacing) stays within ROUNDING_LIMIT: 32.8 km.
+FAR = 2.0 ** (math.floor(math.log2(ROUNDING_LIMIT)) + 25)
+
+
+def refuse_far(job, c):
+    """Refuse a course so far from the world origin that Blender's single-precision keys (and
+    matrices) round the walker's position by more than ROUNDING_LIMIT."""
+    where = np.column_stack([c.pos, np.where(c.hit, c.ground[:, 2], 0.0)])
+    rounding = float(np.spacing(np.float32(np.abs(where).max()))) / 2
+    if rounding <= ROUNDING_LIMIT:
+        return
+    raise WalkerError(
+        f"path '{job.route.name}' runs {np.linalg.norm(where, axis=1).max() / 1000:.1f} km from the world origin, "
+        f"where Blender's single-precision keys round positions by up to {rounding * 1000:.1f} mm; move the "
+        f"scene nearer the origin (within {FAR / 1000:.1f} km)"
+    )
 
 
 def _limit(job, own):

@@ -34,6 +34,7 @@ class Job:
     tilt: np.ndarray  # the object's rotation without its heading
     upright: np.ndarray  # tilt and scale: armature space into the world's orientation at heading 0
     legs: list  # per foot, its thigh, shin, foot and toe bones for leg IK (None: none found)
+    terrain: object  # the terrain's Blender object, `ground` its triangles on the current frame
     ground: object
     route: object
     fps: float
@@ -114,6 +115,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         ranges=_ranges(walks),
         tilt=tilt,
         upright=tilt @ np.diag(np.array(armature.matrix_basis.to_scale())),
+        terrain=terrain,
         ground=read.ground(terrain, depsgraph),
         route=read.route(path, depsgraph, warnings),
         fps=scene.render.fps / scene.render.fps_base,

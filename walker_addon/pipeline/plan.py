@@ -6,11 +6,15 @@ import math
 import bpy
 import numpy as np
 
+from ..blender import read
 from ..core import course, gait, holes
 from ..core.errors import WalkerError, frame_ranges
+from ..core.slopes import slopes
 from . import checks
 
 MAX_FRAMES = 1_000_000  # a bake of this many frames or more is refused
+STEEP = 45.0  # degrees: past this the tan weights clamp at 1, the steepest the walks are made for
+UP = (0.0, 0.0, 1.0)
 
 
 def plan_course(job, cycles):
@@ -29,6 +33,7 @@ def plan_course(job, cycles):
     _refuse_too_long(len(s), None)
     frames = job.f0 + np.arange(len(s))
     _refuse_past_blender(job, frames)
+    read.check_still_terrain(job.terrain, frames)
     if n_max is not None and len(s) < n_max:
         job.warnings.append(
             f"the walker reaches the end of path '{job.route.name}' at frame "
@@ -36,6 +41,7 @@ def plan_course(job, cycles):
         )
     c = course.sample(job.route, job.ground, s)
     c.frames, c.grid = frames, grid
+    checks.refuse_far(job, c)
     if window is not None:
         c = c.with_slopes(*course.footprint_slopes(grid, s, c.heading, window))
     _check_ground(job, c)
@@ -98,9 +104,9 @@ def _refuse_past_blender(job, frames):
 def _check_ground(job, c):
     """Warn of slopes past 45° and of held holes; refuse frames with no ground under the walker and
     cliffs."""
-    steep = np.degrees(np.maximum(np.abs(c.theta), np.abs(c.phi))) > 45
-    if steep.any():
-        job.warnings.append(f"slopes past 45° at frames {frame_ranges(c.frames[steep])}: the weights are clamped to 1")
+    if c.grid is None:  # a fixed speed without smoothing: the route's grid for the checks alone
+        c.grid = course.along(job.route, job.ground, c.s[-1] + course.GRID)
+    _warn_steep(job, c)
     where = f"terrain '{job.ground.name}' has no ground under path '{job.route.name}' at frames"
     if not c.hit.all():
         raise WalkerError(
@@ -113,6 +119,35 @@ def _check_ground(job, c):
             f"last ground before them (--holes hold)"
         )
     checks.cliffs(job, c)
+
+
+def _warn_steep(job, c):
+    """Warn of frames whose weights clamp at slopes past STEEP, and of ground past it under the path
+    that the frames' slopes leave below it: a stretch between two frames' samples, or one the footprint
+    averages away. The route's grid, every course.GRID metres, finds it."""
+    clamped = _steepest(c.theta, c.phi) > STEEP
+    if clamped.any():
+        job.warnings.append(
+            f"slopes past {STEEP:g}° at frames {frame_ranges(c.frames[clamped])}: the weights are clamped to 1"
+        )
+    grid = c.grid
+    ground = np.where(grid.hit, _steepest(*slopes(grid.heading, np.where(grid.hit[:, None], grid.normal, UP))), 0.0)
+    on = (ground > STEEP) & (grid.s <= c.s[-1])
+    at = np.zeros(len(c.frames), dtype=bool)
+    at[np.clip(np.searchsorted(c.s, grid.s[on], side="right") - 1, 0, len(c.s) - 1)] = True  # the frame before
+    averaged = at & ~clamped
+    if averaged.any():
+        job.warnings.append(
+            f"slopes past {STEEP:g}° under path '{job.route.name}' near frames {frame_ranges(c.frames[averaged])} "
+            f"({ground[on].max():.1f}° at most), too short a stretch for the walker's slopes there "
+            f"({_steepest(c.theta, c.phi)[averaged].max():.1f}° at most): the walks take it as a gentler slope; "
+            f"smooth the terrain or route the path around it if the walk looks wrong there"
+        )
+
+
+def _steepest(theta, phi):
+    """The steeper of |θ| and |φ|, in degrees."""
+    return np.degrees(np.maximum(np.abs(theta), np.abs(phi)))
 
 
 def _phases(job, cycles, c, step):

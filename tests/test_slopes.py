@@ -162,3 +162,22 @@ def test_a_short_steep_stretch_is_warned_of(clean_bpy):
             assert said[0].endswith("smooth the terrain or route the path around it if the walk looks wrong there")
     lines = analyze(terrain, path)["lines"]
     assert any(line.startswith("Steeper than 45° at 3.0-3.0 m") for line in lines), lines
+
+
+def test_a_change_of_shading_is_read_anew(clean_bpy):
+    """The terrain's cached tree is keyed by its shading too: shaded smooth, the ramp's edges blend
+    (75° and 0° meet at 37.5°), shaded flat again it is 75° again."""
+    from walker_addon.blender import read
+
+    terrain = B.ramp(75.0)
+    middle = [(0.8, 0.0)]  # halfway up the ramp
+
+    def slope():
+        normal = read.ground(terrain, bpy.context.evaluated_depsgraph_get()).cast(middle)[1][0]
+        return math.degrees(math.acos(normal[2]))
+
+    assert slope() == pytest.approx(75.0, abs=1e-3)
+    terrain.data.shade_smooth()
+    assert slope() == pytest.approx(37.5, abs=0.5)
+    terrain.data.shade_flat()
+    assert slope() == pytest.approx(75.0, abs=1e-3)

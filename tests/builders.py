@@ -17,6 +17,16 @@ CONTACTS = {
 }
 
 
+def written():
+    """What a bake may write: every Action's name, and the number of its F-curves' keys."""
+    return sorted(
+        (a.name, sum(len(fc.keyframe_points) for fc in actions.channelbag(a, s).fcurves))
+        for a in bpy.data.actions
+        for s in a.slots
+        if actions.channelbag(a, s)
+    )
+
+
 def link(ob):
     bpy.context.scene.collection.objects.link(ob)
     return ob

@@ -5,7 +5,7 @@ import builders as B
 import numpy as np
 import pytest
 
-from walker_addon.blender import actions, demo, read, retarget
+from walker_addon.blender import demo, read, retarget
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.names import guess_walks, resolve_contacts
 from walker_addon.pipeline import Settings, bake
@@ -123,16 +123,6 @@ def test_walk_with_several_slots_needs_one_for_this_rig(clean_bpy):
         bake(ob, B.plane(), B.line(length=3.0), walks, Settings(contacts=B.CONTACTS))
 
 
-def _written():
-    """What a bake may write: every Action's name, and the number of its F-curves' keys."""
-    return sorted(
-        (a.name, sum(len(fc.keyframe_points) for fc in actions.channelbag(a, s).fcurves))
-        for a in bpy.data.actions
-        for s in a.slots
-        if actions.channelbag(a, s)
-    )
-
-
 def test_a_driver_on_a_bone_that_places_a_foot_is_refused(clean_bpy):
     """A driver on the shin (not a contact bone: the bone above the foot) is refused by name before
     anything is written; a driver on an arm, which places no foot, is not."""
@@ -140,14 +130,14 @@ def test_a_driver_on_a_bone_that_places_a_foot_is_refused(clean_bpy):
     ob, walks = built["armature"], built["walks"]
     driven = ob.pose.bones["shin.L"].driver_add("rotation_quaternion", 1)
     driven.driver.type = "AVERAGE"  # no variables: it drives the channel to 0
-    before, playing = _written(), ob.animation_data.action
+    before, playing = B.written(), ob.animation_data.action
     with pytest.raises(WalkerError) as exc:
         bake(ob, built["terrain"], built["path"], walks, Settings(frame_end=40))
     assert str(exc.value) == (
         "bone 'shin.L' of armature 'Walker' has drivers on its transform; Walker evaluates "
         "keyed channels only: remove or bake the drivers"
     )
-    assert _written() == before and "Walker_walk" not in bpy.data.actions
+    assert B.written() == before and "Walker_walk" not in bpy.data.actions
     assert ob.animation_data.action == playing == walks["flat"]
     assert [fc.data_path for fc in ob.animation_data.drivers] == ['pose.bones["shin.L"].rotation_quaternion']
     ob.animation_data.drivers.remove(driven)
@@ -163,11 +153,11 @@ def test_a_parented_armature_is_refused(clean_bpy):
     holder = B.link(bpy.data.objects.new("Holder", None))
     ob.parent = holder
     terrain, path = B.plane(), B.line(length=3.0)
-    before = _written()
+    before = B.written()
     with pytest.raises(WalkerError) as exc:
         bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS))
     assert str(exc.value) == "armature 'Hero' is parented to 'Holder'; clear its parent first"
-    assert _written() == before and "Hero_walk" not in bpy.data.actions
+    assert B.written() == before and "Hero_walk" not in bpy.data.actions
     assert ob.animation_data is None or ob.animation_data.action is None
     ob.parent = None
     assert bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS)).action.name == "Hero_walk"

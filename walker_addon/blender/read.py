@@ -114,6 +114,87 @@ def check_chain(ob, rig, bones):
             )
 
 
+OBJECT_TRANSFORM = (
+    "location",
+    "rotation_euler",
+    "rotation_quaternion",
+    "rotation_axis_angle",
+    "rotation_mode",
+    "scale",
+    "delta_location",
+    "delta_rotation_euler",
+    "delta_rotation_quaternion",
+    "delta_scale",
+)  # the armature object's properties that place it: Walker keys some and models the rest as they are
+UNIFORM = 1e-5  # relative spread of an object's scale axes still taken as one scale (float32 rounding)
+
+
+def check_rig_object(ob):
+    """Refuse what moves the armature object as Blender plays it beyond what Walker models: its keyed
+    location and rotation, its current scale and delta transforms, and the pose its Action keys."""
+    live = [f"{_CONSTRAINT_TYPES[c.type]} '{c.name}'" for c in ob.constraints if c.enabled and c.influence > 0]
+    if live:
+        raise WalkerError(
+            f"armature '{ob.name}' has object constraints ({', '.join(live)}) that move it as Blender "
+            f"plays the bake; apply, mute or remove them first"
+        )
+    ad = ob.animation_data
+    drivers = ad.drivers if ad else ()
+    driven = [f"{fc.data_path}[{fc.array_index}]" for fc in drivers if fc.data_path in OBJECT_TRANSFORM]
+    if driven:
+        raise WalkerError(
+            f"armature '{ob.name}' has drivers on its transform ({', '.join(driven)}); Walker keys its "
+            f"location and rotation itself: remove or bake the drivers"
+        )
+    if ad:
+        _check_nla(ob, ad)
+    if ob.data.pose_position == "REST":
+        raise WalkerError(
+            f"armature '{ob.name}' is set to Rest Position, so Blender plays its rest pose and not the "
+            f"bake; set its Armature > Pose Position to Pose Position first"
+        )
+    if ob.hide_viewport:
+        raise WalkerError(
+            f"armature '{ob.name}' is disabled in viewports, so Blender does not play its pose; "
+            f"enable it (Object > Visibility > Show in Viewports) first"
+        )
+    scale = np.array(ob.matrix_basis.to_scale())
+    if np.ptp(scale) > UNIFORM * scale.max():
+        raise WalkerError(
+            f"armature '{ob.name}' has a non-uniform scale ({', '.join(f'{v:.4g}' for v in scale)}); "
+            f"apply it (Object > Apply > Scale) or make it uniform"
+        )
+
+
+_CONSTRAINT_TYPES = {e.identifier: e.name for e in bpy.types.Constraint.bl_rna.properties["type"].enum_items}
+
+
+def _check_nla(ob, ad):
+    """Refuse an NLA stack that plays with the armature's Action (in Blender's own rules, checked on
+    4.5 to 5.3: a solo track plays instead of the Action, even muted or empty; an unmuted track with an
+    unmuted strip plays under it, for the channels the Action leaves out or at its influence and
+    blend; muted tracks, or the NLA turned off, leave the Action alone at any influence and blend)."""
+    if ad.use_tweak_mode:
+        raise WalkerError(
+            f"armature '{ob.name}' is in NLA tweak mode, editing a strip of Action "
+            f"'{ad.action.name if ad.action else ''}'; leave tweak mode (Tab in the NLA editor) first"
+        )
+    if not ad.use_nla:
+        return
+    solo = [t.name for t in ad.nla_tracks if t.is_solo]
+    if solo:
+        raise WalkerError(
+            f"armature '{ob.name}' has a solo NLA track ({', '.join(solo)}), so Blender plays it instead "
+            f"of the baked Action; turn its solo off first"
+        )
+    playing = [t.name for t in ad.nla_tracks if not t.mute and any(not s.mute for s in t.strips)]
+    if playing:
+        raise WalkerError(
+            f"armature '{ob.name}' has NLA tracks ({', '.join(playing)}) that play with its Action as "
+            f"Blender plays the bake; mute the tracks or delete them first"
+        )
+
+
 def walk_curves(action, ob, role):
     """{(bone, prop, index): F-curve} of the pose-bone transform channels `action` keys for `ob`."""
     if action is None:

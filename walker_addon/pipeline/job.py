@@ -91,6 +91,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     read.check_object(armature, "ARMATURE", "armature")
     if armature.parent is not None:
         raise WalkerError(f"armature '{armature.name}' is parented to '{armature.parent.name}'; clear its parent first")
+    read.check_rig_object(armature)
     names.check_roles(walks, "Action")
     _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)

@@ -197,13 +197,10 @@ def _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground):
     reach (crouching by at most body.LOWEST of the leg), and a lock the leg still cannot hold slid
     toward the hip and put down again on the ground there."""
     mats, legs = posed.mats, posed.legs
-    hips = np.stack([placement.to_world(mats[leg.thigh][:, :3, 3]) for leg in legs], axis=1)
-    lengths = np.stack(
-        [
-            np.linalg.norm(mats[leg.shin][:, :3, 3] - mats[leg.thigh][:, :3, 3], axis=1)
-            + np.linalg.norm(mats[leg.foot][:, :3, 3] - mats[leg.shin][:, :3, 3], axis=1)
-            for leg in legs
-        ],
+    joints = [[placement.to_world(mats[b][:, :3, 3]) for b in (leg.thigh, leg.shin, leg.foot)] for leg in legs]
+    hips = np.stack([hip for hip, _, _ in joints], axis=1)
+    lengths = np.stack(  # in the world, as the hips and targets are: the object's scale counts
+        [np.linalg.norm(knee - hip, axis=1) + np.linalg.norm(ankle - knee, axis=1) for hip, knee, ankle in joints],
         axis=1,
     )
     excess = reach_excess(hips + UP * z[:, None, None], _targets(stance, feet, z), lengths, stance.planted)

@@ -47,14 +47,15 @@ def test_object_delta_transforms_are_honoured(clean_bpy):
 
 
 def test_blender_check_refuses_what_the_pipeline_does_not_model(clean_bpy):
-    """An object constraint Walker knows nothing of clamps the body: Blender's playback check sees the
-    contact points far from where Walker put them and the bake is refused, nothing written; accepted
-    on purpose with --allow-ground-error, it bakes, and the warning and the report say so."""
+    """A driver Walker knows nothing of puts the armature in its rest position from frame 5 on (the
+    read stage sees it in its pose position): Blender's playback check sees the contact points far
+    from where Walker put them and the bake is refused, nothing written; accepted on purpose with
+    --allow-ground-error, it bakes, and the warning and the report say so."""
     terrain = B.tilted_plane(20.0, 0.0)
     ob = B.rig()
     walks = B.five_walks(ob)
-    con = ob.constraints.new("LIMIT_LOCATION")
-    con.use_max_z, con.max_z = True, -0.5
+    driver = ob.data.driver_add("pose_position").driver
+    driver.type, driver.expression = "SCRIPTED", "frame >= 5"  # a simple expression: no Python runs
 
     def state():
         return {a.name for a in bpy.data.actions}, ob.animation_data and ob.animation_data.action
@@ -70,7 +71,7 @@ def test_blender_check_refuses_what_the_pipeline_does_not_model(clean_bpy):
     assert "; nothing was written. The rig does something Walker's FK does not model" in said
     assert state() == before
     result = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, allow_ground_error=5000.0))
-    assert result.report["summary"]["worst_ground_error_mm"] > 100
+    assert result.report["summary"]["worst_ground_error_mm"] > 50  # the rest pose: 96 mm off
     assert result.report["summary"]["allowed_ground_error_mm"] == 5000.0
     assert any(w.endswith("accepted by --allow-ground-error 5000") for w in result.warnings), result.warnings
 

@@ -100,6 +100,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
             "be given a new Action; make a library override (Object > Library Override > Make) or make it "
             "local (Object > Relations > Make Local)"
         )
+    read.check_rig_object(armature)
     names.check_roles(walks, "Action")
     _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)

@@ -125,12 +125,16 @@ def test_demo(tmp_path):
 
 
 def test_blender_noise_is_dropped_and_every_other_line_passed_on(clean_bpy, tmp_path, capfd):
-    """quiet.filtered: Blender's "Saved copy as" line (a real save's, printed from C) and EGL errors are
-    dropped; any other line written to file descriptor 1 or 2, from C or Python, comes out on its own."""
+    """quiet.filtered: Blender's "Saved copy as" and "Read blend" lines (a real save's and open's, printed
+    from C), a later Blender's dropped editor regions and EGL errors are dropped; any other line written to
+    file descriptor 1 or 2, from C or Python, comes out on its own."""
     libc = ctypes.CDLL(None)
     capfd.readouterr()
     with quiet.filtered():
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / ".x.blend.abc123.blend"), copy=True)
+        bpy.ops.wm.open_mainfile(filepath=str(tmp_path / ".x.blend.abc123.blend"), load_ui=False)
+        os.write(1, b'Warning: region type 11 missing in space type "Action" (id: 12) - removing region\n')
+        os.write(1, b"Warning: something else in the file\n")
         os.write(2, b"EGL Error (0x3009): EGL_BAD_MATCH: Arguments are inconsistent.\n")
         os.write(1, b"00:00.714  gpu.vulkan       | WARNING Unable to initialize a Vulkan 1.1 instance.\n")
         os.write(1, b"00:00.715  gpu.vulkan       | ERROR Something else went wrong.\n")
@@ -140,9 +144,10 @@ def test_blender_noise_is_dropped_and_every_other_line_passed_on(clean_bpy, tmp_
     out, err = capfd.readouterr()
     assert os.path.getsize(tmp_path / ".x.blend.abc123.blend") > 1000
     assert "Saved" not in out + err and "EGL" not in out + err and "abc123" not in out + err
-    assert "Unable to initialize" not in out + err
+    assert "Unable to initialize" not in out + err and "Read blend" not in out + err and "region" not in out + err
     assert sorted(out.splitlines()) == [
         "00:00.715  gpu.vulkan       | ERROR Something else went wrong.",
+        "Warning: something else in the file",
         "from C, buffered",
         "from Python",
     ]

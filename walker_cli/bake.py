@@ -173,7 +173,8 @@ def from_file(args):
         if not os.path.isfile(args.blend):
             raise InputError(f"--blend '{args.blend}' does not exist")
         try:
-            bpy.ops.wm.open_mainfile(filepath=args.blend, load_ui=False, use_scripts=args.trust_scripts)
+            with quiet.filtered():
+                bpy.ops.wm.open_mainfile(filepath=args.blend, load_ui=False, use_scripts=args.trust_scripts)
         except RuntimeError as exc:
             raise InputError(f"--blend '{args.blend}' cannot be read: {str(exc).strip()}") from None
     elif not bpy.data.filepath:

@@ -1,13 +1,14 @@
 """Blender's known noise kept out of the command line's output, everything else passed on.
 
 Blender prints from C straight to the process's file descriptors 1 and 2, where redirecting Python's
-sys.stdout catches nothing: saving prints `Info: Saved copy as ".OUT.blend.k3j9x2.blend"` (the
-temporary file's name, on every save), and a headless Workbench render prints `EGL Error (0x3009):
-EGL_BAD_MATCH: ...` lines (and, on Blender 5.1+, `gpu.vulkan | WARNING Unable to initialize a Vulkan
-1.1 instance.`) that look like failures but are not (the render comes out right). `filtered`
-points both descriptors (and sys.stdout and sys.stderr, through which bpy writes an operator's reports)
-at temporary files for the duration of such a call, then writes back, each to its own stream, every
-line that is not one of those (an error of Blender's included).
+sys.stdout catches nothing: opening a file prints `Read blend: "IN.blend"` (and, from a later Blender's
+file, a line for each editor region it drops, which the command line never shows), saving prints `Info:
+Saved copy as ".OUT.blend.k3j9x2.blend"` (the temporary file's name, on every save), and a headless
+Workbench render prints `EGL Error (0x3009): EGL_BAD_MATCH: ...` lines (and, on Blender 5.1+,
+`gpu.vulkan | WARNING Unable to initialize a Vulkan 1.1 instance.`) that look like failures but are not
+(the render comes out right). `filtered` points both descriptors (and sys.stdout and sys.stderr, through
+which bpy writes an operator's reports) at temporary files for the duration of such a call, then writes
+back, each to its own stream, every line that is not one of those (an error of Blender's included).
 """
 
 import contextlib
@@ -19,6 +20,9 @@ import sys
 import tempfile
 
 NOISE = (
+    re.compile(rb'^([\d:.]+\s+blend\s+\| )?Read blend: "[^"]*"\s*$'),  # wm.open_mainfile, naming the input
+    # ... and opening a file of a later Blender, whose editors' regions the command line never shows
+    re.compile(rb'^Warning: region type \d+ missing in space type "[^"]*" \(id: \d+\) - removing region\s*$'),
     re.compile(rb'^Info: Saved (copy )?as "[^"]*"\s*$'),  # wm.save_as_mainfile, naming the temporary file
     re.compile(rb"^EGL Error \(0x[0-9A-Fa-f]+\): "),  # a Workbench render without a display
     # ... and Blender 5.1+ trying Vulkan first, before it falls back to OpenGL

@@ -93,7 +93,7 @@ def check_chain(ob, rig, bones):
     chain = [rig.names[b] for b in rig.chain(bones)]
     for name in chain:
         pb = ob.pose.bones[name]
-        live = [c.name for c in pb.constraints if getattr(c, "enabled", not c.mute) and c.influence > 0]
+        live = [c.name for c in live_constraints(pb)]
         if live:
             raise WalkerError(
                 f"bone '{name}' of armature '{ob.name}' has constraints ({', '.join(live)}) that place the feet; "
@@ -132,7 +132,7 @@ UNIFORM = 1e-5  # relative spread of an object's scale axes still taken as one s
 def check_rig_object(ob):
     """Refuse what moves the armature object as Blender plays it beyond what Walker models: its keyed
     location and rotation, its current scale and delta transforms, and the pose its Action keys."""
-    live = [f"{_CONSTRAINT_TYPES[c.type]} '{c.name}'" for c in ob.constraints if c.enabled and c.influence > 0]
+    live = [f"{_CONSTRAINT_TYPES[c.type]} '{c.name}'" for c in live_constraints(ob)]
     if live:
         raise WalkerError(
             f"armature '{ob.name}' has object constraints ({', '.join(live)}) that move it as Blender "
@@ -167,6 +167,11 @@ def check_rig_object(ob):
 
 
 _CONSTRAINT_TYPES = {e.identifier: e.name for e in bpy.types.Constraint.bl_rna.properties["type"].enum_items}
+
+
+def live_constraints(owner):
+    """The constraints of an object or pose bone that act as Blender plays: enabled, influence > 0."""
+    return [c for c in owner.constraints if c.enabled and c.influence > 0]
 
 
 def _check_nla(ob, ad):
@@ -557,11 +562,7 @@ def _motion_causes(ob):
     while owner is not None:
         whose = "its" if owner is ob else f"its parent '{owner.name}' moves: its"
         causes += [f"{whose} {what}" for what in _animated(owner)]
-        causes += [
-            f"{whose} constraint '{c.name}' ({c.type.replace('_', ' ').title()})"
-            for c in owner.constraints
-            if c.enabled and c.influence > 0
-        ]
+        causes += [f"{whose} constraint '{c.name}' ({_CONSTRAINT_TYPES[c.type]})" for c in live_constraints(owner)]
         owner = owner.parent
     causes += [f"its mesh's {what}" for what in _animated(ob.data)]
     if ob.data.shape_keys is not None:

@@ -76,14 +76,25 @@ def _played_points(job, frames, keyed):
     pose = values[:, len(keyed) - job.layout.width :]  # the pose channels come last, in the layout's order
     mode = ob.rotation_mode
     if mode == "QUATERNION":
-        turn = np.array(ob.delta_rotation_quaternion.to_matrix()) @ quat_to_matrix(rotation)
+        keyed_turn = quat_to_matrix(rotation)
     elif mode == "AXIS_ANGLE":
-        turn = quat_to_matrix(axis_angle_to_quat(rotation))
+        keyed_turn = quat_to_matrix(axis_angle_to_quat(rotation))
     else:
-        turn = np.array(Euler(ob.delta_rotation_euler, mode).to_matrix()) @ euler_to_matrix(rotation, mode)
+        keyed_turn = euler_to_matrix(rotation, mode)
+    turn = _delta_rotation(ob) @ keyed_turn
     upright, _ = job.contact_points(pose)  # tilt @ scale @ the armature-space points
     world = np.einsum("fij,jk,fpk->fpi", turn, job.tilt.T, upright)
     return world + (values[:, :3] + np.array(ob.delta_location)).reshape(n, 1, 3)
+
+
+def _delta_rotation(ob):
+    """(3, 3) the object's delta rotation in its rotation mode (axis-angle has none), which Blender
+    puts before the keyed one: delta @ rotation."""
+    if ob.rotation_mode == "QUATERNION":
+        return np.array(ob.delta_rotation_quaternion.to_matrix())
+    if ob.rotation_mode == "AXIS_ANGLE":
+        return np.eye(3)
+    return np.array(Euler(ob.delta_rotation_euler, ob.rotation_mode).to_matrix())
 
 
 def _object_rotation(ob, tilt, yaw):
@@ -93,12 +104,7 @@ def _object_rotation(ob, tilt, yaw):
     as the delta location is taken out of the keyed location.
     """
     mode = ob.rotation_mode
-    if mode == "QUATERNION":
-        delta = np.array(ob.delta_rotation_quaternion.to_matrix())
-    elif mode == "AXIS_ANGLE":
-        delta = np.eye(3)
-    else:
-        delta = np.array(Euler(ob.delta_rotation_euler, mode).to_matrix())
+    delta = _delta_rotation(ob)
     turned = quat_multiply(np.column_stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)]), matrix_to_quat(tilt))
     q = quat_multiply(matrix_to_quat(delta.T), turned)
     if mode == "QUATERNION":

@@ -2,6 +2,7 @@
 frame with verify "all"), and --simplify keys refused where they put the feet off."""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -160,3 +161,21 @@ def test_verify_all_on_the_command_line(tmp_path):
     f0, f1 = s["frame_range"]
     assert s["playback"] == {"verify": "all", "frames_checked": s["frames"], "frames": [[f0, f1]]}
     assert s["worst_ground_error_mm"] < 1.0
+
+
+@pytest.mark.parametrize("mode", ["XYZ", "ZXY", "QUATERNION", "AXIS_ANGLE"])
+def test_simplify_models_the_object_rotation_mode_and_delta_transforms(clean_bpy, mode):
+    """The --simplify refusal plays the simplified keys through Walker's own FK: a wrong rotation mode,
+    or a delta rotation or location left out or turned the wrong way, would put the points decimetres
+    off and refuse a tight --simplify. It bakes, and Blender plays every frame on the ground."""
+    ob, terrain, path, walks = _scene()
+    ob.rotation_mode = mode
+    ob.delta_location = (0.0, 0.0, 0.4)
+    if mode == "QUATERNION":
+        ob.delta_rotation_quaternion = (math.cos(0.6), 0.0, 0.0, math.sin(0.6))  # 69° about Z
+    else:
+        ob.delta_rotation_euler = (0.0, 0.0, 1.2)  # none in axis-angle mode: Blender leaves it out there
+    result = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS, simplify=0.0001))
+    f0, f1 = result.report["summary"]["frame_range"]
+    lowest = gaps(ob, terrain, B.CONTACTS, np.arange(f0, f1 + 1)).min(axis=1)
+    assert np.abs(lowest).max() < 1e-3

@@ -468,6 +468,13 @@ def child_of_raft(terrain):
     terrain.constraints.new("CHILD_OF").target = animated_raft()
 
 
+def hooked(terrain, target):
+    """A Hook modifier that holds every vertex of the terrain to `target`."""
+    hook = terrain.modifiers.new("Hook", "HOOK")
+    hook.object = target
+    hook.vertex_indices_set(range(len(terrain.data.vertices)))
+
+
 MOVING = {
     "location": (key_rise, "its location is animated"),
     "driver": (
@@ -482,6 +489,7 @@ MOVING = {
         'its modifiers["Sink"].strength is animated',
     ),
     "wave": (lambda t: t.modifiers.new("Swell", "WAVE"), "its modifier 'Swell' changes with time"),
+    "hook": (lambda t: hooked(t, animated_raft()), "its modifier 'Hook' follows 'Raft'"),
     "scene time": (scene_time_nodes, "its modifier 'Tide' changes with time"),
 }
 
@@ -503,12 +511,13 @@ def test_terrain_that_moves_over_the_bake(hero, case):
 
 
 def test_terrain_keyed_but_still_bakes(hero):
-    """A keyed constant (or a key that changes after the bake's frames) moves nothing the walker walks
-    on: the bake goes on, and plays on the ground on every frame."""
+    """A keyed constant, or a Hook to an object that stays put, moves nothing the walker walks on: the
+    bake goes on, and plays on the ground on every frame."""
     ob, walks = hero
     terrain = B.bumpy("Sea", size=20.0, n=20)
     terrain.keyframe_insert("location", frame=1)
     terrain.keyframe_insert("location", frame=500)
+    hooked(terrain, B.link(bpy.data.objects.new("Still", None)))  # a Hook to an object that stays put
     result = bake(ob, terrain, B.line(length=4.0), walks, settings())
     frames = [r["frame"] for r in result.report["frames"]]
     lowest = evaluate.gaps(ob, terrain, B.CONTACTS, frames).min(axis=1)

@@ -570,7 +570,19 @@ def _motion_causes(ob):
     for mod in ob.modifiers:
         if mod.show_viewport and _time_dependent(mod):
             causes.append(f"its modifier '{mod.name}' changes with time")
+        elif mod.show_viewport:  # a Hook, Armature, Lattice, ... deforms it as its object moves
+            causes += [f"its modifier '{mod.name}' follows '{target.name}'" for target in _followed(mod)]
     return causes
+
+
+def _followed(mod):
+    """The objects a modifier reads (a Hook's, an Armature's, a Boolean's ...): if one moves, so may the
+    terrain, which evaluating it on the bake's frames tells."""
+    pointers = [p.identifier for p in mod.bl_rna.properties if p.type == "POINTER" and p.fixed_type == _OBJECT]
+    return [ob for ob in (getattr(mod, name) for name in pointers) if ob is not None]
+
+
+_OBJECT = bpy.types.Object.bl_rna
 
 
 def _animated(id_block):

@@ -35,9 +35,13 @@ def ground_height(terrain, xy):
 
 
 def gaps(ob, terrain, contacts, frames):
-    """(F, 4) height of each contact point above the terrain, as Blender evaluates the bake."""
-    pts = contact_points(ob, contacts, frames)
-    return pts[..., 2] - ground_height(terrain, pts[..., :2].reshape(-1, 2)).reshape(len(frames), 4)
+    """(F, 4) height of each contact point above the terrain, as Blender evaluates the bake and the
+    terrain on each frame (a terrain that moves is measured where it is on that frame)."""
+    out = np.empty((len(frames), 4))
+    for i, f in enumerate(frames):
+        pts = contact_points(ob, contacts, [f])[0]  # leaves the scene on frame f
+        out[i] = pts[:, 2] - ground_height(terrain, pts[:, :2])
+    return out
 
 
 def keys(action, slot=None, props=("co",)):

@@ -7,4 +7,10 @@ HOLES = ("error", "hold")  # what a bake does over a hole in the terrain under t
 
 DEMO_RIGS = ("walker", "rigify-metarig")  # the rigs the embedded demo walks on
 
+
+def default_action_name(armature):
+    """The Action a bake writes when nothing names it, for the armature named `armature`."""
+    return f"{armature}_walk"
+
+
 VERIFY = ("risky", "all")  # the frames the playback check plays: the risky ones and a spread, or every one

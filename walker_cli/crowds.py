@@ -1,15 +1,12 @@
 """What a crowd's walkers may not share, checked before any is baked: the one check of the command line's
---walkers and of a job file's [[crowd]] entries. Standard library only, so the job file is checked
-without bpy."""
+--walkers and of a job file's [[crowd]] entries. Free of bpy (the standard library and
+walker_addon.choices), so the job file is checked without it."""
 
 from dataclasses import dataclass
 
-BY_DEFAULT = "the default, <armature>_walk"  # where an unnamed bake's Action name comes from
+from walker_addon.choices import default_action_name
 
-
-def default_action(armature):
-    """The Action a bake writes when nothing names it: as bake() names it."""
-    return f"{armature}_walk"
+BY_DEFAULT = f"the default, {default_action_name('<armature>')}"  # where an unnamed bake's Action name comes from
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ import time
 import bpy
 
 from ..blender import read, write
+from ..choices import default_action_name
 from ..core import course as courses
 from ..core.pose import ROLES
 from ..core.report import Summary, build_report
@@ -26,7 +27,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     progress = progress or _silent
     settings = settings or Settings()
     progress(0.0, "Reading the rig, walks, terrain and path")
-    name = settings.action_name or f"{armature.name}_walk"
+    name = settings.action_name or default_action_name(armature.name)
     job = prepare(armature, terrain, path, walks, settings, scene)
     write.check_action_name(name, settings.replace, set(walks.values()))
     progress(0.2, "Sampling the course")

@@ -2,6 +2,7 @@
 
 import bpy
 
+from ..choices import default_action_name
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
 from ..pipeline.history import missing
@@ -120,7 +121,7 @@ class WALKER_PT_output(_ArmaturePanel, bpy.types.Panel):
         layout = self.layout
         ob = active_armature(context)
         st = ob.walker
-        layout.prop(st, "action_name", placeholder=f"{ob.name}_walk")
+        layout.prop(st, "action_name", placeholder=default_action_name(ob.name))
         layout.prop(st, "replace")
         layout.prop(st, "allow_ground_error")
         layout.prop(st, "verify_all")

@@ -148,9 +148,9 @@ def refuse_played(job, played, ik):
             said,
             model.max(),
             MODEL_LIMIT,
-            _simplified(
+            _simplify_first(
                 "the rig does something Walker's FK does not model "
-                "(an object constraint, a driver, a modifier on the rig): remove it or bake it first",
+                "(a driver, a modifier on the rig, a frame-change handler): remove it or bake it first",
                 job,
             ),
         )
@@ -158,11 +158,11 @@ def refuse_played(job, played, ik):
         f = int(ground.argmax())
         said = f"as Blender plays the bake, a planted foot is {ground[f] * 1000:.1f} mm off the ground on frame "
         said += str(played.frames[f])
-        cause = _simplified("the rig does something Walker's model leaves out", job)
+        cause = _simplify_first("the rig does something Walker's model leaves out", job)
         _refuse_or_accept(job, said, ground.max(), GROUND_LIMIT, cause)
 
 
-def _simplified(cause, job):
+def _simplify_first(cause, job):
     """The playback check's likely cause, --simplify first when it is set: its keys are interpolated."""
     tol = job.settings.simplify
     return cause if tol is None else f"--simplify {tol:g} may put it there: lower it or leave it out; or {cause}"

@@ -154,6 +154,8 @@ def test_muted_nla_tracks_or_the_nla_turned_off_bake_right(clean_bpy):
 
 
 def test_the_rest_position_and_a_rig_disabled_in_viewports_are_refused(clean_bpy):
+    """Rest Position, disabled in viewports, or in no collection the view layer evaluates: Blender does not
+    play the bake. An armature only hidden (the eye) is still evaluated, and bakes."""
     built = demo_rig()
     ob = built["armature"]
     ob.data.pose_position = "REST"
@@ -169,6 +171,24 @@ def test_the_rest_position_and_a_rig_disabled_in_viewports_are_refused(clean_bpy
         "armature 'Hero' is disabled in viewports, so Blender does not play its pose; enable it "
         "(Object > Visibility > Show in Viewports) first",
     )
+    ob.hide_viewport = False
+    shot = bpy.data.collections.new("Shot")
+    bpy.context.scene.collection.children.link(shot)
+    for col in ob.users_collection:
+        col.objects.unlink(ob)
+    shot.objects.link(ob)
+    hidden = "each is excluded or disabled in viewports"
+    for where in ("exclude", "hide_viewport"):
+        layer = bpy.context.view_layer.layer_collection.children["Shot"]
+        setattr(layer if where == "exclude" else shot, where, True)
+        refused(
+            built,
+            f"armature 'Hero' is in no collection view layer 'ViewLayer' evaluates ({hidden}), so Blender does "
+            "not play its pose; include and enable one first",
+        )
+        setattr(layer if where == "exclude" else shot, where, False)
+    bpy.context.view_layer.layer_collection.children["Shot"].hide_viewport = True  # hidden, still evaluated
+    plays_right(built)
 
 
 @pytest.mark.parametrize(

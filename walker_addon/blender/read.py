@@ -158,12 +158,28 @@ def check_rig_object(ob):
             f"armature '{ob.name}' is disabled in viewports, so Blender does not play its pose; "
             f"enable it (Object > Visibility > Show in Viewports) first"
         )
+    view_layer = bpy.context.view_layer
+    if not _evaluated_in(view_layer.layer_collection, ob):
+        raise WalkerError(
+            f"armature '{ob.name}' is in no collection view layer '{view_layer.name}' evaluates (each is "
+            f"excluded or disabled in viewports), so Blender does not play its pose; include and enable one first"
+        )
     scale = np.array(ob.matrix_basis.to_scale())
     if np.ptp(scale) > UNIFORM * scale.max():
         raise WalkerError(
             f"armature '{ob.name}' has a non-uniform scale ({', '.join(f'{v:.4g}' for v in scale)}); "
             f"apply it (Object > Apply > Scale) or make it uniform"
         )
+
+
+def _evaluated_in(layer_collection, ob):
+    """Whether `ob` is in a collection under `layer_collection` that is, all the way up, neither
+    excluded from the view layer nor disabled in viewports: those objects alone Blender evaluates."""
+    if layer_collection.exclude or layer_collection.collection.hide_viewport:
+        return False
+    return ob in layer_collection.collection.objects[:] or any(
+        _evaluated_in(child, ob) for child in layer_collection.children
+    )
 
 
 _CONSTRAINT_TYPES = {e.identifier: e.name for e in bpy.types.Constraint.bl_rna.properties["type"].enum_items}

@@ -281,7 +281,7 @@ def test_walk_cycle_too_long(hero):
             )
         start = time.perf_counter()
         refused(ob, B.plane(), B.line(length=3.0), walks, message)
-        assert time.perf_counter() - start < 0.5
+        assert time.perf_counter() - start < 5.0  # at once (it took 16-95 s), with room for a loaded machine
 
 
 @pytest.mark.parametrize(

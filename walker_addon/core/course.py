@@ -8,6 +8,7 @@ import numpy as np
 from .runs import intervals
 from .slopes import Weights, slopes
 
+STEEP = 45.0  # degrees: past this the tan weights clamp at 1, the steepest the walks are made for
 GRID = 0.05  # metres between the route samples that the stride-matched timing is integrated over
 
 
@@ -99,12 +100,17 @@ def stretches(mask, s):
     return [(float(s[a]), float(s[b])) for a, b in intervals(mask)]
 
 
+def steepest(theta, phi):
+    """The steeper of |θ| and |φ| (radians), in degrees."""
+    return np.degrees(np.maximum(np.abs(theta), np.abs(phi)))
+
+
 def survey(route, ground):
     """The course along the whole route: θ and φ ranges (over the terrain), and the stretches
-    steeper than 45° and off the terrain, in metres."""
+    steeper than STEEP and off the terrain, in metres."""
     c = along(route, ground)
     th, ph = np.degrees(c.theta[c.hit]), np.degrees(c.phi[c.hit])
-    steep = c.hit & (np.degrees(np.maximum(np.abs(c.theta), np.abs(c.phi))) > 45)
+    steep = c.hit & (steepest(c.theta, c.phi) > STEEP)
     return {
         "length_m": route.length,
         "theta_range_deg": [float(th.min()), float(th.max())] if c.hit.any() else None,

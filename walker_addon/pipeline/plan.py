@@ -7,12 +7,12 @@ import numpy as np
 
 from ..blender import read
 from ..core import course, gait, holes
+from ..core.course import STEEP, steepest
 from ..core.errors import WalkerError, frame_ranges
 from ..core.slopes import slopes
 from . import checks
 
 MAX_FRAMES = 1_000_000  # a bake of this many frames or more is refused
-STEEP = 45.0  # degrees: past this the tan weights clamp at 1, the steepest the walks are made for
 UP = (0.0, 0.0, 1.0)
 
 
@@ -124,13 +124,13 @@ def _warn_steep(job, c):
     """Warn of frames whose weights clamp at slopes past STEEP, and of ground past it under the path
     that the frames' slopes leave below it: a stretch between two frames' samples, or one the footprint
     averages away. The route's grid, every course.GRID metres, finds it."""
-    clamped = _steepest(c.theta, c.phi) > STEEP
+    clamped = steepest(c.theta, c.phi) > STEEP
     if clamped.any():
         job.warnings.append(
             f"slopes past {STEEP:g}° at frames {frame_ranges(c.frames[clamped])}: the weights are clamped to 1"
         )
     grid = c.grid
-    ground = np.where(grid.hit, _steepest(*slopes(grid.heading, np.where(grid.hit[:, None], grid.normal, UP))), 0.0)
+    ground = np.where(grid.hit, steepest(*slopes(grid.heading, np.where(grid.hit[:, None], grid.normal, UP))), 0.0)
     on = (ground > STEEP) & (grid.s <= c.s[-1])
     at = np.zeros(len(c.frames), dtype=bool)
     at[np.clip(np.searchsorted(c.s, grid.s[on], side="right") - 1, 0, len(c.s) - 1)] = True  # the frame before
@@ -139,14 +139,9 @@ def _warn_steep(job, c):
         job.warnings.append(
             f"slopes past {STEEP:g}° under path '{job.route.name}' near frames {frame_ranges(c.frames[averaged])} "
             f"({ground[on].max():.1f}° at most), too short a stretch for the walker's slopes there "
-            f"({_steepest(c.theta, c.phi)[averaged].max():.1f}° at most): the walks take it as a gentler slope; "
+            f"({steepest(c.theta, c.phi)[averaged].max():.1f}° at most): the walks take it as a gentler slope; "
             f"smooth the terrain or route the path around it if the walk looks wrong there"
         )
-
-
-def _steepest(theta, phi):
-    """The steeper of |θ| and |φ|, in degrees."""
-    return np.degrees(np.maximum(np.abs(theta), np.abs(phi)))
 
 
 def _phases(job, cycles, c, step):

@@ -93,7 +93,7 @@ def check_chain(ob, rig, bones):
     chain = [rig.names[b] for b in rig.chain(bones)]
     for name in chain:
         pb = ob.pose.bones[name]
-        live = [c.name for c in pb.constraints if getattr(c, "enabled", not c.mute) and c.influence > 0]
+        live = [c.name for c in live_constraints(pb)]
         if live:
             raise WalkerError(
                 f"bone '{name}' of armature '{ob.name}' has constraints ({', '.join(live)}) that place the feet; "
@@ -132,7 +132,7 @@ UNIFORM = 1e-5  # relative spread of an object's scale axes still taken as one s
 def check_rig_object(ob):
     """Refuse what moves the armature object as Blender plays it beyond what Walker models: its keyed
     location and rotation, its current scale and delta transforms, and the pose its Action keys."""
-    live = [f"{_CONSTRAINT_TYPES[c.type]} '{c.name}'" for c in ob.constraints if c.enabled and c.influence > 0]
+    live = [f"{_CONSTRAINT_TYPES[c.type]} '{c.name}'" for c in live_constraints(ob)]
     if live:
         raise WalkerError(
             f"armature '{ob.name}' has object constraints ({', '.join(live)}) that move it as Blender "
@@ -158,6 +158,12 @@ def check_rig_object(ob):
             f"armature '{ob.name}' is disabled in viewports, so Blender does not play its pose; "
             f"enable it (Object > Visibility > Show in Viewports) first"
         )
+    view_layer = bpy.context.view_layer
+    if not _evaluated_in(view_layer.layer_collection, ob):
+        raise WalkerError(
+            f"armature '{ob.name}' is in no collection view layer '{view_layer.name}' evaluates (each is "
+            f"excluded or disabled in viewports), so Blender does not play its pose; include and enable one first"
+        )
     scale = np.array(ob.matrix_basis.to_scale())
     if np.ptp(scale) > UNIFORM * scale.max():
         raise WalkerError(
@@ -166,7 +172,22 @@ def check_rig_object(ob):
         )
 
 
+def _evaluated_in(layer_collection, ob):
+    """Whether `ob` is in a collection under `layer_collection` that is, all the way up, neither
+    excluded from the view layer nor disabled in viewports: those objects alone Blender evaluates."""
+    if layer_collection.exclude or layer_collection.collection.hide_viewport:
+        return False
+    return ob in layer_collection.collection.objects[:] or any(
+        _evaluated_in(child, ob) for child in layer_collection.children
+    )
+
+
 _CONSTRAINT_TYPES = {e.identifier: e.name for e in bpy.types.Constraint.bl_rna.properties["type"].enum_items}
+
+
+def live_constraints(owner):
+    """The constraints of an object or pose bone that act as Blender plays: enabled, influence > 0."""
+    return [c for c in owner.constraints if c.enabled and c.influence > 0]
 
 
 def _check_nla(ob, ad):
@@ -557,11 +578,7 @@ def _motion_causes(ob):
     while owner is not None:
         whose = "its" if owner is ob else f"its parent '{owner.name}' moves: its"
         causes += [f"{whose} {what}" for what in _animated(owner)]
-        causes += [
-            f"{whose} constraint '{c.name}' ({c.type.replace('_', ' ').title()})"
-            for c in owner.constraints
-            if c.enabled and c.influence > 0
-        ]
+        causes += [f"{whose} constraint '{c.name}' ({_CONSTRAINT_TYPES[c.type]})" for c in live_constraints(owner)]
         owner = owner.parent
     causes += [f"its mesh's {what}" for what in _animated(ob.data)]
     if ob.data.shape_keys is not None:
@@ -569,7 +586,19 @@ def _motion_causes(ob):
     for mod in ob.modifiers:
         if mod.show_viewport and _time_dependent(mod):
             causes.append(f"its modifier '{mod.name}' changes with time")
+        elif mod.show_viewport:  # a Hook, Armature, Lattice, ... deforms it as its object moves
+            causes += [f"its modifier '{mod.name}' follows '{target.name}'" for target in _followed(mod)]
     return causes
+
+
+def _followed(mod):
+    """The objects a modifier reads (a Hook's, an Armature's, a Boolean's ...): if one moves, so may the
+    terrain, which evaluating it on the bake's frames tells."""
+    pointers = [p.identifier for p in mod.bl_rna.properties if p.type == "POINTER" and p.fixed_type == _OBJECT]
+    return [ob for ob in (getattr(mod, name) for name in pointers) if ob is not None]
+
+
+_OBJECT = bpy.types.Object.bl_rna
 
 
 def _animated(id_block):

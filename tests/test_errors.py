@@ -430,6 +430,13 @@ def key_rise(ob, prop="location", frame=60):
     ob.keyframe_insert(prop, frame=frame)
 
 
+def key_bump(ob):
+    """`ob` keyed still but for a 0.5 m bump over frames 3-7, between the frames spread over the bake."""
+    for frame, z in ((3, 0.0), (5, 0.5), (7, 0.0)):
+        ob.location.z = z
+        ob.keyframe_insert("location", frame=frame)
+
+
 def scene_time_nodes(terrain):
     """Geometry nodes that raise the terrain by the scene's time (seconds): nothing is keyed."""
     tree = bpy.data.node_groups.new("Tide", "GeometryNodeTree")
@@ -477,6 +484,7 @@ def hooked(terrain, target):
 
 MOVING = {
     "location": (key_rise, "its location is animated"),
+    "bump": (key_bump, "its location is animated"),
     "driver": (
         lambda t: setattr(t.driver_add("location", 2).driver, "expression", "frame / 100"),
         "its location is driven",

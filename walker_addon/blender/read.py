@@ -537,14 +537,18 @@ MOTION_SAMPLES = 5  # frames spread over the bake on which the terrain is evalua
 def check_still_terrain(ob, frames):
     """Refuse a terrain whose evaluated world geometry changes over the bake's `frames`: Walker casts
     against the terrain of one frame. What could move it (animation, drivers, constraints, a parent's,
-    time-dependent modifiers) names the cause; evaluating the terrain on a few frames tells whether it
-    does (a keyed constant passes, a Scene Time node does not)."""
+    time-dependent modifiers) names the cause; evaluating the terrain on a few frames spread over the
+    bake, and on its keys' frames, tells whether it does (a keyed constant passes, a Scene Time node does
+    not)."""
     causes = _motion_causes(ob)
     if not causes:
         return
     scene = bpy.context.scene
     current = scene.frame_current, scene.frame_subframe
-    check = np.unique(np.r_[current[0], np.linspace(frames[0], frames[-1], MOTION_SAMPLES).round()]).astype(int)
+    keys = _key_frames(ob)
+    keys = keys[(keys >= frames[0]) & (keys <= frames[-1])]
+    spread = np.linspace(frames[0], frames[-1], MOTION_SAMPLES)
+    check = np.unique(np.r_[current[0], spread, keys].round()).astype(int)
     try:
         shapes = [_world_positions(ob, scene, f) for f in check]
     finally:
@@ -589,6 +593,26 @@ def _motion_causes(ob):
         elif mod.show_viewport:  # a Hook, Armature, Lattice, ... deforms it as its object moves
             causes += [f"its modifier '{mod.name}' follows '{target.name}'" for target in _followed(mod)]
     return causes
+
+
+def _key_frames(ob):
+    """The frames the keys of the terrain's Actions (its own, its parents', its mesh's and shape keys')
+    stand on: where keyed motion turns, which spread frames alone could step over (a bump keyed up and
+    down between two of them)."""
+    blocks = [ob.data, ob.data.shape_keys]
+    owner = ob
+    while owner is not None:
+        blocks.append(owner)
+        owner = owner.parent
+    frames = []
+    for block in blocks:
+        ad = block.animation_data if block is not None else None
+        bag = actions.channelbag(ad.action, ad.action_slot) if ad and ad.action and ad.action_slot else None
+        for fc in bag.fcurves if bag else ():
+            co = np.empty(2 * len(fc.keyframe_points))
+            fc.keyframe_points.foreach_get("co", co)
+            frames.append(co[0::2])
+    return np.concatenate(frames) if frames else np.empty(0)
 
 
 def _followed(mod):

@@ -196,9 +196,10 @@ def _check_nla(ob, ad):
     unmuted strip plays under it, for the channels the Action leaves out or at its influence and
     blend; muted tracks, or the NLA turned off, leave the Action alone at any influence and blend)."""
     if ad.use_tweak_mode:
+        editing = f" of Action '{ad.action.name}'" if ad.action else ""
         raise WalkerError(
-            f"armature '{ob.name}' is in NLA tweak mode, editing a strip of Action "
-            f"'{ad.action.name if ad.action else ''}'; leave tweak mode (Tab in the NLA editor) first"
+            f"armature '{ob.name}' is in NLA tweak mode, editing a strip{editing}; "
+            "leave tweak mode (Tab in the NLA editor) first"
         )
     if not ad.use_nla:
         return

@@ -179,27 +179,7 @@ def test_walk_lengths_differ(clean_bpy):
         "the walks' cycle lengths differ a lot (frames: 'walk_flat' 24, 'walk_uphill' 24, "
         "'walk_downhill' 40, 'walk_cross_left_high' 24, 'walk_cross_right_high' 24)",
     )
-    assert not any("contact frames" in w for w in result.warnings)  # phases scale with the length
-
-
-def test_walk_contact_frames_differ(hero):
-    """The uphill walk's feet are shifted by 8 of its 24 frames: the warning gives each walk's frame."""
-    ob, walks = hero
-    for fc in actions.channelbag(walks["uphill"], walks["uphill"].slots[0]).fcurves:
-        if "foot" in fc.data_path:
-            co = np.empty(2 * len(fc.keyframe_points))
-            fc.keyframe_points.foreach_get("co", co)
-            v = np.roll(co[1::2][:-1], 8)
-            co[1::2] = np.r_[v, v[0]]
-            fc.keyframe_points.foreach_set("co", co)
-            fc.update()
-    result = bake(ob, B.plane(), B.line(length=3.0), walks, settings())
-    warned(
-        result,
-        "the walks' contact frames differ a lot: the left foot lands on frame 1 of 'walk_flat', "
-        "frame 10 of 'walk_uphill'",
-    )
-    warned(result, "the right foot lands on frame 13 of 'walk_flat', frame 22 of 'walk_uphill'")
+    assert not any("in step" in w for w in result.warnings)  # phases scale with the length
 
 
 def channel(walk, data_path, index):

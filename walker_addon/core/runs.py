@@ -9,10 +9,10 @@ def intervals(mask):
     return list(zip(edges[::2], edges[1::2] - 1))
 
 
-def longest_circular_run_start(mask):
-    """Index at which the longest circular run of True in `mask` starts; None if all or none are True."""
+def circular_runs(mask):
+    """[(start, end)] inclusive index ranges where a circular boolean array holds, `end` past the
+    array's end where a run wraps; [] if it holds everywhere or nowhere."""
     if mask.all() or not mask.any():
-        return None
+        return []
     shift = int(np.flatnonzero(~mask)[0])  # start the count on a False, so no run wraps
-    starts, ends = np.array(intervals(np.roll(mask, -shift))).T
-    return int((starts[np.argmax(ends - starts)] + shift) % len(mask))
+    return [(s + shift, e + shift) for s, e in intervals(np.roll(mask, -shift))]

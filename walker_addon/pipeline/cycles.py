@@ -1,14 +1,14 @@
 """What the base walks say before any frame is baked: each walk's stride and root travel, its
-feet's contact phases, and warnings about walks that blend badly."""
+feet's contact phases, the phase maps that bring the walks in step, and warnings about walks that
+blend badly."""
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import gait
+from ..core import gait, sync
 from ..core.errors import WalkerError
 from ..core.pose import ROLES
-from ..core.runs import longest_circular_run_start
 
 CYCLIC_TOLERANCE = 1e-3  # a walk's last frame may differ from its first by this (metres, radians)
 
@@ -16,7 +16,9 @@ CYCLIC_TOLERANCE = 1e-3  # a walk's last frame may differ from its first by this
 LENGTH_RATIO = 1.25  # walks whose cycle lengths differ by more than this factor are warned of
 
 
-PHASE_TOLERANCE = 0.1  # of a cycle: walks whose feet land further apart than this are warned of
+FORWARD = np.array([1.0, 0.0, 0.0])  # the walker's facing in the upright frame
+
+IN_STEP = 0.5  # frames: a walk whose foot events all lie this close to the flat walk's plays as keyed
 
 
 @dataclass
@@ -29,9 +31,11 @@ class Cycles:
 
 
 def measure(job):
-    """The walks' strides and contact phases, and the warnings about them (into job.warnings)."""
+    """The walks' strides and contact phases, the walks brought in step (job.warps), and the
+    warnings about them (into job.warnings)."""
     cycles = Cycles(*strides(job))
     job.warnings += walk_warnings(job, cycles.drift)
+    job.warnings += in_step(job, cycles)
     return cycles
 
 
@@ -49,10 +53,8 @@ def strides(job):
     for k, role in enumerate(ROLES):
         pts = all_pts[k * m : (k + 1) * m]
         root_head = None if root is None else all_mats[root][k * m : (k + 1) * m, :3, 3] @ job.upright.T
-        value, moves = gait.stride(grid, pts, root_head, np.array([1.0, 0.0, 0.0]))
-        planted.append(
-            gait.planted(grid, pts, np.array([1.0, 0.0, 0.0]), value if moves else 0.0, value, gait.WALK_NORMALS[k])
-        )
+        value, moves = gait.stride(grid, pts, root_head, FORWARD)
+        planted.append(gait.planted(grid, pts, FORWARD, value if moves else 0.0, value, gait.WALK_NORMALS[k]))
         if value is None and job.settings.speed is None:
             raise WalkerError(
                 f"walk '{job.walks[role].name}': its stance foot does not travel backward and its root does "
@@ -65,8 +67,8 @@ def strides(job):
 
 
 def walk_warnings(job, drift):
-    """Warnings about base walks that blend badly: a walk whose last frame is not its first, cycle
-    lengths far apart, and feet landing at phases far apart (each walk's contact frames given)."""
+    """Warnings about base walks that blend badly: a walk whose last frame is not its first, and cycle
+    lengths far apart."""
     out = []
     ends, has = job.sample(np.array([0.0, 1.0]))
     gap = np.abs(ends[:, 1] - ends[:, 0] - drift)
@@ -92,42 +94,59 @@ def walk_warnings(job, drift):
             f"the walks' cycle lengths differ a lot (frames: {listed}); each plays at the flat walk's "
             f"{lengths[0]:g} frames a cycle, the others sped up or slowed down: make them one length"
         )
-    lands = _landings(job, drift)
-    for side, foot in (("left", 0), ("right", 1)):
-        p0 = lands[0][foot]
-        if p0 is None:
-            continue
-        far = [
-            k
-            for k in range(1, len(ROLES))
-            if lands[k][foot] is not None and abs((lands[k][foot] - p0 + 0.5) % 1.0 - 0.5) > PHASE_TOLERANCE
-        ]
-        if far:
-            at = [f"frame {_frame_at(job, k, lands[k][foot])} of '{job.walks[ROLES[k]].name}'" for k in [0, *far]]
-            out.append(
-                f"the walks' contact frames differ a lot: the {side} foot lands on {', '.join(at)}; "
-                f"blended out of step the feet slip: shift the cycles so the feet land together"
-            )
     return out
 
 
-def _landings(job, drift):
-    """Per walk, per foot, the phase at which the foot lands: where, with any root travel taken out, it
-    starts its longest run of moving backward (stance); None if it never changes direction. Speed
-    alone tells it, whatever ground the walk was made on."""
+def in_step(job, cycles):
+    """Bring each walk whose foot events differ from the flat walk's in step (eq. 9c): its phase map
+    into job.warps and its contact phases taken at the mapped phases. Returns the warnings about the
+    walks whose events cannot be matched, which play as keyed."""
     grid = gait.stride_grid(job.cycle)
+    found = foot_events(job, cycles.drift)
+    flat, flat_steps = found[0]
+    if flat is None:
+        return []
+    out, frame = [], 1.0 / job.cycle
+    for k, (events, steps) in enumerate(found[1:], 1):
+        if events is None or (steps != flat_steps).any():
+            why = (
+                f"its left and right feet take {steps[0]} and {steps[1]} steps a cycle, the flat walk's "
+                f"{flat_steps[0]} and {flat_steps[1]}"
+            )
+        elif (np.abs((events - flat + 0.5) % 1.0 - 0.5) <= IN_STEP * frame).all():
+            continue
+        else:
+            job.warps[k], why = sync.phase_map(flat, events, frame)
+        if why:
+            out.append(
+                f"walk '{job.walks[ROLES[k]].name}' could not be brought in step with '{job.walks['flat'].name}' "
+                f"({why}), so blended they are out of step and the feet slip: make each walk one gait cycle "
+                f"with the flat walk's steps"
+            )
+    warped = [k for k, knots in enumerate(job.warps) if knots is not None]
+    if warped:
+        pts = _in_place_points(job, cycles.drift, grid)
+        for k in warped:
+            cycles.contacts[:, k] = gait.planted(grid, pts[k], FORWARD, 0.0, cycles.strides[k], gait.WALK_NORMALS[k])
+    return out
+
+
+def foot_events(job, drift):
+    """Per walk, its foot events' phases (4,) in its own cycle, or None, and the steps (2,) each
+    foot takes a cycle (sync.foot_events)."""
+    grid = gait.stride_grid(job.cycle)
+    return [sync.foot_events(feet) for feet in _forward(_in_place_points(job, drift, grid))]
+
+
+def _in_place_points(job, drift, grid):
+    """(5, n, 4, 3) each walk's heel and toe points at the grid's phases (job.walk_phases), in the
+    upright frame, with its root travel taken out."""
     samples, _ = job.sample(grid)
-    samples -= grid[None, :, None] * drift[:, None, :]
-    out = []
-    all_pts, _ = job.contact_points(samples.reshape(-1, job.layout.width))  # the five walks in one FK
-    for k in range(len(ROLES)):
-        pts = all_pts[k * len(grid) : (k + 1) * len(grid)]
-        foot = pts.reshape(len(grid), 2, 2, 3).mean(axis=2)[..., 0]  # forward is +X in the upright frame
-        back = np.gradient(foot, grid, axis=0)[:-1] < 0  # phase 1 is phase 0 again
-        out.append([longest_circular_run_start(back[:, f]) for f in range(2)])
-    return [[None if i is None else i / (len(grid) - 1) for i in walk] for walk in out]
+    samples -= job.walk_phases(grid)[:, :, None] * drift[:, None, :]
+    pts, _ = job.contact_points(samples.reshape(-1, job.layout.width))  # the five walks in one FK
+    return pts.reshape(len(ROLES), len(grid), 4, 3)
 
 
-def _frame_at(job, k, phase):
-    fs, fe = job.ranges[k]
-    return f"{fs + phase * (fe - fs):.0f}"
+def _forward(pts):
+    """(5, n, 2) each foot's forward position: its heel and toe's mean along +X of the upright frame."""
+    return pts.reshape(*pts.shape[:2], 2, 2, 3).mean(axis=3)[..., 0]

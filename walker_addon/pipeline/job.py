@@ -8,7 +8,7 @@ import numpy as np
 
 from ..blender import read
 from ..choices import AXES, HOLES, VERIFY
-from ..core import names
+from ..core import names, sync
 from ..core.errors import WalkerError
 from ..core.feet.channels import rotation_prop
 from ..core.feet.legs import feet_and_toes, find_legs
@@ -42,6 +42,7 @@ class Job:
     fps: float
     f0: int
     warnings: list
+    warps: list = field(default_factory=lambda: [None] * len(ROLES))  # per walk its phase map's knots, eq. 9c
     sampled: dict = field(default_factory=dict, repr=False)  # phases' bytes -> job.sample's arrays
     samplers: dict = field(default_factory=dict, repr=False)  # role -> its walk's read.CurveSampler
 
@@ -53,18 +54,24 @@ class Job:
     def cycle(self):
         return self.ranges[0][1] - self.ranges[0][0]
 
+    def walk_phases(self, phase):
+        """(5, n) each walk's own phase at the flat walk's phases (n,): by the walk's phase map once
+        cycles.measure has brought it in step (eq. 9c), else the same phases."""
+        return np.array([phase if knots is None else sync.warp(phase, knots) for knots in self.warps])
+
     def sample(self, phase):
-        """(5, n, width) walk samples at the given phases and the (5, width) keyed masks (fresh copies:
-        the walks are evaluated once per set of phases, as strides and warnings ask for the same ones)."""
-        phase = np.asarray(phase, dtype=float)
-        key = phase.tobytes()
+        """(5, n, width) walk samples at the flat walk's phases, each walk at its own phase
+        (walk_phases), and the (5, width) keyed masks (fresh copies: the walks are evaluated once per
+        set of phases, as strides and warnings ask for the same ones)."""
+        phases = self.walk_phases(np.asarray(phase, dtype=float))
+        key = phases.tobytes()
         if key not in self.sampled:
             for r in ROLES:
                 if r not in self.samplers:
                     self.samplers[r] = read.CurveSampler(self.curves[r])
             out = [
-                self.layout.assemble(self.samplers[r](fs + phase * (fe - fs)), len(phase))
-                for r, (fs, fe) in zip(ROLES, self.ranges)
+                self.layout.assemble(self.samplers[r](fs + p * (fe - fs)), len(p))
+                for r, (fs, fe), p in zip(ROLES, self.ranges, phases)
             ]
             self.sampled[key] = np.array([o[0] for o in out]), np.array([o[1] for o in out])
         samples, has = self.sampled[key]

@@ -60,7 +60,7 @@ def blend(job, cycles, course):
         phase_idx = np.minimum(np.floor(course.phase * grid).astype(int), grid - 1)
         frac, phase_u = course.phase * grid - phase_idx, np.arange(grid + 1) / grid
     samples, has = job.sample(phase_u)
-    samples -= phase_u[None, :, None] * cycles.drift[:, None, :]
+    samples -= job.walk_phases(phase_u)[:, :, None] * cycles.drift[:, None, :]
     w = course.weights
     return blend_pose_at(samples, phase_idx, has, job.layout, w.fb, w.lr, w.uphill, w.left_high, frac=frac)
 

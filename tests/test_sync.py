@@ -177,6 +177,22 @@ def test_walks_out_of_step_bake_as_well_as_walks_in_step(clean_bpy):
     assert warped["skating_ratio"] == 0.0
 
 
+def test_a_walk_whose_feet_keep_another_rhythm_bakes_with_its_feet_planted(clean_bpy):
+    """One walk's right leg a sixth of a cycle (4 frames) later than its body and left leg: blended out
+    of step, a planted foot was 49.8 mm off the ground and the bake was refused; warped onto the flat
+    walk's events (left offset 0, right 4 frames: parts of it play at a third and at 1.7 times its
+    speed) it bakes without a warning, every planted foot on the terrain as Blender plays it."""
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    course = B.demo_course()
+    rotate(course["walks"]["cross_right_high"], 4, RIGHT_LEG)
+    result = bake(course["armature"], course["terrain"], course["path"], course["walks"], Settings())
+    assert result.warnings == []
+    drift, gap = played_drift(course["armature"], course["terrain"], result)
+    planted = np.array([r["planted"] for r in result.report["frames"]])
+    assert np.abs(gap.reshape(-1, 2, 2).min(axis=2)[planted]).max() < 0.005
+    assert drift < 8.0  # 6.7 mm: its stance feet, played at other speeds, slide where the lock eases in and out
+
+
 def test_the_demo_walks_are_in_step_and_play_as_keyed(clean_bpy):
     """The demo's walks land within half a frame of the flat walk's: none is warped."""
     course = B.demo_course()

@@ -44,9 +44,18 @@ def main(argv=None):
     argv = script_args(sys.argv if argv is None else argv)
     if argv[:1] == ["batch"]:
         return batch.main(argv[1:])
+    if argv[:1] == ["cycle"]:
+        from walker_cli import cycle
+
+        return guarded(cycle.run, cycle.parser(), argv[1:])
+    return guarded(run, bake_parser(), argv)
+
+
+def guarded(run, parser, argv):
+    """`run` of the arguments parsed: its exit code, every failure turned into one."""
     with sigterm_raises():  # SIGTERM cleans up as Ctrl-C does
         try:
-            return run(bake_parser().parse_args(argv))
+            return run(parser.parse_args(argv))
         except SystemExit:
             raise
         except BaseException as exc:  # noqa: BLE001 - every failure becomes an exit code
@@ -63,19 +72,14 @@ def main(argv=None):
 
 def run(args):
     """Every walker's objects and walks found before any is baked, every output written after all are."""
-    check_writable(args)
-    check_distinct(args, [("--blend", args.blend)])
+    check_outputs(args, OUTPUTS, [("--blend", args.blend)])
     bpy = import_bpy()
-    check_distinct(args, [("the file Blender opened (-b)", bpy.data.filepath)])  # never written either
+    check_distinct(args, OUTPUTS, [("the file Blender opened (-b)", bpy.data.filepath)])  # never written either
     if args.plot:
         from walker_cli import plot
 
         plot.require()  # before anything is baked or written
-    import walker_addon
-
-    if not hasattr(bpy.types.Object, "walker"):  # not installed as an extension: read saved settings anyway
-        walker_addon.register_settings()
-        atexit.register(walker_addon.unregister_settings)  # pip bpy 4.5 hangs on exit with a poll callback registered
+    register_settings(bpy)
     bakes = demo(args) if args.demo else from_file(args)
     settings = [settings_for(b.args, b.saved) for b in bakes]
     if args.walkers:
@@ -97,8 +101,23 @@ def run(args):
     return 0
 
 
-def check_writable(args):
-    for path in filter(None, (getattr(args, dest) for dest in OUTPUTS)):
+def register_settings(bpy):
+    """Object.walker registered, so the armatures' saved Walker settings are read."""
+    import walker_addon
+
+    if not hasattr(bpy.types.Object, "walker"):  # not installed as an extension: read saved settings anyway
+        walker_addon.register_settings()
+        atexit.register(walker_addon.unregister_settings)  # pip bpy 4.5 hangs on exit with a poll callback registered
+
+
+def check_outputs(args, outputs, inputs):
+    """Refuse outputs (the options' dests) that cannot be written, or that are one file or an input."""
+    check_writable(args, outputs)
+    check_distinct(args, outputs, inputs)
+
+
+def check_writable(args, outputs):
+    for path in filter(None, (getattr(args, dest) for dest in outputs)):
         folder = os.path.dirname(os.path.abspath(path))
         if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
             raise InputError(f"cannot write '{path}': folder '{folder}' does not exist or is not writable")
@@ -106,11 +125,11 @@ def check_writable(args):
             raise InputError(f"cannot write '{path}': it is a folder; give a file name")
 
 
-def check_distinct(args, inputs):
-    """Refuse outputs that are one file, or an input: `inputs` are (option, path), a path None or "" when
-    not given. Files are compared by their real paths (symlinks and '..' resolved), and files that exist
-    by what they are (a hard link, or another spelling on a case-insensitive disk)."""
-    given = [(BY_DEST[dest].name, getattr(args, dest)) for dest in OUTPUTS]
+def check_distinct(args, outputs, inputs):
+    """Refuse outputs (the options' dests) that are one file, or an input: `inputs` are (option, path), a
+    path None or "" when not given. Files are compared by their real paths (symlinks and '..' resolved),
+    and files that exist by what they are (a hard link, or another spelling on a case-insensitive disk)."""
+    given = [("--" + dest.replace("_", "-"), getattr(args, dest)) for dest in outputs]
     outputs = [(option, path) for option, path in given if path]
     inputs = [(option, path) for option, path in inputs if path]
     for k, (option, path) in enumerate(outputs):

@@ -1,0 +1,202 @@
+"""A walk cycle from a take: one gait cycle cut from a steady, straight stretch of a long take (or the
+frames given), turned onto the rig's forward axis with its root travel kept along it, its loop seam
+blended, and written as a cyclic Action ready to be a base walk (docs/method.md, *A walk cycle from a
+take*)."""
+
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ..blender import read, takes
+from ..core import names
+from ..core import takes as cuts
+from ..core.errors import WalkerError
+from ..core.fk import armature_matrices, basis_matrices, bone_point, parent_transform
+from ..core.grounding import CONTACT_ROLES
+from ..core.pose import PROPS, Layout
+from ..core.rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle, rotation_about_z
+from .job import _tilt
+
+
+@dataclass
+class Cycle:
+    """The walk cycle made: its Action, the take's frames it was cut from, and its figures."""
+
+    action: object
+    frames: tuple  # (first, last) frame of the take: two left strikes, or the frames given
+    speed: float  # m/s: the root's travel over the cycle
+    seam_jump: float  # metres: the largest distance a bone's head or tail jumped at the seam, before the blend
+
+    @property
+    def length(self):
+        """Frames keyed, the last the first again."""
+        return self.frames[1] - self.frames[0] + 1
+
+
+def make_cycle(ob, take, name=None, frames=None, forward_axis="-Y", contacts=None, replace=False, scene=None):
+    """Cut a walk cycle out of Action `take` of armature `ob` into a new Action `name` (default
+    '<take>_cycle'): between the given (first, last) `frames`, or found in the take. Nothing is
+    written unless every check passes."""
+    scene = scene or bpy.context.scene
+    read.check_object(ob, "ARMATURE", "armature")
+    name = name or f"{take.name}_cycle"
+    old = takes.check_name(name, take, replace)
+    upright = _tilt(ob, forward_axis) @ np.diag(np.array(ob.matrix_basis.to_scale()))
+    curves = takes.take_curves(ob, take)
+    span = takes.keyed_frames(curves)
+    _check_frames(take, span, frames)
+    rig = read.rig(ob)
+    _, points = names.resolve_contacts(rig.names, contacts)
+    contact = [(rig.index(b), end) for b, end in (points[r] for r in CONTACT_ROLES)]
+    root = _root(ob, take, rig, curves, contact)
+    groups = {(b, p) for b, p, _ in curves} | {(rig.names[root], _rotation(rig.modes[root]))}
+    layout = Layout(sorted(groups, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))))
+    first = span[0] if frames is None else frames[0]
+    taken = np.arange(first, span[1] + 1 if frames is None else frames[1] + 1)
+    pose, _ = layout.assemble(takes.sample(curves, taken.astype(float)), len(taken))
+    fps = scene.render.fps / scene.render.fps_base
+    mats = armature_matrices(rig, layout, pose, [b for b, _ in contact] + [root])
+    head = mats[root][:, :3, 3] @ upright.T
+    if frames is None:
+        a, b = _find_cycle(take, taken, mats, rig, contact, upright, head, fps)
+    else:
+        a, b = 0, len(taken) - 1
+    cut, head = pose[a : b + 1], head[a : b + 1]
+    turned, travel = _turned(rig, layout, mats, root, cut, head, upright, a, b)
+    jump = _seam_jump(rig, layout, turned, upright, travel)
+    drift = np.zeros(layout.width)
+    loc = layout.slices[(rig.names[root], "location")]
+    drift[loc] = np.linalg.inv(upright @ _placing(rig, mats, root, a)) @ np.array([travel, 0.0, 0.0])
+    blended = cuts.seam_blend(turned, drift, layout.columns("rotation_quaternion"))
+    action = _write(ob, name, old, layout, blended)
+    return Cycle(action, (int(taken[a]), int(taken[b])), travel * fps / (b - a), jump)
+
+
+def _check_frames(take, span, frames):
+    """Refuse given frames outside the take's keys, or not a span of at least two frames."""
+    if frames is None:
+        return
+    for option, f in zip(("--frame-start", "--frame-end"), frames):
+        if not span[0] <= f <= span[1]:
+            raise WalkerError(
+                f"{option} {f} is outside take '{take.name}', keyed over frames {span[0]}-{span[1]}; "
+                f"give frames within it"
+            )
+    if frames[1] - frames[0] < 2:
+        raise WalkerError(
+            f"--frame-start {frames[0]} and --frame-end {frames[1]} leave no walk cycle; give a cycle's "
+            f"frames, from one left-foot strike to the next"
+        )
+
+
+def _rotation(mode):
+    return {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
+
+
+def _root(ob, take, rig, curves, contact):
+    """The bone that carries the take's travel: the topmost over both feet whose location is keyed."""
+    over = set.intersection(*[set(rig.chain([b])) for b, _ in contact])
+    keyed = sorted(b for b in over if (rig.names[b], "location") in {(c[0], c[1]) for c in curves})
+    if not keyed:
+        raise WalkerError(
+            f"take '{take.name}' keys the location of no bone over both feet of armature '{ob.name}', so "
+            f"it carries no travel to find a walk in; key its root's location (an in-place cycle is a "
+            f"walk already)"
+        )
+    return keyed[0]
+
+
+def _find_cycle(take, taken, mats, rig, contact, upright, head, fps):
+    """(first, last) index into the take's frames of its steadiest cycle, left strike to left strike."""
+    feet = np.stack([bone_point(rig, mats, *point) for point in contact], 1) @ upright.T
+    down = cuts.planted(feet.reshape(len(taken), 2, 2, 3), fps)
+    left = cuts.strikes(down[:, 0])
+    where = f"take '{take.name}' (frames {taken[0]}-{taken[-1]})"
+    if len(left) < 4:
+        raise WalkerError(
+            f"{where} is too short to find a walk cycle in: its left foot lands {len(left)} time(s), and "
+            f"Walker needs 4 (a steady cycle and one either side); give a longer take, or the cycle's "
+            f"frames with --frame-start and --frame-end"
+        )
+    found = cuts.steady_cycle(head, left, fps)
+    if found is None:
+        raise WalkerError(
+            f"{where} has no steady, straight stretch of walking: no cycle between left-foot strikes "
+            f"walks faster than {cuts.WALK_SPEED} m/s with the cycles either side at its speed and heading; "
+            f"give the cycle's frames with --frame-start and --frame-end"
+        )
+    return found
+
+
+def _placing(rig, mats, root, k):
+    """The 3x3 matrix that carries the root's location channels into armature space on frame index k."""
+    p = int(rig.parents[root])
+    _, loc = parent_transform(rig, root, mats[p][k : k + 1] if p >= 0 else None)
+    return loc.reshape(-1, 4, 4)[0, :3, :3]
+
+
+def _turned(rig, layout, mats, root, cut, head, upright, a, b):
+    """The cut's channels with the character turned about the vertical so its root travels along the
+    forward axis, and set over the armature's origin (its root's horizontal wander about a steady
+    travel averages zero); and that travel, metres per cycle."""
+    turn = rotation_about_z(cuts.heading_turn(head))
+    spin = np.linalg.inv(upright) @ turn @ upright  # the same turn in armature space
+    travel = float(np.linalg.norm(head[-1, :2] - head[0, :2]))
+    moved = head @ turn.T
+    steady = np.outer(np.arange(len(cut)) / (len(cut) - 1), [travel, 0.0, 0.0])
+    centre = (moved - steady)[:-1].mean(axis=0) * np.array([1.0, 1.0, 0.0])
+    target = (moved - centre) @ np.linalg.inv(upright).T  # the root's new head, armature space
+    p = int(rig.parents[root])
+    rotscale, loc = parent_transform(rig, root, mats[p][a : b + 1] if p >= 0 else None)
+    rotscale, loc = np.broadcast_to(rotscale, (len(cut), 4, 4)), np.broadcast_to(loc, (len(cut), 4, 4))
+    basis = basis_matrices(rig, layout, cut, root)
+    rot = np.linalg.inv(rotscale[:, :3, :3]) @ spin @ rotscale[:, :3, :3] @ basis[:, :3, :3]
+    rot /= np.linalg.norm(rot, axis=-2, keepdims=True)  # the channels' scale is kept as keyed
+    out = cut.copy()
+    name, mode = rig.names[root], rig.modes[root]
+    out[:, layout.slices[(name, "location")]] = (np.linalg.inv(loc[:, :3, :3]) @ (target - loc[:, :3, 3])[..., None])[
+        ..., 0
+    ]
+    prop = _rotation(mode)
+    sl = layout.slices[(name, prop)]
+    if prop == "rotation_quaternion":
+        q = matrix_to_quat(rot)
+        out[:, sl] = np.where(np.sum(q * cut[:, sl], axis=1, keepdims=True) < 0, -q, q)  # keep the keys' sign
+    elif prop == "rotation_axis_angle":
+        out[:, sl] = quat_to_axis_angle(matrix_to_quat(rot))
+    else:
+        out[:, sl] = np.unwrap(matrix_to_euler(rot, mode), axis=0)
+    return out, travel
+
+
+def _seam_jump(rig, layout, turned, upright, travel):
+    """The largest distance (metres) between any bone's head or tail on the cut's last frame and its
+    first, the root's travel taken out: the jump the seam blend closes."""
+    ends = armature_matrices(rig, layout, turned[[0, -1]], list(range(len(rig.names))))
+    far = 0.0
+    for b in ends:
+        for end in ("head", "tail"):
+            first, last = bone_point(rig, ends, b, end) @ upright.T
+            far = max(far, float(np.linalg.norm(last - first - [travel, 0.0, 0.0])))
+    return far
+
+
+def _write(ob, name, old, layout, values):
+    """The cycle's channels written as Action `name`, replacing `old` (if given) once it is written."""
+    channels = {}
+    for (bone, prop), sl in layout.slices.items():
+        path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
+        for i in range(sl.stop - sl.start):
+            channels[(path, i, bone)] = values[:, sl.start + i]
+    if old is not None:
+        old.name = f"{name}.replaced"
+    try:
+        action = takes.write_cycle(ob, name, channels, len(values))
+    except BaseException:
+        if old is not None:
+            old.name = name
+        raise
+    if old is not None:
+        bpy.data.actions.remove(old)
+    return action

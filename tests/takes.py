@@ -17,10 +17,10 @@ STEADY = (150, 350)  # the frames (from 1) of the straight, steady stretch
 NOISE = (0.0005, 0.001)  # standard deviation of the noise on locations (metres) and rotations
 
 
-def course():
+def course(legs=LEGS):
     """(n,) speed and heading (radians) on each frame of the take, and its (n, 3) travel in armature space."""
-    speed, heading, v, h = [], [], 1.0, 0.0
-    for n, v_end, turn in LEGS:
+    speed, heading, v, h = [], [], legs[0][1], 0.0
+    for n, v_end, turn in legs:
         speed += list(np.linspace(v, v_end, n, endpoint=False) + (v_end - v) / n)
         heading += list(h + np.radians(turn) * (np.arange(1, n + 1) / n))
         v, h = v_end, h + math.radians(turn)
@@ -30,11 +30,12 @@ def course():
     return speed, heading, travel
 
 
-def take(ob, name="take", seed=3):
-    """The take keyed on every frame from 1 on `ob` (the demo rig), with the demo walks' channels."""
+def take(ob, name="take", legs=LEGS, seed=3):
+    """The take keyed on every frame from 1 on `ob` (the demo rig), with the demo walks' channels, over
+    `legs` (the course above by default)."""
     walk = demo.load_walks_preset()["walks"]["flat"]
     cycle = walk["frame_end"] - walk["frame_start"]
-    speed, heading, travel = course()
+    speed, heading, travel = course(legs)
     phase = np.cumsum(speed / (STRIDE * FPS))  # cycles walked by each frame
     at = np.mod(phase, 1.0) * cycle
     channels = {}

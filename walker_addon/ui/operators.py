@@ -8,6 +8,7 @@ from ..core.grounding import CONTACT_ROLES
 from ..core.names import guess_walks, resolve_contacts
 from ..core.pose import ROLES
 from ..pipeline.bake import analyze
+from ..pipeline.cycle import make_cycle
 from ..pipeline.history import bake_recorded, bake_settings, fill, missing
 from .context import active_armature, reports_errors
 
@@ -212,6 +213,59 @@ class WALKER_OT_analyze_course(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class WALKER_OT_make_cycle(bpy.types.Operator):
+    """Cut one walk cycle out of a take of the active armature into a new cyclic Action, ready as a base walk"""
+
+    bl_idname = "walker.make_cycle"
+    bl_label = "Make Walk Cycle"
+    bl_options = {"REGISTER", "UNDO"}
+
+    take: bpy.props.StringProperty(name="Take", description="The Action of a long take of this armature")
+    cycle_name: bpy.props.StringProperty(
+        name="Name", description="Name of the new walk cycle Action (empty: the take's name with _cycle)"
+    )
+    use_frames: bpy.props.BoolProperty(
+        name="Given Frames", description="Cut the frames given, instead of finding a steady, straight stretch"
+    )
+    frame_start: bpy.props.IntProperty(name="Start", description="The cycle's first frame", default=1)
+    frame_end: bpy.props.IntProperty(name="End", description="The cycle's last frame, the first again", default=26)
+    replace: bpy.props.BoolProperty(name="Replace", description="Replace an existing Action of that name")
+
+    poll = classmethod(_poll_armature)
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.prop_search(self, "take", bpy.data, "actions")
+        layout.prop(self, "cycle_name")
+        layout.prop(self, "use_frames")
+        row = layout.row(align=True)
+        row.active = self.use_frames
+        row.prop(self, "frame_start")
+        row.prop(self, "frame_end")
+        layout.prop(self, "replace")
+
+    @reports_errors
+    def execute(self, context):
+        ob = context.active_object
+        take = bpy.data.actions.get(self.take)
+        if take is None:
+            raise WalkerError(f"no Action named '{self.take}' in the file; pick the take to cut the cycle from")
+        frames = (self.frame_start, self.frame_end) if self.use_frames else None
+        st = ob.walker
+        cycle = make_cycle(
+            ob, take, self.cycle_name or None, frames, st.forward_axis, st.contacts(), self.replace, context.scene
+        )
+        self.report(
+            {"INFO"},
+            f"Made walk cycle '{cycle.action.name}': frames {cycle.frames[0]}-{cycle.frames[1]} "
+            f"({cycle.length} frames), {cycle.speed:.2f} m/s, seam's largest jump {cycle.seam_jump * 1000:.1f} mm",
+        )
+        return {"FINISHED"}
+
+
 classes = (
     WALKER_OT_bake,
     WALKER_OT_clear_bake,
@@ -219,5 +273,6 @@ classes = (
     WALKER_OT_assign_walks,
     WALKER_OT_detect_contacts,
     WALKER_OT_analyze_course,
+    WALKER_OT_make_cycle,
 )
 register, unregister = bpy.utils.register_classes_factory(classes)

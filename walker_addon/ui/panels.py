@@ -60,6 +60,7 @@ class WALKER_PT_walks(_ArmaturePanel, bpy.types.Panel):
         layout = self.layout
         _required(layout.column(), active_armature(context).walker, ROLES)
         layout.operator("walker.assign_walks", icon="AUTO")
+        layout.operator("walker.make_cycle", icon="ACTION")
 
 
 class WALKER_PT_course(_ArmaturePanel, bpy.types.Panel):

@@ -39,7 +39,7 @@ from walker_addon.ui import operators, panels, props
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
 CLASSES = (*props.classes, *operators.classes, *panels.classes)
-OPS = ("bake", "clear_bake", "add_demo", "assign_walks", "detect_contacts", "analyze_course")
+OPS = ("bake", "clear_bake", "add_demo", "assign_walks", "detect_contacts", "analyze_course", "make_cycle")
 
 
 # ------------------------------------------------------------------------------------- fixtures
@@ -618,7 +618,7 @@ def test_panels_draw_for_a_baked_demo(scene):
     assert main.labels() == [] and main.operators() == ["walker.bake", "walker.add_demo"]
     walks = draw(panels.WALKER_PT_walks)
     assert list(walks.props()) == list(ROLES) and not any(c.alert for c in walks.props().values())
-    assert walks.operators() == ["walker.assign_walks"]
+    assert walks.operators() == ["walker.assign_walks", "walker.make_cycle"]
     p = draw(panels.WALKER_PT_course).props()
     assert set(p) == {
         "terrain",
@@ -645,6 +645,46 @@ def test_panels_draw_for_a_baked_demo(scene):
     assert labels[4].startswith("Worst ground error ") and labels[5].startswith("Penetration ")
     assert labels[6].startswith("Stance drift ") and labels[7].startswith("Baked in ")
     assert output.operators() == ["walker.bake", "walker.clear_bake"]
+
+
+def test_make_walk_cycle_cuts_a_take_that_bakes_from_the_panel(scene, capfd):
+    """Make Walk Cycle (Base Walks panel) cuts the take's steady stretch into a cyclic Action that bakes
+    from the panel as the flat walk, every frame on the ground; a take of another rig is refused,
+    writing nothing."""
+    import takes as T
+
+    scene.render.fps, scene.render.fps_base = T.FPS, 1.0
+    ob = demo()
+    T.take(ob)
+    assert "walker.make_cycle" in draw(panels.WALKER_PT_walks).operators()
+    before = action_names()
+    assert error_of("make_cycle", take="walk_none") == (
+        "no Action named 'walk_none' in the file; pick the take to cut the cycle from"
+    )
+    other = B.rig("Other")
+    other.data.bones["hips"].name = "pelvis"
+    bpy.context.view_layer.objects.active = ob
+    other_take, slot = actions.new_action("other_take", other)
+    actions.write_fcurve(
+        actions.channelbag(other_take, slot, create=True), 'pose.bones["pelvis"].location', 1, [1, 2], [0, 1]
+    )
+    assert error_of("make_cycle", take="other_take") == (
+        "Action 'other_take' keys no bone of armature 'Walker'; pick a take recorded on this rig"
+    )
+    assert action_names() == sorted([*before, "other_take"])
+
+    assert bpy.ops.walker.make_cycle(take="take", cycle_name="walk_taken") == {"FINISHED"}
+    cycle = bpy.data.actions["walk_taken"]
+    assert cycle.use_cyclic and tuple(cycle.frame_range) == (1, T.FPS + 1)
+    st = ob.walker
+    st.flat = cycle
+    capfd.readouterr()
+    assert bpy.ops.walker.bake() == {"FINISHED"}
+    assert "Warning" not in capfd.readouterr().out  # the cycle is cyclic by Walker's own check, and in step
+    s = st.summary()
+    frames = range(s["frame_range"][0], s["frame_range"][1] + 1)
+    heights = gaps(ob, st.terrain, {r: f"{p.bone}:{p.end}" for r in CONTACT_ROLES for p in [getattr(st, r)]}, frames)
+    assert np.abs(heights.min(axis=1)).max() < 0.001  # every frame stands on the ground, within 1 mm
 
 
 # ------------------------------------------------------------------------------------------- CLI

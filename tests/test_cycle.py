@@ -207,3 +207,52 @@ def test_bad_takes_write_no_action(clean_bpy, case, args, message):
         make_cycle(ob, take, "walk_taken", frames)
     assert str(exc.value) == message
     assert sorted(a.name for a in bpy.data.actions) == before
+
+
+MORE = [
+    (
+        "name taken",
+        dict(name="walk_flat"),
+        "an Action named 'walk_flat' already exists; pass --replace or choose another --name",
+    ),
+    (
+        "the take's own name",
+        dict(name="take"),
+        "--name 'take' is the take's own name; give the walk cycle a name of its own",
+    ),
+    (
+        "frames too close",
+        dict(frames=(5, 6)),
+        "--frame-start 5 and --frame-end 6 leave no walk cycle; give a cycle's frames, from one left-foot strike "
+        "to the next",
+    ),
+    (
+        "no travel",
+        dict(take="in_place"),
+        "take 'in_place' keys the location of no bone over both feet of armature 'Walker', so it carries no "
+        "travel to find a walk in; key its root's location (an in-place cycle is a walk already)",
+    ),
+]
+
+
+@pytest.mark.parametrize("case, given, message", MORE, ids=[c[0] for c in MORE])
+def test_more_refusals_write_no_action(clean_bpy, case, given, message):
+    ob = scene_with_takes()
+    action, slot = actions.new_action("in_place", ob)  # a spine that sways, nothing that travels
+    bag = actions.channelbag(action, slot, create=True)
+    actions.write_fcurve(bag, 'pose.bones["spine"].rotation_euler', 2, np.arange(1.0, 300.0), np.zeros(299))
+    before = sorted(a.name for a in bpy.data.actions)
+    take = bpy.data.actions[given.get("take", "take")]
+    with pytest.raises(WalkerError) as exc:
+        make_cycle(ob, take, given.get("name", "walk_taken"), given.get("frames"))
+    assert str(exc.value) == message
+    assert sorted(a.name for a in bpy.data.actions) == before
+
+
+def test_one_frame_option_without_the_other_is_refused(takes_blend, tmp_path):
+    run = run_cycle(
+        "--blend", takes_blend, "--action", "take", "--out", str(tmp_path / "o.blend"), "--frame-start", "5"
+    )
+    message = "give --frame-start and --frame-end together, or neither to find the cycle"
+    assert (run.returncode, run.stderr) == (2, f"walker: error: {message}\n")
+    assert not os.listdir(tmp_path)

@@ -166,17 +166,19 @@ BY_DEST = {o.dest: o for o in OPTIONS}
 WALKER_OPTIONS = {o.dest for o in OPTIONS if o.walker}
 OUTPUTS = tuple(o.dest for o in OPTIONS if o.file == "output")
 
-BATCH_EPILOG = """\
-Batch baking, every job of a TOML job file (see bake_cli.py batch --help):
+EPILOG = """\
+The other commands. Batch baking, every job of a TOML job file (see bake_cli.py batch --help):
   bake_cli.py batch JOBS.toml [--workers N] [--scheduler ADDRESS] [--skip-existing]
-                              [--flamenco-job FILE.json]"""
+                              [--flamenco-job FILE.json]
+A walk cycle cut from a take (see bake_cli.py cycle --help):
+  bake_cli.py cycle --blend IN.blend --armature A --action TAKE --out OUT.blend [--name NAME]"""
 
 
 def bake_parser():
     p = Parser(
         prog="bake_cli.py",
         description="Bake a slope-aware walk with Walker.",
-        epilog=BATCH_EPILOG,
+        epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,  # the epilog's lines as they are
         add_help=False,
     )  # --help is the table's, so a job file can be told it is no bake option

@@ -17,6 +17,7 @@ import takes as T
 from evaluate import gaps
 
 from walker_addon.blender import actions, demo
+from walker_addon.core import takes as cuts
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.names import resolve_contacts
 from walker_addon.core.pose import ROLES
@@ -256,3 +257,14 @@ def test_one_frame_option_without_the_other_is_refused(takes_blend, tmp_path):
     message = "give --frame-start and --frame-end together, or neither to find the cycle"
     assert (run.returncode, run.stderr) == (2, f"walker: error: {message}\n")
     assert not os.listdir(tmp_path)
+
+
+def test_a_cycle_blender_plays_open_at_the_seam_is_not_written(clean_bpy, monkeypatch):
+    """The check of the written cycle as Blender evaluates it: with the seam blend left out, the cut's
+    own jump is refused, and no Action is left."""
+    ob = scene_with_takes()
+    before = sorted(a.name for a in bpy.data.actions)
+    monkeypatch.setattr(cuts, "seam_blend", lambda values, drift, quat_cols: values)
+    with pytest.raises(WalkerError, match=r"^Blender plays the new Action 'walk_taken' with its last frame 26 off"):
+        make_cycle(ob, bpy.data.actions["take"], "walk_taken")
+    assert sorted(a.name for a in bpy.data.actions) == before

@@ -32,31 +32,39 @@ def sample(curves, frames):
     return read.CurveSampler(curves)(frames)
 
 
-def write_cycle(ob, name, channels, n):
+def write_cycle(ob, name, channels, n, old=None, check=None):
     """A new Action `name` for `ob`, keyed on frames 1 .. n with `channels` {(data path, index, group):
-    values}, its frame range the cycle and marked cyclic, kept by a fake user; not assigned. It is
-    read back as Blender evaluates it: the keys written must be the values given (float32), else it is
-    removed and refused."""
-    frames = np.arange(1, n + 1, dtype=float)
-    action, slot = actions.new_action(name, ob)
+    values}, its frame range the cycle and marked cyclic, kept by a fake user; not assigned.
+
+    `old`, the Action it replaces, steps aside under a free name while `check(curves)` (if given) runs
+    on the new one's {(data path, index): F-curve}; only then is it removed. A failure or interruption
+    before that removes the new Action and gives `old` its name back."""
+    if old is not None:
+        old.name = f"{name}.replaced"
+    action = None
     try:
+        action, slot = actions.new_action(name, ob)
         if action.name != name:
             raise WalkerError(f"could not name the new Action '{name}'; choose a shorter --name")
         bag = actions.channelbag(action, slot, create=True)
         writer = actions.CurveWriter(bag)
+        frames = np.arange(1, n + 1, dtype=float)
         for (path, index, group), values in channels.items():
             writer.write(path, index, frames, values, group)
         action.frame_range = (1, n)
         action.use_frame_range = True
         action.use_cyclic = True
         action.use_fake_user = True
-        played = read.CurveSampler({(fc.data_path, fc.array_index): fc for fc in bag.fcurves})(frames)
-        for (path, index, _), values in channels.items():
-            if np.abs(played[(path, index)] - values).max() > 1e-5 * max(1.0, np.abs(values).max()):
-                raise WalkerError(f"Blender plays {path}[{index}] of the new Action '{name}' off its keys")
+        if check is not None:
+            check({(fc.data_path, fc.array_index): fc for fc in bag.fcurves})
     except BaseException:
-        bpy.data.actions.remove(action)
+        if action is not None:
+            bpy.data.actions.remove(action)
+        if old is not None:
+            old.name = name
         raise
+    if old is not None:
+        bpy.data.actions.remove(old)
     return action
 
 

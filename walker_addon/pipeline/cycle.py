@@ -16,6 +16,7 @@ from ..core.fk import armature_matrices, basis_matrices, bone_point, parent_tran
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import PROPS, Layout
 from ..core.rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle, rotation_about_z
+from .cycles import CYCLIC_TOLERANCE
 from .job import _tilt
 
 
@@ -50,8 +51,10 @@ def make_cycle(ob, take, name=None, frames=None, forward_axis="-Y", contacts=Non
     _, points = names.resolve_contacts(rig.names, contacts)
     contact = [(rig.index(b), end) for b, end in (points[r] for r in CONTACT_ROLES)]
     root = _root(ob, take, rig, curves, contact)
-    groups = {(b, p) for b, p, _ in curves} | {(rig.names[root], _rotation(rig.modes[root]))}
-    layout = Layout(sorted(groups, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))))
+    turn = (rig.names[root], _rotation(rig.modes[root]))  # keyed by the cut even where the take does not
+    groups = {(b, p) for b, p, _ in curves} | {turn}
+    fill = {turn: rig.current[turn[1]][root]}  # what Blender plays where the take keys no rotation
+    layout = Layout(sorted(groups, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
     first = span[0] if frames is None else frames[0]
     taken = np.arange(first, span[1] + 1 if frames is None else frames[1] + 1)
     pose, _ = layout.assemble(takes.sample(curves, taken.astype(float)), len(taken))
@@ -69,7 +72,7 @@ def make_cycle(ob, take, name=None, frames=None, forward_axis="-Y", contacts=Non
     loc = layout.slices[(rig.names[root], "location")]
     drift[loc] = np.linalg.inv(upright @ _placing(rig, mats, root, a)) @ np.array([travel, 0.0, 0.0])
     blended = cuts.seam_blend(turned, drift, layout.columns("rotation_quaternion"))
-    action = _write(ob, name, old, layout, blended)
+    action = _write(ob, name, old, layout, blended, drift)
     return Cycle(action, (int(taken[a]), int(taken[b])), travel * fps / (b - a), jump)
 
 
@@ -182,21 +185,24 @@ def _seam_jump(rig, layout, turned, upright, travel):
     return far
 
 
-def _write(ob, name, old, layout, values):
-    """The cycle's channels written as Action `name`, replacing `old` (if given) once it is written."""
-    channels = {}
+def _write(ob, name, old, layout, values, drift):
+    """The cycle's channels written as Action `name` (replacing `old`, if given), once Blender plays it
+    cyclic: every channel's last frame its first, but for the root's travel, within CYCLIC_TOLERANCE."""
+    channels, travel = {}, {}
     for (bone, prop), sl in layout.slices.items():
         path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
         for i in range(sl.stop - sl.start):
             channels[(path, i, bone)] = values[:, sl.start + i]
-    if old is not None:
-        old.name = f"{name}.replaced"
-    try:
-        action = takes.write_cycle(ob, name, channels, len(values))
-    except BaseException:
-        if old is not None:
-            old.name = name
-        raise
-    if old is not None:
-        bpy.data.actions.remove(old)
-    return action
+            travel[(path, i)] = drift[sl.start + i]
+    n = len(values)
+
+    def check(curves):
+        for (path, i), fc in curves.items():
+            gap = abs(fc.evaluate(n) - fc.evaluate(1) - travel[(path, i)])
+            if not gap <= CYCLIC_TOLERANCE:
+                raise WalkerError(
+                    f"Blender plays the new Action '{name}' with its last frame {n} off its first in "
+                    f"{path}[{i}] by {gap:.3g}; nothing was written"
+                )
+
+    return takes.write_cycle(ob, name, channels, n, old, check)

@@ -261,10 +261,13 @@ def test_one_frame_option_without_the_other_is_refused(takes_blend, tmp_path):
 
 def test_a_cycle_blender_plays_open_at_the_seam_is_not_written(clean_bpy, monkeypatch):
     """The check of the written cycle as Blender evaluates it: with the seam blend left out, the cut's
-    own jump is refused, and no Action is left."""
+    own jump is refused, no Action is left, and the one it was to replace keeps its name and keys."""
     ob = scene_with_takes()
-    before = sorted(a.name for a in bpy.data.actions)
+    before, flat = B.written(), bpy.data.actions["walk_flat"]
     monkeypatch.setattr(cuts, "seam_blend", lambda values, drift, quat_cols: values)
-    with pytest.raises(WalkerError, match=r"^Blender plays the new Action 'walk_taken' with its last frame 26 off"):
-        make_cycle(ob, bpy.data.actions["take"], "walk_taken")
-    assert sorted(a.name for a in bpy.data.actions) == before
+    with pytest.raises(WalkerError, match=r"^Blender plays the new Action 'walk_flat' with its last frame 26 off"):
+        make_cycle(ob, bpy.data.actions["take"], "walk_flat", replace=True)
+    assert B.written() == before and bpy.data.actions["walk_flat"] == flat
+    monkeypatch.undo()
+    cycle = make_cycle(ob, bpy.data.actions["take"], "walk_flat", replace=True)
+    assert cycle.action.name == "walk_flat" and cycle.action != flat and len(bpy.data.actions) == len(before)

@@ -35,6 +35,19 @@ class Cycle:
         return self.frames[1] - self.frames[0] + 1
 
 
+@dataclass
+class Take:
+    """A take read on its frames: the rig, its channels' layout and pose, and the FK of its feet and root."""
+
+    rig: object
+    layout: Layout
+    frames: np.ndarray  # the take's whole frames read
+    pose: np.ndarray  # (frames, width)
+    contact: list  # the heel and toe points, CONTACT_ROLES order: (bone index, "head" | "tail")
+    root: int  # the bone that carries the take's travel
+    mats: dict  # bone -> (frames, 4, 4) armature-space pose matrices of the feet's chains
+
+
 def make_cycle(ob, take, name=None, frames=None, forward_axis="-Y", contacts=None, replace=False, scene=None):
     """Cut a walk cycle out of Action `take` of armature `ob` into a new Action `name` (default
     '<take>_cycle'): between the given (first, last) `frames`, or found in the take. Nothing is
@@ -44,6 +57,22 @@ def make_cycle(ob, take, name=None, frames=None, forward_axis="-Y", contacts=Non
     name = name or f"{take.name}_cycle"
     old = takes.check_name(name, take, replace)
     upright = _tilt(ob, forward_axis) @ np.diag(np.array(ob.matrix_basis.to_scale()))
+    tk = read_take(ob, take, frames, contacts)
+    fps = scene.render.fps / scene.render.fps_base
+    head = tk.mats[tk.root][:, :3, 3] @ upright.T
+    a, b = (0, len(tk.frames) - 1) if frames else _find_cycle(take, tk, upright, head, fps)
+    turned, travel = _turned(tk, head[a : b + 1], upright, a, b)
+    jump = _seam_jump(tk, turned, upright, travel)
+    drift = np.zeros(tk.layout.width)
+    loc = tk.layout.slices[(tk.rig.names[tk.root], "location")]
+    drift[loc] = np.linalg.inv(upright @ _placing(tk, a)[1][0, :3, :3]) @ np.array([travel, 0.0, 0.0])
+    blended = cuts.seam_blend(turned, drift, tk.layout.columns("rotation_quaternion"))
+    action = _write(ob, name, old, tk.layout, blended, drift)
+    return Cycle(action, (int(tk.frames[a]), int(tk.frames[b])), travel * fps / (b - a), jump)
+
+
+def read_take(ob, take, frames, contacts):
+    """The take checked and read on its keyed frames, or the (first, last) `frames` given."""
     curves = takes.take_curves(ob, take)
     span = takes.keyed_frames(curves)
     _check_frames(take, span, frames)
@@ -51,29 +80,15 @@ def make_cycle(ob, take, name=None, frames=None, forward_axis="-Y", contacts=Non
     _, points = names.resolve_contacts(rig.names, contacts)
     contact = [(rig.index(b), end) for b, end in (points[r] for r in CONTACT_ROLES)]
     root = _root(ob, take, rig, curves, contact)
+    read.check_chain(ob, rig, [b for b, _ in contact])  # the feet found as Blender plays the take
     turn = (rig.names[root], _rotation(rig.modes[root]))  # keyed by the cut even where the take does not
-    groups = {(b, p) for b, p, _ in curves} | {turn}
     fill = {turn: rig.current[turn[1]][root]}  # what Blender plays where the take keys no rotation
+    groups = {(b, p) for b, p, _ in curves} | {turn}
     layout = Layout(sorted(groups, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
-    first = span[0] if frames is None else frames[0]
-    taken = np.arange(first, span[1] + 1 if frames is None else frames[1] + 1)
+    taken = np.arange(span[0], span[1] + 1) if frames is None else np.arange(frames[0], frames[1] + 1)
     pose, _ = layout.assemble(takes.sample(curves, taken.astype(float)), len(taken))
-    fps = scene.render.fps / scene.render.fps_base
     mats = armature_matrices(rig, layout, pose, [b for b, _ in contact] + [root])
-    head = mats[root][:, :3, 3] @ upright.T
-    if frames is None:
-        a, b = _find_cycle(take, taken, mats, rig, contact, upright, head, fps)
-    else:
-        a, b = 0, len(taken) - 1
-    cut, head = pose[a : b + 1], head[a : b + 1]
-    turned, travel = _turned(rig, layout, mats, root, cut, head, upright, a, b)
-    jump = _seam_jump(rig, layout, turned, upright, travel)
-    drift = np.zeros(layout.width)
-    loc = layout.slices[(rig.names[root], "location")]
-    drift[loc] = np.linalg.inv(upright @ _placing(rig, mats, root, a)) @ np.array([travel, 0.0, 0.0])
-    blended = cuts.seam_blend(turned, drift, layout.columns("rotation_quaternion"))
-    action = _write(ob, name, old, layout, blended, drift)
-    return Cycle(action, (int(taken[a]), int(taken[b])), travel * fps / (b - a), jump)
+    return Take(rig, layout, taken, pose, contact, root, mats)
 
 
 def _check_frames(take, span, frames):
@@ -110,12 +125,12 @@ def _root(ob, take, rig, curves, contact):
     return keyed[0]
 
 
-def _find_cycle(take, taken, mats, rig, contact, upright, head, fps):
+def _find_cycle(take, tk, upright, head, fps):
     """(first, last) index into the take's frames of its steadiest cycle, left strike to left strike."""
-    feet = np.stack([bone_point(rig, mats, *point) for point in contact], 1) @ upright.T
-    down = cuts.planted(feet.reshape(len(taken), 2, 2, 3), fps)
+    feet = np.stack([bone_point(tk.rig, tk.mats, *point) for point in tk.contact], 1) @ upright.T
+    down = cuts.planted(feet.reshape(len(tk.frames), 2, 2, 3), fps)
     left = cuts.strikes(down[:, 0])
-    where = f"take '{take.name}' (frames {taken[0]}-{taken[-1]})"
+    where = f"take '{take.name}' (frames {tk.frames[0]}-{tk.frames[-1]})"
     if len(left) < 4:
         raise WalkerError(
             f"{where} is too short to find a walk cycle in: its left foot lands {len(left)} time(s), and "
@@ -132,17 +147,21 @@ def _find_cycle(take, taken, mats, rig, contact, upright, head, fps):
     return found
 
 
-def _placing(rig, mats, root, k):
-    """The 3x3 matrix that carries the root's location channels into armature space on frame index k."""
-    p = int(rig.parents[root])
-    _, loc = parent_transform(rig, root, mats[p][k : k + 1] if p >= 0 else None)
-    return loc.reshape(-1, 4, 4)[0, :3, :3]
+def _placing(tk, a, b=None):
+    """(rotscale, loc): the matrices that place the root's basis in armature space on frames a .. b
+    (frame a alone by default), each (frames, 4, 4): `loc` carries its location channels."""
+    p = int(tk.rig.parents[tk.root])
+    frames = slice(a, a + 1 if b is None else b + 1)
+    rotscale, loc = parent_transform(tk.rig, tk.root, tk.mats[p][frames] if p >= 0 else None)
+    n = frames.stop - frames.start
+    return np.broadcast_to(rotscale, (n, 4, 4)), np.broadcast_to(loc, (n, 4, 4))
 
 
-def _turned(rig, layout, mats, root, cut, head, upright, a, b):
+def _turned(tk, head, upright, a, b):
     """The cut's channels with the character turned about the vertical so its root travels along the
     forward axis, and set over the armature's origin (its root's horizontal wander about a steady
-    travel averages zero); and that travel, metres per cycle."""
+    travel averages zero); and that travel, metres per cycle. `head`: the root's, upright frame."""
+    cut = tk.pose[a : b + 1]
     turn = rotation_about_z(cuts.heading_turn(head))
     spin = np.linalg.inv(upright) @ turn @ upright  # the same turn in armature space
     travel = float(np.linalg.norm(head[-1, :2] - head[0, :2]))
@@ -150,19 +169,17 @@ def _turned(rig, layout, mats, root, cut, head, upright, a, b):
     steady = np.outer(np.arange(len(cut)) / (len(cut) - 1), [travel, 0.0, 0.0])
     centre = (moved - steady)[:-1].mean(axis=0) * np.array([1.0, 1.0, 0.0])
     target = (moved - centre) @ np.linalg.inv(upright).T  # the root's new head, armature space
-    p = int(rig.parents[root])
-    rotscale, loc = parent_transform(rig, root, mats[p][a : b + 1] if p >= 0 else None)
-    rotscale, loc = np.broadcast_to(rotscale, (len(cut), 4, 4)), np.broadcast_to(loc, (len(cut), 4, 4))
-    basis = basis_matrices(rig, layout, cut, root)
+    rotscale, loc = _placing(tk, a, b)
+    basis = basis_matrices(tk.rig, tk.layout, cut, tk.root)
     rot = np.linalg.inv(rotscale[:, :3, :3]) @ spin @ rotscale[:, :3, :3] @ basis[:, :3, :3]
     rot /= np.linalg.norm(rot, axis=-2, keepdims=True)  # the channels' scale is kept as keyed
     out = cut.copy()
-    name, mode = rig.names[root], rig.modes[root]
-    out[:, layout.slices[(name, "location")]] = (np.linalg.inv(loc[:, :3, :3]) @ (target - loc[:, :3, 3])[..., None])[
-        ..., 0
-    ]
+    name, mode = tk.rig.names[tk.root], tk.rig.modes[tk.root]
+    out[:, tk.layout.slices[(name, "location")]] = (
+        np.linalg.inv(loc[:, :3, :3]) @ (target - loc[:, :3, 3])[..., None]
+    )[..., 0]
     prop = _rotation(mode)
-    sl = layout.slices[(name, prop)]
+    sl = tk.layout.slices[(name, prop)]
     if prop == "rotation_quaternion":
         q = matrix_to_quat(rot)
         out[:, sl] = np.where(np.sum(q * cut[:, sl], axis=1, keepdims=True) < 0, -q, q)  # keep the keys' sign
@@ -173,14 +190,14 @@ def _turned(rig, layout, mats, root, cut, head, upright, a, b):
     return out, travel
 
 
-def _seam_jump(rig, layout, turned, upright, travel):
+def _seam_jump(tk, turned, upright, travel):
     """The largest distance (metres) between any bone's head or tail on the cut's last frame and its
     first, the root's travel taken out: the jump the seam blend closes."""
-    ends = armature_matrices(rig, layout, turned[[0, -1]], list(range(len(rig.names))))
+    ends = armature_matrices(tk.rig, tk.layout, turned[[0, -1]], list(range(len(tk.rig.names))))
     far = 0.0
     for b in ends:
         for end in ("head", "tail"):
-            first, last = bone_point(rig, ends, b, end) @ upright.T
+            first, last = bone_point(tk.rig, ends, b, end) @ upright.T
             far = max(far, float(np.linalg.norm(last - first - [travel, 0.0, 0.0])))
     return far
 

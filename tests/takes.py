@@ -30,9 +30,10 @@ def course(legs=LEGS):
     return speed, heading, travel
 
 
-def take(ob, name="take", legs=LEGS, seed=3):
+def take(ob, name="take", legs=LEGS, seed=3, mode="QUATERNION"):
     """The take keyed on every frame from 1 on `ob` (the demo rig), with the demo walks' channels, over
-    `legs` (the course above by default)."""
+    `legs` (the course above by default); its hips' rotation keyed in `mode` (the pose bone set to it),
+    Euler angles kept continuous from frame to frame as an importer keys them."""
     walk = demo.load_walks_preset()["walks"]["flat"]
     cycle = walk["frame_end"] - walk["frame_start"]
     speed, heading, travel = course(legs)
@@ -52,8 +53,18 @@ def take(ob, name="take", legs=LEGS, seed=3):
         loc[f], rot[f] = moved.to_translation(), moved.to_quaternion()
     for i in range(3):
         channels[("hips", "location", i)] = loc[:, i]
-    for i in range(4):
-        channels[("hips", "rotation_quaternion", i)] = rot[:, i]
+    if mode == "QUATERNION":
+        for i in range(4):
+            channels[("hips", "rotation_quaternion", i)] = rot[:, i]
+    else:
+        for i in range(4):
+            del channels[("hips", "rotation_quaternion", i)]
+        euler = [Quaternion(rot[0]).to_euler(mode)]
+        for q in rot[1:]:
+            euler.append(Quaternion(q).to_euler(mode, euler[-1]))
+        for i in range(3):
+            channels[("hips", "rotation_euler", i)] = np.array([e[i] for e in euler])
+        ob.pose.bones["hips"].rotation_mode = mode
     rng = np.random.default_rng(seed)
     action, slot = actions.new_action(name, ob)
     bag = actions.channelbag(action, slot, create=True)

@@ -144,11 +144,7 @@ def test_given_frames_are_honoured(takes_blend, tmp_path, clean_bpy):
     points, hips = played(ob, cycle, range(1, 27))
     cut, _ = played(ob, bpy.data.actions["take"], range(190, 216))
     assert seam(points, hips) < 1e-4
-    # Away from the seam blend the frames are the take's own, turned and moved: the same shape.
-    middle = slice(6, 20)
-    shape = points[middle] - points[middle, :1]
-    take_shape = cut[middle] - cut[middle, :1]
-    assert np.abs(np.linalg.norm(shape, axis=-1) - np.linalg.norm(take_shape, axis=-1)).max() < 1e-4
+    assert off_rigid(points[6:20], cut[6:20]) < 1e-4  # away from the seam blend, the take turned and moved
 
 
 REFUSED = [
@@ -271,3 +267,28 @@ def test_a_cycle_blender_plays_open_at_the_seam_is_not_written(clean_bpy, monkey
     monkeypatch.undo()
     cycle = make_cycle(ob, bpy.data.actions["take"], "walk_flat", replace=True)
     assert cycle.action.name == "walk_flat" and cycle.action != flat and len(bpy.data.actions) == len(before)
+
+
+def test_a_take_keyed_in_euler_cuts_a_cycle_that_plays_as_the_take(clean_bpy):
+    """The root's turn solved back into Euler angles (as Blender's BVH importer keys them) or a
+    quaternion: either way, away from the seam blend, the cycle plays the take's frames turned and moved."""
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = T.FPS, 1.0
+    for mode in ("QUATERNION", "ZXY"):
+        ob = demo.build_rig(scene)
+        take = T.take(ob, f"take_{mode}", mode=mode)
+        cycle = make_cycle(ob, take, f"cycle_{mode}")
+        points, _ = played(ob, cycle.action, range(1, cycle.length + 1))
+        cut, _ = played(ob, take, range(cycle.frames[0], cycle.frames[1] + 1))
+        assert off_rigid(points[6:20], cut[6:20]) < 1e-4, mode
+
+
+def off_rigid(points, other):
+    """The largest distance between `points` and `other` (frames, points, 3) once `other` is turned about
+    the vertical and moved horizontally onto them as well as one such motion can (2D Kabsch)."""
+    a, b = points.reshape(-1, 3), other.reshape(-1, 3)
+    a0, b0 = a[:, :2] - a[:, :2].mean(axis=0), b[:, :2] - b[:, :2].mean(axis=0)
+    angle = math.atan2(np.sum(b0[:, 0] * a0[:, 1] - b0[:, 1] * a0[:, 0]), np.sum(b0 * a0))
+    c, s = math.cos(angle), math.sin(angle)
+    turned = b0 @ np.array([[c, s], [-s, c]])
+    return float(np.linalg.norm(np.column_stack([turned - a0, b[:, 2] - a[:, 2]]), axis=1).max())

@@ -190,13 +190,7 @@ def from_file(args):
     from walker_addon.pipeline.settings import Settings
 
     if args.blend:
-        if not os.path.isfile(args.blend):
-            raise InputError(f"--blend '{args.blend}' does not exist")
-        try:
-            with quiet.filtered():
-                bpy.ops.wm.open_mainfile(filepath=args.blend, load_ui=False, use_scripts=args.trust_scripts)
-        except RuntimeError as exc:
-            raise InputError(f"--blend '{args.blend}' cannot be read: {str(exc).strip()}") from None
+        open_blend(bpy, args.blend, args.trust_scripts)
     elif not bpy.data.filepath:
         raise InputError("no input: give --blend IN.blend, or run under Blender with -b IN.blend")
     bakes = []
@@ -406,6 +400,18 @@ def render_preview(preview, path, armature, frames):
     which are no failure."""
     with quiet.filtered():
         preview.write_preview(path, armature, frames)
+
+
+def open_blend(bpy, path, trust_scripts=False):
+    """Open `path` as the file to work on, without Blender's line naming it; one that does not exist or
+    cannot be read is an InputError."""
+    if not os.path.isfile(path):
+        raise InputError(f"--blend '{path}' does not exist")
+    try:
+        with quiet.filtered():
+            bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=trust_scripts)
+    except RuntimeError as exc:
+        raise InputError(f"--blend '{path}' cannot be read: {str(exc).strip()}") from None
 
 
 def save_blend(bpy, path):

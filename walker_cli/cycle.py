@@ -5,8 +5,6 @@ bake_cli.py cycle --blend IN.blend --armature A --action TAKE --out OUT.blend [-
                   [--report FILE.json]
 """
 
-import os
-
 from walker_addon.choices import AXES
 from walker_cli.options import InputError, Parser
 from walker_cli.outputs import Outputs
@@ -43,12 +41,7 @@ def run(args):
     bake.check_outputs(args, OUTPUTS, [("--blend", args.blend)])
     bpy = bake.import_bpy()
     bake.register_settings(bpy)
-    if not os.path.isfile(args.blend):
-        raise InputError(f"--blend '{args.blend}' does not exist")
-    try:
-        bpy.ops.wm.open_mainfile(filepath=args.blend, load_ui=False, use_scripts=False)
-    except RuntimeError as exc:
-        raise InputError(f"--blend '{args.blend}' cannot be read: {str(exc).strip()}") from None
+    bake.open_blend(bpy, args.blend)
     ob = bake.pick_object(args.armature, "ARMATURE", "armature")
     take = bpy.data.actions.get(args.action)
     if take is None:

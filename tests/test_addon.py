@@ -255,10 +255,7 @@ def test_poll_messages_with_an_active_mesh(scene):
 
 def test_poll_messages_name_what_the_armature_lacks(scene):
     ob = set_rig(walks=False)
-    assert poll_message("bake") == (
-        "Walker needs the flat walk, the uphill walk, the downhill walk, "
-        "the across, left high walk, the across, right high walk, terrain, path"
-    )
+    assert poll_message("bake") == "Walker needs the flat walk, terrain, path"  # slope walks may be left out
     assert poll_message("analyze_course") == "Walker needs terrain and path"
     assert poll_message("clear_bake") == "This armature has no Walker bake to clear"
     for role, action in B.five_walks(ob).items():
@@ -269,7 +266,9 @@ def test_poll_messages_name_what_the_armature_lacks(scene):
     ob.walker.terrain = B.plane("Ground")
     assert bpy.ops.walker.bake.poll() and bpy.ops.walker.analyze_course.poll()
     ob.walker.uphill = None
-    assert poll_message("bake") == "Walker needs the uphill walk"
+    assert bpy.ops.walker.bake.poll()
+    ob.walker.flat = None
+    assert poll_message("bake") == "Walker needs the flat walk"
 
 
 @pytest.mark.parametrize("rig", ["walker", "rigify-metarig"])
@@ -587,13 +586,20 @@ def test_panels_draw_for_an_empty_armature(scene):
         assert cls.poll(bpy.context), cls.__name__
     main = draw(panels.WALKER_PT_main)
     gaps = history.missing(ob)
-    assert len(gaps) == 8 and gaps[-1] == "heel and toe points"
+    assert len(gaps) == 4 and gaps[-1] == "heel and toe points"
     assert main.labels() == ["Needs:", *gaps]
     assert all(c.alert and c.within == "box" for c in main.calls("label"))
     assert main.operators() == ["walker.bake", "walker.add_demo"]
 
     walks = draw(panels.WALKER_PT_walks).props()
-    assert list(walks) == list(ROLES) and all(walks[r].alert for r in ROLES)
+    assert list(walks) == list(ROLES) and walks["flat"].alert  # the slope walks are shown left out
+    assert [walks[r].args.get("text") for r in ROLES[1:]] == [
+        "Uphill (left out)",
+        "Downhill (left out)",
+        "Across, Left High (left out)",
+        "Across, Right High (left out)",
+    ]
+    assert not any(walks[r].alert for r in ROLES[1:])
     course = draw(panels.WALKER_PT_course)
     p = course.props()
     assert p["terrain"].alert and p["path"].alert

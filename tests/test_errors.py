@@ -117,8 +117,23 @@ def test_armature_lacks_heel_and_toe_bones(hero):
 
 # ------------------------------------------------------------------------------------- the base walks
 def test_walk_missing(hero):
+    """Only the flat walk is needed (a slope walk left out bakes: tests/test_fewer.py); an unknown role
+    is refused rather than left unused."""
     ob, walks = hero
-    refused(ob, B.plane(), B.line(length=3.0), {**walks, "uphill": None}, "no Action for the uphill walk")
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        {**walks, "flat": None},
+        "no Action for the flat walk; give one (the slope walks may be left out)",
+    )
+    refused(
+        ob,
+        B.plane(),
+        B.line(length=3.0),
+        {**walks, "sideways": walks["flat"]},
+        "unknown walk role(s) 'sideways'; the roles are flat, uphill, downhill, cross_left_high, cross_right_high",
+    )
 
 
 def test_walk_without_keys(hero):

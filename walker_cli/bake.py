@@ -237,12 +237,14 @@ def pick_object(name, kind, role, saved=None):
 
 
 def pick_walks(args, st=None):
-    """Each role's walk: the named Action, else the saved one, else the one whose name says that role."""
+    """Each role's walk: the named Action, else the saved one, else the one whose name says that role;
+    a slope walk none of these gives is left out (the bake's notes say where its weight goes)."""
     import bpy
 
     from walker_addon.core.names import guess_walks
 
-    guessed = guess_walks([a.name for a in bpy.data.actions])
+    action_names = [a.name for a in bpy.data.actions]
+    guessed = guess_walks(action_names)
     walks = {}
     for role in ROLES:
         name = getattr(args, role)
@@ -252,15 +254,28 @@ def pick_walks(args, st=None):
             print(f"walker: {role} walk: '{walks[role].name}' (from the armature's Walker settings)")
             continue
         if name is None:
-            name = guessed.get(role)
+            name = _by_name(role, guessed, action_names)
             if name is None:
-                raise InputError(f"give {flag}: no single Action's name matches the {role.replace('_', ' ')} walk")
-            print(f"walker: {role} walk: '{name}' (by name)")
+                continue
         action = bpy.data.actions.get(name)
         if action is None:
             raise InputError(f"{flag} '{name}': no Action of that name in the file")
         walks[role] = action
     return walks
+
+
+def _by_name(role, guessed, action_names):
+    """The Action whose name says `role`, or None for a slope walk no Action's name matches (left
+    out); refused for the flat walk, and where several names match and none alone."""
+    from walker_addon.core.names import walk_matches
+
+    name, matches = guessed.get(role), walk_matches(role, action_names)
+    if name is None and (matches or role == "flat"):
+        which = f"{len(matches)} Actions' names ({', '.join(matches)}) match" if matches else "no Action's name matches"
+        raise InputError(f"give {BY_DEST[role].name}: {which} the {role.replace('_', ' ')} walk")
+    if name is not None:
+        print(f"walker: {role} walk: '{name}' (by name)")
+    return name
 
 
 def parse_contacts(text):
@@ -318,6 +333,8 @@ def bake_one(bake, settings):
         print(f"walker: heel and toe points: the {result.report['summary']['contacts']} bone names")
     for w in result.warnings:
         print(f"walker: warning: {w}", file=sys.stderr)
+    for note in result.notes:
+        print(f"walker: note: {note}")
     return result
 
 

@@ -77,9 +77,9 @@ def _switch_off(feature, what):
 
 def _walk(role):
     words = role.replace("_", " ")
-    return Option(
-        "--" + role.replace("_", "-"), f"the {words} walk (default: by name pattern)", metavar="ACTION", walker=True
-    )
+    default = "by name pattern" + ("" if role == "flat" else "; left out if no Action's name matches")
+    flag = "--" + role.replace("_", "-")
+    return Option(flag, f"the {words} walk (default: {default})", metavar="ACTION", walker=True)
 
 
 OPTIONS = (

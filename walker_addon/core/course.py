@@ -28,10 +28,11 @@ class Course:
     phase: np.ndarray | None = None  # (N,) the walk cycles' phase on each frame, in [0, 1)
     paced: bool = False  # the phases are paced to a fixed --speed (gait.paced_phases)
     grid: "Course | None" = None  # the route every GRID metres, from along()
+    left_out: tuple = ()  # the walks left out (roles): their weight goes to the walk below them
 
     @property
     def weights(self):
-        return Weights.of(self.theta, self.phi)
+        return Weights.of(self.theta, self.phi, self.left_out)
 
     @property
     def yaw(self):
@@ -42,21 +43,23 @@ class Course:
         return replace(self, theta=theta, phi=phi)
 
 
-def sample(route, ground, s):
-    """The course at arc lengths `s`."""
+def sample(route, ground, s, left_out=()):
+    """The course at arc lengths `s`, for a bake whose `left_out` walks are left out."""
     pos, heading = route.sample(s)
     point, normal, hit = ground.cast(pos)
     theta, phi = slopes(heading, np.where(hit[:, None], normal, (0.0, 0.0, 1.0)))
-    return Course(s=s, pos=pos, heading=heading, ground=point, normal=normal, hit=hit, theta=theta, phi=phi)
+    return Course(
+        s=s, pos=pos, heading=heading, ground=point, normal=normal, hit=hit, theta=theta, phi=phi, left_out=left_out
+    )
 
 
-def along(route, ground, s_max=None):
+def along(route, ground, s_max=None, left_out=()):
     """The course sampled every GRID metres along the whole route, whatever the walker's speed; with
     `s_max`, only as far as the first of those samples at or past it (the same samples, fewer casts)."""
     s = np.linspace(0.0, route.length, max(int(math.ceil(route.length / GRID)), 1) + 1)
     if s_max is not None:
         s = s[: max(int(np.searchsorted(s, s_max, side="left")) + 1, 2)]
-    return sample(route, ground, s)
+    return sample(route, ground, s, left_out)
 
 
 def arc_lengths(route, grid, strides, cycle, step=None, n_max=None):

@@ -85,6 +85,11 @@ def guess_walks(action_names):
     return _unique_matches(action_names, WALK_PATTERNS)
 
 
+def walk_matches(role, action_names):
+    """The Action names any of the role's patterns matches."""
+    return [n for n in action_names if any(re.search(p, n, re.IGNORECASE) for p in WALK_PATTERNS[role])]
+
+
 def _unique_matches(names, patterns_by_role):
     """{role: name} where one of the role's patterns, tried in order, matches exactly one name."""
     found = {}
@@ -123,7 +128,12 @@ def resolve_contacts(bone_names, given=None):
     )
 
 
-def check_roles(mapping, what):
-    missing = [r for r in ROLES if not mapping.get(r)]
-    if missing:
-        raise WalkerError(f"no {what} for the {', '.join(missing)} walk(s)")
+def check_roles(walks):
+    """{role: Action} of the walks given: roles of ROLES, the flat walk's among them; any slope walk
+    may be left out (None or absent)."""
+    unknown = [r for r in walks if r not in ROLES]
+    if unknown:
+        raise WalkerError(f"unknown walk role(s) {', '.join(map(repr, unknown))}; the roles are {', '.join(ROLES)}")
+    if walks.get("flat") is None:
+        raise WalkerError("no Action for the flat walk; give one (the slope walks may be left out)")
+    return {r: walks[r] for r in ROLES if walks.get(r) is not None}

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .grounding import CONTACT_ROLES
+from .slopes import left_out_notes
 
 
 def _range(a):
@@ -39,7 +40,9 @@ class Summary:
 
     action: str
     fps: float
-    strides: dict  # role -> metres per cycle (None where not derived)
+    walks: dict  # role -> the name of its Action, for each walk given
+    left_out: tuple  # the walks left out (roles), ROLES order
+    strides: dict  # role -> metres per cycle (None where not derived), for each walk given
     seconds: float
     casts: int  # ray casts made
     contacts: str  # the preset (or "given") the heel and toe points came from
@@ -106,6 +109,9 @@ def _summary(course, placed, played, summary):
         "playback": {"verify": played.verify, "frames_checked": len(played.frames), "frames": _spans(played.frames)},
         "distance_m": round(distance, 4),
         "mean_speed_m_s": round(distance / duration, 4) if duration > 0 else 0.0,
+        "walks": dict(summary.walks),
+        "left_out": list(summary.left_out),
+        "notes": left_out_notes(summary.left_out),
         "strides_m": {k: None if v is None else round(v, 4) for k, v in summary.strides.items()},
         "contacts": summary.contacts,
         "ray_casts_per_frame": round(summary.casts / len(frames), 2),

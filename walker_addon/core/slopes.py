@@ -4,6 +4,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# Where a walk left out gives its weight (docs/method.md, "Fewer than five walks"): the walk below it.
+BELOW = {
+    "uphill": "the flat walk's side blend",
+    "downhill": "the flat walk's side blend",
+    "cross_left_high": "the flat walk",
+    "cross_right_high": "the flat walk",
+}
+
 
 def slopes(heading, normal):
     """θ (uphill > 0) and φ (ground rising to the walker's left > 0), radians, per row."""
@@ -31,9 +39,14 @@ class Weights:
     left_high: np.ndarray  # φ >= 0: the left-high walk, else the right-high one
 
     @classmethod
-    def of(cls, theta, phi):
+    def of(cls, theta, phi, left_out=()):
+        """The weights of the slopes; where the walk they choose is one of `left_out` (roles), 0, so
+        its weight goes to the walk below it (BELOW), and every blend of the walks follows."""
         fb, lr = weights(theta, phi)
-        return cls(fb, lr, theta >= 0, phi >= 0)
+        uphill, left_high = theta >= 0, phi >= 0
+        fb = np.where(np.where(uphill, "uphill" in left_out, "downhill" in left_out), 0.0, fb)
+        lr = np.where(np.where(left_high, "cross_left_high" in left_out, "cross_right_high" in left_out), 0.0, lr)
+        return cls(fb, lr, uphill, left_high)
 
     def blend(self, values):
         """eq. 2-3 applied to per-walk values (ROLES order), each (F,) or (F, ...) per frame."""
@@ -46,3 +59,8 @@ class Weights:
         w_fb, w_lr = per_frame(self.fb), per_frame(self.lr)
         a_lr = np.where(per_frame(self.left_high), lh, rh) * w_lr + flat * (1 - w_lr)
         return np.where(per_frame(self.uphill), up, down) * w_fb + a_lr * (1 - w_fb)
+
+
+def left_out_notes(left_out):
+    """A line for each walk left out, saying where its weight goes."""
+    return [f"no {role.replace('_', ' ')} walk: its weight goes to {BELOW[role]}" for role in left_out]

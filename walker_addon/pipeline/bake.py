@@ -11,6 +11,7 @@ from ..blender import read, write
 from ..core import course as courses
 from ..core.pose import ROLES
 from ..core.report import Summary, build_report
+from ..core.slopes import left_out_notes
 from . import checks, cycles, motion, output
 from .job import prepare
 from .plan import plan_course
@@ -18,7 +19,8 @@ from .settings import Result, Settings
 
 
 def bake(armature, terrain, path, walks, settings=None, scene=None, progress=None):
-    """Bake `armature` walking along `path` over `terrain`; `walks` maps ROLES to Actions.
+    """Bake `armature` walking along `path` over `terrain`; `walks` maps ROLES to Actions: the flat
+    walk's, and the slope walks', any of which may be left out (absent or None).
 
     `progress(fraction, text)`, if given, hears of each stage as it starts.
     """
@@ -28,7 +30,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     progress(0.0, "Reading the rig, walks, terrain and path")
     name = settings.action_name or f"{armature.name}_walk"
     job = prepare(armature, terrain, path, walks, settings, scene)
-    write.check_action_name(name, settings.replace, set(walks.values()))
+    write.check_action_name(name, settings.replace, set(job.walks.values()))
     progress(0.2, "Sampling the course")
     measured = cycles.measure(job)
     course = plan_course(job, measured)
@@ -47,7 +49,9 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     summary = Summary(
         action.name,
         job.fps,
-        dict(zip(ROLES, measured.strides)),
+        {r: a.name for r, a in job.walks.items()},
+        job.left_out,
+        {r: v for r, v in zip(ROLES, measured.strides) if r in job.walks},
         time.perf_counter() - t0,
         job.ground.casts,
         job.preset,
@@ -55,7 +59,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         simplified,
         settings.allow_ground_error,
     )
-    return Result(action, build_report(course, placed, played, summary), job.warnings)
+    return Result(action, build_report(course, placed, played, summary), job.warnings, left_out_notes(job.left_out))
 
 
 def _silent(fraction, text):

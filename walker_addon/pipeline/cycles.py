@@ -76,7 +76,8 @@ def walk_warnings(job, drift):
     names_ = {
         i: f"{b} {p}[{i - sl.start}]" for (b, p), sl in job.layout.slices.items() for i in range(sl.start, sl.stop)
     }
-    for k, role in enumerate(ROLES):
+    given = [(k, role) for k, role in enumerate(ROLES) if role in job.walks]  # a walk left out plays the flat one
+    for k, role in given:
         worst = int(np.argmax(np.where(has[k], gap[k], 0.0)))
         if has[k, worst] and gap[k, worst] > CYCLIC_TOLERANCE:
             (fs, fe), walk = job.ranges[k], job.walks[role].name
@@ -85,9 +86,9 @@ def walk_warnings(job, drift):
                 f"({names_[worst]} by {gap[k, worst]:.3g}), so the bake jumps at every cycle; "
                 f"key its last frame as its first"
             )
-    lengths = [fe - fs for fs, fe in job.ranges]
+    lengths = [job.ranges[k][1] - job.ranges[k][0] for k, _ in given]
     if max(lengths) > LENGTH_RATIO * min(lengths):
-        listed = ", ".join(f"'{job.walks[r].name}' {n:g}" for r, n in zip(ROLES, lengths))
+        listed = ", ".join(f"'{job.walks[r].name}' {n:g}" for (_, r), n in zip(given, lengths))
         out.append(
             f"the walks' cycle lengths differ a lot (frames: {listed}); each plays at the flat walk's "
             f"{lengths[0]:g} frames a cycle, the others sped up or slowed down: make them one length"
@@ -99,7 +100,7 @@ def walk_warnings(job, drift):
             continue
         far = [
             k
-            for k in range(1, len(ROLES))
+            for k, _ in given[1:]
             if lands[k][foot] is not None and abs((lands[k][foot] - p0 + 0.5) % 1.0 - 0.5) > PHASE_TOLERANCE
         ]
         if far:

@@ -6,7 +6,6 @@ import json
 
 from ..core.errors import WalkerError
 from ..core.names import resolve_contacts
-from ..core.pose import ROLES
 from .bake import bake
 from .settings import Settings
 
@@ -24,7 +23,7 @@ def missing(ob):
     if ob is None or ob.type != "ARMATURE":
         return ["an active armature"]
     st = ob.walker
-    out = [f"the {WALK_LABELS[r][0].lower()} walk" for r in ROLES if getattr(st, r) is None]
+    out = ["the flat walk"] if st.flat is None else []  # a slope walk may be left out (see method.md)
     out += [name for name in ("terrain", "path") if getattr(st, name) is None]
     try:
         resolve_contacts([b.name for b in ob.data.bones], st.contacts())

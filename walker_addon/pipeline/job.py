@@ -25,14 +25,14 @@ class Job:
     """One bake's inputs, checked and read into arrays."""
 
     armature: object
-    walks: dict
+    walks: dict  # role -> Action, of the walks given (the flat one and any slope walks)
     settings: Settings
     rig: object
     preset: str
     contacts: dict  # role -> (bone index, "head" | "tail")
-    curves: dict  # role -> {(bone, prop, index): F-curve}
+    curves: dict  # role -> {(bone, prop, index): F-curve}, of the walks given
     layout: Layout
-    ranges: list  # each walk's (frame_start, frame_end), in ROLES order
+    ranges: list  # each walk's (frame_start, frame_end), in ROLES order (a walk left out: the flat one's)
     tilt: np.ndarray  # the object's rotation without its heading
     upright: np.ndarray  # tilt and scale: armature space into the world's orientation at heading 0
     legs: list  # per foot, its thigh, shin, foot and toe bones for leg IK (None: none found)
@@ -53,19 +53,28 @@ class Job:
     def cycle(self):
         return self.ranges[0][1] - self.ranges[0][0]
 
+    @property
+    def left_out(self):
+        """The walks left out, in ROLES order: the course's weights give theirs to the walks below."""
+        return tuple(r for r in ROLES if r not in self.walks)
+
     def sample(self, phase):
         """(5, n, width) walk samples at the given phases and the (5, width) keyed masks (fresh copies:
-        the walks are evaluated once per set of phases, as strides and warnings ask for the same ones)."""
+        the walks are evaluated once per set of phases, as strides and warnings ask for the same ones).
+        A walk left out holds the flat walk's samples in its place, which its weight of 0 leaves out of
+        every blend (Course.weights)."""
         phase = np.asarray(phase, dtype=float)
         key = phase.tobytes()
         if key not in self.sampled:
-            for r in ROLES:
+            for r in self.walks:
                 if r not in self.samplers:
                     self.samplers[r] = read.CurveSampler(self.curves[r])
-            out = [
-                self.layout.assemble(self.samplers[r](fs + phase * (fe - fs)), len(phase))
+            out = {
+                r: self.layout.assemble(self.samplers[r](fs + phase * (fe - fs)), len(phase))
                 for r, (fs, fe) in zip(ROLES, self.ranges)
-            ]
+                if r in self.walks
+            }
+            out = [out.get(r, out["flat"]) for r in ROLES]
             self.sampled[key] = np.array([o[0] for o in out]), np.array([o[1] for o in out])
         samples, has = self.sampled[key]
         return samples.copy(), has.copy()
@@ -101,7 +110,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
             "local (Object > Relations > Make Local)"
         )
     read.check_rig_object(armature)
-    names.check_roles(walks, "Action")
+    walks = names.check_roles(walks)
     _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)
     rig = read.rig(armature)
@@ -156,7 +165,7 @@ def _check_settings(settings):
 def _walk_curves(armature, walks, warnings):
     """role -> the walk's {(bone, prop, index): F-curve}, warning of bones the armature lacks."""
     curves = {}
-    for role in ROLES:
+    for role in walks:
         curves[role], foreign = read.walk_curves(walks[role], armature, role)
         read.check_keys(walks[role], role, curves[role])
         if foreign:
@@ -190,11 +199,12 @@ def _legs_and_layout(armature, settings, rig, contacts, curves, warnings):
 
 
 def _ranges(walks, curves):
-    """Each walk's (frame_start, frame_end), in ROLES order: the cycle Blender's NLA plays (a Manual
-    Frame Range picks it out of a longer take). Refused: one of one frame or less or of more than
-    MAX_CYCLE, and one reaching past the walk's keys, where it would hold a pose."""
-    ranges = [tuple(walks[r].frame_range) for r in ROLES]
-    for role, (fs, fe) in zip(ROLES, ranges):
+    """Each walk's (frame_start, frame_end), in ROLES order, a walk left out taking the flat walk's: the
+    cycle Blender's NLA plays (a Manual Frame Range picks it out of a longer take). Refused: one of one
+    frame or less or of more than MAX_CYCLE, and one reaching past the walk's keys, where it would hold
+    a pose."""
+    ranges = {r: tuple(action.frame_range) for r, action in walks.items()}
+    for role, (fs, fe) in ranges.items():
         walk = f"Action '{walks[role].name}' ({role} walk)"
         if fe - fs < 1:
             raise WalkerError(f"{walk} spans {fe - fs:g} frames; a cycle needs more than one")
@@ -210,7 +220,7 @@ def _ranges(walks, curves):
                 f"so it would hold a pose for part of each cycle; set its Manual Frame Range to the walk "
                 f"cycle, within its keys"
             )
-    return ranges
+    return [ranges.get(r, ranges["flat"]) for r in ROLES]
 
 
 def _tilt(ob, axis):

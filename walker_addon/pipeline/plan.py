@@ -38,7 +38,7 @@ def plan_course(job, cycles):
             f"the walker reaches the end of path '{job.route.name}' at frame "
             f"{frames[-1]}, before frame {settings.frame_end}"
         )
-    c = course.sample(job.route, job.ground, s)
+    c = course.sample(job.route, job.ground, s, job.left_out)
     c.frames, c.grid = frames, grid
     checks.refuse_far(job, c)
     if window is not None:
@@ -76,7 +76,7 @@ def _grid(job, cycles, step, window, n_max):
     if n_max is not None:
         reach = (n_max * step if step else n_max * max(cycles.strides) / job.cycle) + 2 * course.GRID
         reach += window or 0.0  # the footprints at the grid's end and at the last frame's
-    grid = course.along(job.route, job.ground, reach)
+    grid = course.along(job.route, job.ground, reach, job.left_out)
     if window is not None:
         grid = grid.with_slopes(*course.footprint_slopes(grid, grid.s, grid.heading, window))
     return grid
@@ -104,7 +104,7 @@ def _check_ground(job, c):
     """Warn of slopes past 45° and of held holes; refuse frames with no ground under the walker and
     cliffs."""
     if c.grid is None:  # a fixed speed without smoothing: the route's grid for the checks alone
-        c.grid = course.along(job.route, job.ground, c.s[-1] + course.GRID)
+        c.grid = course.along(job.route, job.ground, c.s[-1] + course.GRID, job.left_out)
     _warn_steep(job, c)
     where = f"terrain '{job.ground.name}' has no ground under path '{job.route.name}' at frames"
     if not c.hit.all():

@@ -33,3 +33,4 @@ class Result:
     action: object
     report: dict
     warnings: list = field(default_factory=list)
+    notes: list = field(default_factory=list)  # what the user should know and nothing is wrong with: walks left out

@@ -55,6 +55,8 @@ class WALKER_OT_bake(bpy.types.Operator):
         s = result.report["summary"]
         for w in result.warnings:
             self.report({"WARNING"}, w)
+        for note in result.notes:
+            self.report({"INFO"}, note)
         self.report(
             {"INFO"},
             f"Baked '{s['action']}': {s['frames']} frames, θ {s['theta_range_deg']}°, "

@@ -4,7 +4,7 @@ import bpy
 
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
-from ..pipeline.history import missing
+from ..pipeline.history import WALK_LABELS, missing
 from .context import active_armature
 
 
@@ -58,7 +58,10 @@ class WALKER_PT_walks(_ArmaturePanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        _required(layout.column(), active_armature(context).walker, ROLES)
+        st, col = active_armature(context).walker, layout.column()
+        _required(col, st, ROLES[:1])
+        for role in ROLES[1:]:  # a slope walk left out gives its weight to the walk below it
+            col.prop(st, role, text=WALK_LABELS[role][0] + (" (left out)" if getattr(st, role) is None else ""))
         layout.operator("walker.assign_walks", icon="AUTO")
 
 

@@ -191,6 +191,17 @@ def test_the_command_line_refuses_a_slope_walk_several_names_match(flat_only_fil
     assert not os.path.exists(out)
 
 
+def test_a_job_file_bakes_with_its_flat_walk_alone(flat_only_file, tmp_path):
+    """A job naming the flat walk and no other bakes, the report saying what was left out."""
+    jobs = tmp_path / "jobs.toml"
+    jobs.write_text(f'[[job]]\nblend = "{flat_only_file}"\nout = "b.blend"\nreport = "b.json"\nflat = "walk_flat"\n')
+    p = run("batch", str(jobs), "--workers", "1")
+    assert p.returncode == 0, p.stdout + p.stderr
+    summary = json.load(open(tmp_path / "b.json"))["summary"]
+    assert summary["left_out"] == list(SLOPE_WALKS) and summary["notes"] == [NOTES[r] for r in SLOPE_WALKS]
+    assert os.path.exists(tmp_path / "b.blend")
+
+
 @pytest.fixture
 def addon():
     walker_addon.register()

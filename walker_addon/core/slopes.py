@@ -40,8 +40,8 @@ class Weights:
 
     @classmethod
     def of(cls, theta, phi, left_out=()):
-        """The weights of the slopes; where the walk they choose is one of `left_out` (roles), 0, so
-        its weight goes to the walk below it (BELOW), and every blend of the walks follows."""
+        """The slopes' weights, 0 where the walk a sign picks is left out (`left_out`, roles): its
+        weight goes to the walk below it (BELOW), in every blend of the walks."""
         fb, lr = weights(theta, phi)
         uphill, left_high = theta >= 0, phi >= 0
         fb = np.where(np.where(uphill, "uphill" in left_out, "downhill" in left_out), 0.0, fb)

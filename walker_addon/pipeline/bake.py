@@ -11,7 +11,6 @@ from ..blender import read, write
 from ..core import course as courses
 from ..core.pose import ROLES
 from ..core.report import Summary, build_report
-from ..core.slopes import left_out_notes
 from . import checks, cycles, motion, output
 from .job import prepare
 from .plan import plan_course
@@ -59,7 +58,8 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         simplified,
         settings.allow_ground_error,
     )
-    return Result(action, build_report(course, placed, played, summary), job.warnings, left_out_notes(job.left_out))
+    report = build_report(course, placed, played, summary)
+    return Result(action, report, job.warnings, report["summary"]["notes"])
 
 
 def _silent(fraction, text):

@@ -19,7 +19,8 @@ from .settings import Result, Settings
 
 
 def bake(armature, terrain, path, walks, settings=None, scene=None, progress=None):
-    """Bake `armature` walking along `path` over `terrain`; `walks` maps ROLES to Actions.
+    """Bake `armature` walking along `path` over `terrain`; `walks` maps ROLES to Actions: the flat
+    walk's, and the slope walks', any of which may be left out (absent or None).
 
     `progress(fraction, text)`, if given, hears of each stage as it starts.
     """
@@ -29,7 +30,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     progress(0.0, "Reading the rig, walks, terrain and path")
     name = settings.action_name or default_action_name(armature.name)
     job = prepare(armature, terrain, path, walks, settings, scene)
-    write.check_action_name(name, settings.replace, set(walks.values()))
+    write.check_action_name(name, settings.replace, set(job.walks.values()))
     progress(0.2, "Sampling the course")
     measured = cycles.measure(job)
     course = plan_course(job, measured)
@@ -48,7 +49,9 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
     summary = Summary(
         action.name,
         job.fps,
-        dict(zip(ROLES, measured.strides)),
+        {r: a.name for r, a in job.walks.items()},
+        job.left_out,
+        {r: v for r, v in zip(ROLES, measured.strides) if r in job.walks},
         time.perf_counter() - t0,
         job.ground.casts,
         job.preset,
@@ -56,7 +59,8 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         simplified,
         settings.allow_ground_error,
     )
-    return Result(action, build_report(course, placed, played, summary), job.warnings)
+    report = build_report(course, placed, played, summary)
+    return Result(action, report, job.warnings, report["summary"]["notes"])
 
 
 def _silent(fraction, text):

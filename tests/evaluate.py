@@ -9,14 +9,19 @@ from walker_addon.core.grounding import CONTACT_ROLES
 
 
 def contact_points(ob, contacts, frames):
-    """(F, 4, 3) world heel/toe points as Blender poses them at each frame."""
+    """(F, 4, 3) world heel/toe points as Blender poses them at each frame; each point "BONE:head",
+    "BONE:tail" or "BONE:X/Y/Z" (that offset from the bone's head along its axes)."""
     out = np.empty((len(frames), 4, 3))
     for i, f in enumerate(frames):
         bpy.context.scene.frame_set(int(f))
         for j, role in enumerate(CONTACT_ROLES):
-            bone, end = contacts[role].split(":")
+            bone, _, end = contacts[role].rpartition(":")
             pb = ob.pose.bones[bone]
-            out[i, j] = ob.matrix_world @ (pb.head if end == "head" else pb.tail)
+            if end in ("head", "tail"):
+                point = getattr(pb, end)
+            else:
+                point = pb.matrix @ Vector([float(v) for v in end.split("/")])
+            out[i, j] = ob.matrix_world @ point
     return out
 
 

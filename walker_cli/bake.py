@@ -270,7 +270,7 @@ def parse_contacts(text):
     for item in text.split(","):
         role, sep, spec = item.partition("=")
         if not sep:
-            raise InputError(f"--contacts item '{item}' must be ROLE=BONE:head|tail")
+            raise InputError(f"--contacts item '{item}' must be ROLE=BONE:head|tail|sole|X/Y/Z")
         out[role.strip()] = spec.strip()
     return out
 
@@ -366,6 +366,7 @@ QUALITY_COLUMNS = (
     ("stance_float_median_mm", "float median mm"),
     ("stance_drift_max_mm", "drift max mm"),
     ("stance_drift_median_mm", "drift median mm"),
+    ("hover_median_mm", "hover median mm"),
     ("skating_ratio", "skating"),
     ("knee_hyperextension_frames", "knee hyperext."),
     ("pelvis_jerk_max_m_s3", "pelvis jerk m/s³"),

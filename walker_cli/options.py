@@ -99,7 +99,7 @@ OPTIONS = (
     Option("--terrain", "terrain mesh object (default: the only mesh)", walker=True),
     Option("--path", "path curve object (default: the only curve)", walker=True),
     *map(_walk, ROLES),
-    Option("--contacts", "left_heel=BONE:head|tail,left_toe=...,right_heel=...,right_toe=...", walker=True),
+    Option("--contacts", "left_heel=BONE:head|tail|sole|X/Y/Z,left_toe=...,right_heel=...,right_toe=...", walker=True),
     Option("--frame-start", "first frame (default: the scene's start)", type=int, walker=True),
     Option("--frame-end", "last frame at most (default: the end of the path)", type=int, walker=True),
     Option("--speed", "walking speed (default: stride-matched)", type=float, metavar="M/S", walker=True),

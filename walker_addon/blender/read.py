@@ -4,7 +4,7 @@ import re
 
 import bpy
 import numpy as np
-from mathutils import geometry
+from mathutils import Vector, geometry
 
 from ..core.errors import WalkerError
 from ..core.fk import INHERIT_SCALE, Rig
@@ -492,8 +492,9 @@ def _tessellated_points(ob, depsgraph):
 
 
 def evaluated_points(ob, points, frames):
-    """(len(frames), len(points), 3) world positions of (bone, "head" | "tail") points as Blender itself
-    evaluates the scene on each frame; the scene is put back on its current frame afterwards."""
+    """(len(frames), len(points), 3) world positions of (bone, "head" | "tail" | (x, y, z) offset) points
+    as Blender itself evaluates the scene on each frame; the scene is put back on its current frame
+    afterwards."""
     scene = bpy.context.scene
     current = scene.frame_current, scene.frame_subframe
     out = np.empty((len(frames), len(points), 3))
@@ -503,10 +504,19 @@ def evaluated_points(ob, points, frames):
             m = ob.matrix_world
             for j, (bone, end) in enumerate(points):
                 pb = ob.pose.bones[bone]
-                out[i, j] = m @ (pb.head if end == "head" else pb.tail)
+                out[i, j] = m @ _posed_point(pb, end)
     finally:
         scene.frame_set(current[0], subframe=current[1])
     return out
+
+
+def _posed_point(pb, end):
+    """A pose bone's head, tail or point at an offset along its axes, in armature space."""
+    if end == "head":
+        return pb.head
+    if end == "tail":
+        return pb.tail
+    return pb.matrix @ Vector(end)
 
 
 STILL = 1e-6  # metres: a terrain whose evaluated vertices move less than this between frames is still

@@ -137,8 +137,11 @@ def _chain_matrices(rig, layout, pose, chain):
 
 
 def bone_point(rig, mats, bone, end):
-    """(frames, 3) armature-space position of a bone's head or tail."""
+    """(frames, 3) armature-space position of a bone's head, its tail, or a point at an (x, y, z)
+    offset from its head along its own axes (a sole point derived from the motion)."""
     m = mats[bone]
     if end == "head":
         return m[:, :3, 3].copy()
-    return m[:, :3, 3] + m[:, :3, 1] * rig.lengths[bone]
+    if end == "tail":
+        return m[:, :3, 3] + m[:, :3, 1] * rig.lengths[bone]
+    return m[:, :3, 3] + m[:, :3, :3] @ np.asarray(end, dtype=float)

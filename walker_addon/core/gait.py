@@ -72,19 +72,34 @@ PLANTED_HEIGHT = 0.03  # metres above the walk's own ground at which a foot stil
 FLAT_HEIGHT = 0.01  # metres: a planted foot is flat while both its heel and toe are this low
 
 
-def planted(grid, contacts, forward, travel, stride_value, normal):
-    """(n, 2) whether each foot is planted, whether it is flat, and how high its lowest point is over
-    the walk's own ground, at each grid phase of one base walk.
+def planted(grid, contacts, forward, drift, stride_value, normal):
+    """((n, 2) whether each foot is planted, whether it is flat, and how high its lowest point is over
+    the walk's own ground, at each grid phase of one base walk; (2,) that ground under each foot).
 
-    A foot is planted when its lowest point is near the walk's own ground (its height over the
-    cycle's lowest, along the walk's ground normal) and it is not moving forward relative to the
-    ground (root travel taken out): the height and speed of the heel and toe, as the issue asks.
+    drift: (3,) the root's travel over the cycle, taken out (zero for a walk in place). A foot is
+    planted when its lowest point is near the walk's own ground (its height along the walk's ground
+    normal over rest_height) and neither the foot nor that point moves forward relative to the ground:
+    the height and speed of the heel and toe, as the issue asks.
     """
-    pts = contacts.reshape(len(grid), 2, 2, 3)
+    pts = (contacts - grid[:, None, None] * drift).reshape(len(grid), 2, 2, 3)
     heights = pts @ normal  # (n, 2 feet, heel and toe)
-    heights = heights - heights.min(axis=(0, 2))[None, :, None]
-    foot = pts.mean(axis=2) @ forward - grid[:, None] * travel
-    speed = np.gradient(foot, grid, axis=0)  # metres per cycle, backward is negative
-    still = speed < 0.25 * (stride_value or 0.0)
+    speed = np.gradient(pts @ forward, grid, axis=0)  # metres per cycle of each point, backward is negative
+    lowest = np.take_along_axis(speed, np.argmin(heights, axis=2)[..., None], axis=2)[..., 0]
+    # Still: the foot as a whole, or its lowest point, as a foot rolling onto its toes from a heel that rises
+    still = np.minimum(speed.mean(axis=2), lowest) < 0.25 * (stride_value or 0.0)
+    ground = rest_height(heights.min(axis=2), still)
+    heights = heights - ground[None, :, None]
     down = (heights.min(axis=2) < PLANTED_HEIGHT) & still
-    return down, down & (heights.max(axis=2) < FLAT_HEIGHT), heights.min(axis=2)
+    return (down, down & (heights.max(axis=2) < FLAT_HEIGHT), heights.min(axis=2)), ground
+
+
+def rest_height(lowest, still):
+    """(2,) a walk's own ground under each foot: the height at which the foot rests when planted, the
+    median over the frames it is still of its lowest point's height (lowest, still: (n, 2)), so that
+    noise or a point dipping for a frame does not move it; the foot's lowest height of the cycle where
+    it is never still."""
+    out = lowest.min(axis=0)
+    for j in range(lowest.shape[1]):
+        if still[:, j].any():
+            out[j] = np.median(lowest[still[:, j], j])
+    return out

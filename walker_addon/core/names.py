@@ -7,6 +7,7 @@ expressions (``patterns``), and says which role's head or tail is each heel and 
 """
 
 import json
+import math
 import os
 import re
 
@@ -97,18 +98,40 @@ def _unique_matches(names, patterns_by_role):
     return found
 
 
+ENDS = ("head", "tail")
+SOLE = "sole"  # a point on the walks' ground that Walker derives from the motion (core/feet/soles.py)
+
+
 def parse_point(spec, bone_names, role):
-    """'BONE:head' or 'BONE:tail' -> (bone, end), checked against the rig."""
+    """'BONE:head', 'BONE:tail', 'BONE:sole' or 'BONE:X/Y/Z' (an offset from the bone's head along its
+    own axes) -> (bone, end), checked against the rig; end is the offset as an (x, y, z) tuple."""
     bone, sep, end = spec.rpartition(":")
-    if not sep or end not in ("head", "tail"):
-        raise WalkerError(f"contact {role}='{spec}' must be BONE:head or BONE:tail")
+    offset = _offset(end)
+    if not sep or (end not in (*ENDS, SOLE) and offset is None):
+        raise WalkerError(f"contact {role}='{spec}' must be BONE:head, BONE:tail, BONE:sole or BONE:X/Y/Z")
     if bone not in bone_names:
         raise WalkerError(f"contact {role}: the armature has no bone '{bone}'; pass --contacts with its bones")
-    return bone, end
+    return bone, offset or end
+
+
+def _offset(text):
+    """'X/Y/Z' -> (x, y, z) finite floats, else None."""
+    parts = text.split("/")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        return None
+    return values if len(values) == 3 and all(map(math.isfinite, values)) else None
+
+
+def point_spec(bone, end):
+    """The --contacts text of a point: 'BONE:head', or 'BONE:X/Y/Z' for an offset."""
+    return f"{bone}:{end}" if isinstance(end, str) else f"{bone}:" + "/".join(f"{v:.6g}" for v in end)
 
 
 def resolve_contacts(bone_names, given=None):
-    """(preset name, {role: (bone, end)}): the given points, else the first preset the rig has."""
+    """(preset name, {role: (bone, end)}): the given points, else the first preset the rig has (end
+    SOLE where the preset derives the point from the motion)."""
     if given:
         missing = [r for r in CONTACT_ROLES if r not in given]
         if missing:
@@ -119,7 +142,8 @@ def resolve_contacts(bone_names, given=None):
         return found[0]["name"], found[2]
     raise WalkerError(
         "cannot find heel and toe bones on this armature; pass --contacts "
-        "left_heel=BONE:head,left_toe=BONE:tail,right_heel=BONE:head,right_toe=BONE:tail"
+        "left_heel=BONE:head,left_toe=BONE:tail,right_heel=BONE:head,right_toe=BONE:tail "
+        "(BONE:sole for a point Walker finds on the ground under that bone)"
     )
 
 

@@ -72,6 +72,7 @@ def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls):
         "stance_drift_max_mm": _mm(max(drifts)) if drifts else 0.0,
         "stance_drift_median_mm": _mm(np.median(drifts)) if drifts else 0.0,
         "stances": len(drifts),
+        "hover_median_mm": _mm(np.median(gap.min(axis=1))),  # the lowest contact point, over every frame
         "skating_ratio": round(float(skating.mean()), 4),
         "knee_hyperextension_frames": int(hyperextended.any(axis=1).sum()),
         "pelvis_jerk_max_m_s3": round(float(np.abs(jerk).max()), 2),

@@ -43,6 +43,7 @@ class Summary:
     seconds: float
     casts: int  # ray casts made
     contacts: str  # the preset (or "given") the heel and toe points came from
+    points: dict  # role -> the point as --contacts names it ("BONE:head", or "BONE:X/Y/Z" as derived)
     warnings: list
     simplify: dict | None = None
     allowed_ground_error_mm: float | None = None  # what --allow-ground-error accepted, when given
@@ -108,6 +109,7 @@ def _summary(course, placed, played, summary):
         "mean_speed_m_s": round(distance / duration, 4) if duration > 0 else 0.0,
         "strides_m": {k: None if v is None else round(v, 4) for k, v in summary.strides.items()},
         "contacts": summary.contacts,
+        "contact_points": summary.points,
         "ray_casts_per_frame": round(summary.casts / len(frames), 2),
         "bake_seconds": round(summary.seconds, 3),
         "mode": "full" if "full" in placed.figures else "paper",

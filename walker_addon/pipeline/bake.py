@@ -9,6 +9,7 @@ import bpy
 
 from ..blender import read, write
 from ..core import course as courses
+from ..core import names
 from ..core.pose import ROLES
 from ..core.report import Summary, build_report
 from . import checks, cycles, motion, output
@@ -51,6 +52,7 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
         time.perf_counter() - t0,
         job.ground.casts,
         job.preset,
+        {r: names.point_spec(job.rig.names[b], end) for r, (b, end) in job.contacts.items()},
         job.warnings,
         simplified,
         settings.allow_ground_error,

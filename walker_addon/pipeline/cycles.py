@@ -26,6 +26,7 @@ class Cycles:
     strides: list  # metres per cycle, ROLES order (None where no stride shows and --speed is given)
     drift: np.ndarray  # (5, width) root travel per cycle, taken out of walks not in place
     contacts: np.ndarray  # (planted, flat, height; walk, phase, foot): each walk's contact phases
+    grounds: np.ndarray  # (walk, foot) each walk's own ground: the height its planted feet rest at
 
 
 def measure(job):
@@ -36,23 +37,25 @@ def measure(job):
 
 
 def strides(job):
-    """Each walk's stride in metres per cycle, and the root drift to take out of walks not in place."""
+    """Each walk's stride in metres per cycle, the root drift to take out of walks not in place, and
+    each walk's contact phases and ground."""
     grid = gait.stride_grid(job.cycle)
     samples, _ = job.sample(grid)
     # Root motion is carried by the topmost bone over both feet whose location is keyed.
     carriers = [b for b in sorted(job.over_both_feet()) if (job.rig.names[b], "location") in job.layout.slices]
     root = carriers[0] if carriers else None
     root_loc = job.layout.slices.get((job.rig.names[root], "location")) if root is not None else None
-    values, drift, planted = [], np.zeros((5, job.layout.width)), []
+    values, drift, planted, grounds = [], np.zeros((5, job.layout.width)), [], []
     m = len(grid)
     all_pts, all_mats = job.contact_points(samples.reshape(-1, job.layout.width))  # the five walks in one FK
     for k, role in enumerate(ROLES):
         pts = all_pts[k * m : (k + 1) * m]
         root_head = None if root is None else all_mats[root][k * m : (k + 1) * m, :3, 3] @ job.upright.T
         value, moves = gait.stride(grid, pts, root_head, np.array([1.0, 0.0, 0.0]))
-        planted.append(
-            gait.planted(grid, pts, np.array([1.0, 0.0, 0.0]), value if moves else 0.0, value, gait.WALK_NORMALS[k])
-        )
+        travel = root_head[-1] - root_head[0] if moves else np.zeros(3)
+        phases, ground = gait.planted(grid, pts, np.array([1.0, 0.0, 0.0]), travel, value, gait.WALK_NORMALS[k])
+        planted.append(phases)
+        grounds.append(ground)
         if value is None and job.settings.speed is None:
             raise WalkerError(
                 f"walk '{job.walks[role].name}': its stance foot does not travel backward and its root does "
@@ -61,7 +64,8 @@ def strides(job):
         values.append(value)
         if moves:
             drift[k, root_loc] = samples[k][-1, root_loc] - samples[k][0, root_loc]
-    return values, drift, np.array(planted).transpose(1, 0, 2, 3)  # (planted, flat, height; walk, phase, foot)
+    # contacts (planted, flat, height; walk, phase, foot), grounds (walk, foot)
+    return values, drift, np.array(planted).transpose(1, 0, 2, 3), np.array(grounds)
 
 
 def walk_warnings(job, drift):

@@ -8,10 +8,11 @@ import numpy as np
 
 from ..blender import read
 from ..choices import AXES, HOLES, VERIFY
-from ..core import names
+from ..core import gait, names
 from ..core.errors import WalkerError
 from ..core.feet.channels import rotation_prop
 from ..core.feet.legs import feet_and_toes, find_legs
+from ..core.feet.soles import invented_tail, soles
 from ..core.fk import armature_matrices, bone_point
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import PROPS, ROLES, Layout
@@ -29,7 +30,7 @@ class Job:
     settings: Settings
     rig: object
     preset: str
-    contacts: dict  # role -> (bone index, "head" | "tail")
+    contacts: dict  # role -> (bone index, "head" | "tail" | (x, y, z) offset along the bone's axes)
     curves: dict  # role -> {(bone, prop, index): F-curve}
     layout: Layout
     ranges: list  # each walk's (frame_start, frame_end), in ROLES order
@@ -109,9 +110,10 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     read.check_chain(armature, rig, [rig.index(bone) for bone, _ in points.values()])
     curves = _walk_curves(armature, walks, warnings)
     contacts = {r: (rig.index(b), end) for r, (b, end) in points.items()}
+    _check_real_points(rig, contacts)
     legs, layout = _legs_and_layout(armature, settings, rig, contacts, curves, warnings)
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    return Job(
+    job = Job(
         armature=armature,
         walks=walks,
         settings=settings,
@@ -131,6 +133,52 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         f0=scene.frame_start if settings.frame_start is None else settings.frame_start,
         warnings=warnings,
     )
+    _derive_soles(job)
+    return job
+
+
+def _check_real_points(rig, contacts):
+    """Refuse a contact point an importer made up: Walker would plant a point the foot never has."""
+    for role, (b, end) in contacts.items():
+        if end == "tail" and invented_tail(rig, b):
+            raise WalkerError(
+                f"contact {role}='{rig.names[b]}:tail' is a point the importer made up (the tail of an end "
+                f"bone, or of a zero-length BVH End Site, which Blender makes as long as its parent); pass "
+                f"{rig.names[b]}:sole for the point on the ground under it, or a point of another bone"
+            )
+
+
+def _derive_soles(job):
+    """Make each SOLE contact an offset on its bone: the point on the flat walk's ground under the
+    ankle (a heel) or the foot's front (a toe), found from the walk's stance (core/feet/soles.py)."""
+    roles = [r for r, (_, end) in job.contacts.items() if end == names.SOLE]
+    if not roles:
+        return
+    rig = job.rig
+    feet = [(foot, toe if toe is not None else foot) for foot, toe in feet_and_toes(rig, job.contacts)]
+    if min(min(pair) for pair in feet) < 0:
+        raise WalkerError(
+            f"armature '{job.armature.name}': the heel and toe points ({', '.join(roles)}) share no foot bone; "
+            "pass --contacts with a heel and a toe point on each foot"
+        )
+    samples, _ = job.sample(gait.stride_grid(job.cycle))
+    mats = armature_matrices(rig, job.layout, samples[0], [b for pair in feet for b in pair])
+    foot_mats = np.stack([mats[f] for f, _ in feet], 1)
+    toe_mats = np.stack([mats[t] for _, t in feet], 1)
+    fronts = [bone_point(rig, mats, t, "head" if invented_tail(rig, t) else "tail") for _, t in feet]
+    joints = np.stack([foot_mats[..., :3, 3], toe_mats[..., :3, 3], np.stack(fronts, 1)], 2)
+    up, forward = job.upright.T @ np.array([0.0, 0.0, 1.0]), job.upright.T @ np.array([1.0, 0.0, 0.0])
+    heel, toe, _ = soles(foot_mats, toe_mats, joints, up, forward)
+    found = {"left_heel": (feet[0][0], heel[0]), "left_toe": (feet[0][1], toe[0])}
+    found |= {"right_heel": (feet[1][0], heel[1]), "right_toe": (feet[1][1], toe[1])}
+    for role in roles:
+        bone, offset = found[role]
+        if not np.all(np.isfinite(offset)):
+            raise WalkerError(
+                f"walk '{job.walks['flat'].name}' never rests the {role.split('_')[0]} foot on the ground, so "
+                f"Walker cannot find its sole; pass --contacts with heel and toe points on the ground"
+            )
+        job.contacts[role] = (bone, tuple(float(v) for v in offset))
 
 
 def _check_settings(settings):

@@ -9,7 +9,7 @@ class Settings:
     frame_end: int | None = None  # default: where the walker reaches the end of the path
     speed: float | None = None  # m/s; default: stride-matched
     forward_axis: str = "-Y"  # the armature's local axis its character faces
-    contacts: dict | None = None  # {role: "BONE:head|tail"}; default: found from bone names
+    contacts: dict | None = None  # {role: "BONE:head|tail|sole|X/Y/Z"}; default: found from bone names
     action_name: str | None = None  # default: "<armature>_walk"
     replace: bool = False
     paper: bool = False  # the paper's method only: switches off everything below

@@ -24,12 +24,20 @@ def _walk_poll(self, action):
 
 class WalkerPoint(bpy.types.PropertyGroup):
     bone: StringProperty(
-        override=OVERRIDE, name="Bone", description="The bone whose head or tail is this contact point"
+        override=OVERRIDE, name="Bone", description="The bone whose head, tail or sole is this contact point"
     )
     end: EnumProperty(
         override=OVERRIDE,
         name="End",
-        items=[("head", "Head", "The bone's head"), ("tail", "Tail", "The bone's tail")],
+        items=[
+            ("head", "Head", "The bone's head"),
+            ("tail", "Tail", "The bone's tail"),
+            (
+                "sole",
+                "Sole",
+                "On the ground under the bone's head (a heel) or its front (a toe), found from the flat walk's stance",
+            ),
+        ],
         default="head",
     )
 

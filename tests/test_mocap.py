@@ -1,0 +1,163 @@
+"""Motion capture as users bring it (tests/mocap.py): a BVH take imported with Blender's BVH importer
+and a Mixamo-named rig through Blender's FBX exporter and importer, five consecutive cycles of the take
+as the five walks. The leg chains and soles found, the walks' ground, and bakes on a bumpy terrain
+played by Blender on every frame."""
+
+import bpy
+import builders as B
+import mocap
+import numpy as np
+import pytest
+from evaluate import contact_points, gaps
+
+from walker_addon.core.errors import WalkerError
+from walker_addon.core.feet.soles import invented_tail
+from walker_addon.core.names import point_spec
+from walker_addon.pipeline import Settings, bake, cycles
+from walker_addon.pipeline.job import prepare
+
+MM = 0.001
+LIMIT = 5 * MM  # the issue's targets: the walks' ground, penetration, planted feet, hover
+SIDES = ("Left", "Right")
+
+
+DIP = (40, 0, 3.0)  # the take's row 40 (frame 41, the left foot flat) dips the left ankle 3 cm
+
+
+def bvh_rig(**take):
+    """The BVH take imported (by default with DIP and 1 mm of noise on the ankles), and its five walks."""
+    ob = mocap.import_bvh(mocap.bvh_text(mocap.walk_take(**({"dip": DIP, "noise": 0.1} | take))))
+    return ob, mocap.cut_walks(ob)
+
+
+def mixamo_rig(folder):
+    ob = mocap.mixamo_fbx(str(folder))
+    return ob, mocap.cut_walks(ob)
+
+
+BUMPS = 0.15  # m: slopes to about 15°. The five walks are cycles of one take on flat ground, so none
+# lifts a swing foot for a slope: on builders.bumpy's 0.3 m (slopes to 25°) the swing foot clips the
+# rising ground by 11 mm after toe-off, which Walker refuses (the leg cannot put the foot on the ground).
+
+
+def course():
+    """A bumpy terrain and a path curving over it."""
+    return B.bumpy(amp=BUMPS), B.curve("Path", [(0, 0, 0), (4, 1, 0), (8, 4, 0), (10, 8, 0)], kind="BEZIER")
+
+
+def found(job):
+    """The legs' bones and the contact points' bones, by name."""
+    legs = [tuple(job.rig.names[b] for b in (leg.thigh, leg.shin, leg.foot, leg.toe)) for leg in job.legs]
+    return legs, {role: job.rig.names[b] for role, (b, _) in job.contacts.items()}
+
+
+def derived(job):
+    return {role: point_spec(job.rig.names[b], end) for role, (b, end) in job.contacts.items()}
+
+
+def assert_soles_on_the_floor(ob, walks, job, heel_joint, toe_joint):
+    """As Blender plays the whole take, on the frames each foot lies flat (but the one it dips on): the
+    heel point on the floor (height 0) under `heel_joint`'s head and the toe point on it under
+    `toe_joint`'s head (bone names with {side} for Left or Right), within 5 mm."""
+    points = derived(job)
+    walks["flat"].use_frame_range = False  # the flat walk plays the whole take
+    try:
+        for j, side in enumerate(SIDES):
+            frames = [f for f in mocap.flat_stance_frames(j) if f != DIP[0] + 1]
+            joints = {r: (heel_joint if "heel" in r else toe_joint).format(side=side) + ":head" for r in points}
+            sole = contact_points(ob, points, frames)[:, 2 * j : 2 * j + 2]
+            over = contact_points(ob, joints, frames)[:, 2 * j : 2 * j + 2]
+            assert np.abs(sole[..., 2]).max() < LIMIT, side
+            assert np.linalg.norm(sole[..., :2] - over[..., :2], axis=-1).max() < LIMIT, side
+    finally:
+        walks["flat"].use_frame_range = True
+
+
+def test_bvh_legs_and_soles_are_found_from_the_hierarchy_and_the_stance(clean_bpy):
+    ob, walks = bvh_rig()
+    job = prepare(ob, *course(), walks, Settings())
+    legs, bones = found(job)
+    assert legs == [(f"{s}UpLeg", f"{s}Leg", f"{s}Foot", f"{s}Toe") for s in SIDES]
+    assert bones == {"left_heel": "LeftFoot", "left_toe": "LeftToe", "right_heel": "RightFoot", "right_toe": "RightToe"}
+    # Blender's importer makes a zero-length End Site's bone tail up, as long as its parent and along it
+    assert invented_tail(job.rig, job.rig.index("LeftToe")) and not invented_tail(job.rig, job.rig.index("LeftFoot"))
+    assert all(not isinstance(end, str) for _, end in job.contacts.values())  # derived, neither head nor tail
+    assert_soles_on_the_floor(ob, walks, job, "{side}Foot", "{side}Toe")  # the ball is the furthest point it has
+
+
+def test_mixamo_legs_and_soles_are_found_past_the_end_leaves(clean_bpy, tmp_path):
+    ob, walks = mixamo_rig(tmp_path)
+    job = prepare(ob, *course(), walks, Settings())
+    legs, bones = found(job)
+    side_names = [f"mixamorig:{s}" for s in SIDES]
+    assert legs == [(f"{s}UpLeg", f"{s}Leg", f"{s}Foot", f"{s}ToeBase") for s in side_names]
+    assert bones == {
+        "left_heel": "mixamorig:LeftFoot",
+        "left_toe": "mixamorig:LeftToeBase",
+        "right_heel": "mixamorig:RightFoot",
+        "right_toe": "mixamorig:RightToeBase",
+    }
+    assert invented_tail(job.rig, job.rig.index("mixamorig:LeftToe_End"))
+    assert not invented_tail(job.rig, job.rig.index("mixamorig:LeftToeBase"))
+    assert job.preset == "Mixamo"
+    # the toe point under the tip of the toes (the End leaf's head, the toe bone's tail)
+    assert_soles_on_the_floor(ob, walks, job, "mixamorig:{side}Foot", "mixamorig:{side}Toe_End")
+
+
+@pytest.mark.parametrize("dip", [(5, 0, 3.0), (20, 1, 6.0)])
+def test_the_flat_walks_ground_is_where_its_planted_feet_rest(clean_bpy, dip):
+    """Within 5 mm of the floor under each foot, with 1 mm of noise on the ankles and one of them
+    dipping 3 or 6 cm for a frame in the flat walk (cycle 1 of the take), the foot lying flat.
+
+    (The other walks, flat cycles too, have their ground taken along their 45° normals, as Walker
+    models them: flat walking measured on a slope's normal rests at no one height.)"""
+    ob, walks = bvh_rig(dip=dip, seed=3)
+    assert dip[0] + 1 in mocap.flat_stance_frames(dip[1])
+    measured = cycles.measure(prepare(ob, *course(), walks, Settings()))
+    assert measured.grounds.shape == (5, 2)
+    assert np.abs(measured.grounds[0]).max() < LIMIT, measured.grounds
+
+
+def baked_right(ob, walks):
+    """Bake full mode on the bumpy course, checking every frame; play every frame as Blender does and
+    measure the derived contact points against the terrain: no point under it, the lowest on it
+    (median over the frames: no hovering), each planted foot on it; and the report's figures agree."""
+    terrain, path = course()
+    result = bake(ob, terrain, path, walks, Settings(verify="all"))
+    frames = np.array([r["frame"] for r in result.report["frames"]])
+    planted = np.array([r["planted"] for r in result.report["frames"]])
+    height = gaps(ob, terrain, result.report["summary"]["contact_points"], frames)
+    lowest = height.reshape(len(frames), 2, 2).min(axis=2)
+    assert planted.sum() > len(frames) / 2  # the feet are planted on most frames: the check is not vacuous
+    assert -height.min() < LIMIT
+    assert np.median(height.min(axis=1)) < LIMIT
+    assert np.abs(lowest[planted]).max() < LIMIT
+    full = result.report["summary"]["quality"]["full"]
+    assert abs(full["penetration_max_mm"] - max(0.0, -height.min()) / MM) < 0.5
+    assert abs(full["hover_median_mm"] - np.median(height.min(axis=1)) / MM) < 0.5
+    assert full["stance_float_median_mm"] <= 5 and full["stance_drift_median_mm"] <= 5
+    assert full["skating_ratio"] <= 0.02
+    return result
+
+
+def test_a_bvh_take_bakes_on_bumpy_ground_with_its_feet_on_it(clean_bpy):
+    baked_right(*bvh_rig())
+
+
+def test_a_mixamo_rig_bakes_on_bumpy_ground_with_its_feet_on_it(clean_bpy, tmp_path):
+    baked_right(*mixamo_rig(tmp_path))
+
+
+def test_a_contact_on_a_made_up_tail_is_refused(clean_bpy):
+    ob, walks = bvh_rig()
+    given = {"left_heel": "LeftFoot:head", "left_toe": "LeftToe:tail", "right_heel": "RightFoot:head"}
+    given["right_toe"] = "RightToe:head"
+    before = B.written()
+    with pytest.raises(WalkerError) as exc:
+        bake(ob, *course(), walks, Settings(contacts=given))
+    assert str(exc.value) == (
+        "contact left_toe='LeftToe:tail' is a point the importer made up (the tail of an end bone, or of a "
+        "zero-length BVH End Site, which Blender makes as long as its parent); pass LeftToe:sole for the "
+        "point on the ground under it, or a point of another bone"
+    )
+    assert B.written() == before and "Take_walk" not in bpy.data.actions

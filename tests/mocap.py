@@ -13,6 +13,7 @@ import os
 import tempfile
 
 import bpy
+import builders as B
 import numpy as np
 
 from walker_addon.core.pose import ROLES
@@ -166,6 +167,7 @@ def cut_walks(ob):
         walk.use_frame_range = True
         walk.frame_range = (1 + k * CYCLE, 1 + (k + 1) * CYCLE)
         walk.use_cyclic = True
+        walk.use_fake_user = True  # saved with the file, as a user's walks are
         out[role] = walk
     ob.animation_data.action = out["flat"]
     return out
@@ -208,3 +210,29 @@ def mixamo_fbx(folder, name="Hero"):
         bpy.data.actions.remove(action)
     bpy.ops.import_scene.fbx(filepath=path)
     return next(o for o in bpy.context.selected_objects if o.type == "ARMATURE")
+
+
+BUMPS = 0.15  # m: slopes to about 15°. The five walks are cycles of one take on flat ground, so none
+# lifts a swing foot for a slope: on builders.bumpy's 0.3 m (slopes to 25°) the swing foot clips the
+# rising ground by 11 mm after toe-off, which Walker refuses (the leg cannot put the foot on the ground).
+
+
+def course():
+    """A bumpy terrain ('Bumps') and a path curving over it ('Path')."""
+    return B.bumpy(amp=BUMPS), B.curve("Path", [(0, 0, 0), (4, 1, 0), (8, 4, 0), (10, 8, 0)], kind="BEZIER")
+
+
+def shot(path, **take):
+    """Save a .blend to bake from the command line: the BVH take imported as the armature 'Take' (its
+    Action 'Take' and the five walks cut from it), the bumpy course."""
+    ob = import_bvh(bvh_text(walk_take(**take)))
+    cut_walks(ob)
+    course()
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+
+
+if __name__ == "__main__":  # python tests/mocap.py SHOT.blend: the synthetic take's shot, for bake_cli.py
+    import sys
+
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    shot(os.path.abspath(sys.argv[1]), dip=(40, 0, 3.0), noise=0.1)

@@ -80,16 +80,23 @@ def test_given_contacts_are_checked():
                 "right_toe": "foot.R:tail",
             },
         )
-    with pytest.raises(WalkerError, match="BONE:head or BONE:tail"):
-        resolve_contacts(
-            names,
-            {
-                "left_heel": "foot.L:middle",
-                "left_toe": "foot.L:tail",
-                "right_heel": "foot.R:head",
-                "right_toe": "foot.R:tail",
-            },
+    for bad in ("middle", "0/0.1", "0/0.1/nan"):
+        with pytest.raises(WalkerError) as exc:
+            resolve_contacts(
+                names,
+                {
+                    "left_heel": f"foot.L:{bad}",
+                    "left_toe": "foot.L:tail",
+                    "right_heel": "foot.R:head",
+                    "right_toe": "foot.R:tail",
+                },
+            )
+        assert (
+            str(exc.value) == f"contact left_heel='foot.L:{bad}' must be BONE:head, BONE:tail, BONE:sole or BONE:X/Y/Z"
         )
+    given = {"left_heel": "foot.L:0/-0.05/0.1", "left_toe": "foot.L:sole", "right_heel": "foot.R:head"}
+    points = resolve_contacts(names, given | {"right_toe": "foot.R:tail"})[1]
+    assert points["left_heel"] == ("foot.L", (0.0, -0.05, 0.1)) and points["left_toe"] == ("foot.L", "sole")
     with pytest.raises(WalkerError, match="cannot find heel and toe bones"):
         resolve_contacts(names)
 

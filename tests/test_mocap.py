@@ -3,6 +3,11 @@ and a Mixamo-named rig through Blender's FBX exporter and importer, five consecu
 as the five walks. The leg chains and soles found, the walks' ground, and bakes on a bumpy terrain
 played by Blender on every frame."""
 
+import json
+import os
+import subprocess
+import sys
+
 import bpy
 import builders as B
 import mocap
@@ -16,6 +21,8 @@ from walker_addon.core.names import point_spec
 from walker_addon.pipeline import Settings, bake, cycles
 from walker_addon.pipeline.job import prepare
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
 MM = 0.001
 LIMIT = 5 * MM  # the issue's targets: the walks' ground, penetration, planted feet, hover
 SIDES = ("Left", "Right")
@@ -33,16 +40,6 @@ def bvh_rig(**take):
 def mixamo_rig(folder):
     ob = mocap.mixamo_fbx(str(folder))
     return ob, mocap.cut_walks(ob)
-
-
-BUMPS = 0.15  # m: slopes to about 15°. The five walks are cycles of one take on flat ground, so none
-# lifts a swing foot for a slope: on builders.bumpy's 0.3 m (slopes to 25°) the swing foot clips the
-# rising ground by 11 mm after toe-off, which Walker refuses (the leg cannot put the foot on the ground).
-
-
-def course():
-    """A bumpy terrain and a path curving over it."""
-    return B.bumpy(amp=BUMPS), B.curve("Path", [(0, 0, 0), (4, 1, 0), (8, 4, 0), (10, 8, 0)], kind="BEZIER")
 
 
 def found(job):
@@ -75,7 +72,7 @@ def assert_soles_on_the_floor(ob, walks, job, heel_joint, toe_joint):
 
 def test_bvh_legs_and_soles_are_found_from_the_hierarchy_and_the_stance(clean_bpy):
     ob, walks = bvh_rig()
-    job = prepare(ob, *course(), walks, Settings())
+    job = prepare(ob, *mocap.course(), walks, Settings())
     legs, bones = found(job)
     assert legs == [(f"{s}UpLeg", f"{s}Leg", f"{s}Foot", f"{s}Toe") for s in SIDES]
     assert bones == {"left_heel": "LeftFoot", "left_toe": "LeftToe", "right_heel": "RightFoot", "right_toe": "RightToe"}
@@ -87,7 +84,7 @@ def test_bvh_legs_and_soles_are_found_from_the_hierarchy_and_the_stance(clean_bp
 
 def test_mixamo_legs_and_soles_are_found_past_the_end_leaves(clean_bpy, tmp_path):
     ob, walks = mixamo_rig(tmp_path)
-    job = prepare(ob, *course(), walks, Settings())
+    job = prepare(ob, *mocap.course(), walks, Settings())
     legs, bones = found(job)
     side_names = [f"mixamorig:{s}" for s in SIDES]
     assert legs == [(f"{s}UpLeg", f"{s}Leg", f"{s}Foot", f"{s}ToeBase") for s in side_names]
@@ -113,7 +110,7 @@ def test_the_flat_walks_ground_is_where_its_planted_feet_rest(clean_bpy, dip):
     models them: flat walking measured on a slope's normal rests at no one height.)"""
     ob, walks = bvh_rig(dip=dip, seed=3)
     assert dip[0] + 1 in mocap.flat_stance_frames(dip[1])
-    measured = cycles.measure(prepare(ob, *course(), walks, Settings()))
+    measured = cycles.measure(prepare(ob, *mocap.course(), walks, Settings()))
     assert measured.grounds.shape == (5, 2)
     assert np.abs(measured.grounds[0]).max() < LIMIT, measured.grounds
 
@@ -122,7 +119,7 @@ def baked_right(ob, walks):
     """Bake full mode on the bumpy course, checking every frame; play every frame as Blender does and
     measure the derived contact points against the terrain: no point under it, the lowest on it
     (median over the frames: no hovering), each planted foot on it; and the report's figures agree."""
-    terrain, path = course()
+    terrain, path = mocap.course()
     result = bake(ob, terrain, path, walks, Settings(verify="all"))
     frames = np.array([r["frame"] for r in result.report["frames"]])
     planted = np.array([r["planted"] for r in result.report["frames"]])
@@ -154,10 +151,86 @@ def test_a_contact_on_a_made_up_tail_is_refused(clean_bpy):
     given["right_toe"] = "RightToe:head"
     before = B.written()
     with pytest.raises(WalkerError) as exc:
-        bake(ob, *course(), walks, Settings(contacts=given))
+        bake(ob, *mocap.course(), walks, Settings(contacts=given))
     assert str(exc.value) == (
         "contact left_toe='LeftToe:tail' is a point the importer made up (the tail of an end bone, or of a "
         "zero-length BVH End Site, which Blender makes as long as its parent); pass LeftToe:sole for the "
         "point on the ground under it, or a point of another bone"
     )
     assert B.written() == before and "Take_walk" not in bpy.data.actions
+
+
+def test_a_take_whose_feet_never_rest_has_no_sole_and_is_refused(clean_bpy):
+    held = np.repeat(mocap.walk_take()[:1], 5 * mocap.CYCLE + 1, axis=0)  # one pose, held
+    ob = mocap.import_bvh(mocap.bvh_text(held))
+    walks = mocap.cut_walks(ob)
+    before = B.written()
+    with pytest.raises(WalkerError) as exc:
+        bake(ob, *mocap.course(), walks, Settings())
+    assert str(exc.value) == (
+        "walk 'walk_flat' never rests the left foot on the ground, so Walker cannot find its sole; pass "
+        "--contacts with heel and toe points on the ground"
+    )
+    assert B.written() == before and "Take_walk" not in bpy.data.actions
+
+
+def test_sole_points_on_bones_of_no_one_foot_are_refused(clean_bpy):
+    ob = B.rig("Hero")  # its feet are two root bones
+    walks = B.five_walks(ob)
+    given = {
+        "left_heel": "foot.L:sole",
+        "left_toe": "foot.R:sole",
+        "right_heel": "foot.R:head",
+        "right_toe": "foot.R:tail",
+    }
+    before = B.written()
+    with pytest.raises(WalkerError) as exc:
+        bake(ob, B.plane(), B.line(length=3.0), walks, Settings(contacts=given))
+    assert str(exc.value) == (
+        "armature 'Hero': the heel and toe points (left_heel, left_toe) share no foot bone; pass --contacts "
+        "with a heel and a toe point on each foot"
+    )
+    assert B.written() == before and "Hero_walk" not in bpy.data.actions
+
+
+def run_cli(tmp_path, *args):
+    """bake_cli.py on the saved shot (tests/mocap.py's shot: the take with DIP and noise), saved once."""
+    shot = tmp_path / "shot.blend"
+    if not shot.exists():
+        mocap.shot(str(shot), dip=DIP, noise=0.1)
+    cmd = [sys.executable, CLI, "--blend", str(shot), "--armature", "Take", "--terrain", "Bumps", "--path", "Path"]
+    return subprocess.run([*cmd, *args], capture_output=True, text=True, cwd=ROOT, timeout=600)
+
+
+def test_the_command_line_bakes_a_bvh_take_and_names_its_derived_points(clean_bpy, tmp_path):
+    out, report = tmp_path / "baked.blend", tmp_path / "report.json"
+    p = run_cli(tmp_path, "--out", str(out), "--report", str(report), "--verify", "all")
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(report.read_text())["summary"]
+    assert summary["contacts"] == "Generic names"
+    points = summary["contact_points"]
+    assert [v.split(":")[0] for v in points.values()] == ["LeftFoot", "LeftToe", "RightFoot", "RightToe"]
+    full = summary["quality"]["full"]
+    assert full["penetration_max_mm"] <= 5 and full["hover_median_mm"] <= 5
+    assert full["stance_float_median_mm"] <= 5 and full["stance_drift_median_mm"] <= 5
+    assert full["skating_ratio"] <= 0.02
+    assert "| hover median mm |" in p.stdout
+    # the derived points, given back as --contacts, name the same points
+    given = ",".join(f"{role}={spec}" for role, spec in points.items())
+    again = tmp_path / "again.json"
+    p = run_cli(tmp_path, "--out", str(tmp_path / "again.blend"), "--report", str(again), "--contacts", given)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(again.read_text())["summary"]["contact_points"] == points
+
+
+def test_the_command_line_refuses_a_made_up_tail_writing_nothing(clean_bpy, tmp_path):
+    given = "left_heel=LeftFoot:sole,left_toe=LeftToe:tail,right_heel=RightFoot:sole,right_toe=RightToe:sole"
+    p = run_cli(tmp_path, "--out", str(tmp_path / "never.blend"), "--contacts", given)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().splitlines() == [
+        "walker: error: contact left_toe='LeftToe:tail' is a point the importer made up (the tail of an end "
+        "bone, or of a zero-length BVH End Site, which Blender makes as long as its parent); pass LeftToe:sole "
+        "for the point on the ground under it, or a point of another bone"
+    ]
+    assert "Traceback" not in p.stdout + p.stderr
+    assert sorted(os.listdir(tmp_path)) == ["shot.blend"]

@@ -76,5 +76,7 @@ def _local(mats, points):
 
 
 def _median_per_foot(values, mask):
-    """(2, 3): the median of values (n, 2, 3) over each foot's frames of mask (n, 2)."""
-    return np.stack([np.median(values[mask[:, j], j], axis=0) for j in range(2)])
+    """(2, 3): the median of values (n, 2, 3) over each foot's frames of mask (n, 2); NaN for a foot with none."""
+    return np.stack(
+        [np.median(values[mask[:, j], j], axis=0) if mask[:, j].any() else np.full(3, np.nan) for j in range(2)]
+    )

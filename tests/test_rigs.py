@@ -74,27 +74,27 @@ def test_every_preset_loads():
         (
             [f"mixamorig:{s}{b}" for s in ("Left", "Right") for b in ("UpLeg", "Leg", "Foot", "ToeBase", "Toe_End")],
             "Mixamo",
-            ("mixamorig:LeftToeBase", "head"),
-            ("mixamorig:RightToe_End", "head"),
+            ("mixamorig:LeftFoot", "sole"),  # no heel bone: the sole, found from the walk (tests/test_mocap.py)
+            ("mixamorig:RightToeBase", "sole"),
         ),
         (
             [f"mixamorig:{s}{b}" for s in ("Left", "Right") for b in ("Foot", "ToeBase", "Toe_End", "Heel")],
             "Mixamo",
             ("mixamorig:LeftHeel", "head"),
-            ("mixamorig:RightToe_End", "head"),
+            ("mixamorig:RightToeBase", "sole"),
         ),
         (
             ["Hips"] + [f"{b}_{s}" for s in "lr" for b in ("Thigh", "Calf", "Foot", "Ball", "Heel")],
             "Generic names",
             ("Heel_l", "head"),
-            ("Ball_r", "tail"),
+            ("Ball_r", "sole"),
         ),
         (
             ["pelvis"]
             + [f"{s}_{b}" for s in ("Left", "Right") for b in ("UpperLeg", "LowerLeg", "Foot", "Toes", "ToeEnd")],
             "Generic names",
-            ("Left_Toes", "head"),
-            ("Right_ToeEnd", "head"),
+            ("Left_Foot", "sole"),
+            ("Right_Toes", "sole"),
         ),
     ],
 )

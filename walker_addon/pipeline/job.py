@@ -168,7 +168,7 @@ def _derive_soles(job):
     fronts = [bone_point(rig, mats, t, "head" if invented_tail(rig, t) else "tail") for _, t in feet]
     joints = np.stack([foot_mats[..., :3, 3], toe_mats[..., :3, 3], np.stack(fronts, 1)], 2)
     up, forward = job.upright.T @ np.array([0.0, 0.0, 1.0]), job.upright.T @ np.array([1.0, 0.0, 0.0])
-    heel, toe, _ = soles(foot_mats, toe_mats, joints, up, forward)
+    heel, toe = soles(foot_mats, toe_mats, joints, up, forward)
     found = {"left_heel": (feet[0][0], heel[0]), "left_toe": (feet[0][1], toe[0])}
     found |= {"right_heel": (feet[1][0], heel[1]), "right_toe": (feet[1][1], toe[1])}
     for role in roles:

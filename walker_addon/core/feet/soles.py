@@ -1,11 +1,11 @@
 """Sole points from the motion, for rigs with no bone on the ground under the heel and toes.
 
-A motion-capture skeleton (BVH, Mixamo) has joints inside the foot: the ankle some centimetres
-over the floor, the ball of the foot near it, and no heel. Its sole is found from the flat walk's
-stance: the walk's ground is the height at which the planted foot's lowest joint rests (gait.rest_height,
-which a one-frame dip does not move), the heel is the point on that ground under
-the ankle and the toe the point on it under the foot's front (the toe bone's tail where the rig has
-that point, else its head, the ball), each fixed to its bone as an offset along the bone's axes.
+A motion-capture skeleton (BVH, Mixamo) has joints inside the foot: the ankle some centimetres over
+the floor, the ball of the foot near it, and no heel. Its sole is found from the flat walk's stance:
+the walk's ground is the height at which the planted foot's lowest joint rests (gait.rest_height,
+which noise and a one-frame dip do not move), the heel is the point on that ground under the ankle and
+the toe the point on it under the foot's front (the toe bone's tail where the rig has that point, else
+its head, the ball), each fixed to its bone as an offset along the bone's axes.
 """
 
 import re
@@ -19,7 +19,7 @@ FLAT_RISE = 0.01  # metres: a foot in stance lies flat while its ankle is within
 # The importer first lifts a zero-length End Site's tail a tenth of a file unit, then gives the bone its
 # parent's vector: the two differ by well under this fraction of the parent's length.
 PARENT_LIKE = 0.02
-END_NAME = re.compile(r"(?:^|[:._ -]|[a-z])_?end$", re.IGNORECASE)  # FBX leaf markers: LeftToe_End, HeadTop_End
+END_NAME = re.compile(r"(?:[_ .-][Ee]nd|(?<=[a-z])End)$")  # FBX leaf markers: LeftToe_End, HeadTop_End, ToeEnd
 
 
 def invented_tail(rig, bone):
@@ -33,8 +33,8 @@ def invented_tail(rig, bone):
     parent = int(rig.parents[bone])
     if parent < 0:
         return False
-    own, up = rig.rest[bone][:3, 1] * rig.lengths[bone], rig.rest[parent][:3, 1] * rig.lengths[parent]
-    return bool(np.linalg.norm(own - up) <= PARENT_LIKE * rig.lengths[parent])
+    own, theirs = rig.rest[bone][:3, 1] * rig.lengths[bone], rig.rest[parent][:3, 1] * rig.lengths[parent]
+    return bool(np.linalg.norm(own - theirs) <= PARENT_LIKE * rig.lengths[parent])
 
 
 def stance(ankle_forward):
@@ -48,15 +48,15 @@ def stance(ankle_forward):
 
 
 def soles(foot_mats, toe_mats, joints, up, forward):
-    """The sole points of the flat walk's two feet, and its ground.
+    """The sole points of the flat walk's two feet.
 
     foot_mats, toe_mats: (n, 2, 4, 4) armature-space pose matrices of each foot's foot and toe bones over
     one cycle; joints: (n, 2, 3, 3) each foot's ankle, ball and front (the toe bone's tail where the rig
     has it, else the ball again); up, forward: (3,) the walk's up and forward in armature space, as
     long as the armature's scale, so that heights are in world units.
-    Returns (heel, toe, ground): heel (2, 3) offsets in the foot bones' frames and toe (2, 3) in the toe
-    bones', of the points on the ground under the ankle and under the front, as a median over the
-    frames each foot lies flat in stance; ground (2,) the height each foot rests at (gait.rest_height).
+    Returns (heel, toe): heel (2, 3) offsets in the foot bones' frames and toe (2, 3) in the toe bones',
+    of the points on each foot's ground (the height it rests at, gait.rest_height) under the ankle and
+    under the front, as a median over the frames the foot lies flat in stance (NaN where it never does).
     """
     heights = joints @ up  # (n, 2, 3)
     in_stance = stance(joints[:, :, 0] @ forward)
@@ -67,7 +67,7 @@ def soles(foot_mats, toe_mats, joints, up, forward):
     on_ground = joints - drop[..., None] * up  # each joint dropped onto its foot's ground
     heel = _local(foot_mats, on_ground[:, :, 0])
     toe = _local(toe_mats, on_ground[:, :, 2])
-    return _median_per_foot(heel, flat), _median_per_foot(toe, flat), ground
+    return _median_per_foot(heel, flat), _median_per_foot(toe, flat)
 
 
 def _local(mats, points):

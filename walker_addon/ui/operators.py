@@ -167,7 +167,7 @@ class WALKER_OT_assign_walks(bpy.types.Operator):
 
 
 class WALKER_OT_detect_contacts(bpy.types.Operator):
-    """Fill in the heel and toe points from the rig's bone names (Walker demo, Rigify)"""
+    """Fill in the heel and toe points from the rig's bone names; a rig with no heel bone gets Sole points"""
 
     bl_idname = "walker.detect_contacts"
     bl_label = "Detect Heel and Toe"

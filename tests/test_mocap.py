@@ -54,14 +54,14 @@ def derived(job):
 
 def assert_soles_on_the_floor(ob, walks, job, heel_joint, toe_joint):
     """As Blender plays the whole take, on the frames each foot lies flat (but the one it dips on): the
-    heel point on the floor (height 0) under `heel_joint`'s head and the toe point on it under
-    `toe_joint`'s head (bone names with {side} for Left or Right), within 5 mm."""
+    heel point on the floor (height 0) under `heel_joint` and the toe point on it under `toe_joint`
+    (points "BONE:head|tail", with {side} for Left or Right), within 5 mm."""
     points = derived(job)
     walks["flat"].use_frame_range = False  # the flat walk plays the whole take
     try:
         for j, side in enumerate(SIDES):
             frames = [f for f in mocap.flat_stance_frames(j) if f != DIP[0] + 1]
-            joints = {r: (heel_joint if "heel" in r else toe_joint).format(side=side) + ":head" for r in points}
+            joints = {r: (heel_joint if "heel" in r else toe_joint).format(side=side) for r in points}
             sole = contact_points(ob, points, frames)[:, 2 * j : 2 * j + 2]
             over = contact_points(ob, joints, frames)[:, 2 * j : 2 * j + 2]
             assert np.abs(sole[..., 2]).max() < LIMIT, side
@@ -70,16 +70,21 @@ def assert_soles_on_the_floor(ob, walks, job, heel_joint, toe_joint):
         walks["flat"].use_frame_range = True
 
 
-def test_bvh_legs_and_soles_are_found_from_the_hierarchy_and_the_stance(clean_bpy):
-    ob, walks = bvh_rig()
+@pytest.mark.parametrize("toe_end, front", [((0, 0, 0), "head"), ((0, 0, mocap.TOE_LENGTH), "tail")])
+def test_bvh_legs_and_soles_are_found_from_the_hierarchy_and_the_stance(clean_bpy, toe_end, front):
+    """A LaFAN1-like take, its toes' End Sites of zero length: the toe point under the ball (the toe
+    bone's head); a CMU-like one, its End Sites at the tips of the toes: under the tip (its tail)."""
+    ob = mocap.import_bvh(mocap.bvh_text(mocap.walk_take(dip=DIP, noise=0.1), toe_end=toe_end))
+    walks = mocap.cut_walks(ob)
     job = prepare(ob, *mocap.course(), walks, Settings())
     legs, bones = found(job)
     assert legs == [(f"{s}UpLeg", f"{s}Leg", f"{s}Foot", f"{s}Toe") for s in SIDES]
     assert bones == {"left_heel": "LeftFoot", "left_toe": "LeftToe", "right_heel": "RightFoot", "right_toe": "RightToe"}
     # Blender's importer makes a zero-length End Site's bone tail up, as long as its parent and along it
-    assert invented_tail(job.rig, job.rig.index("LeftToe")) and not invented_tail(job.rig, job.rig.index("LeftFoot"))
+    assert invented_tail(job.rig, job.rig.index("LeftToe")) == (front == "head")
+    assert not invented_tail(job.rig, job.rig.index("LeftFoot"))
     assert all(not isinstance(end, str) for _, end in job.contacts.values())  # derived, neither head nor tail
-    assert_soles_on_the_floor(ob, walks, job, "{side}Foot", "{side}Toe")  # the ball is the furthest point it has
+    assert_soles_on_the_floor(ob, walks, job, "{side}Foot:head", "{side}Toe:" + front)
 
 
 def test_mixamo_legs_and_soles_are_found_past_the_end_leaves(clean_bpy, tmp_path):
@@ -98,7 +103,7 @@ def test_mixamo_legs_and_soles_are_found_past_the_end_leaves(clean_bpy, tmp_path
     assert not invented_tail(job.rig, job.rig.index("mixamorig:LeftToeBase"))
     assert job.preset == "Mixamo"
     # the toe point under the tip of the toes (the End leaf's head, the toe bone's tail)
-    assert_soles_on_the_floor(ob, walks, job, "mixamorig:{side}Foot", "mixamorig:{side}Toe_End")
+    assert_soles_on_the_floor(ob, walks, job, "mixamorig:{side}Foot:head", "mixamorig:{side}Toe_End:head")
 
 
 @pytest.mark.parametrize("dip", [(5, 0, 3.0), (20, 1, 6.0)])

@@ -93,13 +93,17 @@ def planted(grid, contacts, forward, drift, stride_value, normal):
     return (down, down & (heights.max(axis=2) < FLAT_HEIGHT), heights.min(axis=2)), ground
 
 
+REST_QUANTILE = 25  # percent: a foot rests at the lower quartile of its lowest point's heights while still
+
+
 def rest_height(lowest, still):
     """(2,) a walk's own ground under each foot: the height at which the foot rests when planted, the
-    median over the frames it is still of its lowest point's height (lowest, still: (n, 2)), so that
-    noise or a point dipping for a frame does not move it; the foot's lowest height of the cycle where
-    it is never still."""
+    lower quartile over the frames it is still of its lowest point's height (lowest, still: (n, 2)):
+    noise or a point dipping for a frame does not move it, as it would the lowest, and a foot that
+    rocks in stance (a leg out of time with its body) rests where it comes down, which the median
+    puts above; the foot's lowest height of the cycle where it is never still."""
     out = lowest.min(axis=0)
     for j in range(lowest.shape[1]):
         if still[:, j].any():
-            out[j] = np.median(lowest[still[:, j], j])
+            out[j] = np.percentile(lowest[still[:, j], j], REST_QUANTILE)
     return out

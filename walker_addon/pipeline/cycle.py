@@ -78,7 +78,8 @@ def read_take(ob, take, frames, contacts):
     _check_frames(take, span, frames)
     rig = read.rig(ob)
     _, points = names.resolve_contacts(rig.names, contacts)
-    contact = [(rig.index(b), end) for b, end in (points[r] for r in CONTACT_ROLES)]
+    # a sole point (derived at bake time from a walk's stance) stands still with its bone's head in stance
+    contact = [(rig.index(b), "head" if end == names.SOLE else end) for b, end in (points[r] for r in CONTACT_ROLES)]
     root = _root(ob, take, rig, curves, contact)
     read.check_chain(ob, rig, [b for b, _ in contact])  # the feet found as Blender plays the take
     turn = (rig.names[root], _rotation(rig.modes[root]))  # keyed by the cut even where the take does not

@@ -5,7 +5,7 @@
     blender -b IN.blend --python scripts/bake_cli.py -- --out OUT.blend [options]
     python scripts/bake_cli.py batch JOBS.toml [--workers N] [--scheduler ADDRESS] [--skip-existing]
                                               [--flamenco-job FILE.json]
-    python scripts/bake_cli.py cycle --blend IN.blend --armature A --action TAKE --out OUT.blend [options]
+    python scripts/bake_cli.py cycle --blend IN.blend [--armature A] [--action TAKE] --out OUT.blend [options]
 
 Exit codes: 0 baked, 2 bad input (one line on stderr), 1 unexpected failure, 130 interrupted (Ctrl-C),
 143 terminated (SIGTERM);

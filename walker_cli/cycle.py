@@ -1,6 +1,6 @@
 """`bake_cli.py cycle`: a walk cycle cut from a take (walker_addon/pipeline/cycle.py), saved with the file.
 
-bake_cli.py cycle --blend IN.blend --armature A --action TAKE --out OUT.blend [--name walk_flat]
+bake_cli.py cycle --blend IN.blend [--armature A] [--action TAKE] --out OUT.blend [--name walk_flat]
                   [--frame-start F --frame-end F] [--forward-axis AXIS] [--contacts ...] [--replace]
                   [--report FILE.json]
 """
@@ -16,7 +16,7 @@ def parser():
     p = Parser(prog="bake_cli.py cycle", description="Cut a cyclic base walk out of a take.")
     p.add_argument("--blend", required=True, help="input .blend with the armature and its take; never modified")
     p.add_argument("--armature", help="armature object (default: the only armature)")
-    p.add_argument("--action", required=True, metavar="TAKE", help="the take: an Action of the armature")
+    p.add_argument("--action", metavar="TAKE", help="the take: an Action (default: the armature's own, as imported)")
     p.add_argument("--out", required=True, help="output .blend, written atomically")
     p.add_argument("--name", help="name of the new walk cycle Action (default: <TAKE>_cycle)")
     p.add_argument("--frame-start", type=int, help="the cycle's first frame (with --frame-end; default: found)")
@@ -43,9 +43,7 @@ def run(args):
     bake.register_settings(bpy)
     bake.open_blend(bpy, args.blend)
     ob = bake.pick_object(args.armature, "ARMATURE", "armature")
-    take = bpy.data.actions.get(args.action)
-    if take is None:
-        raise InputError(f"--action '{args.action}': no Action of that name in the file")
+    take = _take(bpy, ob, args.action)
     cycle = make(ob, take, args)
     figures = {
         "action": cycle.action.name,
@@ -64,6 +62,23 @@ def run(args):
         f"{cycle.speed:.2f} m/s, seam's largest jump {cycle.seam_jump * 1000:.1f} mm -> {args.out}"
     )
     return 0
+
+
+def _take(bpy, ob, name):
+    """The Action named, else the armature's own (an importer assigns the take it makes)."""
+    from walker_addon.blender import read
+
+    if name is None:
+        read.check_object(ob, "ARMATURE", "armature")
+        take = ob.animation_data.action if ob.animation_data else None
+        if take is None:
+            raise InputError(f"give --action: armature '{ob.name}' has no Action of its own to take the cycle from")
+        print(f"walker: action: '{take.name}' (the armature's own)")
+        return take
+    take = bpy.data.actions.get(name)
+    if take is None:
+        raise InputError(f"--action '{name}': no Action of that name in the file")
+    return take
 
 
 def make(ob, take, args):

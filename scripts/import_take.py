@@ -36,18 +36,17 @@ def main(argv=None):
     import bpy
 
     if args.blend:
-        bpy.ops.wm.open_mainfile(filepath=args.blend, use_scripts=False)
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(args.blend), use_scripts=False)
     else:
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     before = set(bpy.data.objects)
+    path = os.path.abspath(args.take)  # Blender takes a relative path from $PWD, not the process's folder
     try:
         with held_output():
             if kind == ".bvh":
-                bpy.ops.import_anim.bvh(
-                    filepath=args.take, global_scale=args.scale, frame_start=1, update_scene_fps=True
-                )
+                bpy.ops.import_anim.bvh(filepath=path, global_scale=args.scale, frame_start=1, update_scene_fps=True)
             else:
-                bpy.ops.import_scene.fbx(filepath=args.take)
+                bpy.ops.import_scene.fbx(filepath=path)
     except RuntimeError as exc:  # the importer's own error, or its traceback's last line (a file it cannot parse)
         why = [line for line in str(exc).splitlines() if line.strip() and not line.startswith("Location:")][-1]
         return fail(f"Blender's importer cannot read '{args.take}' ({why.removeprefix('Error: ')}); give a take's file")

@@ -31,10 +31,12 @@ def readme_commands():
 
 
 def run(command, folder):
-    """A README command in `folder`: `python` is this Python, `scripts/` the repository's."""
+    """A README command in `folder`, as a shell runs it there (Blender 4.5 takes relative paths from
+    $PWD): `python` is this Python, `scripts/` the repository's."""
     assert command[0] == "python" and command[1].startswith("scripts/"), command
     argv = [sys.executable, os.path.join(ROOT, command[1]), *command[2:]]
-    return subprocess.run(argv, capture_output=True, text=True, cwd=folder, timeout=600)
+    env = os.environ | {"PWD": str(folder)}
+    return subprocess.run(argv, capture_output=True, text=True, cwd=folder, env=env, timeout=600)
 
 
 def shot(folder):

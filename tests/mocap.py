@@ -111,37 +111,65 @@ def walk_take(cycles=5, dip=None, noise=0.0, seed=0):
     return np.concatenate(rows, 1)
 
 
-def _joint(name, offset, body, indent):
-    pad = "  " * indent
+LEG = ("UpLeg", "Leg", "Foot", "Toe")  # walk_take's leg joints, each side, in its columns' order
+JOINTS = ("Hips", *(f"{side}{j}" for side in ("Left", "Right") for j in LEG), "Spine", "Spine1", "Head")
+
+
+def _skeleton(toe_end, toe, nub, sides, front):
+    """The joints under the hips: each (name, offset, [joints under it] or its End Site's offset)."""
+
+    def leg(side, at=(0, 0)):
+        ball = (0, -ANKLE_HEIGHT, FOOT_LENGTH)
+        tip = [(f"{side}ToeNub", toe_end, (0, 0, 0))] if nub else toe_end
+        foot = (f"{side}Foot", (0, -SHIN, 0), [(f"{side}Toe", ball, tip)] if toe else ball)
+        hip = (HIP_WIDTH if "Left" in side else -HIP_WIDTH, *at)
+        return (f"{side}UpLeg", hip, [(f"{side}Leg", (0, -THIGH, 0), [foot])])
+
+    # front legs hang from Spine1 with their hips at the hips' height, 4 FOOT_LENGTHs ahead
+    chest = [("Head", (0, 25, 0), (0, 15, 0))] + [leg(f"Front{side}", (-30, 4 * FOOT_LENGTH)) for side in front]
+    return [leg(side) for side in sides] + [("Spine", (0, 10, 0), [("Spine1", (0, 20, 0), chest)])]
+
+
+def _offset(offset):
+    return f"  OFFSET {offset[0]:g} {offset[1]:g} {offset[2]:g}\n"
+
+
+def _joint_text(joint, names, order):
+    """A joint's text, its name renamed by `names`, appending the joints it holds to `order` as they come."""
+    name, offset, below = joint
+    order.append(name)
+    inner = (
+        "".join(_joint_text(j, names, order) for j in below)
+        if isinstance(below, list)
+        else f"End Site\n{{\n{_offset(below)}}}\n"
+    )
     return (
-        f"{pad}JOINT {name}\n{pad}{{\n{pad}  OFFSET {offset[0]:g} {offset[1]:g} {offset[2]:g}\n"
-        f"{pad}  CHANNELS 3 Zrotation Xrotation Yrotation\n{body}{pad}}}\n"
+        f"JOINT {names.get(name, name)}\n{{\n{_offset(offset)}  CHANNELS 3 Zrotation Xrotation Yrotation\n{inner}}}\n"
     )
 
 
-def _end(offset, indent):
-    pad = "  " * indent
-    return f"{pad}End Site\n{pad}{{\n{pad}  OFFSET {offset[0]:g} {offset[1]:g} {offset[2]:g}\n{pad}}}\n"
-
-
-def bvh_text(motion, toe_end=(0.0, 0.0, 0.0)):
+def bvh_text(motion, toe_end=(0.0, 0.0, 0.0), names=None, toe=True, nub=False, sides=("Left", "Right"), front=()):
     """The BVH file's text: Hips > {Left,Right}UpLeg > Leg > Foot > Toe > End Site (`toe_end`, zero
-    length as in LaFAN1 by default), and Spine > Spine1 > Head; the character faces +Z, left is +X."""
-    legs = ""
-    for side, x in (("Left", HIP_WIDTH), ("Right", -HIP_WIDTH)):
-        toe = _joint(f"{side}Toe", (0, -ANKLE_HEIGHT, FOOT_LENGTH), _end(toe_end, 6), 5)
-        foot = _joint(f"{side}Foot", (0, -SHIN, 0), toe, 4)
-        leg = _joint(f"{side}Leg", (0, -THIGH, 0), foot, 3)
-        legs += _joint(f"{side}UpLeg", (x, 0, 0), leg, 2)
-    spine = _joint(
-        "Spine", (0, 10, 0), _joint("Spine1", (0, 20, 0), _joint("Head", (0, 25, 0), _end((0, 15, 0), 5), 4), 3), 2
-    )
+    length as in LaFAN1 by default), and Spine > Spine1 > Head; the character faces +Z, left is +X.
+
+    Other skeletons: `names` renames joints ({"LeftUpLeg": "Bip01 L Thigh", ...}, "LeftToeNub" too);
+    toe=False has no toe joint, the foot's End Site at the ball (MocapBank); nub adds a joint past the
+    toe at `toe_end`, its End Site of zero length (a 3ds Max Biped's Toe0Nub); `sides` is the order
+    the legs come in the file; `front` ("Left", "Right") adds front legs (FrontLeftUpLeg, ...) walking
+    as the hind ones do (a quadruped)."""
+    names, order = names or {}, []
+    joints = "".join(_joint_text(j, names, order) for j in _skeleton(toe_end, toe, nub, sides, front))
     header = (
-        "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n"
-        "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n" + legs + spine + "}\n"
+        f"HIERARCHY\nROOT {names.get('Hips', 'Hips')}\n{{\n  OFFSET 0 0 0\n"
+        "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n" + joints + "}\n"
     )
-    lines = "\n".join(" ".join(f"{v:.5f}" for v in row) for row in motion)
-    return header + f"MOTION\nFrames: {len(motion)}\nFrame Time: {1 / FPS:.8f}\n{lines}\n"
+    columns = dict(zip(JOINTS, np.split(motion, np.cumsum([6] + [3] * (len(JOINTS) - 2)), axis=1)))
+    nub_channels = np.zeros((len(motion), 3))
+    rows = np.concatenate(
+        [columns["Hips"]] + [columns.get(j.removeprefix("Front"), nub_channels) for j in order], axis=1
+    )
+    lines = "\n".join(" ".join(f"{v:.5f}" for v in row) for row in rows)
+    return header + f"MOTION\nFrames: {len(rows)}\nFrame Time: {1 / FPS:.8f}\n{lines}\n"
 
 
 def import_bvh(text, name="Take"):

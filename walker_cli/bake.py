@@ -340,12 +340,13 @@ def settings_for(args, saved):
 
 def bake_one(bake, settings):
     """One walker's bake, with its Settings."""
+    from walker_addon.core.names import source_text
     from walker_addon.pipeline.history import bake_recorded
 
     args = bake.args
     result = bake_recorded(bake.armature, bake.terrain, bake.path, bake.walks, settings)
     if not args.contacts:
-        print(f"walker: heel and toe points: the {result.report['summary']['contacts']} bone names")
+        print(f"walker: heel and toe points: {source_text(result.report['summary']['contacts'])}")
     for w in result.warnings:
         print(f"walker: warning: {w}", file=sys.stderr)
     for note in result.notes:

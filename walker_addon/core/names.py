@@ -105,6 +105,13 @@ def _unique_matches(names, patterns_by_role):
 
 ENDS = ("head", "tail")
 SOLE = "sole"  # a point on the walks' ground that Walker derives from the motion (core/feet/soles.py)
+HIERARCHY = "found from the hierarchy"  # where the points came from for a rig whose names no preset knows
+
+
+def source_text(source):
+    """Where the heel and toe points came from, as the command line says it: 'the Mixamo bone names',
+    or the legs found from the hierarchy."""
+    return source if source.startswith(HIERARCHY) else f"the {source} bone names"
 
 
 def parse_point(spec, bone_names, role):

@@ -45,7 +45,7 @@ class Summary:
     strides: dict  # role -> metres per cycle (None where not derived), for each walk given
     seconds: float
     casts: int  # ray casts made
-    contacts: str  # the preset (or "given") the heel and toe points came from
+    contacts: str  # the preset (or "given", or the legs names.HIERARCHY) the heel and toe points came from
     points: dict  # role -> the point as --contacts names it ("BONE:head", or "BONE:X/Y/Z" as derived)
     warnings: list
     simplify: dict | None = None

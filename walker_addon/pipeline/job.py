@@ -11,11 +11,13 @@ from ..choices import AXES, HOLES, VERIFY
 from ..core import gait, names, sync
 from ..core.errors import WalkerError
 from ..core.feet.channels import rotation_prop
+from ..core.feet.hierarchy import chain_text, find_chains
 from ..core.feet.legs import feet_and_toes, find_legs
 from ..core.feet.soles import invented_tail, soles
 from ..core.fk import armature_matrices, bone_point
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import PROPS, ROLES, Layout
+from ..core.rotations import unit
 from .settings import Settings
 
 MAX_CYCLE = 5_000  # frames: a walk cycle is about a second; 5,000 frames is over 3 minutes at 24 fps
@@ -121,9 +123,14 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)
     rig = read.rig(armature)
-    preset, points = names.resolve_contacts(rig.names, settings.contacts)
-    read.check_chain(armature, rig, [rig.index(bone) for bone, _ in points.values()])
+    upright = tilt @ np.diag(np.array(armature.matrix_basis.to_scale()))
     curves = _walk_curves(armature, walks, warnings)
+    ranges = _ranges(walks, curves)
+    if settings.contacts or names.match_rig(rig.names) is not None:
+        preset, points = names.resolve_contacts(rig.names, settings.contacts)
+    else:
+        preset, points = _hierarchy_contacts(armature, rig, curves["flat"], ranges[0], upright)
+    read.check_chain(armature, rig, [rig.index(bone) for bone, _ in points.values()])
     contacts = {r: (rig.index(b), end) for r, (b, end) in points.items()}
     _check_real_points(rig, contacts)
     legs, layout = _legs_and_layout(armature, settings, rig, contacts, curves, warnings)
@@ -138,9 +145,9 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         curves=curves,
         layout=layout,
         legs=legs,
-        ranges=_ranges(walks, curves),
+        ranges=ranges,
         tilt=tilt,
-        upright=tilt @ np.diag(np.array(armature.matrix_basis.to_scale())),
+        upright=upright,
         terrain=terrain,
         ground=read.ground(terrain, depsgraph),
         route=read.route(path, depsgraph, warnings),
@@ -150,6 +157,38 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     )
     _derive_soles(job)
     return job
+
+
+def _hierarchy_contacts(armature, rig, curves, frame_range, upright):
+    """(the legs found as the report says them, {role: (bone, SOLE)}) of a rig whose names no preset
+    knows: its two legs found from the hierarchy and the flat walk (core/feet/hierarchy.py), the heel
+    on each foot bone and the toe on its toe bone (the foot bone where it has none)."""
+    up, left = (unit(np.linalg.solve(upright, axis)) for axis in np.eye(3)[[2, 1]])
+    legs = find_chains(rig, _cycle_matrices(rig, curves, frame_range), up, left)
+    found = "; ".join(chain_text(rig, leg) for leg in legs) or "none"
+    if len(legs) != 2:
+        raise WalkerError(
+            f"armature '{armature.name}': cannot find heel and toe bones by name, nor two legs in its "
+            f"hierarchy (chains of three or more bones down to its lowest moving leaves; found "
+            f"{len(legs)}: {found}); pass --contacts left_heel=BONE:sole,left_toe=BONE:sole,"
+            f"right_heel=BONE:sole,right_toe=BONE:sole with each foot's ankle bone and toe bone"
+        )
+    points = {}
+    for side, leg in zip(("left", "right"), legs):
+        toe = leg.foot if leg.toe is None else leg.toe
+        points |= {f"{side}_heel": (rig.names[leg.foot], names.SOLE), f"{side}_toe": (rig.names[toe], names.SOLE)}
+    text = ", ".join(f"{side} leg {chain_text(rig, leg)}" for side, leg in zip(("left", "right"), legs))
+    return f"{names.HIERARCHY}: {text}", points
+
+
+def _cycle_matrices(rig, curves, frame_range):
+    """(n, B, 4, 4) every bone's armature-space pose matrix over one cycle of a walk, about a frame apart."""
+    layout = Layout(sorted({(b, p) for b, p, _ in curves}, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))))
+    fs, fe = frame_range
+    times = fs + gait.stride_grid(fe - fs) * (fe - fs)
+    pose, _ = layout.assemble(read.CurveSampler(curves)(times), len(times))
+    mats = armature_matrices(rig, layout, pose, range(len(rig.names)))
+    return np.stack([mats[b] for b in range(len(rig.names))], 1)
 
 
 def _check_real_points(rig, contacts):

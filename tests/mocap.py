@@ -115,7 +115,7 @@ LEG = ("UpLeg", "Leg", "Foot", "Toe")  # walk_take's leg joints, each side, in i
 JOINTS = ("Hips", *(f"{side}{j}" for side in ("Left", "Right") for j in LEG), "Spine", "Spine1", "Head")
 
 
-def _skeleton(toe_end, toe, nub, sides, front):
+def _skeleton(toe_end, toe, nub, sides, front, hip_joint):
     """The joints under the hips: each (name, offset, [joints under it] or its End Site's offset)."""
 
     def leg(side, at=(0, 0)):
@@ -123,7 +123,8 @@ def _skeleton(toe_end, toe, nub, sides, front):
         tip = [(f"{side}ToeNub", toe_end, (0, 0, 0))] if nub else toe_end
         foot = (f"{side}Foot", (0, -SHIN, 0), [(f"{side}Toe", ball, tip)] if toe else ball)
         hip = (HIP_WIDTH if "Left" in side else -HIP_WIDTH, *at)
-        return (f"{side}UpLeg", hip, [(f"{side}Leg", (0, -THIGH, 0), [foot])])
+        thigh = (f"{side}UpLeg", hip, [(f"{side}Leg", (0, -THIGH, 0), [foot])])
+        return (f"{side}HipJoint", (0, 0, 0), [thigh]) if hip_joint else thigh
 
     # front legs hang from Spine1 with their hips at the hips' height, 4 FOOT_LENGTHs ahead
     chest = [("Head", (0, 25, 0), (0, 15, 0))] + [leg(f"Front{side}", (-30, 4 * FOOT_LENGTH)) for side in front]
@@ -148,7 +149,9 @@ def _joint_text(joint, names, order):
     )
 
 
-def bvh_text(motion, toe_end=(0.0, 0.0, 0.0), names=None, toe=True, nub=False, sides=("Left", "Right"), front=()):
+def bvh_text(
+    motion, toe_end=(0.0, 0.0, 0.0), names=None, toe=True, nub=False, sides=("Left", "Right"), front=(), hip_joint=False
+):
     """The BVH file's text: Hips > {Left,Right}UpLeg > Leg > Foot > Toe > End Site (`toe_end`, zero
     length as in LaFAN1 by default), and Spine > Spine1 > Head; the character faces +Z, left is +X.
 
@@ -156,9 +159,10 @@ def bvh_text(motion, toe_end=(0.0, 0.0, 0.0), names=None, toe=True, nub=False, s
     toe=False has no toe joint, the foot's End Site at the ball (MocapBank); nub adds a joint past the
     toe at `toe_end`, its End Site of zero length (a 3ds Max Biped's Toe0Nub); `sides` is the order
     the legs come in the file; `front` ("Left", "Right") adds front legs (FrontLeftUpLeg, ...) walking
-    as the hind ones do (a quadruped)."""
+    as the hind ones do (a quadruped); hip_joint puts a bone from the hips to each thigh, as CMU's
+    LHipJoint (and {side}HipJoint's channels, like a nub's, are zero)."""
     names, order = names or {}, []
-    joints = "".join(_joint_text(j, names, order) for j in _skeleton(toe_end, toe, nub, sides, front))
+    joints = "".join(_joint_text(j, names, order) for j in _skeleton(toe_end, toe, nub, sides, front, hip_joint))
     header = (
         f"HIERARCHY\nROOT {names.get('Hips', 'Hips')}\n{{\n  OFFSET 0 0 0\n"
         "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n" + joints + "}\n"

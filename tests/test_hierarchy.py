@@ -1,6 +1,7 @@
 """Legs found from the hierarchy and the motion where no preset's bone names match: BVH takes written
 with a 3ds Max Biped's names (a Toe0Nub past the toes), a MocapBank skeleton's (no toe joint) and
-arbitrary ones (j0, j1, ..., the right leg first in the file), imported with Blender's BVH importer;
+arbitrary ones (j0, j1, ..., the right leg first in the file) and a CMU-like one (a bone from the hips
+to each thigh) with names no preset knows, imported with Blender's BVH importer;
 the legs asserted by name, and bakes on a bumpy terrain played by Blender on every frame. A rig with
 one leg or four is refused."""
 
@@ -39,10 +40,17 @@ ARBITRARY = {
         ["Hips", *(f"Right{j}" for j in mocap.LEG), *(f"Left{j}" for j in mocap.LEG), "Spine", "Spine1", "Head"]
     )
 }
+# a CMU-like skeleton (a bone from the hips to each thigh, LHipJoint) with names no preset knows
+CMU_LIKE = {
+    f"{side}{joint}": f"{side[0]}{short}"
+    for side in ("Left", "Right")
+    for joint, short in (("HipJoint", "hj"), ("UpLeg", "a"), ("Leg", "b"), ("Foot", "c"), ("Toe", "d"))
+}
 SKELETONS = {
     "biped": dict(names=BIPED, nub=True, toe_end=(0, 0, mocap.TOE_LENGTH)),
     "mocapbank": dict(names=MOCAPBANK, toe=False),
     "arbitrary": dict(names=ARBITRARY, sides=("Right", "Left")),
+    "hip joints": dict(names=CMU_LIKE, hip_joint=True),
 }
 LEGS = {  # each side's thigh, shin, foot and toe (None: the foot bone carries the toe point)
     "biped": [
@@ -50,6 +58,7 @@ LEGS = {  # each side's thigh, shin, foot and toe (None: the foot bone carries t
     ],  # '_' for ' ', as imported
     "mocapbank": [(f"{s}Hip", f"{s}Knee", f"{s}Ankle", None) for s in ("Left", "Right")],
     "arbitrary": [("j5", "j6", "j7", "j8"), ("j1", "j2", "j3", "j4")],
+    "hip joints": [tuple(f"{s}{b}" for b in "abcd") for s in "LR"],  # the thigh under the hip joint's bone
 }
 
 

@@ -115,13 +115,13 @@ LEG = ("UpLeg", "Leg", "Foot", "Toe")  # walk_take's leg joints, each side, in i
 JOINTS = ("Hips", *(f"{side}{j}" for side in ("Left", "Right") for j in LEG), "Spine", "Spine1", "Head")
 
 
-def _skeleton(toe_end, toe, nub, sides, front, hip_joint):
+def _skeleton(toe_end, toe, nub, sides, front, hip_joint, foot_end):
     """The joints under the hips: each (name, offset, [joints under it] or its End Site's offset)."""
 
     def leg(side, at=(0, 0)):
         ball = (0, -ANKLE_HEIGHT, FOOT_LENGTH)
         tip = [(f"{side}ToeNub", toe_end, (0, 0, 0))] if nub else toe_end
-        foot = (f"{side}Foot", (0, -SHIN, 0), [(f"{side}Toe", ball, tip)] if toe else ball)
+        foot = (f"{side}Foot", (0, -SHIN, 0), [(f"{side}Toe", ball, tip)] if toe else foot_end or ball)
         hip = (HIP_WIDTH if "Left" in side else -HIP_WIDTH, *at)
         thigh = (f"{side}UpLeg", hip, [(f"{side}Leg", (0, -THIGH, 0), [foot])])
         return (f"{side}HipJoint", (0, 0, 0), [thigh]) if hip_joint else thigh
@@ -150,19 +150,29 @@ def _joint_text(joint, names, order):
 
 
 def bvh_text(
-    motion, toe_end=(0.0, 0.0, 0.0), names=None, toe=True, nub=False, sides=("Left", "Right"), front=(), hip_joint=False
+    motion,
+    toe_end=(0.0, 0.0, 0.0),
+    names=None,
+    toe=True,
+    nub=False,
+    sides=("Left", "Right"),
+    front=(),
+    hip_joint=False,
+    foot_end=None,
 ):
     """The BVH file's text: Hips > {Left,Right}UpLeg > Leg > Foot > Toe > End Site (`toe_end`, zero
     length as in LaFAN1 by default), and Spine > Spine1 > Head; the character faces +Z, left is +X.
 
     Other skeletons: `names` renames joints ({"LeftUpLeg": "Bip01 L Thigh", ...}, "LeftToeNub" too);
-    toe=False has no toe joint, the foot's End Site at the ball (MocapBank); nub adds a joint past the
-    toe at `toe_end`, its End Site of zero length (a 3ds Max Biped's Toe0Nub); `sides` is the order
-    the legs come in the file; `front` ("Left", "Right") adds front legs (FrontLeftUpLeg, ...) walking
-    as the hind ones do (a quadruped); hip_joint puts a bone from the hips to each thigh, as CMU's
-    LHipJoint (and {side}HipJoint's channels, like a nub's, are zero)."""
+    toe=False has no toe joint, the foot's End Site at `foot_end`, else at the ball (MocapBank); nub
+    adds a joint past the toe at `toe_end`, its End Site of zero length (a 3ds Max Biped's Toe0Nub);
+    `sides` is the order the legs come in the file; `front` ("Left", "Right") adds front legs
+    (FrontLeftUpLeg, ...) walking as the hind ones do (a quadruped); hip_joint puts a bone from the
+    hips to each thigh, as CMU's LHipJoint (its channels, like a nub's, are zero)."""
     names, order = names or {}, []
-    joints = "".join(_joint_text(j, names, order) for j in _skeleton(toe_end, toe, nub, sides, front, hip_joint))
+    joints = "".join(
+        _joint_text(j, names, order) for j in _skeleton(toe_end, toe, nub, sides, front, hip_joint, foot_end)
+    )
     header = (
         f"HIERARCHY\nROOT {names.get('Hips', 'Hips')}\n{{\n  OFFSET 0 0 0\n"
         "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n" + joints + "}\n"

@@ -145,3 +145,17 @@ def test_the_command_line_says_which_legs_it_found(clean_bpy, tmp_path):
         "RightAnkle",
         "RightAnkle",
     ]
+
+
+def test_a_foot_with_no_toe_and_a_made_up_tail_is_refused(clean_bpy):
+    """A MocapBank-like take whose ankles end in zero-length End Sites: nothing shows where the toes are."""
+    ob, walks = take("mocapbank", foot_end=(0, 0, 0))
+    before = B.written()
+    with pytest.raises(WalkerError) as exc:
+        bake(ob, *mocap.course(), walks, Settings())
+    assert str(exc.value) == (
+        "armature 'Take': the left leg ends at its foot 'LeftAnkle', which has no toe bone and a tail the importer "
+        "made up (a zero-length BVH End Site), so nothing shows where its sole and toes are; pass --contacts with "
+        "its heel and toe as offsets on it (LeftAnkle:X/Y/Z)"
+    )
+    assert B.written() == before and "Take_walk" not in bpy.data.actions

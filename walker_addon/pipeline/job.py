@@ -162,7 +162,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
 def _hierarchy_contacts(armature, rig, curves, frame_range, upright):
     """(the legs found as the report says them, {role: (bone, SOLE)}) of a rig whose names no preset
     knows: its two legs found from the hierarchy and the flat walk (core/feet/hierarchy.py), the heel
-    on each foot bone and the toe on its toe bone (the foot bone where it has none)."""
+    on each foot bone and the toe on its toe bone (the foot bone where it has none, and a real tail)."""
     up, left = (unit(np.linalg.solve(upright, axis)) for axis in np.eye(3)[[2, 1]])
     legs = find_chains(rig, _cycle_matrices(rig, curves, frame_range), up, left)
     found = "; ".join(chain_text(rig, leg) for leg in legs) or "none"
@@ -175,6 +175,13 @@ def _hierarchy_contacts(armature, rig, curves, frame_range, upright):
         )
     points = {}
     for side, leg in zip(("left", "right"), legs):
+        if leg.toe is None and invented_tail(rig, leg.foot):
+            raise WalkerError(
+                f"armature '{armature.name}': the {side} leg ends at its foot '{rig.names[leg.foot]}', which has "
+                f"no toe bone and a tail the importer made up (a zero-length BVH End Site), so nothing shows "
+                f"where its sole and toes are; pass --contacts with its heel and toe as offsets on it "
+                f"({rig.names[leg.foot]}:X/Y/Z)"
+            )
         toe = leg.foot if leg.toe is None else leg.toe
         points |= {f"{side}_heel": (rig.names[leg.foot], names.SOLE), f"{side}_toe": (rig.names[toe], names.SOLE)}
     text = ", ".join(f"{side} leg {chain_text(rig, leg)}" for side, leg in zip(("left", "right"), legs))

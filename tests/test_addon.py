@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 from evaluate import gaps
 from mathutils import Matrix
+from test_hierarchy import take
 
 import walker_addon
 from walker_addon.blender import actions
@@ -394,9 +395,28 @@ def test_detect_contacts_on_the_demo_rig(scene, capfd):
 
 
 def test_detect_contacts_on_unknown_bones_is_an_error(scene):
-    ob = set_rig(contacts=False)
-    assert error_of("detect_contacts").startswith("cannot find heel and toe bones on this armature")
+    ob = set_rig(contacts=False)  # feet that are root bones: no legs in the hierarchy
+    assert error_of("detect_contacts").startswith(
+        "armature 'Hero': cannot find heel and toe bones by name, nor two legs in its hierarchy"
+    )
     assert ob.walker.contacts() is None
+    ob.walker.flat = None  # no walk to find legs with: the names alone
+    assert error_of("detect_contacts").startswith("cannot find heel and toe bones on this armature")
+
+
+def test_detect_contacts_finds_the_legs_of_a_biped_take_from_its_hierarchy(scene, capfd):
+    ob, walks = take("biped")
+    ob.walker.flat = walks["flat"]
+    assert bpy.ops.walker.detect_contacts() == {"FINISHED"}
+    legs = "left leg Bip01_L_Thigh > Bip01_L_Calf > Bip01_L_Foot > Bip01_L_Toe0, right leg Bip01_R_Thigh > "
+    legs += "Bip01_R_Calf > Bip01_R_Foot > Bip01_R_Toe0"
+    assert f"Info: Heel and toe points on the legs found from the hierarchy: {legs}" in capfd.readouterr().out
+    assert ob.walker.contacts() == {
+        "left_heel": "Bip01_L_Foot:sole",
+        "left_toe": "Bip01_L_Toe0:sole",
+        "right_heel": "Bip01_R_Foot:sole",
+        "right_toe": "Bip01_R_Toe0:sole",
+    }
 
 
 def _ranges(out):

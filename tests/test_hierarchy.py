@@ -18,6 +18,7 @@ from test_mocap import DIP, baked_right
 
 from walker_addon.core.errors import WalkerError
 from walker_addon.pipeline import Settings, bake
+from walker_addon.pipeline.cycle import make_cycle
 from walker_addon.pipeline.job import prepare
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -159,3 +160,18 @@ def test_a_foot_with_no_toe_and_a_made_up_tail_is_refused(clean_bpy):
         "its heel and toe as offsets on it (LeftAnkle:X/Y/Z)"
     )
     assert B.written() == before and "Take_walk" not in bpy.data.actions
+
+
+@pytest.mark.parametrize("skeleton", ["lafan", "biped", "mocapbank"])
+def test_a_walk_cycle_cut_from_a_take_bakes_as_the_flat_walk_alone(clean_bpy, skeleton):
+    """`cycle` finds the feet of a take whose legs come from the hierarchy (and of a LaFAN1-like one, whose
+    sole points it took for offsets, a traceback on main): one 32-frame cycle from a left strike, at the
+    take's speed, its seam closed."""
+    motion = mocap.walk_take(cycles=6, noise=0.1)
+    ob = mocap.import_bvh(mocap.bvh_text(motion, **SKELETONS.get(skeleton, {})))
+    made = make_cycle(ob, ob.animation_data.action)
+    from_strike = (made.frames[0] - 1) % mocap.CYCLE  # the take's left foot strikes on frames 1, 33, ...
+    assert made.frames[1] - made.frames[0] == mocap.CYCLE and min(from_strike, mocap.CYCLE - from_strike) <= 2
+    assert abs(made.speed - mocap.STRIDE * mocap.CM * mocap.FPS / mocap.CYCLE) < 0.01 and made.seam_jump < 0.01
+    ob.animation_data.action = made.action
+    baked_right(ob, {"flat": made.action})

@@ -17,7 +17,7 @@ from ..core.grounding import CONTACT_ROLES
 from ..core.pose import PROPS, Layout
 from ..core.rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle, rotation_about_z
 from .cycles import CYCLIC_TOLERANCE
-from .job import _tilt
+from .job import _tilt, find_contacts, upright_of
 
 
 @dataclass
@@ -56,8 +56,8 @@ def make_cycle(ob, take, name=None, frames=None, forward_axis="-Y", contacts=Non
     read.check_object(ob, "ARMATURE", "armature")
     name = name or f"{take.name}_cycle"
     old = takes.check_name(name, take, replace)
-    upright = _tilt(ob, forward_axis) @ np.diag(np.array(ob.matrix_basis.to_scale()))
-    tk = read_take(ob, take, frames, contacts)
+    upright = upright_of(ob, _tilt(ob, forward_axis))
+    tk = read_take(ob, take, frames, contacts, upright)
     fps = scene.render.fps / scene.render.fps_base
     head = tk.mats[tk.root][:, :3, 3] @ upright.T
     a, b = (0, len(tk.frames) - 1) if frames else _find_cycle(take, tk, upright, head, fps)
@@ -71,14 +71,16 @@ def make_cycle(ob, take, name=None, frames=None, forward_axis="-Y", contacts=Non
     return Cycle(action, (int(tk.frames[a]), int(tk.frames[b])), travel * fps / (b - a), jump)
 
 
-def read_take(ob, take, frames, contacts):
+def read_take(ob, take, frames, contacts, upright):
     """The take checked and read on its keyed frames, or the (first, last) `frames` given."""
     curves = takes.take_curves(ob, take)
     span = takes.keyed_frames(curves)
     _check_frames(take, span, frames)
     rig = read.rig(ob)
-    _, points = names.resolve_contacts(rig.names, contacts)
-    contact = [(rig.index(b), end) for b, end in (points[r] for r in CONTACT_ROLES)]
+    _, points = find_contacts(ob, rig, contacts, curves, frames or span, upright)
+    # a sole point is found from a walk cycle's stance, which the take's is not yet: its bone's head
+    # (the ankle, the ball) stands in for it to find the foot strikes
+    contact = [(rig.index(b), "head" if end == names.SOLE else end) for b, end in (points[r] for r in CONTACT_ROLES)]
     root = _root(ob, take, rig, curves, contact)
     read.check_chain(ob, rig, [b for b, _ in contact])  # the feet found as Blender plays the take
     turn = (rig.names[root], _rotation(rig.modes[root]))  # keyed by the cut even where the take does not

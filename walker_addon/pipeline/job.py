@@ -123,13 +123,10 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)
     rig = read.rig(armature)
-    upright = tilt @ np.diag(np.array(armature.matrix_basis.to_scale()))
+    upright = upright_of(armature, tilt)
     curves = _walk_curves(armature, walks, warnings)
     ranges = _ranges(walks, curves)
-    if settings.contacts or names.match_rig(rig.names) is not None:
-        preset, points = names.resolve_contacts(rig.names, settings.contacts)
-    else:
-        preset, points = _hierarchy_contacts(armature, rig, curves["flat"], ranges[0], upright)
+    preset, points = find_contacts(armature, rig, settings.contacts, curves["flat"], ranges[0], upright)
     read.check_chain(armature, rig, [rig.index(bone) for bone, _ in points.values()])
     contacts = {r: (rig.index(b), end) for r, (b, end) in points.items()}
     _check_real_points(rig, contacts)
@@ -157,6 +154,28 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     )
     _derive_soles(job)
     return job
+
+
+def upright_of(armature, tilt):
+    """Armature space into the world's orientation at heading 0: its tilt (_tilt) and scale."""
+    return tilt @ np.diag(np.array(armature.matrix_basis.to_scale()))
+
+
+def find_contacts(armature, rig, given, curves, frame_range, upright):
+    """(where the heel and toe points came from, {role: (bone, end)}): the `given` points, else the first
+    preset's whose names the rig has, else those on the legs found from the hierarchy and the motion of
+    `curves` (a walk's or a take's F-curves) over `frame_range`."""
+    if given or names.match_rig(rig.names) is not None:
+        return names.resolve_contacts(rig.names, given)
+    return _hierarchy_contacts(armature, rig, curves, frame_range, upright)
+
+
+def walk_contacts(armature, flat, forward_axis):
+    """find_contacts for a rig and its flat walk alone (the panel's Detect Heel and Toe)."""
+    curves, _ = read.walk_curves(flat, armature, "flat")
+    read.check_keys(flat, "flat", curves)
+    rig, upright = read.rig(armature), upright_of(armature, _tilt(armature, forward_axis))
+    return find_contacts(armature, rig, None, curves, tuple(flat.frame_range), upright)
 
 
 def _hierarchy_contacts(armature, rig, curves, frame_range, upright):

@@ -5,11 +5,12 @@ import bpy
 from ..blender import actions, read, retarget
 from ..core.errors import WalkerError
 from ..core.grounding import CONTACT_ROLES
-from ..core.names import guess_walks, resolve_contacts
+from ..core.names import guess_walks, match_rig, resolve_contacts
 from ..core.pose import ROLES
 from ..pipeline.bake import analyze
 from ..pipeline.cycle import make_cycle
 from ..pipeline.history import bake_recorded, bake_settings, fill, missing
+from ..pipeline.job import walk_contacts
 from .context import active_armature, reports_errors
 
 
@@ -170,7 +171,7 @@ class WALKER_OT_assign_walks(bpy.types.Operator):
 
 
 class WALKER_OT_detect_contacts(bpy.types.Operator):
-    """Fill in the heel and toe points from the rig's bone names; a rig with no heel bone gets Sole points"""
+    """Fill in the heel and toe points from the bone names, or the legs and flat walk; Sole points if no heel bone"""
 
     bl_idname = "walker.detect_contacts"
     bl_label = "Detect Heel and Toe"
@@ -181,11 +182,17 @@ class WALKER_OT_detect_contacts(bpy.types.Operator):
     @reports_errors
     def execute(self, context):
         ob = context.active_object
-        preset, points = resolve_contacts([b.name for b in ob.data.bones])
+        bone_names = [b.name for b in ob.data.bones]
+        if match_rig(bone_names) is None and ob.walker.flat is not None:
+            found, points = walk_contacts(ob, ob.walker.flat, ob.walker.forward_axis)
+            said = f"Heel and toe points on the legs {found}"
+        else:
+            preset, points = resolve_contacts(bone_names)
+            said = f"Heel and toe points from the {preset} bone names"
         for role in CONTACT_ROLES:
             point = getattr(ob.walker, role)
             point.bone, point.end = points[role]
-        self.report({"INFO"}, f"Heel and toe points from the {preset} bone names")
+        self.report({"INFO"}, said)
         return {"FINISHED"}
 
 

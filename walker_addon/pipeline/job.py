@@ -208,7 +208,8 @@ def _hierarchy_contacts(armature, rig, curves, frame_range, upright):
 
 
 def _cycle_matrices(rig, curves, frame_range):
-    """(n, B, 4, 4) every bone's armature-space pose matrix over one cycle of a walk, about a frame apart."""
+    """(n, B, 4, 4) every bone's armature-space pose matrix over the frames (first, last) of a walk's
+    cycle or a take, about a frame apart."""
     layout = Layout(sorted({(b, p) for b, p, _ in curves}, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))))
     fs, fe = frame_range
     times = fs + gait.stride_grid(fe - fs) * (fe - fs)

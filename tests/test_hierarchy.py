@@ -124,15 +124,29 @@ def test_a_rig_without_two_legs_is_refused(clean_bpy, options, count, legs):
     assert B.written() == before and "Take_walk" not in bpy.data.actions
 
 
-def test_the_command_line_says_which_legs_it_found(clean_bpy, tmp_path):
-    ob, _ = take("mocapbank")
+def run_cli(tmp_path, *args, **options):
+    """bake_cli.py on a saved shot of the take (take(**options)) on the bumpy course."""
+    take(**options)
     mocap.course()
-    shot, out, report = tmp_path / "shot.blend", tmp_path / "baked.blend", tmp_path / "report.json"
+    shot = tmp_path / "shot.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(shot))
     cmd = [sys.executable, CLI, "--blend", str(shot), "--armature", "Take", "--terrain", "Bumps", "--path", "Path"]
-    p = subprocess.run(
-        [*cmd, "--out", str(out), "--report", str(report)], capture_output=True, text=True, cwd=ROOT, timeout=600
-    )
+    return subprocess.run([*cmd, *args], capture_output=True, text=True, cwd=ROOT, timeout=600)
+
+
+def test_the_command_line_refuses_a_one_legged_rig_writing_nothing(clean_bpy, tmp_path):
+    p = run_cli(tmp_path, "--out", str(tmp_path / "never.blend"), sides=("Left",))
+    assert p.returncode == 2, p.stderr
+    [line] = p.stderr.strip().splitlines()
+    assert line.startswith("walker: error: armature 'Take': cannot find heel and toe bones by name, nor two legs")
+    assert "found 1: Bip01_L_Thigh > Bip01_L_Calf > Bip01_L_Foot > Bip01_L_Toe0); pass --contacts " in line
+    assert "Traceback" not in p.stdout + p.stderr
+    assert sorted(os.listdir(tmp_path)) == ["shot.blend"]
+
+
+def test_the_command_line_says_which_legs_it_found(clean_bpy, tmp_path):
+    out, report = tmp_path / "baked.blend", tmp_path / "report.json"
+    p = run_cli(tmp_path, "--out", str(out), "--report", str(report), skeleton="mocapbank")
     assert p.returncode == 0, p.stderr
     found = (
         "found from the hierarchy: left leg LeftHip > LeftKnee > LeftAnkle, right leg RightHip > RightKnee > RightAnkle"

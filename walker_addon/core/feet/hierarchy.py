@@ -2,9 +2,9 @@
 
 Over one cycle of the flat walk, the feet are the lowest moving leaves. The legs are the branches
 they hang from, parting under the deepest bone over all of them (the pelvis), each a chain of at
-least three bones that goes down at rest. On each, the knee is the joint whose angle changes most over the walk:
-the bone it heads is the shin, its parent the thigh, its child the foot (the bone from the ankle), and
-the foot's child on the way to the leaf the toe (none where the foot is the leaf).
+least three bones that goes down at rest. On each, the knee is the joint whose angle changes most
+over the walk: the bone it heads is the shin, its parent the thigh, its child the foot (the bone from
+the ankle), and the foot's child on the way to the leaf the toe (none where the foot is the leaf).
 """
 
 import numpy as np

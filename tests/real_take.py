@@ -14,6 +14,7 @@ from walker_addon.core import takes as cuts
 from walker_addon.core.pose import ROLES
 from walker_addon.pipeline import Settings, bake
 from walker_addon.pipeline.cycle import make_cycle, read_take
+from walker_addon.pipeline.job import _tilt, upright_of
 
 CACHE = os.environ.get("WALKER_MOCAP_CACHE", os.path.expanduser("~/.cache/walker/mocap"))
 TAKE = os.path.join(CACHE, "lafan1_walk.bvh")  # bvhtools 1.6.0's testBvhFiles/test.bvh
@@ -36,9 +37,10 @@ def import_take(path=TAKE):
 
 
 def left_strikes(ob, take):
-    """The take's left-foot strikes (frames), as `cycle` finds them."""
-    tk = read_take(ob, take, None, None)
-    feet = np.stack([tk.mats[b][:, :3, 3] for b, _ in tk.contact], 1)
+    """The take's left-foot strikes (frames), as `cycle` finds them (the rig's forward axis -Y, its default)."""
+    upright = upright_of(ob, _tilt(ob, "-Y"))
+    tk = read_take(ob, take, None, None, upright)
+    feet = np.stack([tk.mats[b][:, :3, 3] for b, _ in tk.contact], 1) @ upright.T
     fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
     return tk.frames[cuts.strikes(cuts.planted(feet.reshape(len(tk.frames), 2, 2, 3), fps)[:, 0])]
 

@@ -10,7 +10,7 @@ from ..core.errors import WalkerError
 from ..core.fk import INHERIT_SCALE, Rig
 from ..core.path import Route
 from ..core.pose import DEFAULTS, PROPS
-from ..core.terrain import Ground
+from ..core.terrain import Corridor, Ground
 from . import actions
 
 _POSE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)$')
@@ -357,20 +357,24 @@ class CurveSampler:
         return {k: out[k] for k in self.curves}
 
 
-def ground(ob, depsgraph):
+def ground(ob, depsgraph, route=None, half_width=None):
     """The terrain as a BVH tree of its evaluated (modifiers applied) world-space triangles, with the
     normals its face corners shade with (flat faces and sharp edges keep their face's normal).
 
-    The tree of the last terrain read is kept: when the evaluated mesh has the very same vertex
-    positions, face corners, face starts and corner normals (its triangles and their shading follow
-    from those) and the same world matrix, it is reused. Those are read as whole arrays, far faster
-    than the triangles.
+    With a `route`, the tree holds only the triangles within the core.terrain.Corridor of
+    `half_width` around it: the same answers under the walker, at a fraction of the cost on a large
+    terrain. The tree of the last terrain read is kept: when the evaluated mesh has the very same
+    vertex positions, face corners, face starts and normals (its triangles and their shading follow
+    from those), the same world matrix and the same corridor, it is reused. Those are read as whole
+    arrays, far faster than the triangles.
     """
     check_object(ob, "MESH", "terrain")
     ob_eval = ob.evaluated_get(depsgraph)
     me = ob_eval.to_mesh()
     try:
-        key = (ob.name, np.array(ob_eval.matrix_world), *_mesh_fingerprint(me))
+        faces = _mesh_fingerprint(me)
+        corridor = None if route is None or not len(faces[2]) else Corridor(route, half_width)  # none: refused
+        key = (ob.name, np.array(ob_eval.matrix_world), *faces, *_corridor_key(corridor))
         cached = _GROUND.get("last")
         if (
             cached is not None
@@ -378,18 +382,21 @@ def ground(ob, depsgraph):
             and all(a == b if isinstance(a, str) else np.array_equal(a, b) for a, b in zip(cached[0], key))
         ):
             return cached[1].fresh()  # the very same triangles: the tree is reused, nothing counted
-        me.calc_loop_triangles()
-        tris = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
-        me.loop_triangles.foreach_get("vertices", tris)
-        tri_corners = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
-        me.loop_triangles.foreach_get("loops", tri_corners)
+        _GROUND.clear()  # the last terrain's arrays go before this one's are built
+        ngons = _ngon_triangles(me, faces)
     finally:
         ob_eval.to_mesh_clear()
-    m, verts, normals = key[1], key[2], key[5]
-    verts = verts.astype(float).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
-    normals = normals.astype(float).reshape(-1, 3) @ np.linalg.inv(m[:3, :3])  # by the inverse transpose
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    result = Ground(verts, tris.reshape(-1, 3), ob.name, normals[tri_corners].reshape(-1, 3, 3))
+    m = key[1]
+    verts = faces[0].reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+
+    def triangles(kept=None):
+        return _triangles(faces, ngons, verts, np.linalg.inv(m[:3, :3]), kept)
+
+    if corridor is None:
+        result = Ground(verts, *triangles(), name=ob.name)
+    else:
+        kept = corridor.overlaps(*_face_bounds(verts, faces))
+        result = Ground(verts, *triangles(kept), name=ob.name, corridor=corridor, whole=triangles)
     _GROUND["last"] = (key, result)
     return result.fresh()
 
@@ -397,12 +404,18 @@ def ground(ob, depsgraph):
 _GROUND = {}  # the last terrain read: (its fingerprint, its Ground); re-bakes of the same triangles skip the tree
 
 
+def _corridor_key(corridor):
+    return () if corridor is None else (corridor.origin, np.array([corridor.cell]), corridor.marked)
+
+
 def _mesh_fingerprint(me):
-    """(vertex positions, face corners' vertices, face starts, corner normals) of a mesh, as float32
-    and int32 arrays.
+    """(vertex positions, face corners' vertices, face starts, the normals' domain, its normals) of a
+    mesh, as float32 and int32 arrays.
 
     Positions and corners are attributes, read whole; a mesh without them (none Walker supports) is
-    read through its vertices and loops instead.
+    read through its vertices and loops instead. The normals are those of the domain Blender shades
+    the mesh with (`normals_domain`): a smooth mesh's vertex normals and a flat one's face normals are
+    its corner normals, read in a quarter of the values.
     """
     pos = _bulk(
         me,
@@ -418,9 +431,66 @@ def _mesh_fingerprint(me):
     )
     starts = np.empty(len(me.polygons), dtype=np.int32)
     me.polygons.foreach_get("loop_start", starts)
-    normals = np.empty(len(me.loops) * 3, dtype=np.float32)  # the shading: flat faces, sharp edges
-    me.corner_normals.foreach_get("vector", normals)
-    return pos, corners, starts, normals
+    domain = me.normals_domain
+    shading = {"POINT": me.vertex_normals, "FACE": me.polygon_normals, "CORNER": me.corner_normals}[domain]
+    normals = np.empty(len(shading) * 3, dtype=np.float32)  # the shading: flat faces, sharp edges
+    shading.foreach_get("vector", normals)
+    return pos, corners, starts, domain, normals
+
+
+def _ngon_triangles(me, faces):
+    """(loops (T, 3), face (T,)) of the triangles Blender splits faces of five corners or more into;
+    None when the mesh has none (its triangles and quads are split in numpy, _triangles)."""
+    _, corners, starts, _, _ = faces
+    if not (np.diff(np.r_[starts, len(corners)]) > 4).any():
+        return None
+    me.calc_loop_triangles()
+    loops = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
+    me.loop_triangles.foreach_get("loops", loops)
+    face = np.empty(len(me.loop_triangles), dtype=np.int32)
+    me.loop_triangles.foreach_get("polygon_index", face)
+    big = np.diff(np.r_[starts, len(corners)])[face] > 4
+    return loops.reshape(-1, 3)[big], face[big]
+
+
+def _face_bounds(verts, faces):
+    """(lo, hi): each face's XY bounds (F, 2)."""
+    _, corners, starts, _, _ = faces
+    lo, hi = np.empty((len(starts), 2)), np.empty((len(starts), 2))
+    for k in range(2):  # one axis at a time: a temporary of one value a corner
+        at = verts[:, k][corners]
+        lo[:, k], hi[:, k] = np.minimum.reduceat(at, starts), np.maximum.reduceat(at, starts)
+    return lo, hi
+
+
+def _triangles(faces, ngons, verts, inverse, kept=None):
+    """(vertex indices (T, 3), world corner normals (T, 3, 3)) of the faces `kept` (a mask; all when
+    None), split as Blender's loop_triangles split them: a quad along its 0-2 diagonal unless that
+    folds it (then along 1-3, Blender's is_quad_flip_v3_first_third_fast), a larger face as read."""
+    pos, corners, starts, domain, normals = faces
+    sizes = np.diff(np.r_[starts, len(corners)])
+    kept = np.ones(len(starts), dtype=bool) if kept is None else kept
+    tri, quad = np.flatnonzero(kept & (sizes == 3)), np.flatnonzero(kept & (sizes == 4))
+    s = starts[quad][:, None]
+    p = pos.reshape(-1, 3)[corners[s + np.arange(4)]]  # local float32 positions, as Blender tests them
+    d13 = p[:, 2] - p[:, 0]
+    flip = (np.cross(p[:, 1] - p[:, 0], d13) * np.cross(p[:, 3] - p[:, 0], d13)).sum(axis=1) > 0
+    first = s + np.where(flip[:, None], [0, 1, 3], [0, 1, 2])
+    second = s + np.where(flip[:, None], [1, 2, 3], [0, 2, 3])
+    loops = [starts[tri][:, None] + np.arange(3), first, second]
+    face = [tri, quad, quad]
+    if ngons is not None:
+        big = kept[ngons[1]]
+        loops.append(ngons[0][big])
+        face.append(ngons[1][big])
+    loops, face = np.concatenate(loops), np.concatenate(face)
+    order = np.argsort(face, kind="stable")  # face by face, as Blender lists them
+    loops, face = loops[order], face[order]
+    vert = corners[loops]
+    at = {"POINT": vert, "FACE": np.repeat(face[:, None], 3, axis=1), "CORNER": loops}[domain]
+    shading = normals.reshape(-1, 3)[at].astype(float) @ inverse  # by the inverse transpose
+    shading /= np.maximum(np.linalg.norm(shading, axis=2, keepdims=True), 1e-12)
+    return vert, shading
 
 
 def _bulk(me, attribute, fallback, out):

@@ -1,6 +1,7 @@
 """Vertical ray casts against the terrain, built as a BVH tree in world space."""
 
 import copy
+import math
 
 import numpy as np
 from mathutils import Vector
@@ -11,6 +12,53 @@ from .errors import WalkerError
 REUSE = 0.01  # metres: the cell within which a point already cast answers for others in its triangle
 RAYS = 8192  # rays cast per batch
 POINTS = 65536  # points answered per batch
+CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of counts)
+
+
+class Corridor:
+    """The ground a walker on a route can touch: the cells of an XY grid within `half_width` of it.
+
+    The route is sampled a cell apart, so every point within half_width of it is within
+    half_width + cell / 2 of a sample, whose cell is then at most floor(that / cell) + 1 cells away on
+    each axis: those cells are marked. A vertical ray at a point in a marked cell meets only
+    triangles whose XY bounds overlap that cell, so a tree of the triangles overlapping marked cells
+    answers it as the whole terrain's tree would.
+    """
+
+    def __init__(self, route, half_width):
+        lo, hi = route.points.min(axis=0), route.points.max(axis=0)
+        area = float(np.prod(hi - lo + 2 * half_width))
+        self.cell = max(half_width / 2, math.sqrt(area / CORRIDOR_CELLS))  # cells about the width's size
+        samples, _ = route.sample(np.linspace(0.0, route.length, int(route.length / self.cell) + 2))
+        r = int((half_width + self.cell / 2) // self.cell) + 1
+        self.origin = samples.min(axis=0) - (r + 1) * self.cell
+        at = self._index(samples)
+        self.marked = np.zeros(tuple(at.max(axis=0) + r + 2), dtype=bool)
+        for dx in range(-r, r + 1):
+            for dy in range(-r, r + 1):
+                self.marked[at[:, 0] + dx, at[:, 1] + dy] = True
+        self._counts = np.pad(self.marked.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0)))
+
+    def _index(self, xy):
+        return np.floor((np.asarray(xy, dtype=float) - self.origin) / self.cell).astype(np.int64)
+
+    def covers(self, xy):
+        """(N,) whether each point lies in a marked cell."""
+        at = self._index(xy)
+        inside = ((at >= 0) & (at < self.marked.shape)).all(axis=1)
+        covered = np.zeros(len(at), dtype=bool)
+        covered[inside] = self.marked[at[inside, 0], at[inside, 1]]
+        return covered
+
+    def overlaps(self, lo, hi):
+        """(N,) whether each XY box [lo, hi] overlaps a marked cell: a summed-area count over it."""
+        top = np.array(self.marked.shape) - 1
+        a, b = np.maximum(self._index(lo), 0), np.minimum(self._index(hi), top)
+        ok = (a <= b).all(axis=1)
+        a, b, c = a[ok], b[ok] + 1, self._counts
+        found = np.zeros(len(lo), dtype=bool)
+        found[ok] = c[b[:, 0], b[:, 1]] - c[a[:, 0], b[:, 1]] - c[b[:, 0], a[:, 1]] + c[a[:, 0], a[:, 1]] > 0
+        return found
 
 
 class Ground:
@@ -20,18 +68,22 @@ class Ground:
     hit is interpolated across its triangle from them: as the mesh is shaded, smooth faces change
     slope smoothly from one triangle to the next, flat faces and sharp edges keep their face's own
     normal. Without them it is the triangle's own normal.
+
+    With a `corridor`, `tris` (and their corner normals) are those of the terrain that overlap it, and
+    `whole()` gives all of them (tris, corner normals): a point outside the corridor, which no bake
+    Walker plans should reach, is cast against the whole terrain rather than answered wrongly.
+    `verts` are the whole terrain's either way, so the rays start from the same height.
     """
 
-    def __init__(self, verts, tris, name="terrain", corner_normals=None):
+    def __init__(self, verts, tris, corner_normals=None, name="terrain", corridor=None, whole=None):
         verts = np.asarray(verts, dtype=float)
-        if len(tris) == 0:
+        if len(tris) == 0 and corridor is None:
             raise WalkerError(f"terrain '{name}' has no faces; give it a mesh with faces")
         if not np.isfinite(verts).all():
             raise WalkerError(f"terrain '{name}' has NaN or infinite coordinates; fix its transform")
         self.name = name
-        self.verts, self.tris = verts, np.asarray(tris)
-        self.corner_normals = None if corner_normals is None else np.asarray(corner_normals, dtype=float)
-        self.tree = BVHTree.FromPolygons(verts.tolist(), self.tris.tolist())
+        self.verts, self.corridor, self._whole = verts, corridor, whole
+        self._use(tris, corner_normals)
         self.top = float(verts[:, 2].max()) + 1.0
         self.depth = self.top - float(verts[:, 2].min()) + 1.0
         self.casts = 0
@@ -39,6 +91,21 @@ class Ground:
         self._keys = np.zeros(0, dtype=np.int64)  # sorted cells of points cast, and the triangle hit there
         self._tris = np.zeros(0, dtype=np.int64)
         self._pending, self._waiting = [], 0
+
+    def _use(self, tris, corner_normals):
+        """Cast against triangles `tris` of self.verts: their tree built from the vertices they use."""
+        self.tris = np.asarray(tris)
+        self.corner_normals = None if corner_normals is None else np.asarray(corner_normals, dtype=float)
+        used, local = np.unique(self.tris, return_inverse=True)
+        self.tree = BVHTree.FromPolygons(self.verts[used].tolist(), local.reshape(-1, 3).tolist())
+
+    def _widen(self, xy):
+        """Cast against the whole terrain from now on if a point of `xy` lies outside the corridor."""
+        if self.corridor is None or self.corridor.covers(xy).all():
+            return
+        self._use(*self._whole())
+        self.corridor, self._whole = None, None
+        self._keys, self._tris, self._pending, self._waiting = self._keys[:0], self._tris[:0], [], 0
 
     def cast(self, xy, normals=True):
         """Ground points (N, 3), upward unit normals (N, 3) and a hit mask (N,) under points `xy`;
@@ -52,6 +119,7 @@ class Ground:
         points answered so.
         """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        self._widen(xy)
         pts = np.full((len(xy), 3), np.nan)
         nrm = np.full((len(xy), 3), np.nan)
         tri = np.zeros(len(xy), dtype=int)

@@ -20,6 +20,7 @@ from ..core.pose import PROPS, ROLES, Layout
 from ..core.rotations import unit
 from .settings import Settings
 
+CORRIDOR_MARGIN = 0.5  # metres of ground past the rig's reach: its root's keyed sway and bob, its feet's slide
 MAX_CYCLE = 5_000  # frames: a walk cycle is about a second; 5,000 frames is over 3 minutes at 24 fps
 
 
@@ -132,6 +133,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     _check_real_points(rig, contacts)
     legs, layout = _legs_and_layout(armature, settings, rig, contacts, curves, warnings)
     depsgraph = bpy.context.evaluated_depsgraph_get()
+    route = read.route(path, depsgraph, warnings)
     job = Job(
         armature=armature,
         walks=walks,
@@ -146,14 +148,31 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         tilt=tilt,
         upright=upright,
         terrain=terrain,
-        ground=read.ground(terrain, depsgraph),
-        route=read.route(path, depsgraph, warnings),
+        ground=read.ground(terrain, depsgraph, route, _reach(rig, contacts, upright) + CORRIDOR_MARGIN),
+        route=route,
         fps=scene.render.fps / scene.render.fps_base,
         f0=scene.frame_start if settings.frame_start is None else settings.frame_start,
         warnings=warnings,
     )
     _derive_soles(job)
     return job
+
+
+def _reach(rig, contacts, upright):
+    """The farthest from the armature's origin (so from the path, which carries it) any contact point
+    can get, in world metres: along each point's chain from the origin, every bone's length and its
+    rest gap from its parent's tail (the origin, for the root), however the walks and the leg IK turn
+    them, plus the point's offset. The footprint and the checks (the cliffs, the held holes) sample the
+    path itself, so they need no more."""
+    heads, axes = rig.rest[:, :3, 3], rig.rest[:, :3, 1]
+    tails = heads + axes * rig.lengths[:, None]
+    far = 0.0
+    for bone, end in contacts.values():
+        chain = rig.chain([bone])
+        start = np.array([tails[rig.parents[b]] if rig.parents[b] >= 0 else np.zeros(3) for b in chain])
+        offset = 0.0 if isinstance(end, str) else float(np.linalg.norm(end))
+        far = max(far, float(np.linalg.norm(heads[chain] - start, axis=1).sum() + rig.lengths[chain].sum()) + offset)
+    return far * float(np.linalg.norm(upright, 2))
 
 
 def upright_of(armature, tilt):

@@ -1,0 +1,176 @@
+"""Only the ground the walker can touch: the terrain's tree holds the triangles of a corridor around
+the path (core.terrain.Corridor), and a bake over it is the bake over the whole terrain."""
+
+import math
+
+import bpy
+import builders as B
+import numpy as np
+import pytest
+from evaluate import gaps, keys
+from mathutils import Matrix
+
+from walker_addon.blender import read
+from walker_addon.pipeline import Settings, bake
+
+FLOAT32 = float(np.finfo(np.float32).eps)
+VARYING = ("bake_seconds", "ray_casts_per_frame")  # what two equal bakes may differ by: time and rays cast
+
+
+def _bakes(monkeypatch, build, settings):
+    """((report, keys, Ground) of the bake over the corridor, and the same of the bake over the whole
+    terrain), each in a scene of its own from `build()` (a bake leaves its Action on the rig, which a
+    second bake in the same scene starts from); the corridor's last, its scene left loaded."""
+    real, out = read.ground, []
+
+    def spy(ob, depsgraph, route=None, half_width=None):
+        out[-1].append(real(ob, depsgraph, route, half_width))
+        return out[-1][-1]
+
+    for whole in (True, False):
+        bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+        built, out = build(), [*out, []]
+        ground = (lambda ob, depsgraph, route=None, half_width=None: spy(ob, depsgraph)) if whole else spy
+        monkeypatch.setattr(read, "ground", ground)
+        result = bake(built["armature"], built["terrain"], built["path"], built["walks"], Settings(**settings))
+        out[-1][:0] = [result.report, keys(result.action), result.warnings]
+    return out[::-1]
+
+
+def _same(narrow, whole):
+    """The two bakes' reports agree but for timing and rays; their keys are equal within float32 (the
+    matrix products of the corridor's normals and the whole terrain's may round differently in float64,
+    by 1e-16)."""
+    (a, ka, _, _), (b, kb, _, _) = narrow, whole
+    a, b = (dict(r, summary=dict(r["summary"])) for r in (a, b))
+    for report in (a, b):
+        for k in VARYING:
+            report["summary"].pop(k)
+    assert a == b
+    assert ka.keys() == kb.keys()
+    for k in ka:
+        assert (np.abs(ka[k] - kb[k]) <= FLOAT32 * np.maximum(np.abs(kb[k]), 1.0)).all(), k
+
+
+def _s_curve(name="Path", length=14.0):
+    """A Bezier S-bend over the bumps: it curves left, then right."""
+    pts = [(-length / 2, -3.0, 0), (-2.0, 2.5, 0), (2.0, -2.5, 0), (length / 2, 3.0, 0)]
+    return B.curve(name, pts, kind="BEZIER")
+
+
+def _walker():
+    ob = B.rig("Hero")
+    return ob, B.five_walks(ob)
+
+
+@pytest.mark.parametrize("holes", ["error", "hold"])
+def test_a_bumpy_terrain_and_a_curving_path_bake_as_over_the_whole_terrain(clean_bpy, monkeypatch, holes):
+    """28,800 bumpy triangles, an S-bend path, the demo's rig and walks (full mode); with --holes hold a
+    hole cut under the path, which the walker crosses on held ground. The corridor keeps a small share
+    of the terrain, and the bake is the whole terrain's: report and keys. Played on every frame, the
+    planted feet are on the ground."""
+
+    def build():
+        terrain = B.bumpy(n=120)
+        if holes == "hold":
+            _cut(terrain, lambda c: (np.abs(c[:, 0] - 1.0) < 0.6) & (np.abs(c[:, 1]) < 2.0))
+        return B.demo_course() | dict(terrain=terrain, path=_s_curve())
+
+    narrow, whole = _bakes(monkeypatch, build, dict(holes=holes))
+    corridor, everything = narrow[3], whole[3]
+    assert len(corridor.tris) < 0.5 * len(everything.tris)
+    assert corridor.corridor is not None and everything.corridor is None  # it never had to widen
+    _same(narrow, whole)
+    report, warnings = narrow[0], narrow[2]
+    if holes == "hold":
+        assert any("holds the last ground" in w for w in warnings)
+        return
+    frames = [r["frame"] for r in report["frames"]]
+    planted = np.array([r["planted"] for r in report["frames"]])
+    ob, terrain = next(o for o in bpy.data.objects if o.type == "ARMATURE"), bpy.data.objects["Bumps"]
+    gap = gaps(ob, terrain, report["summary"]["contact_points"], frames)
+    feet = np.minimum(gap[:, 0], gap[:, 1]), np.minimum(gap[:, 2], gap[:, 3])
+    for side, gap_side in enumerate(feet):
+        assert np.abs(gap_side[planted[:, side]]).max() < 5e-3
+    assert gap.min() > -5e-3
+
+
+def test_the_demo_course_bakes_as_over_the_whole_terrain(clean_bpy, monkeypatch):
+    """The demo's rig, walks, terrain and path: the corridor bake is the whole terrain's."""
+    narrow, whole = _bakes(monkeypatch, B.demo_course, {})
+    assert len(narrow[3].tris) < len(whole[3].tris)
+    _same(narrow, whole)
+
+
+def test_triangles_far_larger_than_the_corridor(clean_bpy):
+    """A 200 m plane of two triangles: both are kept, and the walker bakes on the ground."""
+    terrain = B.grid_mesh("Plane", (np.array([-100.0, 100.0]), np.zeros((2, 2))))
+    ob, walks = _walker()
+    path = B.line(length=6.0)
+    result = bake(ob, terrain, path, walks, Settings(contacts=B.CONTACTS))
+    frames = [r["frame"] for r in result.report["frames"]]
+    gap = gaps(ob, terrain, B.CONTACTS, frames)
+    assert gap.min() > -5e-3 and np.abs(gap.min(axis=1)).max() < 5e-3
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    assert len(read.ground(terrain, depsgraph, read.route(path, depsgraph, []), 1.0).tris) == 2
+
+
+def test_a_point_outside_the_corridor_is_cast_on_the_whole_terrain(clean_bpy):
+    """No bake Walker plans casts outside its corridor; if one did, the answer is the whole terrain's,
+    not a miss."""
+    terrain = B.bumpy()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    path = B.line(start=(-10, 0, 0), length=20.0)
+    narrow = read.ground(terrain, depsgraph, read.route(path, depsgraph, []), 1.0)
+    whole = read.ground(terrain, depsgraph)
+    xy = np.array([[0.0, 0.3], [5.0, 20.0], [-25.0, -25.0]])  # on the path, then far off it
+    assert narrow.corridor.covers(xy).tolist() == [True, False, False]
+    got, want = narrow.cast(xy), whole.cast(xy)
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a, b)
+    assert narrow.corridor is None and len(narrow.tris) == len(whole.tris)
+
+
+@pytest.mark.parametrize("shading", ["smooth", "flat", "sharp"])
+def test_faces_split_and_shaded_as_blender_does(clean_bpy, shading):
+    """Triangles, folded quads (either diagonal) and ngons split into Blender's own loop triangles, each
+    corner with Blender's corner normal, whatever the domain the mesh is shaded in."""
+    rng = np.random.default_rng(4)
+    verts, faces = [], []
+    for k in range(300):
+        n = (3, 4, 4, 4, 6)[k % 5]
+        a = np.sort(rng.uniform(0, 2 * math.pi, n))
+        ring = np.column_stack([np.cos(a), np.sin(a), rng.uniform(0, 0.6, n)]) * rng.uniform(0.5, 1.5, (n, 1))
+        ring[:, :2] += rng.uniform(-20, 20, 2)
+        if n == 4 and k % 3:
+            ring[0, :2] *= 0.2  # concave at its first corner: Blender splits it along the other diagonal
+        faces.append(list(range(len(verts), len(verts) + n)))
+        verts += ring.tolist()
+    me = bpy.data.meshes.new("Faces")
+    me.from_pydata(verts, [], faces)
+    if shading != "flat":
+        me.shade_smooth()
+    if shading == "sharp":
+        me.edges[5].use_edge_sharp = me.edges[40].use_edge_sharp = True
+    ob = B.link(bpy.data.objects.new("Faces", me))
+    ob.matrix_world = Matrix.Translation((1, 2, 3)) @ Matrix.Rotation(0.3, 4, "Z")
+    ground = read.ground(ob, bpy.context.evaluated_depsgraph_get())
+    me.calc_loop_triangles()
+    loops = np.array([list(t.loops) for t in me.loop_triangles])
+    corner_verts = np.array([lp.vertex_index for lp in me.loops])
+    assert np.array_equal(ground.tris, corner_verts[loops])
+    normals = np.array([list(me.corner_normals[i].vector) for i in loops.ravel()]).reshape(-1, 3, 3)
+    world = normals @ np.array(ob.matrix_world.to_3x3()).T
+    np.testing.assert_allclose(ground.corner_normals, world, atol=1e-6)
+
+
+def _cut(ob, where):
+    """Delete the faces of `ob` whose centres (x, y) `where` selects."""
+    import bmesh
+
+    bm = bmesh.new()
+    bm.from_mesh(ob.data)
+    doomed = [f for f in bm.faces if where(np.array([f.calc_center_median()[:2]]))[0]]
+    bmesh.ops.delete(bm, geom=doomed, context="FACES")
+    bm.to_mesh(ob.data)
+    bm.free()

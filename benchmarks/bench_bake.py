@@ -25,6 +25,7 @@ import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
 
@@ -317,6 +318,63 @@ def _memory_process(mode, frames, bones, tris):
     return tuple(json.loads(done.stdout.strip().splitlines()[-1]))
 
 
+def cold_run(mode, frames, bones, tris, rows_file):
+    """One bake, the first of this fresh process, over a scene it builds first: Walker's `bake()` in
+    paper or full mode (timed as its report's `bake_seconds`: reading, checks, playback verification and
+    writing), the paper bake writing its report's rows to `rows_file`; or `nla.bake` of the rows that
+    file holds. (mode, triangles, frames, seconds, MB rise of the peak resident size over the bake)."""
+    scene = build_scene(bones, tris, frames + 200)
+    if mode == "nla":
+        with open(rows_file) as f:
+            rows = json.load(f)
+        ob = nla_rig(scene["armature"], scene["walks"], rows, rows[0]["frame"])
+        gc.collect()
+        before = rss_start()
+        t0 = time.perf_counter()
+        nla_bake(ob, rows[0]["frame"], rows[-1]["frame"])
+        seconds, n = time.perf_counter() - t0, len(rows)
+    else:
+        gc.collect()
+        before = rss_start()
+        _, result = walker_bake(scene, frames, mode == "paper")
+        seconds, n = result.report["summary"]["bake_seconds"], result.report["summary"]["frames"]
+        if mode == "paper":
+            with open(rows_file, "w") as f:
+                json.dump(
+                    [{k: r[k] for k in ("frame", "w_fb", "w_lr", "theta", "phi")} for r in result.report["frames"]], f
+                )
+    return mode, scene["triangles"], n, seconds, rss_peak() - before
+
+
+def _cold_process(mode, frames, bones, tris, rows_file):
+    """cold_run in a process of its own."""
+    done = subprocess.run(
+        [sys.executable, "-u", os.path.abspath(__file__), "--cold-run", mode, "--frames", str(frames)]
+        + ["--bones", str(bones), "--tris", str(tris), "--rows-file", rows_file],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=1800,
+    )
+    return tuple(json.loads(done.stdout.strip().splitlines()[-1]))
+
+
+def cold_rows(frames, bones, sizes, repeat, rows_file):
+    """Per terrain size, the fastest of `repeat` fresh processes for each of Walker paper, Walker full and
+    nla.bake (the paper bake's rows first: nla.bake keys them): {triangles, frames, paper, full, nla
+    seconds, paper_mb, full_mb, nla_mb}."""
+    out = []
+    for tris in sizes:
+        row = {}
+        for mode in ("paper", "full", "nla"):
+            for _ in range(repeat):
+                _, row["triangles"], row["frames"], seconds, rise = _cold_process(mode, frames, bones, tris, rows_file)
+                if seconds < row.get(mode, math.inf):
+                    row[mode], row[mode + "_mb"] = seconds, rise
+        out.append(row)
+    return out
+
+
 def main(
     frames=(1000, 4000, 16000),
     bones=60,
@@ -326,8 +384,11 @@ def main(
     out=print,
     repeat=3,
     check_frames=4000,
+    cold_frames=4000,
+    cold_tris=(50_000, 500_000, 4_000_000),
 ):
-    """Run the benchmark; returns its rows. `quick` leaves out the memory run. Every bake, Walker's and
+    """Run the benchmark; returns its warm rows, its memory runs and its cold rows. `quick` leaves out
+    the memory run and the cold rows. Every bake, Walker's and
     Blender's alike, is timed `repeat` times and the fastest kept (on a shared machine the slower runs
     measure the other work)."""
     longest = max(list(frames) + ([] if quick or not memory_frames else [memory_frames]))
@@ -374,9 +435,16 @@ def main(
         if quick or not memory_frames
         else [_memory_process(m, memory_frames, bones, tris) for m in ("paper", "full")]
     )
+    cold = None
+    if not quick and cold_tris:
+        with tempfile.TemporaryDirectory() as tmp:
+            cold = cold_rows(cold_frames, bones, cold_tris, repeat, os.path.join(tmp, "rows.json"))
     out("")
     out(table(rows, memory))
-    return rows, memory
+    if cold:
+        out("")
+        out(cold_table(cold, repeat))
+    return rows, memory, cold
 
 
 def table(rows, memory):
@@ -409,6 +477,28 @@ def table(rows, memory):
     return "\n".join(lines)
 
 
+def cold_table(rows, repeat):
+    """The cold rows as a table, and how the largest terrain's times and memory compare."""
+    lines = [
+        "| triangles | frames | Walker paper (s) | Walker full (s) | nla.bake (s) | paper / nla | full / nla "
+        "| peak memory rise, paper / full (MB) |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['triangles']:,} | {r['frames']:,} | {r['paper']:.3f} | {r['full']:.3f} | {r['nla']:.3f} | "
+            f"{r['nla'] / r['paper']:.1f}× | {r['nla'] / r['full']:.1f}× | {r['paper_mb']:.0f} / {r['full_mb']:.0f} |"
+        )
+    lines += ["", f"Each bake the first in a fresh process, the fastest of {repeat}."]
+    if len(rows) > 1:
+        a, b = rows[-2], rows[-1]
+        lines[-1] += (
+            f" {b['triangles']:,} triangles take {b['paper'] / a['paper']:.2f}× (paper) and "
+            f"{b['full'] / a['full']:.2f}× (full) the time of {a['triangles']:,}."
+        )
+    return "\n".join(lines)
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, nargs="+", default=[1000, 4000, 16000])
@@ -417,10 +507,25 @@ if __name__ == "__main__":
     ap.add_argument("--memory-frames", type=int, default=100_000, help="0: no memory run")
     ap.add_argument("--check-frames", type=int, default=4000, help="frames of the playback check's bakes; 0: none")
     ap.add_argument("--repeat", type=int, default=3, help="times each bake is timed; the fastest is kept")
+    ap.add_argument("--cold-frames", type=int, default=4000, help="frames of the cold bakes")
+    ap.add_argument("--cold-tris", type=int, nargs="*", default=[50_000, 500_000, 4_000_000], help="none: no cold rows")
     ap.add_argument("--memory-run", choices=("paper", "full"), help=argparse.SUPPRESS)  # one memory run, as JSON
+    ap.add_argument("--cold-run", choices=("paper", "full", "nla"), help=argparse.SUPPRESS)  # one cold run, as JSON
+    ap.add_argument("--rows-file", help=argparse.SUPPRESS)
     a = ap.parse_args()
-    if a.memory_run:
+    if a.cold_run:
+        print(json.dumps(cold_run(a.cold_run, a.frames[0], a.bones, a.tris, a.rows_file)))
+    elif a.memory_run:
         built = build_scene(a.bones, a.tris, a.memory_frames + 200)
         print(json.dumps(memory_run(built, a.memory_frames, a.memory_run == "paper")))
     else:
-        main(a.frames, a.bones, a.tris, a.memory_frames, repeat=max(1, a.repeat), check_frames=a.check_frames)
+        main(
+            a.frames,
+            a.bones,
+            a.tris,
+            a.memory_frames,
+            repeat=max(1, a.repeat),
+            check_frames=a.check_frames,
+            cold_frames=a.cold_frames,
+            cold_tris=a.cold_tris,
+        )

@@ -67,8 +67,10 @@ def test_benchmark_figures_are_its_bakes_and_times(bench_bake, monkeypatch):
     monkeypatch.setattr(bench_bake, "walker_bake", walker_bake)
     monkeypatch.setattr(bench_bake, "nla_bake", nla_bake)
     lines = []
-    rows, memory = bench_bake.main(frames=[200], bones=60, tris=20000, quick=True, out=lines.append, check_frames=200)
-    assert memory is None and len(rows) == 1
+    rows, memory, cold = bench_bake.main(
+        frames=[200], bones=60, tris=20000, quick=True, out=lines.append, check_frames=200
+    )
+    assert memory is None and cold is None and len(rows) == 1
     row = rows[0]
     assert row["frames"] == 200
     assert lines[0].startswith("scene: 60 bones, 20000 triangles, terrain 100 m square, built in ")

@@ -158,10 +158,12 @@ def test_faces_split_and_shaded_as_blender_does(clean_bpy, shading):
     me.calc_loop_triangles()
     loops = np.array([list(t.loops) for t in me.loop_triangles])
     corner_verts = np.array([lp.vertex_index for lp in me.loops])
-    assert np.array_equal(ground.tris, corner_verts[loops])
     normals = np.array([list(me.corner_normals[i].vector) for i in loops.ravel()]).reshape(-1, 3, 3)
     world = normals @ np.array(ob.matrix_world.to_3x3()).T
-    np.testing.assert_allclose(ground.corner_normals, world, atol=1e-6)
+    mine = sorted(zip(map(tuple, ground.tris), ground.corner_normals))
+    blenders = sorted(zip(map(tuple, corner_verts[loops]), world))
+    assert [t for t, _ in mine] == [t for t, _ in blenders]  # the same triangles, corners in Blender's order
+    np.testing.assert_allclose([n for _, n in mine], [n for _, n in blenders], atol=1e-6)
 
 
 def _cut(ob, where):
@@ -174,3 +176,27 @@ def _cut(ob, where):
     bmesh.ops.delete(bm, geom=doomed, context="FACES")
     bm.to_mesh(ob.data)
     bm.free()
+
+
+def test_the_corridor_covers_every_point_within_its_width():
+    """Points up to the half width from a winding route lie in marked cells; the corridor stays near
+    it (nothing 2.5 half widths away is marked)."""
+    from walker_addon.core.path import Route
+    from walker_addon.core.terrain import Corridor
+
+    t = np.linspace(0, 4 * math.pi, 200)
+    route = Route(np.column_stack([t * 3, 5 * np.sin(t)]), smooth=True)
+    corridor = Corridor(route, 1.5)
+    rng = np.random.default_rng(2)
+    on, heading = route.sample(rng.uniform(0, route.length, 20000))
+    side = np.column_stack([-heading[:, 1], heading[:, 0]])
+    near = on + side * rng.uniform(-1.5, 1.5, (len(on), 1))
+    assert corridor.covers(near).all()
+    far = on + side * 3.75 * rng.choice([-1, 1], (len(on), 1))
+    assert not corridor.covers(far[_distance(route, far) > 3.7]).any()
+
+
+def _distance(route, xy):
+    """How far each point is from the route sampled every 2 cm."""
+    pts, _ = route.sample(np.arange(0, route.length, 0.02))
+    return np.array([np.linalg.norm(pts - p, axis=1).min() for p in xy])

@@ -466,7 +466,8 @@ def _face_bounds(verts, faces):
 def _triangles(faces, ngons, verts, inverse, kept=None):
     """(vertex indices (T, 3), world corner normals (T, 3, 3)) of the faces `kept` (a mask; all when
     None), split as Blender's loop_triangles split them: a quad along its 0-2 diagonal unless that
-    folds it (then along 1-3, Blender's is_quad_flip_v3_first_third_fast), a larger face as read."""
+    folds it (then along 1-3, Blender's is_quad_flip_v3_first_third_fast), a larger face as read. The
+    triangles come first, then the quads' first and second halves, then the larger faces'."""
     pos, corners, starts, domain, normals = faces
     sizes = np.diff(np.r_[starts, len(corners)])
     kept = np.ones(len(starts), dtype=bool) if kept is None else kept
@@ -484,13 +485,11 @@ def _triangles(faces, ngons, verts, inverse, kept=None):
         loops.append(ngons[0][big])
         face.append(ngons[1][big])
     loops, face = np.concatenate(loops), np.concatenate(face)
-    order = np.argsort(face, kind="stable")  # face by face, as Blender lists them
-    loops, face = loops[order], face[order]
     vert = corners[loops]
-    at = {"POINT": vert, "FACE": np.repeat(face[:, None], 3, axis=1), "CORNER": loops}[domain]
+    at = {"POINT": vert, "FACE": np.repeat(face, 3), "CORNER": loops}[domain].ravel()
     shading = normals.reshape(-1, 3)[at].astype(float) @ inverse  # by the inverse transpose
-    shading /= np.maximum(np.linalg.norm(shading, axis=2, keepdims=True), 1e-12)
-    return vert, shading
+    shading /= np.maximum(np.linalg.norm(shading, axis=1, keepdims=True), 1e-12)
+    return vert, shading.reshape(-1, 3, 3)
 
 
 def _bulk(me, attribute, fallback, out):

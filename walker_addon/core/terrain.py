@@ -19,24 +19,27 @@ class Corridor:
     """The ground a walker on a route can touch: the cells of an XY grid within `half_width` of it.
 
     The route is sampled a cell apart, so every point within half_width of it is within
-    half_width + cell / 2 of a sample, whose cell is then at most floor(that / cell) + 1 cells away on
-    each axis: those cells are marked. A vertical ray at a point in a marked cell meets only
-    triangles whose XY bounds overlap that cell, so a tree of the triangles overlapping marked cells
-    answers it as the whole terrain's tree would.
+    reach = half_width + cell / 2 of a sample; the cells marked around each sample's are those whose
+    nearest point is within reach of that cell's. A vertical ray at a point in a marked cell meets
+    only triangles whose XY bounds overlap that cell, so a tree of the triangles overlapping marked
+    cells answers it as the whole terrain's tree would.
     """
 
     def __init__(self, route, half_width):
         lo, hi = route.points.min(axis=0), route.points.max(axis=0)
         area = float(np.prod(hi - lo + 2 * half_width))
-        self.cell = max(half_width / 2, math.sqrt(area / CORRIDOR_CELLS))  # cells about the width's size
+        self.cell = max(half_width / 4, math.sqrt(area / CORRIDOR_CELLS))  # a few cells across the width
         samples, _ = route.sample(np.linspace(0.0, route.length, int(route.length / self.cell) + 2))
-        r = int((half_width + self.cell / 2) // self.cell) + 1
+        reach = half_width + self.cell / 2
+        r = int(reach // self.cell) + 1
+        offsets = np.stack(np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1)), axis=-1).reshape(-1, 2)
+        gap = np.maximum(np.abs(offsets) - 1, 0) * self.cell  # from a cell to the nearest point of another
+        offsets = offsets[(gap**2).sum(axis=1) <= reach**2]
         self.origin = samples.min(axis=0) - (r + 1) * self.cell
         at = self._index(samples)
         self.marked = np.zeros(tuple(at.max(axis=0) + r + 2), dtype=bool)
-        for dx in range(-r, r + 1):
-            for dy in range(-r, r + 1):
-                self.marked[at[:, 0] + dx, at[:, 1] + dy] = True
+        for dx, dy in offsets:
+            self.marked[at[:, 0] + dx, at[:, 1] + dy] = True
         self._counts = np.pad(self.marked.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0)))
 
     def _index(self, xy):
@@ -96,8 +99,10 @@ class Ground:
         """Cast against triangles `tris` of self.verts: their tree built from the vertices they use."""
         self.tris = np.asarray(tris)
         self.corner_normals = None if corner_normals is None else np.asarray(corner_normals, dtype=float)
-        used, local = np.unique(self.tris, return_inverse=True)
-        self.tree = BVHTree.FromPolygons(self.verts[used].tolist(), local.reshape(-1, 3).tolist())
+        used = np.zeros(len(self.verts), dtype=bool)
+        used[self.tris] = True
+        local = np.cumsum(used) - 1  # each used vertex's index among them
+        self.tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[self.tris].tolist())
 
     def _widen(self, xy):
         """Cast against the whole terrain from now on if a point of `xy` lies outside the corridor."""

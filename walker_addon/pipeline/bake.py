@@ -3,7 +3,9 @@
 Each stage is a function of its own over all frames at once, taking and returning small records
 (docs/architecture.md says which module holds which)."""
 
+import gc
 import time
+from contextlib import contextmanager
 
 import bpy
 
@@ -25,6 +27,26 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
 
     `progress(fraction, text)`, if given, hears of each stage as it starts.
     """
+    with _collector_paused():
+        return _bake(armature, terrain, path, walks, settings, scene, progress)
+
+
+@contextmanager
+def _collector_paused():
+    """Python's cycle collector off over the bake: it makes few cycles, and the millions of small
+    objects Blender's APIs take and give (the terrain's triangles as lists, each ray's answer) would set
+    it off time and again, each time walking every live object (half the time of reading a large
+    terrain). What the bake leaves is collected once it is on again."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+def _bake(armature, terrain, path, walks, settings, scene, progress):
     t0 = time.perf_counter()
     progress = progress or _silent
     settings = settings or Settings()

@@ -395,7 +395,7 @@ def ground(ob, depsgraph, route=None, half_width=None):
     if corridor is None:
         result = Ground(verts, *triangles(), name=ob.name)
     else:
-        kept = corridor.overlaps(*_face_bounds(verts, faces))
+        kept = corridor.faces(verts[:, :2], faces[1], faces[2])
         result = Ground(verts, *triangles(kept), name=ob.name, corridor=corridor, whole=triangles)
     _GROUND["last"] = (key, result)
     return result.fresh()
@@ -451,16 +451,6 @@ def _ngon_triangles(me, faces):
     me.loop_triangles.foreach_get("polygon_index", face)
     big = np.diff(np.r_[starts, len(corners)])[face] > 4
     return loops.reshape(-1, 3)[big], face[big]
-
-
-def _face_bounds(verts, faces):
-    """(lo, hi): each face's XY bounds (F, 2)."""
-    _, corners, starts, _, _ = faces
-    lo, hi = np.empty((len(starts), 2)), np.empty((len(starts), 2))
-    for k in range(2):  # one axis at a time: a temporary of one value a corner
-        at = verts[:, k][corners]
-        lo[:, k], hi[:, k] = np.minimum.reduceat(at, starts), np.maximum.reduceat(at, starts)
-    return lo, hi
 
 
 def _triangles(faces, ngons, verts, inverse, kept=None):

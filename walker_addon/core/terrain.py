@@ -53,13 +53,29 @@ class Corridor:
         covered[inside] = self.marked[at[inside, 0], at[inside, 1]]
         return covered
 
-    def overlaps(self, lo, hi):
-        """(N,) whether each XY box [lo, hi] overlaps a marked cell: a summed-area count over it."""
+    def faces(self, xy, corners, starts):
+        """(F,) whether each face (its corners' vertex indices `corners`, face f's from starts[f]) of
+        vertices `xy` overlaps a marked cell: a summed-area count over the cells of its XY bounds."""
+        at = self._index(xy).astype(np.int32)
         top = np.array(self.marked.shape) - 1
-        a, b = np.maximum(self._index(lo), 0), np.minimum(self._index(hi), top)
+        a, b = np.empty((len(starts), 2), dtype=np.int32), np.empty((len(starts), 2), dtype=np.int32)
+        size = len(corners) // len(starts)
+        same = len(corners) == size * len(starts) and np.array_equal(starts, np.arange(0, len(corners), size))
+        for k in range(2):  # one axis at a time: a temporary of one cell a corner
+            cells = at[:, k][corners]
+            if same:  # faces of one size (a grid's quads, a scan's triangles): corner by corner, far faster
+                cells = cells.reshape(-1, size)
+                a[:, k], b[:, k] = cells[:, 0], cells[:, 0]
+                for j in range(1, size):
+                    np.minimum(a[:, k], cells[:, j], out=a[:, k])
+                    np.maximum(b[:, k], cells[:, j], out=b[:, k])
+            else:
+                a[:, k], b[:, k] = np.minimum.reduceat(cells, starts), np.maximum.reduceat(cells, starts)
+        np.maximum(a, 0, out=a)
+        np.minimum(b, top, out=b)
         ok = (a <= b).all(axis=1)
         a, b, c = a[ok], b[ok] + 1, self._counts
-        found = np.zeros(len(lo), dtype=bool)
+        found = np.zeros(len(starts), dtype=bool)
         found[ok] = c[b[:, 0], b[:, 1]] - c[a[:, 0], b[:, 1]] - c[b[:, 0], a[:, 1]] + c[a[:, 0], a[:, 1]] > 0
         return found
 

@@ -20,7 +20,7 @@ from ..core.pose import PROPS, ROLES, Layout
 from ..core.rotations import unit
 from .settings import Settings
 
-CORRIDOR_MARGIN = 0.5  # metres of ground past the rig's reach: its root's keyed sway and bob, its feet's slide
+CORRIDOR_MARGIN = 0.5  # metres of ground past the walks' reach: a foot locked on a turn, the body's lean
 MAX_CYCLE = 5_000  # frames: a walk cycle is about a second; 5,000 frames is over 3 minutes at 24 fps
 
 
@@ -148,22 +148,33 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         tilt=tilt,
         upright=upright,
         terrain=terrain,
-        ground=read.ground(terrain, depsgraph, route, _reach(rig, contacts, upright) + CORRIDOR_MARGIN),
+        ground=None,
         route=route,
         fps=scene.render.fps / scene.render.fps_base,
         f0=scene.frame_start if settings.frame_start is None else settings.frame_start,
         warnings=warnings,
     )
     _derive_soles(job)
+    job.ground = read.ground(terrain, depsgraph, route, _reach(job) + CORRIDOR_MARGIN)
     return job
 
 
-def _reach(rig, contacts, upright):
-    """The farthest from the armature's origin (so from the path, which carries it) any contact point
-    can get, in world metres: along each point's chain from the origin, every bone's length and its
-    rest gap from its parent's tail (the origin, for the root), however the walks and the leg IK turn
-    them, plus the point's offset. The footprint and the checks (the cliffs, the held holes) sample the
-    path itself, so they need no more."""
+def _reach(job):
+    """How far from the armature's origin (so from the path, which carries it) any contact point gets
+    in the walks, in world metres: at most the chain bound (_chain_reach), however the leg IK turns
+    the bones; the margin past it (CORRIDOR_MARGIN) covers where full mode moves the feet from the
+    walks' poses. The footprint and the checks (the cliffs, the held holes) sample the path itself, so
+    they need no more."""
+    samples, _ = job.sample(gait.stride_grid(job.cycle))
+    points, _ = job.contact_points(samples.reshape(-1, samples.shape[-1]))
+    walked = float(np.linalg.norm(points[..., :2], axis=-1).max())
+    return min(walked, _chain_reach(job.rig, job.contacts) * float(np.linalg.norm(job.upright, 2)))
+
+
+def _chain_reach(rig, contacts):
+    """The farthest from the armature's origin any contact point can get in any pose, in armature
+    units: along each point's chain from the origin, every bone's length and its rest gap from its
+    parent's tail (the origin, for the root), plus the point's offset."""
     heads, axes = rig.rest[:, :3, 3], rig.rest[:, :3, 1]
     tails = heads + axes * rig.lengths[:, None]
     far = 0.0
@@ -172,7 +183,7 @@ def _reach(rig, contacts, upright):
         start = np.array([tails[rig.parents[b]] if rig.parents[b] >= 0 else np.zeros(3) for b in chain])
         offset = 0.0 if isinstance(end, str) else float(np.linalg.norm(end))
         far = max(far, float(np.linalg.norm(heads[chain] - start, axis=1).sum() + rig.lengths[chain].sum()) + offset)
-    return far * float(np.linalg.norm(upright, 2))
+    return far
 
 
 def upright_of(armature, tilt):

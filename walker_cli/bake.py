@@ -344,7 +344,12 @@ def bake_one(bake, settings):
     from walker_addon.pipeline.history import bake_recorded
 
     args = bake.args
-    result = bake_recorded(bake.armature, bake.terrain, bake.path, bake.walks, settings)
+    shown = ProgressLine(sys.stderr) if args.progress or sys.stderr.isatty() else None
+    try:
+        result = bake_recorded(bake.armature, bake.terrain, bake.path, bake.walks, settings, progress=shown)
+    finally:
+        if shown:
+            shown.close()
     if not args.contacts:
         print(f"walker: heel and toe points: {source_text(result.report['summary']['contacts'])}")
     for w in result.warnings:
@@ -352,6 +357,33 @@ def bake_one(bake, settings):
     for note in result.notes:
         print(f"walker: note: {note}")
     return result
+
+
+class ProgressLine:
+    """bake()'s progress(fraction, text) on a stream: the stage, the share of the bake done, the time
+    elapsed and the time left at that pace. On a terminal one line rewritten in place and cleared at
+    the end (the warnings and the summary print where it was); elsewhere (a log, with --progress) a
+    line each stage."""
+
+    def __init__(self, stream):
+        self.stream, self.t0, self.width = stream, time.perf_counter(), 0
+        self.live = stream.isatty()
+
+    def __call__(self, fraction, text):
+        elapsed = time.perf_counter() - self.t0
+        left = f", about {elapsed * (1 - fraction) / fraction:.1f} s left" if fraction > 0 else ""
+        line = f"walker: {fraction:4.0%} {text} ({elapsed:.1f} s{left})"
+        if self.live:
+            self.stream.write("\r" + line.ljust(self.width))
+            self.width = len(line)
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self):
+        if self.live and self.width:
+            self.stream.write("\r" + " " * self.width + "\r")
+            self.stream.flush()
 
 
 def pictures(args, armature, result, outputs):

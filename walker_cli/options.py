@@ -151,6 +151,12 @@ OPTIONS = (
         action="store_true",
         refused="is refused: batch mode never runs the Python a .blend carries",
     ),
+    Option(
+        "--progress",
+        "show the bake's progress on stderr (stage, share done, elapsed and time left) even when it is not a "
+        "terminal, a line each stage; on a terminal it is one updating line anyway",
+        action="store_true",
+    ),
     Option("--report", "write the per-frame report and summary as JSON", metavar="FILE.json", file="output"),
     Option("--preview", "render a contact sheet of the bake with Workbench", metavar="OUT.png", file="output"),
     Option("--plot", "plot θ, φ, the weights and the grounding (needs matplotlib)", metavar="OUT.png", file="output"),

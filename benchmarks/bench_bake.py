@@ -9,7 +9,10 @@ is baked by Walker in paper mode and in full mode (whole `bake()` calls: reading
 terrain and path included), and by `bpy.ops.nla.bake` of the five walks stacked as Replace strips
 whose influences are keyed, frame by frame, from Walker's own weights and sides. Each bake is timed
 three times (--repeat) and the fastest kept, Walker's and Blender's alike. Then a 100k-frame paper
-bake and a 100k-frame full bake measure peak memory above the loaded scene.
+bake and a 100k-frame full bake measure peak memory above the loaded scene. Then the cold rows: over
+terrains of 50,000, 500,000 and 4,000,000 triangles (--cold-tris) at 4,000 frames, each bake the first in
+a fresh process (Walker paper and full as their reports' bake_seconds, and nla.bake), with the rise of
+the peak resident size over it.
 
 Memory: `tracemalloc` for Python allocations (numpy's included: Walker's own working memory) and the
 rise of the process's peak resident size over the bake (on Linux the peak is reset to the loaded scene

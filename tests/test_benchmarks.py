@@ -148,3 +148,29 @@ def test_benchmark_memory_run_counts_the_keys_it_made(bench_bake):
     assert (mode, frames) == ("full", 300)
     assert seconds > 0 and traced > 0 and rise >= 0
     assert keys == 300 * 249  # 60 bones' channels and the object's transform, one key a frame
+
+
+def test_benchmark_cold_rows_are_first_bakes_in_fresh_processes(bench_bake, tmp_path):
+    """The cold rows: Walker paper, Walker full and nla.bake, each in a process of its own over the
+    frames asked (nla.bake over the paper bake's frames); the table's ratios are their times'."""
+    rows = bench_bake.cold_rows(300, 60, [20000, 30000], 1, str(tmp_path / "rows.json"))
+    assert [r["triangles"] for r in rows] == [20000, 2 * 122 * 122] and {r["frames"] for r in rows} == {300}
+    for r in rows:
+        assert all(r[m] > 0 and r[m + "_mb"] >= 0 for m in ("paper", "full", "nla")), r
+    lines = bench_bake.cold_table(rows, 1).splitlines()
+    assert lines[0].startswith("| triangles | frames | Walker paper (s) | Walker full (s) | nla.bake (s) |")
+    cells = [c.strip() for c in lines[2].strip("|").split("|")]
+    assert cells[:2] == ["20,000", "300"] and len(cells) == 8
+    np.testing.assert_allclose(
+        [_number(c) for c in cells[2:5]], [rows[0][m] for m in ("paper", "full", "nla")], atol=5e-4
+    )
+    np.testing.assert_allclose(
+        [_number(cells[5]), _number(cells[6])],
+        [rows[0]["nla"] / rows[0]["paper"], rows[0]["nla"] / rows[0]["full"]],
+        atol=0.05,
+    )
+    b, a = rows[1], rows[0]
+    assert lines[-1] == (
+        f"Each bake the first in a fresh process, the fastest of 1. 29,768 triangles take "
+        f"{b['paper'] / a['paper']:.2f}× (paper) and {b['full'] / a['full']:.2f}× (full) the time of 20,000."
+    )

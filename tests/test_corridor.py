@@ -200,3 +200,18 @@ def _distance(route, xy):
     """How far each point is from the route sampled every 2 cm."""
     pts, _ = route.sample(np.arange(0, route.length, 0.02))
     return np.array([np.linalg.norm(pts - p, axis=1).min() for p in xy])
+
+
+def test_a_path_beside_the_terrain_is_refused_as_before(clean_bpy):
+    """A path 100 m beside the terrain: its corridor holds no triangle, and the bake is refused as one
+    over no ground, writing nothing."""
+    from walker_addon.core.errors import WalkerError
+
+    terrain = B.bumpy()
+    ob, walks = _walker()
+    before = set(bpy.data.actions)
+    with pytest.raises(WalkerError) as refused:
+        bake(ob, terrain, B.line(start=(100, 0, 0), length=6.0), walks, Settings(contacts=B.CONTACTS))
+    assert str(refused.value).startswith("terrain 'Bumps' has no ground under path 'Path' at frames 1-")
+    assert str(refused.value).endswith("or pass --holes hold to walk on over them")
+    assert set(bpy.data.actions) == before

@@ -373,7 +373,9 @@ def ground(ob, depsgraph, route=None, half_width=None):
     me = ob_eval.to_mesh()
     try:
         faces = _mesh_fingerprint(me)
-        corridor = None if route is None or not len(faces[2]) else Corridor(route, half_width)  # none: refused
+        corridor = (
+            None if route is None or not len(faces[2]) else Corridor(route, half_width)
+        )  # no faces: Ground refuses it
         key = (ob.name, np.array(ob_eval.matrix_world), *faces, *_corridor_key(corridor))
         cached = _GROUND.get("last")
         if (

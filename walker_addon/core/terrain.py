@@ -1,6 +1,7 @@
 """Vertical ray casts against the terrain, built as a BVH tree in world space."""
 
 import copy
+import math
 
 import numpy as np
 from mathutils import Vector
@@ -11,6 +12,72 @@ from .errors import WalkerError
 REUSE = 0.01  # metres: the cell within which a point already cast answers for others in its triangle
 RAYS = 8192  # rays cast per batch
 POINTS = 65536  # points answered per batch
+CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of counts)
+
+
+class Corridor:
+    """The ground a walker on a route can touch: the cells of an XY grid within `half_width` of it.
+
+    The route is sampled a cell apart, so every point within half_width of it is within
+    reach = half_width + cell / 2 of a sample; the cells marked around each sample's are those whose
+    nearest point is within reach of that cell's. A vertical ray at a point in a marked cell meets
+    only triangles whose XY bounds overlap that cell, so a tree of the triangles overlapping marked
+    cells answers it as the whole terrain's tree would.
+    """
+
+    def __init__(self, route, half_width):
+        lo, hi = route.points.min(axis=0), route.points.max(axis=0)
+        area = float(np.prod(hi - lo + 2 * half_width))
+        self.cell = max(half_width / 4, math.sqrt(area / CORRIDOR_CELLS))  # a few cells across the width
+        samples, _ = route.sample(np.linspace(0.0, route.length, int(route.length / self.cell) + 2))
+        reach = half_width + self.cell / 2
+        r = int(reach // self.cell) + 1
+        offsets = np.stack(np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1)), axis=-1).reshape(-1, 2)
+        gap = np.maximum(np.abs(offsets) - 1, 0) * self.cell  # from a cell to the nearest point of another
+        offsets = offsets[(gap**2).sum(axis=1) <= reach**2]
+        self.origin = samples.min(axis=0) - (r + 1) * self.cell
+        at = self._index(samples)
+        self.marked = np.zeros(tuple(at.max(axis=0) + r + 2), dtype=bool)
+        for dx, dy in offsets:
+            self.marked[at[:, 0] + dx, at[:, 1] + dy] = True
+        self._counts = np.pad(self.marked.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0)))
+
+    def _index(self, xy):
+        return np.floor((np.asarray(xy, dtype=float) - self.origin) / self.cell).astype(np.int64)
+
+    def covers(self, xy):
+        """(N,) whether each point lies in a marked cell."""
+        at = self._index(xy)
+        inside = ((at >= 0) & (at < self.marked.shape)).all(axis=1)
+        covered = np.zeros(len(at), dtype=bool)
+        covered[inside] = self.marked[at[inside, 0], at[inside, 1]]
+        return covered
+
+    def faces(self, xy, corners, starts):
+        """(F,) whether each face (its corners' vertex indices `corners`, face f's from starts[f]) of
+        vertices `xy` overlaps a marked cell: a summed-area count over the cells of its XY bounds."""
+        at = self._index(xy).astype(np.int32)
+        top = np.array(self.marked.shape) - 1
+        a, b = np.empty((len(starts), 2), dtype=np.int32), np.empty((len(starts), 2), dtype=np.int32)
+        size = len(corners) // len(starts)
+        same = len(corners) == size * len(starts) and np.array_equal(starts, np.arange(0, len(corners), size))
+        for k in range(2):  # one axis at a time: a temporary of one cell a corner
+            cells = at[:, k][corners]
+            if same:  # faces of one size (a grid's quads, a scan's triangles): corner by corner, far faster
+                cells = cells.reshape(-1, size)
+                a[:, k], b[:, k] = cells[:, 0], cells[:, 0]
+                for j in range(1, size):
+                    np.minimum(a[:, k], cells[:, j], out=a[:, k])
+                    np.maximum(b[:, k], cells[:, j], out=b[:, k])
+            else:
+                a[:, k], b[:, k] = np.minimum.reduceat(cells, starts), np.maximum.reduceat(cells, starts)
+        np.maximum(a, 0, out=a)
+        np.minimum(b, top, out=b)
+        ok = (a <= b).all(axis=1)
+        a, b, c = a[ok], b[ok] + 1, self._counts
+        found = np.zeros(len(starts), dtype=bool)
+        found[ok] = c[b[:, 0], b[:, 1]] - c[a[:, 0], b[:, 1]] - c[b[:, 0], a[:, 1]] + c[a[:, 0], a[:, 1]] > 0
+        return found
 
 
 class Ground:
@@ -20,18 +87,22 @@ class Ground:
     hit is interpolated across its triangle from them: as the mesh is shaded, smooth faces change
     slope smoothly from one triangle to the next, flat faces and sharp edges keep their face's own
     normal. Without them it is the triangle's own normal.
+
+    With a `corridor`, `tris` (and their corner normals) are those of the terrain that overlap it, and
+    `whole()` gives all of them (tris, corner normals): a point outside the corridor, which no bake
+    Walker plans should reach, is cast against the whole terrain rather than answered wrongly.
+    `verts` are the whole terrain's either way, so the rays start from the same height.
     """
 
-    def __init__(self, verts, tris, name="terrain", corner_normals=None):
+    def __init__(self, verts, tris, corner_normals=None, name="terrain", corridor=None, whole=None):
         verts = np.asarray(verts, dtype=float)
-        if len(tris) == 0:
+        if len(tris) == 0 and corridor is None:
             raise WalkerError(f"terrain '{name}' has no faces; give it a mesh with faces")
         if not np.isfinite(verts).all():
             raise WalkerError(f"terrain '{name}' has NaN or infinite coordinates; fix its transform")
         self.name = name
-        self.verts, self.tris = verts, np.asarray(tris)
-        self.corner_normals = None if corner_normals is None else np.asarray(corner_normals, dtype=float)
-        self.tree = BVHTree.FromPolygons(verts.tolist(), self.tris.tolist())
+        self.verts, self.corridor, self._whole = verts, corridor, whole
+        self._use(tris, corner_normals)
         self.top = float(verts[:, 2].max()) + 1.0
         self.depth = self.top - float(verts[:, 2].min()) + 1.0
         self.casts = 0
@@ -39,6 +110,23 @@ class Ground:
         self._keys = np.zeros(0, dtype=np.int64)  # sorted cells of points cast, and the triangle hit there
         self._tris = np.zeros(0, dtype=np.int64)
         self._pending, self._waiting = [], 0
+
+    def _use(self, tris, corner_normals):
+        """Cast against triangles `tris` of self.verts: their tree built from the vertices they use."""
+        self.tris = np.asarray(tris)
+        self.corner_normals = None if corner_normals is None else np.asarray(corner_normals, dtype=float)
+        used = np.zeros(len(self.verts), dtype=bool)
+        used[self.tris] = True
+        local = np.cumsum(used) - 1  # each used vertex's index among them
+        self.tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[self.tris].tolist())
+
+    def _widen(self, xy):
+        """Cast against the whole terrain from now on if a point of `xy` lies outside the corridor."""
+        if self.corridor is None or self.corridor.covers(xy).all():
+            return
+        self._use(*self._whole())
+        self.corridor, self._whole = None, None
+        self._keys, self._tris, self._pending, self._waiting = self._keys[:0], self._tris[:0], [], 0
 
     def cast(self, xy, normals=True):
         """Ground points (N, 3), upward unit normals (N, 3) and a hit mask (N,) under points `xy`;
@@ -52,6 +140,7 @@ class Ground:
         points answered so.
         """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        self._widen(xy)
         pts = np.full((len(xy), 3), np.nan)
         nrm = np.full((len(xy), 3), np.nan)
         tri = np.zeros(len(xy), dtype=int)

@@ -1,10 +1,9 @@
 """A take's channels read on its frames, and a walk cycle written as a new cyclic Action."""
 
-import bpy
 import numpy as np
 
 from ..core.errors import WalkerError
-from . import actions, read
+from . import actions, read, write
 
 
 def take_curves(ob, take):
@@ -32,20 +31,12 @@ def sample(curves, frames):
     return read.CurveSampler(curves)(frames)
 
 
-def write_cycle(ob, name, channels, n, old=None, check=None):
+def write_cycle(ob, name, channels, n, check=None):
     """A new Action `name` for `ob`, keyed on frames 1 .. n with `channels` {(data path, index, group):
-    values}, its frame range the cycle and marked cyclic, kept by a fake user; not assigned.
-
-    `old`, the Action it replaces, steps aside under a free name while `check(curves)` (if given) runs
-    on the new one's {(data path, index): F-curve}; only then is it removed. A failure or interruption
-    before that removes the new Action and gives `old` its name back."""
-    if old is not None:
-        old.name = f"{name}.replaced"
-    action = None
-    try:
-        action, slot = actions.new_action(name, ob)
-        if action.name != name:
-            raise WalkerError(f"could not name the new Action '{name}'; choose a shorter --name")
+    values}, its frame range the cycle and marked cyclic, kept by a fake user; not assigned. It replaces
+    the file's own Action of that name once `check(curves)` (if given) passes on the new one's
+    {(data path, index): F-curve} (write.replacing)."""
+    with write.replacing(name, ob, "new", "--name") as (action, slot):
         bag = actions.channelbag(action, slot, create=True)
         writer = actions.CurveWriter(bag)
         frames = np.arange(1, n + 1, dtype=float)
@@ -57,22 +48,12 @@ def write_cycle(ob, name, channels, n, old=None, check=None):
         action.use_fake_user = True
         if check is not None:
             check({(fc.data_path, fc.array_index): fc for fc in bag.fcurves})
-    except BaseException:
-        if action is not None:
-            bpy.data.actions.remove(action)
-        if old is not None:
-            old.name = name
-        raise
-    if old is not None:
-        bpy.data.actions.remove(old)
     return action
 
 
 def check_name(name, take, replace):
-    """Refuse the take's own name, and a name taken unless replacing; the Action to replace, or None."""
+    """Refuse the take's own name, and a name taken unless replacing."""
     if name == take.name:
         raise WalkerError(f"--name '{name}' is the take's own name; give the walk cycle a name of its own")
-    old = bpy.data.actions.get((name, None))
-    if old is not None and not replace:
+    if write.local_action(name) is not None and not replace:
         raise WalkerError(f"an Action named '{name}' already exists; pass --replace or choose another --name")
-    return old

@@ -1,5 +1,7 @@
 """Arrays into a new Action on the armature, written whole or not at all."""
 
+import contextlib
+
 import bpy
 
 from ..core.errors import WalkerError
@@ -10,7 +12,7 @@ def check_action_name(name, replace, base_actions):
     """Refuse a name that is taken (unless replacing) or that belongs to a base walk."""
     if name in {a.name for a in base_actions}:  # a linked walk's too: its name would then pick the bake
         raise WalkerError(f"output Action '{name}' is one of the base walks; choose another --action-name")
-    if _local_action(name) is not None and not replace:
+    if local_action(name) is not None and not replace:
         raise WalkerError(f"an Action named '{name}' already exists; pass --replace or choose another --action-name")
 
 
@@ -18,11 +20,9 @@ def write_bake(ob, name, frames, channels, base_actions, check=None):
     """A new Action `name` keyed at `frames` with `channels` [(data_path, index, group, values)]; a
     channel given as (data_path, index, group, values, its own frames) is keyed at those instead.
 
-    The Action it replaces, if any, steps aside under a free name; the new one is built under `name`
-    and assigned, and `check()` (if given) runs with it playing. Only then is the old one removed. Any
-    failure or interruption before that (KeyboardInterrupt included) removes the new Action, gives the
-    old one its name back and the armature the Action it had, so the file is left as it was. (Building
-    under the final name spares Blender copying a million keys again for a rename after they play.)
+    The new Action replaces the file's own of that name (`replacing`), assigned while `check()` (if
+    given) runs with it playing; a failure or interruption also gives the armature the Action it had,
+    so the file is left as it was.
     """
     ad = ob.animation_data
     before = (ad.action, ad.action_slot) if ad else None
@@ -30,21 +30,38 @@ def write_bake(ob, name, frames, channels, base_actions, check=None):
     keep = [  # a linked walk is kept by its library
         a for a in base_actions if a == played and a.users == 1 and not a.use_fake_user and a.library is None
     ]
-    old, action = _local_action(name), None
+    try:
+        with replacing(name, ob, "output", "--action-name") as (action, slot):
+            curves = actions.CurveWriter(actions.channelbag(action, slot, create=True))
+            for path, index, group, values, *own in channels:
+                curves.write(path, index, own[0] if own else frames, values, group)
+            actions.assign(ob, action, slot)
+            if check is not None:
+                check()
+    except BaseException:
+        _give_back(ob, before)
+        raise
+    for a in keep:  # the armature was its only user; keep it from being dropped on save
+        a.use_fake_user = True
+    return action
+
+
+@contextlib.contextmanager
+def replacing(name, ob, noun, option):
+    """A new Action `name` for `ob`, yielded with its slot, in place of the file's own Action of that
+    name: the old one steps aside under a free name while the block builds and checks the new one, and
+    is removed only when the block ends well. A failure or interruption in it (KeyboardInterrupt
+    included) removes the new Action and gives the old one its name back. (Building under the final
+    name spares Blender copying a million keys again for a rename after they play.)"""
+    old, action = local_action(name), None
     try:
         if old is not None:
             old.name = _free_name("walker.replaced")  # short: a name at Blender's length limit stays free
         action, slot = actions.new_action(name, ob)
         if action.name != name:
-            raise WalkerError(f"could not name the output Action '{name}'; choose a shorter --action-name")
-        curves = actions.CurveWriter(actions.channelbag(action, slot, create=True))
-        for path, index, group, values, *own in channels:
-            curves.write(path, index, own[0] if own else frames, values, group)
-        actions.assign(ob, action, slot)
-        if check is not None:
-            check()
+            raise WalkerError(f"could not name the {noun} Action '{name}'; choose a shorter {option}")
+        yield action, slot
     except BaseException:
-        _give_back(ob, before)
         if action is not None:
             bpy.data.actions.remove(action)
         if old is not None:
@@ -52,12 +69,9 @@ def write_bake(ob, name, frames, channels, base_actions, check=None):
         raise
     if old is not None:
         bpy.data.actions.remove(old)
-    for a in keep:  # the armature was its only user; keep it from being dropped on save
-        a.use_fake_user = True
-    return action
 
 
-def _local_action(name):
+def local_action(name):
     """The file's own Action `name`, or None. A linked one of that name is its library's, which keeps it
     (it cannot be renamed or removed here): the new Action takes the name beside it."""
     return bpy.data.actions.get((name, None))
@@ -66,7 +80,7 @@ def _local_action(name):
 def _free_name(base):
     """`base`, or `base.001`, `base.002` ...: the first name no Action has."""
     name, k = base, 0
-    while _local_action(name) is not None:
+    while local_action(name) is not None:
         k += 1
         name = f"{base}.{k:03d}"
     return name

@@ -55,7 +55,7 @@ def make_cycle(ob, take, name=None, frames=None, forward_axis="-Y", contacts=Non
     scene = scene or bpy.context.scene
     read.check_object(ob, "ARMATURE", "armature")
     name = name or f"{take.name}_cycle"
-    old = takes.check_name(name, take, replace)
+    takes.check_name(name, take, replace)
     upright = upright_of(ob, _tilt(ob, forward_axis))
     tk = read_take(ob, take, frames, contacts, upright)
     fps = scene.render.fps / scene.render.fps_base
@@ -67,7 +67,7 @@ def make_cycle(ob, take, name=None, frames=None, forward_axis="-Y", contacts=Non
     loc = tk.layout.slices[(tk.rig.names[tk.root], "location")]
     drift[loc] = np.linalg.inv(upright @ _placing(tk, a)[1][0, :3, :3]) @ np.array([travel, 0.0, 0.0])
     blended = cuts.seam_blend(turned, drift, tk.layout.columns("rotation_quaternion"))
-    action = _write(ob, name, old, tk.layout, blended, drift)
+    action = _write(ob, name, tk.layout, blended, drift)
     return Cycle(action, (int(tk.frames[a]), int(tk.frames[b])), travel * fps / (b - a), jump)
 
 
@@ -204,9 +204,10 @@ def _seam_jump(tk, turned, upright, travel):
     return far
 
 
-def _write(ob, name, old, layout, values, drift):
-    """The cycle's channels written as Action `name` (replacing `old`, if given), once Blender plays it
-    cyclic: every channel's last frame its first, but for the root's travel, within CYCLIC_TOLERANCE."""
+def _write(ob, name, layout, values, drift):
+    """The cycle's channels written as Action `name` (replacing the file's own of that name), once
+    Blender plays it cyclic: every channel's last frame its first, but for the root's travel, within
+    CYCLIC_TOLERANCE."""
     channels, travel = {}, {}
     for (bone, prop), sl in layout.slices.items():
         path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
@@ -224,4 +225,4 @@ def _write(ob, name, old, layout, values, drift):
                     f"{path}[{i}] by {gap:.3g}; nothing was written"
                 )
 
-    return takes.write_cycle(ob, name, channels, n, old, check)
+    return takes.write_cycle(ob, name, channels, n, check)

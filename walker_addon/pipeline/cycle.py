@@ -12,6 +12,7 @@ from ..blender import read, takes
 from ..core import names
 from ..core import takes as cuts
 from ..core.errors import WalkerError
+from ..core.feet.channels import rotation_prop
 from ..core.fk import armature_matrices, basis_matrices, bone_point, parent_transform
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import PROPS, Layout
@@ -83,7 +84,7 @@ def read_take(ob, take, frames, contacts, upright):
     contact = [(rig.index(b), "head" if end == names.SOLE else end) for b, end in (points[r] for r in CONTACT_ROLES)]
     root = _root(ob, take, rig, curves, contact)
     read.check_chain(ob, rig, [b for b, _ in contact])  # the feet found as Blender plays the take
-    turn = (rig.names[root], _rotation(rig.modes[root]))  # keyed by the cut even where the take does not
+    turn = (rig.names[root], rotation_prop(rig.modes[root]))  # keyed by the cut even where the take does not
     fill = {turn: rig.current[turn[1]][root]}  # what Blender plays where the take keys no rotation
     groups = {(b, p) for b, p, _ in curves} | {turn}
     layout = Layout(sorted(groups, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
@@ -108,10 +109,6 @@ def _check_frames(take, span, frames):
             f"--frame-start {frames[0]} and --frame-end {frames[1]} leave no walk cycle; give a cycle's "
             f"frames, from one left-foot strike to the next"
         )
-
-
-def _rotation(mode):
-    return {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
 
 
 def _root(ob, take, rig, curves, contact):
@@ -180,7 +177,7 @@ def _turned(tk, head, upright, a, b):
     out[:, tk.layout.slices[(name, "location")]] = (
         np.linalg.inv(loc[:, :3, :3]) @ (target - loc[:, :3, 3])[..., None]
     )[..., 0]
-    prop = _rotation(mode)
+    prop = rotation_prop(mode)
     sl = tk.layout.slices[(name, prop)]
     if prop == "rotation_quaternion":
         q = matrix_to_quat(rot)

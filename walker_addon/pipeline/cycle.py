@@ -114,7 +114,8 @@ def _check_frames(take, span, frames):
 def _root(ob, take, rig, curves, contact):
     """The bone that carries the take's travel: the topmost over both feet whose location is keyed."""
     over = set.intersection(*[set(rig.chain([b])) for b, _ in contact])
-    keyed = sorted(b for b in over if (rig.names[b], "location") in {(c[0], c[1]) for c in curves})
+    groups = {(c[0], c[1]) for c in curves}
+    keyed = sorted(b for b in over if (rig.names[b], "location") in groups)
     if not keyed:
         raise WalkerError(
             f"take '{take.name}' keys the location of no bone over both feet of armature '{ob.name}', so "

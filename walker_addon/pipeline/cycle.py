@@ -15,10 +15,10 @@ from ..core.errors import WalkerError
 from ..core.feet.channels import rotation_prop
 from ..core.fk import armature_matrices, basis_matrices, bone_point, parent_transform
 from ..core.grounding import CONTACT_ROLES
-from ..core.pose import PROPS, Layout
+from ..core.pose import Layout
 from ..core.rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle, rotation_about_z
 from .cycles import CYCLIC_TOLERANCE
-from .job import _tilt, find_contacts, upright_of
+from .job import _tilt, channel_layout, find_contacts, upright_of
 
 
 @dataclass
@@ -87,7 +87,7 @@ def read_take(ob, take, frames, contacts, upright):
     turn = (rig.names[root], rotation_prop(rig.modes[root]))  # keyed by the cut even where the take does not
     fill = {turn: rig.current[turn[1]][root]}  # what Blender plays where the take keys no rotation
     groups = {(b, p) for b, p, _ in curves} | {turn}
-    layout = Layout(sorted(groups, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
+    layout = channel_layout(rig, groups, fill)
     taken = np.arange(span[0], span[1] + 1) if frames is None else np.arange(frames[0], frames[1] + 1)
     pose, _ = layout.assemble(takes.sample(curves, taken.astype(float)), len(taken))
     mats = armature_matrices(rig, layout, pose, [b for b, _ in contact] + [root])

@@ -240,7 +240,7 @@ def _hierarchy_contacts(armature, rig, curves, frame_range, upright):
 def _cycle_matrices(rig, curves, frame_range):
     """(n, B, 4, 4) every bone's armature-space pose matrix over the frames (first, last) of a walk's
     cycle or a take, about a frame apart."""
-    layout = Layout(sorted({(b, p) for b, p, _ in curves}, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))))
+    layout = channel_layout(rig, {(b, p) for b, p, _ in curves})
     fs, fe = frame_range
     times = fs + gait.stride_grid(fe - fs) * (fe - fs)
     pose, _ = layout.assemble(read.CurveSampler(curves)(times), len(times))
@@ -345,7 +345,12 @@ def _legs_and_layout(armature, settings, rig, contacts, curves, warnings):
         if group not in keyed:
             keyed.add(group)
             fill[group] = rig.current[group[1]][b]
-    return legs, Layout(sorted(keyed, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
+    return legs, channel_layout(rig, keyed, fill)
+
+
+def channel_layout(rig, groups, fill=None):
+    """The Layout of (bone, prop) groups in the rig's bone order, each bone's in PROPS order."""
+    return Layout(sorted(groups, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
 
 
 def _ranges(walks, curves):

@@ -18,7 +18,7 @@ from ..core.grounding import CONTACT_ROLES
 from ..core.pose import Layout
 from ..core.rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle, rotation_about_z
 from .cycles import CYCLIC_TOLERANCE
-from .job import _tilt, channel_layout, find_contacts, upright_of
+from .job import _tilt, channel_layout, find_contacts, travel_root, upright_of
 
 
 @dataclass
@@ -113,16 +113,14 @@ def _check_frames(take, span, frames):
 
 def _root(ob, take, rig, curves, contact):
     """The bone that carries the take's travel: the topmost over both feet whose location is keyed."""
-    over = set.intersection(*[set(rig.chain([b])) for b, _ in contact])
-    groups = {(c[0], c[1]) for c in curves}
-    keyed = sorted(b for b in over if (rig.names[b], "location") in groups)
-    if not keyed:
+    root = travel_root(rig, contact, {(c[0], c[1]) for c in curves})
+    if root is None:
         raise WalkerError(
             f"take '{take.name}' keys the location of no bone over both feet of armature '{ob.name}', so "
             f"it carries no travel to find a walk in; key its root's location (an in-place cycle is a "
             f"walk already)"
         )
-    return keyed[0]
+    return root
 
 
 def _find_cycle(take, tk, upright, head, fps):

@@ -9,6 +9,7 @@ import numpy as np
 from ..core import gait, sync
 from ..core.errors import WalkerError
 from ..core.pose import ROLES
+from .job import travel_root
 
 CYCLIC_TOLERANCE = 1e-3  # a walk's last frame may differ from its first by this (metres, radians)
 
@@ -46,8 +47,7 @@ def strides(job):
     grid = gait.stride_grid(job.cycle)
     samples, _ = job.sample(grid)
     # Root motion is carried by the topmost bone over both feet whose location is keyed.
-    carriers = [b for b in sorted(job.over_both_feet()) if (job.rig.names[b], "location") in job.layout.slices]
-    root = carriers[0] if carriers else None
+    root = travel_root(job.rig, job.contacts.values(), job.layout.slices)
     root_loc = job.layout.slices.get((job.rig.names[root], "location")) if root is not None else None
     values, drift, planted, grounds = [], np.zeros((5, job.layout.width)), [], []
     m = len(grid)

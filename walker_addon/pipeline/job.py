@@ -52,7 +52,7 @@ class Job:
 
     def over_both_feet(self):
         """The bones over both feet's heel and toe points: the root, the pelvis and what lies between."""
-        return set.intersection(*[set(self.rig.chain([b])) for b, _ in self.contacts.values()])
+        return over_feet(self.rig, self.contacts.values())
 
     @property
     def cycle(self):
@@ -346,6 +346,17 @@ def _legs_and_layout(armature, settings, rig, contacts, curves, warnings):
             keyed.add(group)
             fill[group] = rig.current[group[1]][b]
     return legs, channel_layout(rig, keyed, fill)
+
+
+def over_feet(rig, contact):
+    """The bones over every (bone, end) contact point's bone: the root, the pelvis and what lies between."""
+    return set.intersection(*[set(rig.chain([b])) for b, _ in contact])
+
+
+def travel_root(rig, contact, keyed):
+    """The bone that carries a walk's or a take's travel: the topmost over both feet's contact points
+    whose location is among the `keyed` (bone name, prop) groups, or None."""
+    return next((b for b in sorted(over_feet(rig, contact)) if (rig.names[b], "location") in keyed), None)
 
 
 def channel_layout(rig, groups, fill=None):

@@ -12,12 +12,13 @@ from ..blender import read, takes
 from ..core import names
 from ..core import takes as cuts
 from ..core.errors import WalkerError
+from ..core.feet.channels import rotation_prop
 from ..core.fk import armature_matrices, basis_matrices, bone_point, parent_transform
 from ..core.grounding import CONTACT_ROLES
-from ..core.pose import PROPS, Layout
+from ..core.pose import Layout
 from ..core.rotations import matrix_to_euler, matrix_to_quat, quat_to_axis_angle, rotation_about_z
 from .cycles import CYCLIC_TOLERANCE
-from .job import _tilt, find_contacts, upright_of
+from .job import _tilt, channel_layout, find_contacts, travel_root, upright_of
 
 
 @dataclass
@@ -83,10 +84,10 @@ def read_take(ob, take, frames, contacts, upright):
     contact = [(rig.index(b), "head" if end == names.SOLE else end) for b, end in (points[r] for r in CONTACT_ROLES)]
     root = _root(ob, take, rig, curves, contact)
     read.check_chain(ob, rig, [b for b, _ in contact])  # the feet found as Blender plays the take
-    turn = (rig.names[root], _rotation(rig.modes[root]))  # keyed by the cut even where the take does not
+    turn = (rig.names[root], rotation_prop(rig.modes[root]))  # keyed by the cut even where the take does not
     fill = {turn: rig.current[turn[1]][root]}  # what Blender plays where the take keys no rotation
     groups = {(b, p) for b, p, _ in curves} | {turn}
-    layout = Layout(sorted(groups, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
+    layout = channel_layout(rig, groups, fill)
     taken = np.arange(span[0], span[1] + 1) if frames is None else np.arange(frames[0], frames[1] + 1)
     pose, _ = layout.assemble(takes.sample(curves, taken.astype(float)), len(taken))
     mats = armature_matrices(rig, layout, pose, [b for b, _ in contact] + [root])
@@ -110,21 +111,16 @@ def _check_frames(take, span, frames):
         )
 
 
-def _rotation(mode):
-    return {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
-
-
 def _root(ob, take, rig, curves, contact):
     """The bone that carries the take's travel: the topmost over both feet whose location is keyed."""
-    over = set.intersection(*[set(rig.chain([b])) for b, _ in contact])
-    keyed = sorted(b for b in over if (rig.names[b], "location") in {(c[0], c[1]) for c in curves})
-    if not keyed:
+    root = travel_root(rig, contact, {(c[0], c[1]) for c in curves})
+    if root is None:
         raise WalkerError(
             f"take '{take.name}' keys the location of no bone over both feet of armature '{ob.name}', so "
             f"it carries no travel to find a walk in; key its root's location (an in-place cycle is a "
             f"walk already)"
         )
-    return keyed[0]
+    return root
 
 
 def _find_cycle(take, tk, upright, head, fps):
@@ -180,7 +176,7 @@ def _turned(tk, head, upright, a, b):
     out[:, tk.layout.slices[(name, "location")]] = (
         np.linalg.inv(loc[:, :3, :3]) @ (target - loc[:, :3, 3])[..., None]
     )[..., 0]
-    prop = _rotation(mode)
+    prop = rotation_prop(mode)
     sl = tk.layout.slices[(name, prop)]
     if prop == "rotation_quaternion":
         q = matrix_to_quat(rot)

@@ -52,7 +52,7 @@ class Job:
 
     def over_both_feet(self):
         """The bones over both feet's heel and toe points: the root, the pelvis and what lies between."""
-        return set.intersection(*[set(self.rig.chain([b])) for b, _ in self.contacts.values()])
+        return over_feet(self.rig, self.contacts.values())
 
     @property
     def cycle(self):
@@ -240,7 +240,7 @@ def _hierarchy_contacts(armature, rig, curves, frame_range, upright):
 def _cycle_matrices(rig, curves, frame_range):
     """(n, B, 4, 4) every bone's armature-space pose matrix over the frames (first, last) of a walk's
     cycle or a take, about a frame apart."""
-    layout = Layout(sorted({(b, p) for b, p, _ in curves}, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))))
+    layout = channel_layout(rig, {(b, p) for b, p, _ in curves})
     fs, fe = frame_range
     times = fs + gait.stride_grid(fe - fs) * (fe - fs)
     pose, _ = layout.assemble(read.CurveSampler(curves)(times), len(times))
@@ -345,7 +345,23 @@ def _legs_and_layout(armature, settings, rig, contacts, curves, warnings):
         if group not in keyed:
             keyed.add(group)
             fill[group] = rig.current[group[1]][b]
-    return legs, Layout(sorted(keyed, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
+    return legs, channel_layout(rig, keyed, fill)
+
+
+def over_feet(rig, contact):
+    """The bones over every (bone, end) contact point's bone: the root, the pelvis and what lies between."""
+    return set.intersection(*[set(rig.chain([b])) for b, _ in contact])
+
+
+def travel_root(rig, contact, keyed):
+    """The bone that carries a walk's or a take's travel: the topmost over both feet's contact points
+    whose location is among the `keyed` (bone name, prop) groups, or None."""
+    return next((b for b in sorted(over_feet(rig, contact)) if (rig.names[b], "location") in keyed), None)
+
+
+def channel_layout(rig, groups, fill=None):
+    """The Layout of (bone, prop) groups in the rig's bone order, each bone's in PROPS order."""
+    return Layout(sorted(groups, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
 
 
 def _ranges(walks, curves):

@@ -4,7 +4,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rotations import axis_angle_to_quat, euler_to_matrix, quat_to_matrix
+from .rotations import mode_matrix
 
 
 @dataclass
@@ -46,12 +46,8 @@ def basis_matrices(rig, layout, pose, bone):
             return pose[:, sl]
         return np.broadcast_to(rig.current[prop][bone], (n, rig.current[prop].shape[1]))
 
-    if mode == "QUATERNION":
-        rot = quat_to_matrix(values("rotation_quaternion"))
-    elif mode == "AXIS_ANGLE":
-        rot = quat_to_matrix(axis_angle_to_quat(values("rotation_axis_angle")))
-    else:
-        rot = euler_to_matrix(values("rotation_euler"), mode)
+    prop = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
+    rot = mode_matrix(values(prop), mode)
     m = np.zeros((n, 4, 4))  # T @ R @ S
     m[:, :3, :3] = rot * values("scale")[:, None, :]
     if not rig.connected[bone]:

@@ -63,6 +63,16 @@ def matrix_to_euler(m, order="XYZ"):
     return out
 
 
+def mode_matrix(values, mode):
+    """(F, 3, 3) rotation matrices of (F, n) rotation values in a Blender rotation_mode: a quaternion,
+    an axis-angle or an Euler order."""
+    if mode == "QUATERNION":
+        return quat_to_matrix(values)
+    if mode == "AXIS_ANGLE":
+        return quat_to_matrix(axis_angle_to_quat(values))
+    return euler_to_matrix(values, mode)
+
+
 def quat_multiply(a, b):
     aw, ax, ay, az = np.moveaxis(a, -1, 0)
     bw, bx, by, bz = np.moveaxis(b, -1, 0)

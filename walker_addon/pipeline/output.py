@@ -8,10 +8,9 @@ from mathutils import Euler
 from ..blender import write
 from ..core import simplify
 from ..core.rotations import (
-    axis_angle_to_quat,
-    euler_to_matrix,
     matrix_to_euler,
     matrix_to_quat,
+    mode_matrix,
     quat_multiply,
     quat_to_axis_angle,
     quat_to_matrix,
@@ -74,14 +73,7 @@ def _played_points(job, frames, keyed):
     ob, n = job.armature, len(frames)
     rotation = values[:, 3 : len(keyed) - job.layout.width]
     pose = values[:, len(keyed) - job.layout.width :]  # the pose channels come last, in the layout's order
-    mode = ob.rotation_mode
-    if mode == "QUATERNION":
-        keyed_turn = quat_to_matrix(rotation)
-    elif mode == "AXIS_ANGLE":
-        keyed_turn = quat_to_matrix(axis_angle_to_quat(rotation))
-    else:
-        keyed_turn = euler_to_matrix(rotation, mode)
-    turn = _delta_rotation(ob) @ keyed_turn
+    turn = _delta_rotation(ob) @ mode_matrix(rotation, ob.rotation_mode)
     upright, _ = job.contact_points(pose)  # tilt @ scale @ the armature-space points
     world = np.einsum("fij,jk,fpk->fpi", turn, job.tilt.T, upright)
     return world + (values[:, :3] + np.array(ob.delta_location)).reshape(n, 1, 3)

@@ -124,7 +124,8 @@ def _warn_steep(job, c):
     """Warn of frames whose weights clamp at slopes past STEEP, and of ground past it under the path
     that the frames' slopes leave below it: a stretch between two frames' samples, or one the footprint
     averages away. The route's grid, every course.GRID metres, finds it."""
-    clamped = steepest(c.theta, c.phi) > STEEP
+    walked = steepest(c.theta, c.phi)
+    clamped = walked > STEEP
     if clamped.any():
         job.warnings.append(
             f"slopes past {STEEP:g}° at frames {frame_ranges(c.frames[clamped])}: the weights are clamped to 1"
@@ -139,7 +140,7 @@ def _warn_steep(job, c):
         job.warnings.append(
             f"slopes past {STEEP:g}° under path '{job.route.name}' near frames {frame_ranges(c.frames[averaged])} "
             f"({ground[on].max():.1f}° at most), too short a stretch for the walker's slopes there "
-            f"({steepest(c.theta, c.phi)[averaged].max():.1f}° at most): the walks take it as a gentler slope; "
+            f"({walked[averaged].max():.1f}° at most): the walks take it as a gentler slope; "
             f"smooth the terrain or route the path around it if the walk looks wrong there"
         )
 

@@ -13,4 +13,9 @@ def default_action_name(armature):
     return f"{armature}_walk"
 
 
+def action_name(given, armature):
+    """The Action a bake writes: the name `given` (a Settings.action_name), else the default."""
+    return given or default_action_name(armature)
+
+
 VERIFY = ("risky", "all")  # the frames the playback check plays: the risky ones and a spread, or every one

@@ -16,7 +16,7 @@ import time
 import traceback
 from typing import NamedTuple
 
-from walker_addon.choices import default_action_name
+from walker_addon import choices
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
 from walker_cli import batch, crowds, interpreter, quiet
@@ -318,7 +318,7 @@ def check_crowd(bakes, settings):
 
 def action_name(bake, settings):
     """The Action a bake writes: as bake() names it."""
-    return settings.action_name or default_action_name(bake.armature.name)
+    return choices.action_name(settings.action_name, bake.armature.name)
 
 
 def name_from(bake):

@@ -8,7 +8,7 @@ import json
 import os
 import tomllib
 
-from walker_addon.choices import default_action_name
+from walker_addon.choices import action_name
 from walker_addon.core.pose import ROLES
 from walker_cli import crowds
 from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError
@@ -132,7 +132,7 @@ def check_crowd(where, fields, walkers):
         known.append(
             crowds.Walker(
                 given["armature"],
-                name or default_action_name(given["armature"]),
+                action_name(name, given["armature"]),
                 "action_name" if name else crowds.BY_DEFAULT,
                 {role: given[role] for role in ROLES if role in given},
             )

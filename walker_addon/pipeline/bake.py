@@ -10,7 +10,7 @@ from contextlib import contextmanager
 import bpy
 
 from ..blender import read, write
-from ..choices import default_action_name
+from ..choices import action_name
 from ..core import course as courses
 from ..core import names
 from ..core.pose import ROLES
@@ -51,7 +51,7 @@ def _bake(armature, terrain, path, walks, settings, scene, progress):
     progress = progress or _silent
     settings = settings or Settings()
     progress(0.0, "Reading the rig, walks, terrain and path")
-    name = settings.action_name or default_action_name(armature.name)
+    name = action_name(settings.action_name, armature.name)
     job = prepare(armature, terrain, path, walks, settings, scene)
     write.check_action_name(name, settings.replace, set(job.walks.values()))
     progress(0.2, "Sampling the course")

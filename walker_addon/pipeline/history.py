@@ -4,7 +4,7 @@
 import dataclasses
 import json
 
-from ..choices import default_action_name
+from ..choices import action_name
 from ..core.errors import WalkerError
 from ..core.names import resolve_contacts
 from .bake import bake
@@ -71,7 +71,7 @@ def bake_recorded(ob, terrain, path, walks, settings, scene=None, progress=None)
     baking again replaces the rig's own last bake, and the bake and the Action it took the place of
     are remembered for Clear Bake and the panel's summary."""
     st = ob.walker
-    if st.baked_action is not None and st.baked_action.name == (settings.action_name or default_action_name(ob.name)):
+    if st.baked_action is not None and st.baked_action.name == action_name(settings.action_name, ob.name):
         settings = dataclasses.replace(settings, replace=True)
     before = ob.animation_data.action if ob.animation_data else None
     rebake = before is not None and before == st.baked_action  # about to be replaced

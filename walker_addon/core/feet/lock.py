@@ -51,7 +51,8 @@ def _place(d, t, points, ankle, frames, end):
 class Stances:
     """One foot's stances, as index arrays (one entry a stance): first and last planted frame (s, e),
     the longest flat run within (fs, fe; a stance cut by the bake's start is flat from its first
-    frame), and the frames its correction eases in before it and out after it."""
+    frame, one with none its first frame), the frames its correction eases in before it and out after
+    it, and `unfinished`: the stance the bake's end cuts before its foot is flat."""
 
     s: np.ndarray
     e: np.ndarray
@@ -59,6 +60,7 @@ class Stances:
     fe: np.ndarray
     into: np.ndarray
     out: np.ndarray
+    unfinished: np.ndarray
 
     @classmethod
     def of(cls, planted, flat, release):
@@ -67,11 +69,13 @@ class Stances:
             return None
         n = len(planted)
         s, e = (np.array(x) for x in zip(*stances))
-        fs, fe = (np.array(x) for x in zip(*[_runs(flat, a, b) or (a, a) for a, b in stances]))
+        runs = [_runs(flat, a, b) for a, b in stances]
+        fs, fe = (np.array(x) for x in zip(*[r or (a, a) for r, (a, _) in zip(runs, stances)]))
         last = np.arange(len(s)) == len(s) - 1
         into = np.minimum(release, np.where(np.arange(len(s)) > 0, (s - np.r_[0, e[:-1] + 1]) // 2, s))
         out = np.minimum(release, np.where(last, n - e - 1, (np.r_[s[1:], n] - e - 1) // 2))
-        return cls(s, e, fs, fe, into, out)
+        unfinished = last & (e == n - 1) & np.array([r is None for r in runs])
+        return cls(s, e, fs, fe, into, out, unfinished)
 
 
 def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, balls=None):
@@ -103,6 +107,11 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
     # Every flat foot laid on the ground at once, about its lowest end.
     anchors = points[st.fs, np.argmin(points[st.fs, :, 2] - ground_z[st.fs], axis=1)]
     turns, axes, angles, gaps = settle(st.fs, anchors)
+    # A stance the bake's end cuts before its foot is flat is not laid flat on its strike, which would
+    # drop the toe in one frame and pitch it down over the swing before: it lands as the walk has it.
+    u = st.unfinished
+    turns[u], angles[u] = np.eye(3), 0.0
+    gaps[u] = points[st.fs[u], :, 2] - ground_z[st.fs[u]]
     toe_up = np.nan_to_num(gaps[:, 1] - gaps[:, 0])  # how much higher the flat toe is off the ground than the heel
     placed = turns @ rot[st.fs]  # the flat foot's world rotation
     if balls is not None:

@@ -51,7 +51,8 @@ def main():
         verdict = all(row[0][figure] <= target for row in rows.values())
         own = "" if captured is None else f"{captured:.4g}"
         print(f"| {figure} | <= {target}{'' if verdict else ' (missed)'} | {cells} | {own} |")
-    for name, (_, _, _, warnings) in rows.items():
+    for name, (played, _, _, warnings) in rows.items():
+        print(f"{name}: {played['swinging_skates']} skating foot-frame(s) of a swinging foot")
         print(f"{name}: {len(warnings)} warning(s)" + "".join(f"\n  {w}" for w in warnings))
 
 

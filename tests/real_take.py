@@ -90,8 +90,9 @@ def played(ob, terrain, result):
 
 
 def measure(points, ground, planted, balls, ball_ground, fps):
-    """{figure: value} of TARGETS. points (F, 4, 3) and their ground (F, 4); planted (F, 2) per foot;
-    balls (F, 2, 3) and their ground (F, 2)."""
+    """{figure: value} of TARGETS, and `swinging_skates`: the foot-frames GMD counts as skating while the
+    foot swings. points (F, 4, 3) and their ground (F, 4); planted (F, 2) per foot; balls (F, 2, 3) and
+    their ground (F, 2)."""
     gap = points[..., 2] - ground
     lowest = gap.reshape(len(gap), 2, 2).min(axis=2)
     drifts = []
@@ -110,19 +111,24 @@ def measure(points, ground, planted, balls, ball_ground, fps):
         "stance_drift_median_mm": np.median(drifts) * 1000,
         "skating_ratio": skating(balls, ball_ground, fps),
         "hover_median_mm": np.median(gap.min(axis=1)) * 1000,
+        "swinging_skates": int((skates(balls, ball_ground, fps) & ~planted).sum()),
     }
 
 
-def skating(balls, ground, fps):
-    """GMD's skating ratio: the fraction of frames on which a ball (F, 2, 3) within GMD_CONTACT of its
-    ground (F, 2) on this frame and the next moves faster than GMD_SPEED, on the frame and on average
-    over GMD_WINDOW frames."""
+def skates(balls, ground, fps):
+    """(F, 2) GMD's skating foot-frames: a ball (F, 2, 3) within GMD_CONTACT of its ground (F, 2) on this
+    frame and the next moving faster than GMD_SPEED, on the frame and on average over GMD_WINDOW frames."""
     speed = np.r_[[[0.0, 0.0]], np.linalg.norm(np.diff(balls[..., :2], axis=0), axis=-1) * fps]
     box = np.ones(GMD_WINDOW) / GMD_WINDOW
     mean = np.stack([np.convolve(np.pad(s, GMD_WINDOW // 2, mode="edge"), box, "valid") for s in speed.T], 1)
     low = balls[..., 2] - ground < GMD_CONTACT
     contact = low & np.r_[low[1:], low[-1:]]
-    return float((contact & (speed > GMD_SPEED) & (mean > GMD_SPEED)).any(axis=1).mean())
+    return contact & (speed > GMD_SPEED) & (mean > GMD_SPEED)
+
+
+def skating(balls, ground, fps):
+    """GMD's skating ratio: the fraction of frames on which either foot skates."""
+    return float(skates(balls, ground, fps).any(axis=1).mean())
 
 
 def as_captured(ob, cycles):

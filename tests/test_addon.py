@@ -187,6 +187,7 @@ def test_settings_survive_save_and_reload(scene, tmp_path):
         "foot_ik": False,
         "foot_align": False,
         "foot_lock": False,
+        "swing_clearance": 0.125,
         "smoothing": False,
         "smoothing_window": 0.75,
         "holes": "hold",

@@ -35,13 +35,23 @@ def test_a_real_take_bakes_with_its_feet_on_the_ground(clean_bpy, count):
         assert abs(played[figure] - report[figure]) < 0.5, (figure, played, report)
 
 
-@pytest.mark.xfail(
+FIVE_CYCLES_SKATE = pytest.mark.xfail(
     strict=True,
-    reason="GMD's skating ratio counts a ball within 5 cm of the ground moving faster than 0.5 m/s: this "
-    "take's swing foot passes 26-47 mm over the ground at 3.5-3.8 m/s (its five cycles as captured score "
-    "0.12; benchmarks/mocap_targets.py)",
+    reason="GMD counts a heel strike whose ball is under 5 cm as skating, its speed taken from the swing's last "
+    "frame: with the swing clearance no swinging foot skates, but 7 of the right foot's 10 strikes land with "
+    "the ball 48 mm up at 1.0-1.1 m/s, and one left strike (8 of 391 frames, 0.0205; benchmarks/mocap_targets.py)",
 )
-@pytest.mark.parametrize("count", SETUPS.values(), ids=SETUPS.keys())
+
+
+@pytest.mark.parametrize("count", [pytest.param(5, marks=FIVE_CYCLES_SKATE), 1], ids=list(SETUPS))
 def test_a_real_take_skates_no_more_than_the_target(clean_bpy, count):
     played, _ = bake_setup(count)
     assert played["skating_ratio"] <= real_take.TARGETS["skating_ratio"], played
+
+
+@pytest.mark.parametrize("count", SETUPS.values(), ids=SETUPS.keys())
+def test_no_swinging_foot_of_a_real_take_skates(clean_bpy, count):
+    """The swing clearance (the default) keeps every swinging foot's ball over GMD's 5 cm wherever it
+    moves faster than 0.5 m/s; the take as captured passes it 26-47 mm over the ground at 3.5-3.8 m/s."""
+    played, _ = bake_setup(count)
+    assert played["swinging_skates"] == 0, played

@@ -115,6 +115,13 @@ OPTIONS = (
     _switch_off("foot-ik", "leg IK (and with it stance locking)"),
     _switch_off("foot-align", "foot alignment"),
     _switch_off("foot-lock", "stance locking"),
+    Option(
+        "--swing-clearance",
+        "how high a swinging foot's sole is kept over the terrain under it and ahead of it, metres (default "
+        "0.05; 0 switches it off)",
+        type=float,
+        metavar="M",
+    ),
     _switch_off("smoothing", "footprint slope smoothing"),
     Option(
         "--smoothing-window",

@@ -47,6 +47,7 @@ def bake_settings(st):
         foot_ik=st.foot_ik,
         foot_align=st.foot_align,
         foot_lock=st.foot_lock,
+        swing_clearance=st.swing_clearance,
         smoothing=st.smoothing,
         smoothing_window=st.smoothing_window or None,
         holes=st.holes,

@@ -308,6 +308,10 @@ def _check_settings(settings):
         raise WalkerError(f"--holes {settings.holes!r} must be one of {', '.join(HOLES)}")
     if settings.verify not in VERIFY:
         raise WalkerError(f"--verify {settings.verify!r} must be one of {', '.join(VERIFY)}")
+    if not (settings.swing_clearance >= 0 and math.isfinite(settings.swing_clearance)):
+        raise WalkerError(
+            f"--swing-clearance {settings.swing_clearance} must be a positive number of metres, or 0 to switch it off"
+        )
     if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
         raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
 

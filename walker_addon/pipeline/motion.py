@@ -98,8 +98,10 @@ def paper(job, course, pose, g):
 def feet(job, course, g, placed):
     """Full mode on top of the paper's placement: the feet locked, aligned and reached by leg IK."""
     posed = plant.Posed(job.rig, job.layout, placed.pose, g.mats, job.legs)
+    settings = job.settings
+    clearance = settings.swing_clearance if settings.uses("swing_clearance") else 0.0
     pose, offset, hyper = plant.plant(
-        posed, g.body, g.stance, g.points, g.ground_z, job.ground, job.settings.uses, job.fps
+        posed, g.body, g.stance, g.points, g.ground_z, job.ground, settings.uses, job.fps, clearance
     )
     g.mats = posed.mats = None  # let the paper pose's matrices go before the planted pose's are worked out
     up_pts, mats = job.contact_points(pose)

@@ -16,6 +16,7 @@ class Settings:
     foot_ik: bool = True  # plant the feet by two-bone leg IK
     foot_align: bool = True  # pitch and roll planted feet to the surface
     foot_lock: bool = True  # keep planted feet fixed in the world for their stance
+    swing_clearance: float = 0.05  # m a swinging foot's sole is kept over the terrain (with the IK); 0: off
     smoothing: bool = True  # slopes from the footprint, not one point
     smoothing_window: float | None = None  # metres along the path; default: the flat walk's stride
     allow_ground_error: float | None = None  # mm of ground error accepted on purpose; None: the checks' own

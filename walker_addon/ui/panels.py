@@ -109,9 +109,9 @@ class WALKER_PT_feet(_ArmaturePanel, bpy.types.Panel):
         layout.prop(st, "paper")
         col = layout.column(heading="Beyond the Paper")
         col.active = not st.paper
-        for name in ("foot_ik", "foot_lock", "foot_align", "smoothing"):
+        for name in ("foot_ik", "foot_lock", "swing_clearance", "foot_align", "smoothing"):
             row = col.row()
-            row.active = name != "foot_lock" or st.foot_ik
+            row.active = name not in ("foot_lock", "swing_clearance") or st.foot_ik
             row.prop(st, name)
         sub = col.row()
         sub.active = st.smoothing

@@ -158,6 +158,16 @@ class WalkerSettings(bpy.types.PropertyGroup):
         default=True,
         description="Keep planted feet fixed in the world for their whole stance",
     )
+    swing_clearance: FloatProperty(
+        override=OVERRIDE,
+        name="Swing Clearance",
+        default=0.05,
+        min=0.0,
+        soft_max=0.2,
+        unit="LENGTH",
+        description="How high a swinging foot's sole is kept over the terrain under it and ahead of it, eased in "
+        "after lift-off and out before strike (0: as high as the walk swings it; needs the leg IK)",
+    )
     smoothing: BoolProperty(
         override=OVERRIDE,
         name="Smooth Slopes",

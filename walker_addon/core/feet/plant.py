@@ -4,7 +4,8 @@ The steps, each switchable (Settings.uses): stance locking (the planted foot kee
 position and yaw), foot alignment (planted feet pitched and rolled from the ground the blended walk
 was made for onto the terrain under them), leg IK (two-bone, the knee in the blended pose's plane)
 that brings every planted foot to the ground and keeps swing feet above it, and a body height that
-follows the lowest planted foot, damped, and lowered where a leg would otherwise be too short.
+follows the lowest planted foot, damped, and lowered where a leg would otherwise be too short; with
+the IK, a swinging foot's sole is also kept a clearance over the terrain under it (feet.swing).
 """
 
 from dataclasses import dataclass
@@ -12,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..rotations import inverse3, unit, unit_columns
-from . import body, lock, sole, toes
+from . import body, lock, sole, swing, toes
 from .channels import local_rotation, write_rotation
 from .legs import hyperextended, knee_bend, reach_excess, solve_leg, within_reach
 
@@ -74,12 +75,13 @@ class Foot:
     lowest: np.ndarray
 
 
-def plant(posed, placement, stance, points0, ground_z, ground, uses, fps):
+def plant(posed, placement, stance, points0, ground_z, ground, uses, fps, clearance=0.0):
     """(pose, body height (F,), hyperextended (F, 2)) of full mode; `posed.pose` is changed in place
     (a long bake's pose is the largest array it has).
 
     placement: the Body, the object's transform; points0: (F, 4, 3) world heel/toe points with the body
-    at height 0, ground_z (F, 4) the terrain's height under them; uses: Settings.uses.
+    at height 0, ground_z (F, 4) the terrain's height under them; uses: Settings.uses; clearance: the
+    swing clearance in metres (0: none beyond the walk's own).
     """
     release, sigma = max(2, int(round(0.2 * fps))), max(1.0, 0.1 * fps)
     ik = uses("foot_ik") and all(posed.legs)
@@ -105,7 +107,8 @@ def plant(posed, placement, stance, points0, ground_z, ground, uses, fps):
         if uses("foot_align"):
             _turn_feet(posed, placement, feet)
         return posed.pose, z, np.zeros((n, 2), dtype=bool)
-    z, goal = _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground)
+    rise = _swing_rise(stance, feet, ground, clearance)
+    z, goal = _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground, rise)
     hyper, origin = np.zeros((n, 2), dtype=bool), placement.origin(z)
     for a in range(0, n, IK_CHUNK):  # each frame's legs follow from its own goals: a chunk at a time
         f = slice(a, a + IK_CHUNK)
@@ -192,7 +195,17 @@ def _turn_feet(posed, placement, feet):
             )
 
 
-def _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground):
+def _swing_rise(stance, feet, ground, clearance):
+    """(F, 2) the offset that puts each swinging foot's sole the swing clearance over the terrain under
+    it and ahead of it (feet.swing), with the body at height 0; -inf while planted, and None with no
+    clearance."""
+    if not clearance:
+        return None
+    ahead = np.stack([swing.ahead(foot.points, ground) for foot in feet], axis=1)
+    return np.where(stance.planted, -np.inf, ahead + swing.floor(stance.planted, clearance))
+
+
+def _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground, rise):
     """(body height, world ankle goals (F, 2, 3)): the body lowered where a planted foot is out of
     reach (crouching by at most body.LOWEST of the leg), and a lock the leg still cannot hold slid
     toward the hip and put down again on the ground there."""
@@ -203,10 +216,10 @@ def _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground):
         [np.linalg.norm(knee - hip, axis=1) + np.linalg.norm(ankle - knee, axis=1) for hip, knee, ankle in joints],
         axis=1,
     )
-    excess = reach_excess(hips + UP * z[:, None, None], _targets(stance, feet, z), lengths, stance.planted)
+    excess = reach_excess(hips + UP * z[:, None, None], _targets(stance, feet, z, rise), lengths, stance.planted)
     if excess.any():
         z = body.body_height(need, np.minimum(excess, body.LOWEST * lengths.min(axis=1)), sigma)
-    wanted = _targets(stance, feet, z)
+    wanted = _targets(stance, feet, z, rise)
     goal, slides = within_reach(hips + UP * z[:, None, None], wanted, lengths, stance.planted)
     for j in range(2):
         if slides[:, j].any():
@@ -214,16 +227,18 @@ def _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground):
     return z, goal
 
 
-def _targets(stance, feet, z):
+def _targets(stance, feet, z, rise):
     """World ankle targets (F, 2, 3): planted feet onto the ground, swinging ones at least as high over
     the terrain as the walk swings them over its own ground, and eased from the ground to where the
     body carries them as the stance's correction eases out (never below that clearance, so a foot
-    leaving the ground does not drag along it)."""
+    leaving the ground does not drag along it); and no lower than `rise` (_swing_rise) puts them."""
     out = []
     for j, foot in enumerate(feet):
         land = foot.lowest - z  # moves the foot's lowest point onto the ground
         gap = np.maximum(stance.clearance[:, j], (1 - foot.weight) * -land)
         lift = land + np.where(stance.planted[:, j], 0.0, gap)
+        if rise is not None:
+            lift = np.maximum(lift, rise[:, j] - z)
         out.append(foot.ankle + np.column_stack([np.zeros((len(z), 2)), z + lift]))  # carried, then moved
     return np.stack(out, axis=1)
 

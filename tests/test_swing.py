@@ -2,18 +2,26 @@
 passes its foot low over its floor (tests/mocap.py), its flat walk baked on the bumpy course, every
 frame played by Blender and measured by the test's own code; and the floor itself on arrays."""
 
+import os
+import subprocess
+import sys
+
 import bpy
+import builders as B
 import mocap
 import numpy as np
 import pytest
 from evaluate import contact_points, ground_height
 
+from walker_addon.core.errors import WalkerError
 from walker_addon.core.feet import swing
 from walker_addon.core.grounding import CONTACT_ROLES
 from walker_addon.core.runs import intervals
 from walker_addon.pipeline import Settings, bake
 
 CLEARANCE = Settings().swing_clearance
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
 MM = 0.001
 
 
@@ -117,3 +125,27 @@ def test_the_swing_floor_is_zero_in_stance_and_eased_over_a_swing():
 def test_paper_mode_and_zero_switch_the_clearance_off():
     assert Settings().uses("swing_clearance") and not Settings(paper=True).uses("swing_clearance")
     assert not Settings(swing_clearance=0.0).uses("swing_clearance")
+
+
+@pytest.mark.parametrize("value", [-0.01, np.nan, np.inf])
+def test_a_negative_or_nan_clearance_is_refused_before_anything_is_written(clean_bpy, value):
+    ob = B.rig("Hero")
+    walks = B.five_walks(ob)
+    before = sorted(a.name for a in bpy.data.actions)
+    with pytest.raises(WalkerError) as exc:
+        bake(ob, B.plane(), B.line(length=3.0), walks, Settings(contacts=B.CONTACTS, swing_clearance=value))
+    assert str(exc.value) == (
+        f"--swing-clearance {value} must be a positive number of metres, or 0 to switch it off"
+    ), str(exc.value)
+    assert sorted(a.name for a in bpy.data.actions) == before
+
+
+def test_the_command_line_refuses_a_negative_clearance_and_writes_nothing(tmp_path):
+    out = tmp_path / "demo.blend"
+    cmd = [sys.executable, CLI, "--demo", "--out", str(out), "--swing-clearance", "-0.01"]
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().splitlines()[-1] == (
+        "walker: error: --swing-clearance -0.01 must be a positive number of metres, or 0 to switch it off"
+    ), p.stderr
+    assert "Traceback" not in p.stderr and not out.exists()

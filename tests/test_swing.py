@@ -62,35 +62,38 @@ def bakes():
 
 def test_a_low_swing_clears_bumps_by_the_clearance_at_mid_swing(bakes):
     """Over the middle third of every swing the sole is at least the clearance over the terrain under
-    it and under where it is on the next frame; with the clearance off the same walk passes its foot
-    under 3 cm over the bumps there, as it did before there was one."""
-    (points, under, ahead, planted), (off_points, off_under, _, off_planted) = bakes
+    it, and on every swing frame no lower than the ground under where it is on the next frame; with the
+    clearance off the same walk passes its foot under 3 cm over the bumps at mid-swing, and below the
+    ground it moves onto, as it did before there was a clearance."""
+    (points, under, ahead, planted), (off_points, off_under, off_ahead, off_planted) = bakes
     assert (planted == off_planted).all()
     found = swings(planted)
     assert len(found) >= 20  # both feet, every cycle of the bake
-    lowest = np.minimum(sole_gaps(points, under), sole_gaps(points, ahead))
-    off = sole_gaps(off_points, off_under)
     for j, frames in found:
         middle = frames[len(frames) // 3 : len(frames) - len(frames) // 3]
-        assert lowest[middle, j].min() >= CLEARANCE - 0.5 * MM, (j, frames, lowest[frames, j])
-        assert off[middle, j].min() < 0.03, (j, frames, off[frames, j])
+        assert sole_gaps(points, under)[middle, j].min() >= CLEARANCE - 0.5 * MM, (j, frames)
+        assert sole_gaps(points, ahead)[frames, j].min() >= -0.5 * MM, (j, frames)
+        assert sole_gaps(off_points, off_under)[middle, j].min() < 0.03, (j, frames)
+    swinging = ~planted[:-1]  # the last frame has no next one
+    assert sole_gaps(off_points, off_ahead)[:-1][swinging].min() < -10 * MM
 
 
 def test_the_clearance_eases_in_and_out_and_leaves_stance_untouched(bakes):
     """Every contact point of a planted foot where Blender puts it with the clearance off (to 0.1 mm);
-    on a swing's first and last frame the sole is no higher over the terrain under it and ahead of it
-    than the walk's own or 3/4 of the clearance (not eased, it would be the whole clearance), so the foot
-    neither pops off the ground nor slams onto it."""
+    on a swing's first and last frame the sole is no higher over the terrain under it than the walk
+    has it, over the ground it moves onto, or 3/4 of the clearance (not eased, it would be the whole
+    clearance), so the foot neither pops off the ground nor slams onto it."""
     (points, under, ahead, planted), (off_points, off_under, off_ahead, _) = bakes
     for j in range(2):
         rows = planted[:, j]
         moved = np.linalg.norm(points[rows, 2 * j : 2 * j + 2] - off_points[rows, 2 * j : 2 * j + 2], axis=-1)
         assert moved.max() < 0.1 * MM, (CONTACT_ROLES[2 * j], moved.max())
-    clear = np.minimum(sole_gaps(points, under), sole_gaps(points, ahead))
-    own = np.minimum(sole_gaps(off_points, off_under), sole_gaps(off_points, off_ahead))
+    clear, own = sole_gaps(points, under), sole_gaps(off_points, off_under)
+    rising = clear - sole_gaps(points, ahead)  # how far the ground it moves onto is over the ground under it
     for j, frames in swings(planted):
         ends = [frames[0], frames[-1]]
-        assert (clear[ends, j] <= np.maximum(own[ends, j], 0.75 * CLEARANCE)).all(), (j, frames, clear[frames, j])
+        allowed = np.maximum.reduce([own[ends, j], rising[ends, j], np.full(2, 0.75 * CLEARANCE)])
+        assert (clear[ends, j] <= allowed + 0.5 * MM).all(), (j, frames, clear[frames, j])
 
 
 def test_a_stance_the_bakes_end_cuts_before_the_foot_is_flat_lands_as_the_walk_does(clean_bpy):
@@ -108,17 +111,18 @@ def test_a_stance_the_bakes_end_cuts_before_the_foot_is_flat_lands_as_the_walk_d
 
 def test_the_swing_floor_is_zero_in_stance_and_eased_over_a_swing():
     """On arrays: 0 on planted frames, the clearance over the middle of a swing, the smoothstep ease
-    over its first and last 30 %, symmetric; a swing the bake's start cuts not eased in (its lift-off is
-    not baked) and eased out as the whole one is."""
+    over its first and last EASE, symmetric; a swing the bake's start cuts not eased in (its lift-off
+    is not baked) and eased out as the whole one is."""
     planted = np.ones((25, 2), dtype=bool)
-    planted[5:16, 0] = False  # a swing lifting off frame 4 and striking on frame 16: n = 12, eased over 3.6
+    planted[5:16, 0] = False  # a swing lifting off frame 4 and striking on frame 16: n = 12
     planted[:3, 1] = False  # a swing the bake's start cuts
     h = swing.floor(planted, 0.05)
+    span = swing.EASE * 12
     assert (h[planted] == 0).all()
-    assert np.allclose(h[9:12, 0], 0.05)
+    assert np.allclose(h[4 + int(np.ceil(span)) : 17 - int(np.ceil(span)), 0], 0.05)
     assert np.allclose(h[5:16, 0], h[5:16, 0][::-1])
-    eased = 0.05 * np.array([x * x * (3 - 2 * x) for x in np.arange(1, 4) / 3.6])
-    assert np.allclose(h[5:8, 0], eased)
+    eased = 0.05 * np.array([x * x * (3 - 2 * x) for x in np.minimum(np.arange(1, 4) / span, 1)])
+    assert np.allclose(h[5:8, 0], eased) and 0 < eased[0] < 0.05
     assert np.allclose(h[:3, 1], eased[::-1])
 
 

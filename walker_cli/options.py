@@ -117,8 +117,8 @@ OPTIONS = (
     _switch_off("foot-lock", "stance locking"),
     Option(
         "--swing-clearance",
-        "how high a swinging foot's sole is kept over the terrain under it and ahead of it, metres (default "
-        "0.05; 0 switches it off)",
+        "how high a swinging foot's sole is kept over the terrain under it, metres, eased in after lift-off and "
+        "out before strike (default 0.05; 0 switches it off)",
         type=float,
         metavar="M",
     ),

@@ -165,8 +165,8 @@ class WalkerSettings(bpy.types.PropertyGroup):
         min=0.0,
         soft_max=0.2,
         unit="LENGTH",
-        description="How high a swinging foot's sole is kept over the terrain under it and ahead of it, eased in "
-        "after lift-off and out before strike (0: as high as the walk swings it; needs the leg IK)",
+        description="How high a swinging foot's sole is kept over the terrain under it, eased in after lift-off "
+        "and out before strike (0: as high as the walk swings it; needs the leg IK)",
     )
     smoothing: BoolProperty(
         override=OVERRIDE,

@@ -197,12 +197,14 @@ def _turn_feet(posed, placement, feet):
 
 def _swing_rise(stance, feet, ground, clearance):
     """(F, 2) the offset that puts each swinging foot's sole the swing clearance over the terrain under
-    it and ahead of it (feet.swing), with the body at height 0; -inf while planted, and None with no
-    clearance."""
+    it and on or over the ground it moves onto by the next frame (feet.swing), with the body at height
+    0; -inf while planted, and None with no clearance."""
     if not clearance:
         return None
+    lowest = np.stack([foot.lowest for foot in feet], axis=1)
     ahead = np.stack([swing.ahead(foot.points, ground) for foot in feet], axis=1)
-    return np.where(stance.planted, -np.inf, ahead + swing.floor(stance.planted, clearance))
+    rise = np.maximum(lowest + swing.floor(stance.planted, clearance), ahead)
+    return np.where(stance.planted, -np.inf, rise)
 
 
 def _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground, rise):

@@ -1,16 +1,17 @@
 """Swing clearance on uneven ground: how high a swinging foot's sole is kept over the terrain.
 
 A walk made on flat ground may pass its swing foot a couple of centimetres over its floor; over bumps
-that scuffs the toes. Full mode keeps the sole at least a clearance over the terrain under it and
-under where it moves to by the next frame, eased in after lift-off and out before strike, so the
-foot neither pops off the ground nor slams onto it, and stance is untouched (docs/method.md eq. 19).
+that scuffs the toes. Full mode keeps the sole at least a clearance over the terrain under it, eased
+in after lift-off and out before strike, so the foot neither pops off the ground nor slams onto it,
+and never below the ground under where it is on the next frame, so it does not pass through a rising
+bump or a step's edge between two frames; stance is untouched (docs/method.md eq. 19).
 """
 
 import numpy as np
 
 from .lock import smoothstep
 
-EASE = 0.3  # of a swing: the clearance eases in over its first 30 % and out over its last 30 %
+EASE = 0.2  # of a swing: the clearance eases in over its first 20 % and out over its last
 
 
 def floor(planted, clearance):
@@ -39,9 +40,9 @@ def _ease(frames, span):
 
 def ahead(points, ground):
     """(F,) the offset putting a foot's lowest point (points: (F, k, 3), with the body at height 0) on
-    the terrain under it on its frame and under where it is on the next frame (the last frame: its own):
-    the ground the foot passes over between two frames, so a swing over a rising bump clears its top."""
+    the terrain under where it is on the next frame (on the last frame, under itself): the ground it
+    moves onto; -inf where there is none."""
     nxt = np.concatenate([points[1:], points[-1:]])
-    cast, _, hit = ground.cast(np.concatenate([points, nxt])[..., :2].reshape(-1, 2), normals=False)
-    under = np.where(hit, cast[:, 2], -np.inf).reshape(2, *points.shape[:2])
-    return (under - points[..., 2]).max(axis=(0, 2))
+    cast, _, hit = ground.cast(nxt[..., :2].reshape(-1, 2), normals=False)
+    under = np.where(hit, cast[:, 2], -np.inf).reshape(points.shape[:2])
+    return (under - points[..., 2]).max(axis=1)

@@ -10,6 +10,7 @@ from ..choices import AXES
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
 from ..pipeline.history import WALK_LABELS
+from ..pipeline.settings import Settings
 
 FIRST_FRAME, LAST_FRAME = read.playable_frames()
 # Every setting can be set on a library override of a linked rig, and its bake record is kept there:
@@ -161,7 +162,7 @@ class WalkerSettings(bpy.types.PropertyGroup):
     swing_clearance: FloatProperty(
         override=OVERRIDE,
         name="Swing Clearance",
-        default=0.05,
+        default=Settings.swing_clearance,
         min=0.0,
         soft_max=0.2,
         unit="LENGTH",

@@ -75,7 +75,7 @@ class Foot:
     lowest: np.ndarray
 
 
-def plant(posed, placement, stance, points0, ground_z, ground, uses, fps, clearance=0.0):
+def plant(posed, placement, stance, points0, ground_z, ground, uses, fps, clearance):
     """(pose, body height (F,), hyperextended (F, 2)) of full mode; `posed.pose` is changed in place
     (a long bake's pose is the largest array it has).
 

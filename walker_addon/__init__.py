@@ -2,8 +2,9 @@
 
 import importlib
 
-# Registered in this order and unregistered in reverse: settings first, then operators, then panels.
-_MODULES = ("props", "operators", "panels")
+# Registered in this order and unregistered in reverse: settings first, the live preview's handlers,
+# then operators, then panels.
+_MODULES = ("props", "live", "operators", "panels")
 
 
 def _modules(names=_MODULES):

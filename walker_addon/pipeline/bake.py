@@ -27,8 +27,26 @@ def bake(armature, terrain, path, walks, settings=None, scene=None, progress=Non
 
     `progress(fraction, text)`, if given, hears of each stage as it starts.
     """
-    with _collector_paused():
+    with _collector_paused(), _writing(armature):
         return _bake(armature, terrain, path, walks, settings, scene, progress)
+
+
+_BAKING = set()  # the session_uid of each armature a bake is writing and playing back
+
+
+def baking(armature):
+    """Whether a bake is writing `armature`'s Action (and playing it to check it): the live preview
+    leaves such a rig alone."""
+    return armature.session_uid in _BAKING
+
+
+@contextmanager
+def _writing(armature):
+    _BAKING.add(armature.session_uid)
+    try:
+        yield
+    finally:
+        _BAKING.discard(armature.session_uid)
 
 
 @contextmanager
@@ -55,17 +73,8 @@ def _bake(armature, terrain, path, walks, settings, scene, progress):
     job = prepare(armature, terrain, path, walks, settings, scene)
     write.check_action_name(name, settings.replace, set(job.walks.values()))
     progress(0.2, "Sampling the course")
-    measured = cycles.measure(job)
-    course = plan_course(job, measured)
-    progress(0.4, f"Blending {len(course.frames)} frames")
-    pose = motion.blend(job, measured, course)
-    progress(0.6, "Grounding the feet")
-    grounded = motion.ground(job, measured, course, pose)
-    placed = motion.paper(job, course, pose, grounded)
-    if job.legs[0] is not None:
-        placed = motion.feet(job, course, grounded, placed)
-    del pose, grounded  # the blended pose's matrices go before a million keys are written
-    checks.refuse_off_ground(job, course, placed)
+    measured, course = survey(job)
+    placed = place(job, measured, course, progress)
     progress(0.8, "Writing the Action")
     action, played, simplified = output.write_checked(job, name, course, placed, progress)
     placed.pose = None  # the report is built without it: a long bake's pose is its largest array
@@ -85,6 +94,29 @@ def _bake(armature, terrain, path, walks, settings, scene, progress):
     )
     report = build_report(course, placed, played, summary)
     return Result(action, report, job.warnings, report["summary"]["notes"])
+
+
+def survey(job):
+    """The walks' and the course stages: (Cycles, Course)."""
+    measured = cycles.measure(job)
+    return measured, plan_course(job, measured)
+
+
+def place(job, measured, course, progress=None):
+    """The pose, grounding and feet stages: the Placed body and feet of every frame, refused (before
+    anything is written) where the feet cannot reach the ground. The live preview plays what this gives,
+    so it shows what a bake writes."""
+    progress = progress or _silent
+    progress(0.4, f"Blending {len(course.frames)} frames")
+    pose = motion.blend(job, measured, course)
+    progress(0.6, "Grounding the feet")
+    grounded = motion.ground(job, measured, course, pose)
+    placed = motion.paper(job, course, pose, grounded)
+    if job.legs[0] is not None:
+        placed = motion.feet(job, course, grounded, placed)
+    del pose, grounded  # the blended pose's matrices go before a million keys are written
+    checks.refuse_off_ground(job, course, placed)
+    return placed
 
 
 def _silent(fraction, text):

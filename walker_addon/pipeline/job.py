@@ -331,7 +331,7 @@ def _legs_and_layout(armature, settings, rig, contacts, curves, warnings):
     walks key, and the leg bones' rotations the IK writes, playing their current pose elsewhere."""
     keyed = {(b, p) for c in curves.values() for b, p, _ in c}
     legs, fill = [None, None], {}
-    if any(settings.uses(f) for f in ("foot_ik", "foot_align", "foot_lock")):
+    if settings.plants():
         legs = find_legs(rig, contacts)
         for side, leg in zip(("left", "right"), legs):
             if leg is None:

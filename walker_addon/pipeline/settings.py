@@ -2,6 +2,8 @@
 
 from dataclasses import dataclass, field
 
+FEET = ("foot_ik", "foot_align", "foot_lock")  # the feet stage's switches: the legs are read if any is on
+
 
 @dataclass
 class Settings:
@@ -26,6 +28,10 @@ class Settings:
     def uses(self, feature):
         """Whether a feature beyond the paper is on: its own switch, unless paper mode is."""
         return not self.paper and getattr(self, feature)
+
+    def plants(self):
+        """Whether the feet stage plants the feet (so the bake needs the legs): any of its switches on."""
+        return any(self.uses(f) for f in FEET)
 
 
 @dataclass

@@ -43,6 +43,12 @@ class WALKER_PT_main(_WalkerPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.scale_y = 1.4
         row.operator("walker.bake", icon="RENDER_ANIMATION")
+        layout.prop(ob.walker, "live", toggle=True, icon="PLAY")
+        if ob.walker.live_error:
+            box = layout.box()
+            box.alert = True
+            box.label(text="Live preview stopped:", icon="ERROR")
+            box.label(text=ob.walker.live_error)
         layout.operator("walker.add_demo", icon="ARMATURE_DATA")
 
 

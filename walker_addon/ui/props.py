@@ -10,6 +10,7 @@ from ..choices import AXES
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
 from ..pipeline.history import WALK_LABELS
+from . import live
 
 FIRST_FRAME, LAST_FRAME = read.playable_frames()
 # Every setting can be set on a library override of a linked rig, and its bake record is kept there:
@@ -197,6 +198,17 @@ class WalkerSettings(bpy.types.PropertyGroup):
         name="Verify Every Frame",
         default=False,
         description="Check every frame as Blender plays the bake, not only the risky ones and a spread (slower)",
+    )
+    live: BoolProperty(
+        override=OVERRIDE,
+        name="Live Preview",
+        default=False,
+        description="Pose the rig on every frame as Bake Walk would, following edits of its path, terrain, walks "
+        "and settings, without writing an Action",
+        update=lambda self, context: live.changed(self.id_data),
+    )
+    live_error: StringProperty(
+        override=OVERRIDE, name="Live Preview Error", description="Why live preview last turned itself off"
     )
     baked_action: PointerProperty(
         override=OVERRIDE, type=bpy.types.Action, name="Baked Action", description="The last bake"

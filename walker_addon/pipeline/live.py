@@ -1,0 +1,139 @@
+"""The live preview's plan: the bake's own stages up to the Action (`bake.survey`, `bake.place`), each
+frame's channels kept as one float32 table, as the Action's keys would hold them, and written into the
+rig as Blender changes frame (`Preview.show`)."""
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..blender import actions
+from ..core.errors import WalkerError
+from ..core.pose import DEFAULTS
+from . import output
+from .bake import place, survey
+from .history import bake_settings, missing
+from .job import prepare
+from .settings import FEET, Settings
+
+UNSEEN = ("action_name", "replace", "verify")  # settings of the writing alone: the preview does not change
+KEEPS_COURSE = (*FEET, "allow_ground_error")  # settings read after the course: a change keeps it
+_DEFAULT = Settings()
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """What a plan is made from, compared on every frame change: Walker's settings fire no depsgraph
+    update when they change."""
+
+    settings: Settings  # the preview's settings, UNSEEN ones at their defaults
+    ids: tuple  # session_uid of each walk (None: left out), the terrain and the path
+    scene: tuple  # frame rate, first frame
+
+    def keeps_course(self, other):
+        """Whether a plan from `other` can keep this one's read and course stages."""
+        return (self.ids, self.scene, _course(self.settings)) == (other.ids, other.scene, _course(other.settings))
+
+
+def _without(settings, fields):
+    return dataclasses.replace(settings, **{f: getattr(_DEFAULT, f) for f in fields})
+
+
+def _course(settings):
+    """The settings the read and course stages read: the feet stage's switches only as whether any is on."""
+    return _without(settings, KEEPS_COURSE), settings.plants()
+
+
+def _uid(block):
+    return None if block is None else block.session_uid
+
+
+def inputs(ob, scene):
+    st, fps = ob.walker, scene.render.fps / scene.render.fps_base
+    ids = tuple(_uid(a) for a in st.walks().values()) + (_uid(st.terrain), _uid(st.path))
+    return Inputs(_without(bake_settings(st), UNSEEN), ids, (fps, scene.frame_start))
+
+
+def walk_keys(ob):
+    """A digest of the keys and frame ranges of the rig's walks: an edit of an Action no object plays
+    names no ID in the depsgraph's updates."""
+    out = []
+    for action in filter(None, ob.walker.walks().values()):
+        out.append(tuple(action.frame_range))
+        for slot in action.slots:
+            bag = actions.channelbag(action, slot)
+            for fc in bag.fcurves if bag else ():
+                co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+                fc.keyframe_points.foreach_get("co", co)
+                out.append((fc.data_path, fc.array_index, co.tobytes()))
+    return hash(tuple(out))
+
+
+@dataclass
+class Preview:
+    """One live rig's plan: its stages' records, the channels of every frame and what it was made from."""
+
+    job: object
+    measured: object
+    course: object
+    table: np.ndarray  # (F, channels) float32: the object's location and rotation, then the pose's layout
+    rotation: str  # the object's rotation data path
+    bones: list  # [(pose bone property, the bones' indices in pose.bones, their columns in the table)]
+    inputs: Inputs
+    watched: frozenset  # session_uid of the IDs whose edits make the plan stale
+    walk_keys: int
+    stale: bool = False
+
+    def show(self, ob, frame):
+        """Pose `ob` as the baked Action plays on `frame` (a float: subframes interpolate linearly, as its
+        LINEAR keys do; before and after the bake its first and last pose hold, as its F-curves do)."""
+        frames = self.course.frames
+        t = min(max(frame - frames[0], 0.0), len(frames) - 1.0)
+        i = int(t)
+        row = self.table[i]
+        if t > i:
+            row = row + np.float32(t - i) * (self.table[i + 1] - row)
+        ob.location = row[:3]
+        setattr(ob, self.rotation, row[3 : self.table.shape[1] - self.job.layout.width])
+        for prop, bones, columns in self.bones:
+            values = np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), dtype=np.float32)
+            ob.pose.bones.foreach_get(prop, values)
+            values.reshape(len(ob.pose.bones), -1)[bones] = row[columns].reshape(len(bones), -1)
+            ob.pose.bones.foreach_set(prop, values)
+        ob.update_tag()  # foreach_set tags nothing: the depsgraph must pose the rig again
+
+
+def plan(ob, scene, old=None):
+    """The rig's Preview on `scene`: `old` itself while nothing it was made from changed; with the read
+    and course stages of `old` kept when only settings read after them changed; else planned anew."""
+    now = inputs(ob, scene)
+    if old is not None and not old.stale and old.inputs == now:
+        return old
+    gaps = missing(ob)
+    if gaps:
+        raise WalkerError(f"armature '{ob.name}' needs {', '.join(gaps)}; set them in the Walker panel")
+    st, settings = ob.walker, bake_settings(ob.walker)
+    if old is not None and not old.stale and old.inputs.keeps_course(now):
+        job, measured, course = old.job, old.measured, old.course
+        job.settings = settings
+    else:
+        job = prepare(ob, st.terrain, st.path, st.walks(), settings, scene)
+        measured, course = survey(job)
+    placed = place(job, measured, course)
+    keyed = output.channels(job, course, placed)
+    table = np.column_stack([values for _, _, _, values in keyed]).astype(np.float32)
+    watched = frozenset(_uid(b) for b in (ob.data, st.terrain, st.terrain.data, st.path, st.path.data))
+    bones = _bone_columns(ob, job, table)
+    return Preview(job, measured, course, table, keyed[3][0], bones, now, watched, walk_keys(ob))
+
+
+def _bone_columns(ob, job, table):
+    """Preview.bones: per pose bone property, the bones the layout keys and their columns in `table`,
+    whose pose channels come last, in the layout's order."""
+    first, by_prop = table.shape[1] - job.layout.width, {}
+    for bone, prop in job.layout.groups:
+        sl = job.layout.slices[(bone, prop)]
+        bones, columns = by_prop.setdefault(prop, ([], []))
+        bones.append(ob.pose.bones.find(bone))
+        columns += range(first + sl.start, first + sl.stop)
+    return [(prop, np.array(bones), np.array(columns)) for prop, (bones, columns) in by_prop.items()]

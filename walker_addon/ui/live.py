@@ -1,0 +1,166 @@
+"""Live preview (`Object.walker.live`): while a rig is live, Walker's frame-change handler poses it on
+every frame as its bake would (pipeline/live.py), and its depsgraph handler marks its plan stale when
+an object or Action the rig uses is edited; the next frame change plans again. Bad input turns live off
+for that rig with the reason on it (`Object.walker.live_error`): nothing is raised inside a handler.
+
+The frame-change and depsgraph handlers are in Blender's lists only while some rig is live; the
+load, undo and redo handlers, always there, re-arm them for the file as it is then."""
+
+import traceback
+
+import bpy
+import numpy as np
+from bpy.app.handlers import persistent
+
+from ..core.errors import WalkerError
+from ..core.pose import DEFAULTS, PROPS
+from ..pipeline import live
+from ..pipeline.bake import baking
+
+_previews = {}  # armature session_uid -> its live.Preview
+_own = {}  # armature session_uid -> its own transform and pose from before live went on, put back after
+_busy = []  # non-empty while Walker poses or plans: frame_set inside a plan re-enters the handlers
+# What live preview writes: put back as the rig had them when it goes off.
+OBJECT_PROPS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle")
+
+
+def live_rigs(scene):
+    return [ob for ob in scene.objects if ob.type == "ARMATURE" and ob.walker.live]
+
+
+def changed(ob):
+    """`Object.walker.live` set on or off (its update callback)."""
+    uid = ob.session_uid
+    _previews.pop(uid, None)
+    if not ob.walker.live:
+        _give_back(ob, _own.pop(uid, None))
+        if not any(o.type == "ARMATURE" and o.walker.live for o in bpy.data.objects):
+            _disarm()
+        return
+    ob.walker.live_error = ""
+    _own[uid] = _own_pose(ob)
+    _arm()
+    scene = bpy.context.scene
+    if scene is not None and scene.objects.get(ob.name) == ob:
+        _guarded(_pose, scene, [ob])  # shown at once, not only at the next frame change
+
+
+@persistent
+def on_frame_change(scene, depsgraph):
+    if not _busy:
+        _note(depsgraph.updates)  # an edit without view_layer.update() shows only here
+        _guarded(_pose, scene, live_rigs(scene))
+
+
+@persistent
+def on_depsgraph_update(scene, depsgraph):
+    if not _busy:
+        _note(depsgraph.updates)
+        for ob in live_rigs(scene):
+            preview = _previews.get(ob.session_uid)
+            if preview is not None and not preview.stale and live.walk_keys(ob) != preview.walk_keys:
+                preview.stale = True
+
+
+@persistent
+def on_file_change(*args):
+    """After a file is opened, or undo or redo, the handlers armed for the rigs live in it, planned anew
+    (the plans held the objects as they were)."""
+    _previews.clear()
+    if any(o.type == "ARMATURE" and o.walker.live for o in bpy.data.objects):
+        _arm()
+    else:
+        _disarm()
+
+
+@persistent
+def on_load(*args):
+    _own.clear()  # a rig's own pose from before went with its file
+    on_file_change()
+
+
+def _note(updates):
+    """Mark stale each plan that watches an ID the depsgraph updated."""
+    ids = {u.id.original.session_uid for u in updates}
+    for preview in _previews.values():
+        if preview.watched & ids:
+            preview.stale = True
+
+
+def _pose(scene, rigs):
+    frame = scene.frame_current + scene.frame_subframe
+    for ob in rigs:
+        if baking(ob):  # the bake plays its own Action to check it
+            continue
+        try:
+            preview = _previews[ob.session_uid] = live.plan(ob, scene, _previews.get(ob.session_uid))
+            preview.show(ob, frame)
+        except Exception as exc:  # never out of a handler: the rig's live preview goes off, saying why
+            _stop(ob, exc)
+
+
+def _guarded(pose, scene, rigs):
+    _busy.append(True)
+    try:
+        pose(scene, rigs)
+    finally:
+        _busy.pop()
+
+
+def _stop(ob, exc):
+    if isinstance(exc, WalkerError):
+        reason = str(exc)
+    else:  # a fault of Walker's own: its traceback for the report
+        traceback.print_exc()
+        reason = f"{type(exc).__name__}: {exc}"
+    ob.walker.live_error = reason
+    ob.walker.live = False  # its update callback gives the rig its own pose back
+    print(f"walker: live preview of armature '{ob.name}' is off: {reason}")
+
+
+def _own_pose(ob):
+    pose = {}
+    for prop in PROPS:
+        pose[prop] = np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), dtype=np.float32)
+        ob.pose.bones.foreach_get(prop, pose[prop])
+    return {p: tuple(getattr(ob, p)) for p in OBJECT_PROPS}, pose
+
+
+def _give_back(ob, own):
+    if own is None:
+        return
+    transform, pose = own
+    for prop, value in transform.items():
+        setattr(ob, prop, value)
+    for prop, values in pose.items():
+        ob.pose.bones.foreach_set(prop, values)
+    ob.update_tag()
+
+
+_ARMED = (("frame_change_post", on_frame_change), ("depsgraph_update_post", on_depsgraph_update))
+_ALWAYS = (("load_post", on_load), ("undo_post", on_file_change), ("redo_post", on_file_change))
+
+
+def _arm():
+    for name, handler in _ARMED:
+        handlers = getattr(bpy.app.handlers, name)
+        if handler not in handlers:
+            handlers.append(handler)
+
+
+def _disarm(armed=_ARMED):
+    for name, handler in armed:
+        handlers = getattr(bpy.app.handlers, name)
+        if handler in handlers:
+            handlers.remove(handler)
+
+
+def register():
+    for name, handler in _ALWAYS:
+        getattr(bpy.app.handlers, name).append(handler)
+
+
+def unregister():
+    _disarm(_ARMED + _ALWAYS)
+    _previews.clear()
+    _own.clear()

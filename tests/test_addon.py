@@ -35,7 +35,7 @@ from walker_addon.blender import actions
 from walker_addon.core.grounding import CONTACT_ROLES
 from walker_addon.core.pose import ROLES
 from walker_addon.pipeline import history
-from walker_addon.ui import operators, panels, props
+from walker_addon.ui import live, operators, panels, props
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
@@ -144,7 +144,13 @@ def test_register_unregister_three_times_leaves_nothing(addon):
         assert {c.__name__ for c in panels.classes} <= now["types"]
         assert now["registered"] == sorted(c.__name__ for c in CLASSES)
         assert now["object_prop"]
-        assert now["handlers"] == baseline["handlers"] and now["keymaps"] == baseline["keymaps"] == []
+        added = {name: funcs[len(baseline["handlers"][name]) :] for name, funcs in now["handlers"].items()}
+        assert {name: funcs for name, funcs in added.items() if funcs} == {  # live preview's, re-armed on load
+            "load_post": [live.on_load],
+            "undo_post": [live.on_file_change],
+            "redo_post": [live.on_file_change],
+        }
+        assert now["keymaps"] == baseline["keymaps"] == []
     for name in OPS:  # the operators work again after the cycle
         assert getattr(bpy.ops.walker, name).get_rna_type().identifier == f"WALKER_OT_{name}"
 
@@ -184,6 +190,7 @@ def test_settings_survive_save_and_reload(scene, tmp_path):
         "baked_action": extra[0],
         "previous_action": extra[1],
         "last_summary": '{"action": "old_bake"}',
+        "live_error": "path 'Path' has no splines; draw a curve",
         "foot_ik": False,
         "foot_align": False,
         "foot_lock": False,
@@ -198,7 +205,8 @@ def test_settings_survive_save_and_reload(scene, tmp_path):
         "right_toe": ("hips", "tail"),
     }
     defaults = props.WalkerSettings.bl_rna.properties
-    every = {p.identifier for p in defaults if p.identifier not in ("rna_type", "name")}
+    # live plans the rig as it is set (test_live.py saves and opens a live rig)
+    every = {p.identifier for p in defaults if p.identifier not in ("rna_type", "name", "live")}
     assert every == set(values) | set(points), "a WalkerSettings property is missing from this test"
     for key, value in values.items():
         prop = defaults[key]

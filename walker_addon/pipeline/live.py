@@ -111,7 +111,10 @@ def plan(ob, scene, old=None):
         return old
     gaps = missing(ob)
     if gaps:
-        raise WalkerError(f"armature '{ob.name}' needs {', '.join(gaps)}; set them in the Walker panel")
+        them = "it" if len(gaps) == 1 else "them"
+        raise WalkerError(
+            f"armature '{ob.name}' needs {', '.join(gaps)} for its live preview; set {them} in the Walker panel"
+        )
     st, settings = ob.walker, bake_settings(ob.walker)
     if old is not None and not old.stale and old.inputs.keeps_course(now):
         job, measured, course = old.job, old.measured, old.course

@@ -1,0 +1,270 @@
+"""Live preview (`Object.walker.live`, issue 17): the rig posed on every frame change as its bake
+would be, edits followed, nothing written, several rigs, bad input turning it off.
+
+Each preview is measured against the bake of the same settings as Blender plays it (`frame_set` on
+every frame of the bake, and a frame before and after it), never against Walker's own numbers.
+"""
+
+import bpy
+import numpy as np
+import pytest
+
+import walker_addon
+from walker_addon.ui import live
+
+TOLERANCE = 1e-5  # metres between a pose bone as the preview poses it and as the bake plays it: float32
+
+
+@pytest.fixture(scope="module")
+def addon():
+    walker_addon.register()
+    yield
+    walker_addon.unregister()
+
+
+@pytest.fixture
+def scene(addon, clean_bpy):
+    return bpy.context.scene
+
+
+def demo(rig="walker"):
+    assert bpy.ops.walker.add_demo(rig=rig) == {"FINISHED"}
+    return bpy.context.active_object
+
+
+def bone_points(ob):
+    """(bones, 2, 3) every pose bone's head and tail in the world, as Blender has posed the rig."""
+    m = ob.matrix_world
+    return np.array([[m @ pb.head, m @ pb.tail] for pb in ob.pose.bones])
+
+
+def play(obs, frames):
+    """{object name: (frames, bones, 2, 3)} each rig's bone points as Blender plays `frames`."""
+    out = {ob.name: [] for ob in obs}
+    for f in frames:
+        bpy.context.scene.frame_set(int(f), subframe=f % 1)
+        for ob in obs:
+            out[ob.name].append(bone_points(ob))
+    return {name: np.array(points) for name, points in out.items()}
+
+
+def _assigned(ob):
+    ad = ob.animation_data
+    return None if ad is None else (ad.action, ad.action_slot)
+
+
+def bake(ob):
+    """Bake Walk on `ob` as the panel runs it; the frames to compare on: every baked one, one before
+    and one after (the first and last pose hold), and a subframe."""
+    bpy.context.view_layer.objects.active = ob
+    assert bpy.ops.walker.bake() == {"FINISHED"}
+    first, last = (int(f) for f in ob.animation_data.action.frame_range)
+    return np.r_[first - 1, np.arange(first, last + 1), last + 1, first + 10.5]
+
+
+def bake_frames(ob):
+    return live._previews[ob.session_uid].course.frames
+
+
+def test_the_demo_live_poses_every_frame_as_its_bake_and_writes_nothing(scene):
+    ob = demo()
+    before = sorted(a.name for a in bpy.data.actions), _assigned(ob)
+    ob.walker.live = True
+    frames = np.r_[bake_frames(ob)[0] - 1, bake_frames(ob), bake_frames(ob)[-1] + 1, bake_frames(ob)[0] + 10.5]
+    shown = play([ob], frames)[ob.name]
+    assert (sorted(a.name for a in bpy.data.actions), _assigned(ob)) == before
+    assert ob.walker.live and not ob.walker.live_error
+    ob.walker.live = False
+    assert np.array_equal(bake(ob), frames)
+    played = play([ob], frames)[ob.name]
+    assert np.abs(shown - played).max() < TOLERANCE
+
+
+def test_the_rigify_metarig_live_poses_as_its_bake(scene):
+    ob = demo("rigify-metarig")
+    ob.walker.live = True
+    frames = bake_frames(ob)[::7]
+    shown = play([ob], frames)[ob.name]
+    ob.walker.live = False
+    bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def _move_path_point(path, dx, dy):
+    point = path.data.splines[0].bezier_points[1]
+    for attr in ("co", "handle_left", "handle_right"):
+        getattr(point, attr).x += dx
+        getattr(point, attr).y += dy
+
+
+@pytest.mark.parametrize("update", [True, False], ids=["view layer updated", "frame change only"])
+def test_a_path_edit_is_followed_and_equals_a_bake_after_it(scene, update):
+    ob = demo()
+    ob.walker.live = True
+    scene.frame_set(20)
+    frames = bake_frames(ob)[::5]
+    old = play([ob], frames)[ob.name]
+    _move_path_point(ob.walker.path, 0.6, -0.4)
+    if update:
+        bpy.context.view_layer.update()
+    shown = play([ob], frames)[ob.name]
+    assert np.abs(shown - old).max() > 0.1  # the walker follows the new path
+    ob.walker.live = False
+    bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def test_a_feet_setting_change_keeps_the_course_and_equals_its_bake(scene):
+    ob = demo()
+    ob.walker.live = True
+    scene.frame_set(30)
+    kept = live._previews[ob.session_uid].course
+    ob.walker.foot_lock = False  # fires no depsgraph update: seen on the next frame change
+    frames = bake_frames(ob)[::3]
+    shown = play([ob], frames)[ob.name]
+    assert live._previews[ob.session_uid].course is kept
+    ob.walker.speed_mode = "FIXED"  # the course changes: planned anew
+    scene.frame_set(31)
+    assert live._previews[ob.session_uid].course is not kept
+    ob.walker.speed_mode = "STRIDE"
+    ob.walker.live = False
+    bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def test_a_walk_key_edit_is_followed(scene):
+    ob = demo()
+    ob.walker.live = True
+    scene.frame_set(1)
+    frames = bake_frames(ob)[::5]
+    old = play([ob], frames)[ob.name]
+    bag = ob.walker.flat.layers[0].strips[0].channelbags[0]
+    fc = next(
+        fc for fc in bag.fcurves if fc.data_path.endswith('["chest"].rotation_quaternion') and fc.array_index == 1
+    )
+    for k in fc.keyframe_points:
+        k.co.y += 0.1
+    fc.update()
+    bpy.context.view_layer.update()
+    shown = play([ob], frames)[ob.name]
+    assert np.abs(shown - old).max() > 0.01
+    ob.walker.live = False
+    bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def test_live_off_gives_the_rig_its_own_animation_back(scene):
+    ob = demo()
+    own = ob.walker.uphill  # the rig plays an Action of its own
+    ob.animation_data_create().action = own
+    ob.location = (1.0, 2.0, 0.0)  # the object is not keyed by it: its own place comes back too
+    frames = [1, 5, 12, 40]
+    mine = play([ob], frames)[ob.name]
+    ob.walker.live = True
+    assert live.on_frame_change in bpy.app.handlers.frame_change_post
+    shown = play([ob], frames)[ob.name]
+    assert np.abs(shown - mine).max() > 0.1
+    ob.walker.live = False
+    assert live.on_frame_change not in bpy.app.handlers.frame_change_post
+    assert live.on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post
+    assert ob.animation_data.action == own
+    assert np.abs(play([ob], frames)[ob.name] - mine).max() < 1e-6
+
+
+def test_a_still_rig_gets_its_own_pose_back(scene):
+    ob = demo()
+    scene.frame_set(3)
+    mine = bone_points(ob)
+    ob.walker.live = True
+    scene.frame_set(60)
+    ob.walker.live = False
+    scene.frame_set(3)
+    assert np.abs(bone_points(ob) - mine).max() < 1e-6
+
+
+def test_two_live_rigs_on_one_terrain(scene):
+    first = demo()
+    second = demo()
+    terrain, path = first.walker.terrain, second.walker.path
+    path.location.y += 2.0  # beside the first rig's path, on the first rig's terrain
+    bpy.data.objects.remove(second.walker.terrain)
+    second.walker.terrain = terrain
+    first.walker.live = second.walker.live = True
+    frames = bake_frames(first)[::4]
+    shown = play([first, second], frames)
+    assert np.abs(shown[first.name] - shown[second.name]).max() > 1.0
+    first.walker.live = second.walker.live = False
+    bake(first)
+    bake(second)
+    played = play([first, second], frames)
+    for ob in (first, second):
+        assert np.abs(shown[ob.name] - played[ob.name]).max() < TOLERANCE
+
+
+def test_bake_walk_while_live_writes_what_the_preview_shows(scene):
+    ob = demo()
+    ob.walker.live = True
+    frames = np.r_[bake_frames(ob), bake_frames(ob)[0] + 3.25]
+    shown = play([ob], frames)[ob.name]
+    bake(ob)
+    assert ob.walker.live and ob.animation_data.action.name == "Walker_walk"
+    ob.walker.live = False
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def _delete_flat_walk(ob):
+    bpy.data.actions.remove(ob.walker.flat)
+
+
+def _empty_path(ob):
+    ob.walker.path.data.splines.clear()
+    bpy.context.view_layer.update()
+
+
+def _remove_terrain(ob):
+    bpy.data.objects.remove(ob.walker.terrain)
+
+
+@pytest.mark.parametrize(
+    "spoil, words",
+    [
+        (_delete_flat_walk, ["armature 'Walker' needs the flat walk for its live preview; set it in the Walker panel"]),
+        (_empty_path, ["path 'Path' has no splines; draw a curve"]),
+        (_remove_terrain, ["armature 'Walker' needs terrain for its live preview; set it in the Walker panel"]),
+    ],
+    ids=["flat walk deleted", "path emptied", "terrain removed"],
+)
+def test_bad_input_turns_live_off_saying_why(scene, capsys, spoil, words):
+    ob = demo()
+    ob.walker.live = True
+    scene.frame_set(10)
+    actions = sorted(a.name for a in bpy.data.actions)
+    spoil(ob)
+    scene.frame_set(11)  # raises nothing
+    assert not ob.walker.live
+    for word in words:
+        assert word in ob.walker.live_error
+    said = capsys.readouterr().out
+    assert f"walker: live preview of armature 'Walker' is off: {ob.walker.live_error}\n" in said
+    assert live.on_frame_change not in bpy.app.handlers.frame_change_post
+    assert {a.name for a in bpy.data.actions} <= set(actions)  # nothing written
+    ob.walker.live = True  # a second try: the reason stays until it goes on again
+    assert not ob.walker.live and ob.walker.live_error
+
+
+def test_a_saved_live_rig_is_live_again_when_the_file_is_opened(scene, tmp_path):
+    ob = demo()
+    ob.walker.live = True
+    scene.frame_set(5)
+    path = str(tmp_path / "live.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    assert live.on_frame_change not in bpy.app.handlers.frame_change_post
+    bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
+    ob = bpy.data.objects["Walker"]
+    assert ob.walker.live and live.on_frame_change in bpy.app.handlers.frame_change_post
+    frames = np.arange(1, 300, 9)
+    shown = play([ob], frames)[ob.name]
+    ob.walker.live = False
+    bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE

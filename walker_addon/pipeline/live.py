@@ -17,8 +17,9 @@ from .job import prepare
 from .settings import FEET, Settings
 
 UNSEEN = ("action_name", "replace", "verify")  # settings of the writing alone: the preview does not change
-KEEPS_COURSE = (*FEET, "allow_ground_error")  # settings read after the course: a change keeps it
+KEEPS_COURSE = (*FEET, "allow_ground_error", *UNSEEN)  # settings read after the course: a change keeps it
 _DEFAULT = Settings()
+REFRESH = {"OBJECT"}  # enough for the pose too (its geometry, "DATA", costs a quarter more), measured on 4.5-5.3
 
 
 @dataclass(frozen=True)
@@ -26,22 +27,26 @@ class Inputs:
     """What a plan is made from, compared on every frame change: Walker's settings fire no depsgraph
     update when they change."""
 
-    settings: Settings  # the preview's settings, UNSEEN ones at their defaults
+    settings: Settings  # the bake's settings
     ids: tuple  # session_uid of each walk (None: left out), the terrain and the path
     scene: tuple  # frame rate, first frame
 
+    def shows_as(self, other):
+        """Whether a plan from `other` shows what one from these does: only UNSEEN settings differ."""
+        return self._seen(UNSEEN) == other._seen(UNSEEN)
+
     def keeps_course(self, other):
         """Whether a plan from `other` can keep this one's read and course stages."""
-        return (self.ids, self.scene, _course(self.settings)) == (other.ids, other.scene, _course(other.settings))
+        return self._seen(KEEPS_COURSE) == other._seen(KEEPS_COURSE)
+
+    def _seen(self, fields):
+        """These inputs with `fields` at their defaults; the feet stage's switches also as whether any is on."""
+        unseen = _without(self.settings, fields)
+        return unseen, self.settings.plants(), self.ids, self.scene
 
 
 def _without(settings, fields):
     return dataclasses.replace(settings, **{f: getattr(_DEFAULT, f) for f in fields})
-
-
-def _course(settings):
-    """The settings the read and course stages read: the feet stage's switches only as whether any is on."""
-    return _without(settings, KEEPS_COURSE), settings.plants()
 
 
 def _uid(block):
@@ -51,7 +56,7 @@ def _uid(block):
 def inputs(ob, scene):
     st, fps = ob.walker, scene.render.fps / scene.render.fps_base
     ids = tuple(_uid(a) for a in st.walks().values()) + (_uid(st.terrain), _uid(st.path))
-    return Inputs(_without(bake_settings(st), UNSEEN), ids, (fps, scene.frame_start))
+    return Inputs(bake_settings(st), ids, (fps, scene.frame_start))
 
 
 def walk_keys(ob):
@@ -78,7 +83,8 @@ class Preview:
     course: object
     table: np.ndarray  # (F, channels) float32: the object's location and rotation, then the pose's layout
     rotation: str  # the object's rotation data path
-    bones: list  # [(pose bone property, the bones' indices in pose.bones, their columns in the table)]
+    bones: list  # [(pose bone property, the bones' indices in pose.bones, their columns in the table, a
+    # buffer for the property of every pose bone)]
     inputs: Inputs
     watched: frozenset  # session_uid of the IDs whose edits make the plan stale
     walk_keys: int
@@ -95,19 +101,20 @@ class Preview:
             row = row + np.float32(t - i) * (self.table[i + 1] - row)
         ob.location = row[:3]
         setattr(ob, self.rotation, row[3 : self.table.shape[1] - self.job.layout.width])
-        for prop, bones, columns in self.bones:
-            values = np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), dtype=np.float32)
-            ob.pose.bones.foreach_get(prop, values)
-            values.reshape(len(ob.pose.bones), -1)[bones] = row[columns].reshape(len(bones), -1)
+        for prop, bones, columns, values in self.bones:
+            ob.pose.bones.foreach_get(prop, values)  # the bones Walker does not key keep their own
+            values[bones] = row[columns]
             ob.pose.bones.foreach_set(prop, values)
-        ob.update_tag()  # foreach_set tags nothing: the depsgraph must pose the rig again
+        ob.update_tag(refresh=REFRESH)  # foreach_set tags nothing: the depsgraph must pose the rig again
 
 
 def plan(ob, scene, old=None):
     """The rig's Preview on `scene`: `old` itself while nothing it was made from changed; with the read
     and course stages of `old` kept when only settings read after them changed; else planned anew."""
     now = inputs(ob, scene)
-    if old is not None and not old.stale and old.inputs == now:
+    fresh = old is not None and not old.stale
+    if fresh and (old.inputs == now or old.inputs.shows_as(now)):
+        old.inputs = now
         return old
     gaps = missing(ob)
     if gaps:
@@ -116,7 +123,7 @@ def plan(ob, scene, old=None):
             f"armature '{ob.name}' needs {', '.join(gaps)} for its live preview; set {them} in the Walker panel"
         )
     st, settings = ob.walker, bake_settings(ob.walker)
-    if old is not None and not old.stale and old.inputs.keeps_course(now):
+    if fresh and old.inputs.keeps_course(now):
         job, measured, course = old.job, old.measured, old.course
         job.settings = settings
     else:
@@ -131,12 +138,16 @@ def plan(ob, scene, old=None):
 
 
 def _bone_columns(ob, job, table):
-    """Preview.bones: per pose bone property, the bones the layout keys and their columns in `table`,
-    whose pose channels come last, in the layout's order."""
+    """Preview.bones: per pose bone property, the flat indices of the components the layout keys in a
+    buffer of every pose bone's, their columns in `table` (whose pose channels come last, in the
+    layout's order), and the buffer."""
     first, by_prop = table.shape[1] - job.layout.width, {}
     for bone, prop in job.layout.groups:
-        sl = job.layout.slices[(bone, prop)]
-        bones, columns = by_prop.setdefault(prop, ([], []))
-        bones.append(ob.pose.bones.find(bone))
+        sl, width = job.layout.slices[(bone, prop)], len(DEFAULTS[prop])
+        flat, columns = by_prop.setdefault(prop, ([], []))
+        flat += range(width * ob.pose.bones.find(bone), width * ob.pose.bones.find(bone) + width)
         columns += range(first + sl.start, first + sl.stop)
-    return [(prop, np.array(bones), np.array(columns)) for prop, (bones, columns) in by_prop.items()]
+    return [
+        (prop, np.array(flat), np.array(columns), np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), np.float32))
+        for prop, (flat, columns) in by_prop.items()
+    ]

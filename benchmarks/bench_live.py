@@ -1,0 +1,123 @@
+"""Live preview's cost (issue 17), as ratios measured in one run on the demo rig (or the Rigify metarig):
+
+    .venv/bpy-5.0.1/bin/python -u benchmarks/bench_live.py [--rig rigify-metarig] [--repeat 5]
+
+- frame: a frame change (`scene.frame_set`) with live on, against one playing the baked Action of the
+  same rig: at most 3x.
+- path re-plan: the first frame change after a path point moves (the re-plan), against one bake of the
+  same course (`Bake Walk`, written and checked): at most 1x.
+- settings re-plan: the first frame change after a setting that keeps the course (Lock Stance) changes,
+  against the path re-plan: below 1x.
+
+Each figure is the median of --repeat runs (the frames: --frames consecutive ones from the first
+baked frame, each run). Prints a table and the figures as JSON; exits 1 when a ratio does not hold.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+import bpy  # noqa: E402
+
+import walker_addon  # noqa: E402
+
+LIMITS = {"frame": 3.0, "path_replan": 1.0, "settings_replan": 1.0}  # each ratio at most (the last: below)
+
+
+def timed(call):
+    t0 = time.perf_counter()
+    call()
+    return time.perf_counter() - t0
+
+
+def frame_changes(scene, frames):
+    """Seconds a frame change, the median over `frames`."""
+    return statistics.median(timed(lambda f=f: scene.frame_set(int(f))) for f in frames)
+
+
+def move_path_point(path, dy):
+    point = path.data.splines[0].bezier_points[1]
+    for attr in ("co", "handle_left", "handle_right"):
+        getattr(point, attr).y += dy
+    bpy.context.view_layer.update()
+
+
+def measure(rig, n_frames, repeat):
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    bpy.ops.walker.add_demo(rig=rig)
+    ob = bpy.context.active_object
+    st = ob.walker
+    st.live = True
+    first = scene.frame_start
+    frames = range(first + 1, first + 1 + n_frames)
+    live_frame = statistics.median(frame_changes(scene, frames) for _ in range(repeat))
+    path_replan, settings_replan = [], []
+    for k in range(repeat):
+        move_path_point(st.path, 0.05 if k % 2 == 0 else -0.05)
+        path_replan.append(timed(lambda f=first + k % 2: scene.frame_set(f)))
+        st.foot_lock = not st.foot_lock
+        settings_replan.append(timed(lambda f=first + 1 - k % 2: scene.frame_set(f)))
+    st.live, st.foot_lock = False, True
+    bake_seconds = statistics.median(timed(bpy.ops.walker.bake) for _ in range(repeat))
+    baked_frame = statistics.median(frame_changes(scene, frames) for _ in range(repeat))
+    seconds = {
+        "live_frame": live_frame,
+        "baked_frame": baked_frame,
+        "path_replan": statistics.median(path_replan),
+        "bake": bake_seconds,
+        "settings_replan": statistics.median(settings_replan),
+    }
+    ratios = {
+        "frame": live_frame / baked_frame,
+        "path_replan": seconds["path_replan"] / bake_seconds,
+        "settings_replan": seconds["settings_replan"] / seconds["path_replan"],
+    }
+    return {"rig": rig, "bones": len(ob.pose.bones), "frames": n_frames, "seconds": seconds, "ratios": ratios}
+
+
+def holds(ratios):
+    return {
+        "frame": ratios["frame"] <= LIMITS["frame"],
+        "path_replan": ratios["path_replan"] <= LIMITS["path_replan"],
+        "settings_replan": ratios["settings_replan"] < LIMITS["settings_replan"],
+    }
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rig", default="walker", choices=["walker", "rigify-metarig"])
+    parser.add_argument("--frames", type=int, default=100, help="frame changes timed each run")
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args(argv)
+    walker_addon.register()
+    try:
+        out = measure(args.rig, args.frames, args.repeat)
+    finally:
+        walker_addon.unregister()
+    out["holds"] = holds(out["ratios"])
+    s, r = out["seconds"], out["ratios"]
+    print(f"{out['rig']} ({out['bones']} bones), median of {args.repeat} runs")
+    print("| figure | seconds | against | ratio | limit |\n| --- | --- | --- | --- | --- |")
+    print(
+        f"| live frame change | {s['live_frame']:.5f} | baked frame change {s['baked_frame']:.5f} "
+        f"| {r['frame']:.2f} | ≤ 3 |"
+    )
+    print(f"| path re-plan | {s['path_replan']:.3f} | one bake {s['bake']:.3f} | {r['path_replan']:.2f} | ≤ 1 |")
+    print(
+        f"| settings re-plan | {s['settings_replan']:.3f} | path re-plan {s['path_replan']:.3f} "
+        f"| {r['settings_replan']:.2f} | < 1 |"
+    )
+    print(json.dumps(out))
+    return 0 if all(out["holds"].values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

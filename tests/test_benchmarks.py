@@ -1,5 +1,7 @@
-"""benchmarks/bench_bake.py at a small size: it runs, and its figures are what it baked and timed."""
+"""benchmarks/bench_bake.py and bench_live.py at a small size: they run, and their figures are what they
+baked and timed."""
 
+import json
 import math
 import os
 import re
@@ -174,3 +176,22 @@ def test_benchmark_cold_rows_are_first_bakes_in_fresh_processes(bench_bake, tmp_
         f"Each bake the first in a fresh process, the fastest of 1. 29,768 triangles take "
         f"{b['paper'] / a['paper']:.2f}× (paper) and {b['full'] / a['full']:.2f}× (full) the time of 20,000."
     )
+
+
+def test_the_live_benchmark_runs_and_its_ratios_are_its_own_times(clean_bpy, capsys):
+    """benchmarks/bench_live.py on a few frames, once: it runs, prints its table, and each ratio is
+    the two times it names (no timing is judged here)."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    try:
+        import bench_live
+    finally:
+        sys.path.pop(0)
+    bench_live.main(["--frames", "3", "--repeat", "1"])
+    out = capsys.readouterr().out
+    figures = json.loads(out.strip().splitlines()[-1])
+    s, r = figures["seconds"], figures["ratios"]
+    assert r["frame"] == s["live_frame"] / s["baked_frame"]
+    assert r["path_replan"] == s["path_replan"] / s["bake"]
+    assert r["settings_replan"] == s["settings_replan"] / s["path_replan"]
+    assert set(figures["holds"]) == set(r) and "| live frame change |" in out
+    assert not hasattr(bpy.types.Object, "walker")  # it unregistered what it registered

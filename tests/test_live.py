@@ -268,3 +268,30 @@ def test_a_saved_live_rig_is_live_again_when_the_file_is_opened(scene, tmp_path)
     ob.walker.live = False
     bake(ob)
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def test_undo_of_a_path_edit_plans_the_path_as_it_was(scene):
+    """Undo reloads the data (headless undo needs ed.undo_push() first): the plans made from the old
+    objects are dropped, the live rig stays live and follows the path as undo put it back."""
+    bpy.ops.ed.undo_push(message="Walker test start")
+    assert bpy.ops.walker.add_demo("EXEC_DEFAULT", True) == {"FINISHED"}
+    if not bpy.ops.ed.undo.poll():
+        pytest.skip("headless undo: ed.undo.poll() is False after ed.undo_push() and an undoable operator")
+    ob = bpy.context.active_object
+    ob.walker.live = True
+    bpy.ops.ed.undo_push(message="live on")
+    _move_path_point(ob.walker.path, 0.6, -0.4)
+    bpy.context.view_layer.update()
+    bpy.ops.ed.undo_push(message="path moved")
+    frames = np.arange(1, 400, 11)
+    moved = play([ob], frames)[ob.name]
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    ob = bpy.data.objects["Walker"]  # undo reloads the data: old Python references are gone
+    assert ob.walker.live and live.on_frame_change in bpy.app.handlers.frame_change_post
+    ob.walker.foot_lock = False  # a plan that kept the old objects would re-place with them
+    shown = play([ob], frames)[ob.name]
+    assert ob.walker.live, ob.walker.live_error
+    assert np.abs(shown - moved).max() > 0.1
+    ob.walker.live = False
+    bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE

@@ -1,0 +1,153 @@
+"""The live preview's plan: the bake's own stages up to the Action (`bake.survey`, `bake.place`), each
+frame's channels kept as one float32 table, as the Action's keys would hold them, and written into the
+rig as Blender changes frame (`Preview.show`)."""
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..blender import actions
+from ..core.errors import WalkerError
+from ..core.pose import DEFAULTS
+from . import output
+from .bake import place, survey
+from .history import bake_settings, missing
+from .job import prepare
+from .settings import FEET, Settings
+
+UNSEEN = ("action_name", "replace", "verify")  # settings of the writing alone: the preview does not change
+KEEPS_COURSE = (*FEET, "allow_ground_error", *UNSEEN)  # settings read after the course: a change keeps it
+_DEFAULT = Settings()
+REFRESH = {"OBJECT"}  # enough for the pose too (its geometry, "DATA", costs a quarter more), measured on 4.5-5.3
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """What a plan is made from, compared on every frame change: Walker's settings fire no depsgraph
+    update when they change."""
+
+    settings: Settings  # the bake's settings
+    ids: tuple  # session_uid of each walk (None: left out), the terrain and the path
+    scene: tuple  # frame rate, first frame
+
+    def shows_as(self, other):
+        """Whether a plan from `other` shows what one from these does: only UNSEEN settings differ."""
+        return self._seen(UNSEEN) == other._seen(UNSEEN)
+
+    def keeps_course(self, other):
+        """Whether a plan from `other` can keep this one's read and course stages."""
+        return self._seen(KEEPS_COURSE) == other._seen(KEEPS_COURSE)
+
+    def _seen(self, fields):
+        """These inputs with `fields` at their defaults; the feet stage's switches also as whether any is on."""
+        unseen = _without(self.settings, fields)
+        return unseen, self.settings.plants(), self.ids, self.scene
+
+
+def _without(settings, fields):
+    return dataclasses.replace(settings, **{f: getattr(_DEFAULT, f) for f in fields})
+
+
+def _uid(block):
+    return None if block is None else block.session_uid
+
+
+def inputs(ob, scene):
+    st, fps = ob.walker, scene.render.fps / scene.render.fps_base
+    ids = tuple(_uid(a) for a in st.walks().values()) + (_uid(st.terrain), _uid(st.path))
+    return Inputs(bake_settings(st), ids, (fps, scene.frame_start))
+
+
+def walk_keys(ob):
+    """A digest of the keys and frame ranges of the rig's walks: an edit of an Action no object plays
+    names no ID in the depsgraph's updates."""
+    out = []
+    for action in filter(None, ob.walker.walks().values()):
+        out.append(tuple(action.frame_range))
+        for slot in action.slots:
+            bag = actions.channelbag(action, slot)
+            for fc in bag.fcurves if bag else ():
+                co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+                fc.keyframe_points.foreach_get("co", co)
+                out.append((fc.data_path, fc.array_index, co.tobytes()))
+    return hash(tuple(out))
+
+
+@dataclass
+class Preview:
+    """One live rig's plan: its stages' records, the channels of every frame and what it was made from."""
+
+    job: object
+    measured: object
+    course: object
+    table: np.ndarray  # (F, channels) float32: the object's location and rotation, then the pose's layout
+    rotation: str  # the object's rotation data path
+    bones: list  # [(pose bone property, the bones' indices in pose.bones, their columns in the table, a
+    # buffer for the property of every pose bone)]
+    inputs: Inputs
+    watched: frozenset  # session_uid of the IDs whose edits make the plan stale
+    walk_keys: int
+    stale: bool = False
+
+    def show(self, ob, frame):
+        """Pose `ob` as the baked Action plays on `frame` (a float: subframes interpolate linearly, as its
+        LINEAR keys do; before and after the bake its first and last pose hold, as its F-curves do)."""
+        frames = self.course.frames
+        t = min(max(frame - frames[0], 0.0), len(frames) - 1.0)
+        i = int(t)
+        row = self.table[i]
+        if t > i:
+            row = row + np.float32(t - i) * (self.table[i + 1] - row)
+        ob.location = row[:3]
+        setattr(ob, self.rotation, row[3 : self.table.shape[1] - self.job.layout.width])
+        for prop, bones, columns, values in self.bones:
+            ob.pose.bones.foreach_get(prop, values)  # the bones Walker does not key keep their own
+            values[bones] = row[columns]
+            ob.pose.bones.foreach_set(prop, values)
+        ob.update_tag(refresh=REFRESH)  # foreach_set tags nothing: the depsgraph must pose the rig again
+
+
+def plan(ob, scene, old=None):
+    """The rig's Preview on `scene`: `old` itself while nothing it was made from changed; with the read
+    and course stages of `old` kept when only settings read after them changed; else planned anew."""
+    now = inputs(ob, scene)
+    fresh = old is not None and not old.stale
+    if fresh and (old.inputs == now or old.inputs.shows_as(now)):
+        old.inputs = now
+        return old
+    gaps = missing(ob)
+    if gaps:
+        them = "it" if len(gaps) == 1 else "them"
+        raise WalkerError(
+            f"armature '{ob.name}' needs {', '.join(gaps)} for its live preview; set {them} in the Walker panel"
+        )
+    st, settings = ob.walker, bake_settings(ob.walker)
+    if fresh and old.inputs.keeps_course(now):
+        job, measured, course = old.job, old.measured, old.course
+        job.settings = settings
+    else:
+        job = prepare(ob, st.terrain, st.path, st.walks(), settings, scene)
+        measured, course = survey(job)
+    placed = place(job, measured, course)
+    keyed = output.channels(job, course, placed)
+    table = np.column_stack([values for _, _, _, values in keyed]).astype(np.float32)
+    watched = frozenset(_uid(b) for b in (ob.data, st.terrain, st.terrain.data, st.path, st.path.data))
+    bones = _bone_columns(ob, job, table)
+    return Preview(job, measured, course, table, keyed[3][0], bones, now, watched, walk_keys(ob))
+
+
+def _bone_columns(ob, job, table):
+    """Preview.bones: per pose bone property, the flat indices of the components the layout keys in a
+    buffer of every pose bone's, their columns in `table` (whose pose channels come last, in the
+    layout's order), and the buffer."""
+    first, by_prop = table.shape[1] - job.layout.width, {}
+    for bone, prop in job.layout.groups:
+        sl, width = job.layout.slices[(bone, prop)], len(DEFAULTS[prop])
+        flat, columns = by_prop.setdefault(prop, ([], []))
+        flat += range(width * ob.pose.bones.find(bone), width * ob.pose.bones.find(bone) + width)
+        columns += range(first + sl.start, first + sl.stop)
+    return [
+        (prop, np.array(flat), np.array(columns), np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), np.float32))
+        for prop, (flat, columns) in by_prop.items()
+    ]

@@ -19,3 +19,5 @@ def action_name(given, armature):
 
 
 VERIFY = ("risky", "all")  # the frames the playback check plays: the risky ones and a spread, or every one
+
+ROOT_MOTION = ("object", "bone")  # what carries the travel along the path: the armature object, or its root bone

@@ -6,7 +6,7 @@ Standard library and numpy only (the walk roles), so `--help` and the batch runn
 import argparse
 from dataclasses import dataclass
 
-from walker_addon.choices import AXES, DEMO_RIGS, HOLES, VERIFY
+from walker_addon.choices import AXES, DEMO_RIGS, HOLES, ROOT_MOTION, VERIFY
 from walker_addon.core.pose import ROLES
 
 
@@ -111,6 +111,12 @@ OPTIONS = (
     ),
     Option("--action-name", "name of the new Action (default: <armature>_walk)", walker=True),
     Option("--replace", "replace an existing Action of that name", action="store_true"),
+    Option(
+        "--root-motion",
+        "what carries the travel and turning along the path: the armature object (default), or its one "
+        "top-level bone, where game engines read root motion",
+        choices=ROOT_MOTION,
+    ),
     Option("--paper", "the paper's method only: blend and body height", action="store_true"),
     _switch_off("foot-ik", "leg IK (and with it stance locking)"),
     _switch_off("foot-align", "foot alignment"),

@@ -52,6 +52,7 @@ def bake_settings(st):
         holes=st.holes,
         allow_ground_error=st.allow_ground_error or None,
         verify="all" if st.verify_all else "risky",
+        root_motion=st.root_motion,
     )
 
 

@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 
 from ..blender import read
-from ..choices import AXES, HOLES, VERIFY
+from ..choices import AXES, HOLES, ROOT_MOTION, VERIFY
 from ..core import gait, names, sync
 from ..core.errors import WalkerError
 from ..core.feet.channels import rotation_prop
@@ -46,6 +46,7 @@ class Job:
     fps: float
     f0: int
     warnings: list
+    root: int | None = None  # with --root-motion bone, the top-level bone that carries the travel
     warps: list = field(default_factory=lambda: [None] * len(ROLES))  # per walk its phase map's knots, eq. 9c
     sampled: dict = field(default_factory=dict, repr=False)  # phases' bytes -> job.sample's arrays
     samplers: dict = field(default_factory=dict, repr=False)  # role -> its walk's read.CurveSampler
@@ -89,9 +90,10 @@ class Job:
         samples, has = self.sampled[key]
         return samples.copy(), has.copy()
 
-    def contact_points(self, pose):
-        """(F, 4, 3) heel and toe points of poses, in the upright frame (armature origin at 0)."""
-        mats = armature_matrices(self.rig, self.layout, pose, [b for b, _ in self.contacts.values()])
+    def contact_points(self, pose, layout=None):
+        """(F, 4, 3) heel and toe points of poses (in `layout`, the job's own by default), in the upright
+        frame (armature origin at 0)."""
+        mats = armature_matrices(self.rig, layout or self.layout, pose, [b for b, _ in self.contacts.values()])
         pts = np.stack([bone_point(self.rig, mats, *self.contacts[r]) for r in CONTACT_ROLES], 1)
         return pts @ self.upright.T, mats
 
@@ -124,6 +126,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)
     rig = read.rig(armature)
+    root = _root_bone(armature, rig) if settings.root_motion == "bone" else None
     upright = upright_of(armature, tilt)
     curves = _walk_curves(armature, walks, warnings)
     ranges = _ranges(walks, curves)
@@ -153,6 +156,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         fps=scene.render.fps / scene.render.fps_base,
         f0=scene.frame_start if settings.frame_start is None else settings.frame_start,
         warnings=warnings,
+        root=root,
     )
     _derive_soles(job)
     job.ground = read.ground(terrain, depsgraph, route, _reach(job) + CORRIDOR_MARGIN)
@@ -184,6 +188,18 @@ def _chain_reach(rig, contacts):
         offset = 0.0 if isinstance(end, str) else float(np.linalg.norm(end))
         far = max(far, float(np.linalg.norm(heads[chain] - start, axis=1).sum() + rig.lengths[chain].sum()) + offset)
     return far
+
+
+def _root_bone(armature, rig):
+    """The one top-level bone, which --root-motion bone keys the travel on: every other bone moves with it."""
+    tops = [name for name, parent in zip(rig.names, rig.parents) if parent < 0]
+    if len(tops) != 1:
+        raise WalkerError(
+            f"armature '{armature.name}' has {len(tops)} top-level bones ({', '.join(tops)}), and "
+            f"--root-motion bone keys the travel on the one bone all others hang from; parent them to a single "
+            f"root bone, or pass --root-motion object"
+        )
+    return rig.index(tops[0])
 
 
 def upright_of(armature, tilt):
@@ -308,6 +324,8 @@ def _check_settings(settings):
         raise WalkerError(f"--holes {settings.holes!r} must be one of {', '.join(HOLES)}")
     if settings.verify not in VERIFY:
         raise WalkerError(f"--verify {settings.verify!r} must be one of {', '.join(VERIFY)}")
+    if settings.root_motion not in ROOT_MOTION:
+        raise WalkerError(f"--root-motion {settings.root_motion!r} must be one of {', '.join(ROOT_MOTION)}")
     if settings.speed is not None and not (settings.speed > 0 and math.isfinite(settings.speed)):
         raise WalkerError(f"--speed {settings.speed} must be a positive number of metres per second")
 

@@ -7,6 +7,8 @@ from mathutils import Euler
 
 from ..blender import write
 from ..core import simplify
+from ..core.feet.channels import rotation_prop
+from ..core.fk import basis_matrices
 from ..core.rotations import (
     matrix_to_euler,
     matrix_to_quat,
@@ -14,8 +16,10 @@ from ..core.rotations import (
     quat_multiply,
     quat_to_axis_angle,
     quat_to_matrix,
+    unit_columns,
 )
 from . import checks
+from .job import channel_layout
 
 
 def write_checked(job, name, course, placed, progress):
@@ -36,17 +40,84 @@ def write_checked(job, name, course, placed, progress):
 
 
 def channels(job, course, placed):
-    """[(data path, index, group, values (F,))]: the route and heading on the object, every keyed
-    pose channel, one value a frame."""
-    location = np.column_stack([course.pos, placed.offset]) - np.array(job.armature.delta_location)
-    rot_path, rotation = _object_rotation(job.armature, job.tilt, course.yaw)
-    out = [("location", i, "Object Transforms", location[:, i]) for i in range(3)]
-    out += [(rot_path, i, "Object Transforms", rotation[:, i]) for i in range(rotation.shape[1])]
-    for bone, prop in job.layout.groups:
-        sl = job.layout.slices[(bone, prop)]
+    """[(data path, index, group, values (F,))]: the travel and turning along the path, on the object
+    (with --root-motion bone, on the root bone), and every keyed pose channel, one value a frame."""
+    turned = _turned(job.tilt, course.yaw)
+    place = np.column_stack([course.pos, placed.offset])
+    if job.root is None:
+        out, pose = _object_channels(job.armature, turned, place), placed.pose
+    else:
+        out, pose = [], _root_pose(job, placed.pose, turned, place)
+    layout = pose_layout(job)
+    for bone, prop in layout.groups:
+        sl = layout.slices[(bone, prop)]
         data_path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
-        out += [(data_path, i, bone, placed.pose[:, sl.start + i]) for i in range(sl.stop - sl.start)]
+        out += [(data_path, i, bone, pose[:, sl.start + i]) for i in range(sl.stop - sl.start)]
     return out
+
+
+def pose_layout(job):
+    """The Layout of the pose channels keyed: the walks', and with --root-motion bone the root bone's
+    location and rotation, which carry the travel."""
+    if job.root is None:
+        return job.layout
+    name = job.rig.names[job.root]
+    travel = {(name, "location"), (name, rotation_prop(job.rig.modes[job.root]))}
+    return channel_layout(job.rig, set(job.layout.groups) | travel, job.layout.fill)
+
+
+def _turned(tilt, yaw):
+    """(F, 4) the armature's rotation in the world on every frame: its tilt, turned about Z by `yaw`."""
+    return quat_multiply(np.column_stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)]), matrix_to_quat(tilt))
+
+
+def _object_channels(ob, turned, place):
+    """The object's location and rotation channels that put its origin at `place` (F, 3), turned by
+    `turned` (F, 4). Blender puts the delta transforms before the keyed ones (delta @ rotation), so
+    they are taken out here."""
+    location = place - np.array(ob.delta_location)
+    rot_path, rotation = _in_mode(quat_multiply(matrix_to_quat(_delta_rotation(ob).T), turned), ob.rotation_mode)
+    out = [("location", i, "Object Transforms", location[:, i]) for i in range(3)]
+    return out + [(rot_path, i, "Object Transforms", rotation[:, i]) for i in range(rotation.shape[1])]
+
+
+def _root_pose(job, pose, turned, place):
+    """(F, width of pose_layout) the pose with the root bone carrying the travel: the object stays where
+    it is (`_standing`), and the root's armature-space matrix on each frame becomes standing⁻¹ @ what
+    the object would be on the path @ the root's own, so the world motion is the one the object's
+    channels would give. The root's scale is kept: only its location and rotation change."""
+    rig, b, layout = job.rig, job.root, pose_layout(job)
+    out = np.empty((len(pose), layout.width))
+    for group, sl in job.layout.slices.items():
+        out[:, layout.slices[group]] = pose[:, sl]
+    turn0, origin0 = _standing(job.armature)
+    scale = float(np.cbrt(abs(np.linalg.det(job.armature.matrix_basis.to_3x3()))))  # uniform (read.check_rig_object)
+    moved = quat_multiply(matrix_to_quat(turn0.T), turned)  # the object on the path, in its standing frame
+    rest = rig.rest[b]
+    to_rest = matrix_to_quat(rest[:3, :3])
+    basis = basis_matrices(rig, job.layout, pose, b)
+    own = matrix_to_quat(unit_columns(basis[:, :3, :3]))
+    rotation = _continuous(quat_multiply(quat_multiply(quat_multiply(to_rest * [1, -1, -1, -1], moved), to_rest), own))
+    frame = rest[:3, :3] if rig.local_location[b] else np.eye(3)  # the axes the root's location moves along
+    head = basis[:, :3, 3] @ frame.T + rest[:3, 3]
+    head = np.einsum("fij,fj->fi", quat_to_matrix(moved), head) + (place - origin0) @ turn0 / scale
+    out[:, layout.slices[(rig.names[b], "location")]] = (head - rest[:3, 3]) @ frame
+    prop, values = _in_mode(rotation, rig.modes[b])
+    out[:, layout.slices[(rig.names[b], prop)]] = values
+    return out
+
+
+def _standing(ob):
+    """((3, 3) rotation, (3,) location) of the armature object where it stands, deltas included."""
+    basis = np.array(ob.matrix_basis)
+    return unit_columns(basis[:3, :3]), basis[:3, 3]
+
+
+def _continuous(q):
+    """Quaternions (F, 4) with each one's sign flipped where needed to stay next to the one before."""
+    flips = np.cumsum(np.sum(q[1:] * q[:-1], axis=1) < 0) % 2 == 1
+    q[1:][flips] *= -1
+    return q
 
 
 def _simplified(job, frames, keyed):
@@ -70,13 +141,17 @@ def _played_points(job, frames, keyed):
     """(F, 4, 3) the heel and toe points in the world on every frame as Blender will interpolate the
     simplified keys: Walker's FK of the curves, each LINEAR between its float32 keys."""
     values = np.column_stack([np.interp(frames, kf, np.float32(kv).astype(float)) for _, _, _, kv, kf in keyed])
-    ob, n = job.armature, len(frames)
-    rotation = values[:, 3 : len(keyed) - job.layout.width]
-    pose = values[:, len(keyed) - job.layout.width :]  # the pose channels come last, in the layout's order
-    turn = _delta_rotation(ob) @ mode_matrix(rotation, ob.rotation_mode)
-    upright, _ = job.contact_points(pose)  # tilt @ scale @ the armature-space points
+    ob, layout = job.armature, pose_layout(job)
+    pose = values[:, len(keyed) - layout.width :]  # the pose channels come last, in the layout's order
+    upright, _ = job.contact_points(pose, layout)  # tilt @ scale @ the armature-space points
+    if job.root is None:
+        turn = _delta_rotation(ob) @ mode_matrix(values[:, 3 : len(keyed) - layout.width], ob.rotation_mode)
+        place = values[:, :3] + np.array(ob.delta_location)
+    else:
+        turn, place = _standing(ob)
+        turn = np.broadcast_to(turn, (len(frames), 3, 3))
     world = np.einsum("fij,jk,fpk->fpi", turn, job.tilt.T, upright)
-    return world + (values[:, :3] + np.array(ob.delta_location)).reshape(n, 1, 3)
+    return world + place.reshape(-1, 1, 3)
 
 
 def _delta_rotation(ob):
@@ -89,16 +164,9 @@ def _delta_rotation(ob):
     return np.array(Euler(ob.delta_rotation_euler, ob.rotation_mode).to_matrix())
 
 
-def _object_rotation(ob, tilt, yaw):
-    """(data path, (F, n) values) of the object's rotation: its tilt, turned about Z by `yaw`.
-
-    Blender puts the delta rotation before the keyed one (delta @ rotation), so it is taken out here,
-    as the delta location is taken out of the keyed location.
-    """
-    mode = ob.rotation_mode
-    delta = _delta_rotation(ob)
-    turned = quat_multiply(np.column_stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)]), matrix_to_quat(tilt))
-    q = quat_multiply(matrix_to_quat(delta.T), turned)
+def _in_mode(q, mode):
+    """(data path, (F, n) values) of rotations given as quaternions (F, 4), in a Blender rotation mode;
+    Euler angles unwrapped over the frames, so a turn past half a circle keeps on turning."""
     if mode == "QUATERNION":
         return "rotation_quaternion", q
     if mode == "AXIS_ANGLE":

@@ -22,6 +22,7 @@ class Settings:
     simplify: float | None = None  # fewer keys, each curve within this of the dense bake; None: every frame
     holes: str = "error"  # no ground under the path: "error", or "hold" the last ground over it
     verify: str = "risky"  # the frames Blender plays to check the bake: "risky" ones and a spread, or "all"
+    root_motion: str = "object"  # what carries the travel: the armature "object", or its top-level "bone"
 
     def uses(self, feature):
         """Whether a feature beyond the paper is on: its own switch, unless paper mode is."""

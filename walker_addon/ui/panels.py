@@ -127,6 +127,7 @@ class WALKER_PT_output(_ArmaturePanel, bpy.types.Panel):
         st = ob.walker
         layout.prop(st, "action_name", placeholder=default_action_name(ob.name))
         layout.prop(st, "replace")
+        layout.prop(st, "root_motion")
         layout.prop(st, "allow_ground_error")
         layout.prop(st, "verify_all")
         row = layout.row(align=True)

@@ -192,6 +192,16 @@ class WalkerSettings(bpy.types.PropertyGroup):
         description="Millimetres of ground error to accept on purpose (0: refuse a planted foot more than 5 mm off "
         "the ground, or Blender playing a contact point more than 2 mm from where Walker put it)",
     )
+    root_motion: EnumProperty(
+        override=OVERRIDE,
+        name="Root Motion",
+        default="object",
+        items=[
+            ("object", "Object", "Key the travel and turning along the path on the armature object"),
+            ("bone", "Root Bone", "Key the travel and turning on the top-level bone, where game engines read it"),
+        ],
+        description="What carries the travel along the path; the world motion is the same",
+    )
     verify_all: BoolProperty(
         override=OVERRIDE,
         name="Verify Every Frame",

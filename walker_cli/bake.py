@@ -19,8 +19,8 @@ from typing import NamedTuple
 from walker_addon import choices
 from walker_addon.core.errors import WalkerError
 from walker_addon.core.pose import ROLES
-from walker_cli import batch, crowds, interpreter, quiet
-from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError, bake_parser
+from walker_cli import batch, crowds, export, interpreter, quiet
+from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError, bake_parser, paths
 from walker_cli.outputs import Outputs, Terminated, sigterm_raises
 
 
@@ -74,6 +74,8 @@ def guarded(run, parser, argv):
 def run(args):
     """Every walker's objects and walks found before any is baked, every output written after all are."""
     check_outputs(args, OUTPUTS, [("--blend", args.blend)])
+    for path in paths(args.export):
+        export.check_format(path)
     bpy = import_bpy()
     check_distinct(args, OUTPUTS, [("the file Blender opened (-b)", bpy.data.filepath)])  # never written either
     if args.plot:
@@ -94,7 +96,8 @@ def run(args):
         if args.report:
             report = {"walkers": [r.report for r in results]} if args.walkers else results[0].report
             outputs.write(args.report, lambda tmp: write_json(tmp, report))
-        said = pictures(args, bakes[0].armature, results[0], outputs)  # after saving: cannot touch the .blend
+        said = exports(args, [b.armature for b in bakes], results, outputs)  # after saving: the .blend is as baked
+        said += pictures(args, bakes[0].armature, results[0], outputs)
     for line in said:
         print(line)
     for result in results:
@@ -118,7 +121,7 @@ def check_outputs(args, outputs, inputs):
 
 
 def check_writable(args, outputs):
-    for path in filter(None, (getattr(args, dest) for dest in outputs)):
+    for path in filter(None, (path for dest in outputs for path in paths(getattr(args, dest)))):
         folder = os.path.dirname(os.path.abspath(path))
         if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
             raise InputError(f"cannot write '{path}': folder '{folder}' does not exist or is not writable")
@@ -130,7 +133,7 @@ def check_distinct(args, outputs, inputs):
     """Refuse outputs (the options' dests) that are one file, or an input: `inputs` are (option, path), a
     path None or "" when not given. Files are compared by their real paths (symlinks and '..' resolved),
     and files that exist by what they are (a hard link, or another spelling on a case-insensitive disk)."""
-    given = [("--" + dest.replace("_", "-"), getattr(args, dest)) for dest in outputs]
+    given = [("--" + dest.replace("_", "-"), path) for dest in outputs for path in paths(getattr(args, dest))]
     outputs = [(option, path) for option, path in given if path]
     inputs = [(option, path) for option, path in inputs if path]
     for k, (option, path) in enumerate(outputs):
@@ -384,6 +387,23 @@ class ProgressLine:
         if self.live and self.width:
             self.stream.write("\r" + " " * self.width + "\r")
             self.stream.flush()
+
+
+def exports(args, armatures, results, outputs):
+    """--export: every walker's character in each file, over all their bakes' frames, written through
+    `outputs`; the lines that say so, to print once they are in place."""
+    ranges = [r.report["summary"]["frame_range"] for r in results]
+    frames = (min(f0 for f0, _ in ranges), max(f1 for _, f1 in ranges))
+    said = []
+    for path in paths(args.export):
+        outputs.write(path, lambda tmp: quietly(export.write, tmp, armatures, frames))
+        said.append(f"walker: exported frames {frames[0]}-{frames[1]} as {export.format_of(path)} -> {path}")
+    return said
+
+
+def quietly(write, *args):
+    with quiet.filtered():
+        write(*args)
 
 
 def pictures(args, armature, result, outputs):

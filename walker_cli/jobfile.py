@@ -10,8 +10,8 @@ import tomllib
 
 from walker_addon.choices import action_name
 from walker_addon.core.pose import ROLES
-from walker_cli import crowds
-from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError
+from walker_cli import crowds, export
+from walker_cli.options import BY_DEST, OUTPUTS, WALKER_OPTIONS, InputError, paths
 from walker_cli.task import Task
 
 IN_A_JOB_FILE = {dest for dest, o in BY_DEST.items() if o.refused is None}
@@ -46,7 +46,8 @@ def load(path):
             walkers = check_walkers(where, given.get("walkers"), errors) if kind == "crowd" else None
             for key, value in fields.items():
                 if BY_DEST[key].file:
-                    fields[key] = os.path.normpath(os.path.join(base, value))
+                    files = [os.path.normpath(os.path.join(base, v)) for v in paths(value)]
+                    fields[key] = files if BY_DEST[key].action == "append" else files[0]
             entries.append((where, fields, walkers))
     if not entries and not errors:
         errors.append(f"{path}: no [[job]] or [[crowd]] entries")
@@ -72,6 +73,10 @@ def check_value(option, value):
     """Why `value` does not suit `option`, or None."""
     if option.flag:
         return None if isinstance(value, bool) else f"must be true or false, not {value!r}"
+    if option.action == "append":  # repeatable: a list of values (or one)
+        files = paths(value)
+        good = files and all(isinstance(v, str) for v in files)
+        return None if good else f"must be a file name or a list of them, not {value!r}"
     kind = {int: (int,), float: (int, float)}.get(option.type, (str,))
     if isinstance(value, bool) or not isinstance(value, kind):
         what = {int: "an integer", float: "a number"}.get(option.type, "a string")
@@ -145,10 +150,9 @@ def check_outputs(entries):
     errors, writers = [], {}
     inputs = {fields.get("blend") for _, fields, _ in entries}
     for where, fields, _ in entries:
-        for key in OUTPUTS:
-            target = fields.get(key)
-            if target is None:
-                continue
+        unknown = filter(None, map(export.format_error, fields.get("export", ())))
+        errors += [f"{where}: field 'export' {why}" for why in unknown]
+        for key, target in ((dest, target) for dest in OUTPUTS for target in paths(fields.get(dest))):
             if target in inputs:
                 errors.append(
                     f"{where}: field '{key}' '{target}' is an input .blend of this job file; inputs are never written"
@@ -164,7 +168,7 @@ def task(where, fields, walkers):
     argv = [word for key, value in fields.items() if key != "report" for word in _words(BY_DEST[key], value)]
     if walkers is not None:
         argv.append("--walkers=" + json.dumps(walkers, ensure_ascii=False))
-    outputs = tuple(fields[key] for key in OUTPUTS if fields.get(key) is not None)
+    outputs = tuple(path for key in OUTPUTS for path in paths(fields.get(key)))
     return Task(where, fields["out"], fields.get("report"), argv, outputs)
 
 
@@ -173,5 +177,5 @@ def _words(option, value):
     when the field is false, any other flag when it is true; a flag not passed leaves the armature's
     saved setting."""
     if not option.flag:
-        return [f"{option.name}={value}"]
+        return [f"{option.name}={v}" for v in paths(value)]
     return [option.name] if value is (option.action != "store_false") else []

@@ -32,7 +32,9 @@ class Option:
     metavar: str | None = None
     default: object = None
     required: bool = False
-    action: str = "store"  # or a flag: "store_true", "store_false" (--no-X: None when not given), "help"
+    action: str = (
+        "store"  # "append" (repeatable), or a flag: "store_true", "store_false" (--no-X: None when not given), "help"
+    )
     walker: bool = False  # a crowd's walker may give it for itself; the rest are the crowd's
     file: str | None = None  # "input" or "output": a file, relative to the job file when given there
     refused: str | None = None  # why a job file may not give it
@@ -45,7 +47,7 @@ class Option:
     @property
     def flag(self):
         """It takes no value."""
-        return self.action != "store"
+        return self.action not in ("store", "append")
 
     def add_to(self, parser):
         if self.action == "help":
@@ -62,6 +64,7 @@ class Option:
             parser.add_argument(
                 self.name,
                 dest=self.dest,
+                action=self.action,
                 type=self.type,
                 choices=self.choices,
                 metavar=self.metavar,
@@ -164,6 +167,15 @@ OPTIONS = (
         action="store_true",
     ),
     Option("--report", "write the per-frame report and summary as JSON", metavar="FILE.json", file="output"),
+    Option(
+        "--export",
+        "also write the baked character (the armature, its baked Action and the meshes skinned to it) with "
+        "Blender's exporter for the extension: .glb or .gltf (glTF), .fbx (FBX), .usd, .usda or .usdc (USD); "
+        "repeatable",
+        metavar="FILE",
+        file="output",
+        action="append",
+    ),
     Option("--preview", "render a contact sheet of the bake with Workbench", metavar="OUT.png", file="output"),
     Option("--plot", "plot θ, φ, the weights and the grounding (needs matplotlib)", metavar="OUT.png", file="output"),
     Option(
@@ -177,6 +189,12 @@ OPTIONS = (
 BY_DEST = {o.dest: o for o in OPTIONS}
 WALKER_OPTIONS = {o.dest for o in OPTIONS if o.walker}
 OUTPUTS = tuple(o.dest for o in OPTIONS if o.file == "output")
+
+
+def paths(value):
+    """The files an output option's value names: none, one, or a repeatable option's list of them."""
+    return [] if value is None else list(value) if isinstance(value, list) else [value]
+
 
 EPILOG = """\
 The other commands. Batch baking, every job of a TOML job file (see bake_cli.py batch --help):

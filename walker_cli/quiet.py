@@ -6,7 +6,8 @@ file, a line for each editor region it drops, which the command line never shows
 Saved copy as ".OUT.blend.k3j9x2.blend"` (the temporary file's name, on every save), and a headless
 Workbench render prints `EGL Error (0x3009): EGL_BAD_MATCH: ...` lines (and, on Blender 5.1+,
 `gpu.vulkan | WARNING Unable to initialize a Vulkan 1.1 instance.`) that look like failures but are not
-(the render comes out right). `filtered` points both descriptors (and sys.stdout and sys.stderr, through
+(the render comes out right); each --export exporter prints its progress, naming the temporary file.
+`filtered` points both descriptors (and sys.stdout and sys.stderr, through
 which bpy writes an operator's reports) at temporary files for the duration of such a call, then writes
 back, each to its own stream, every line that is not one of those (an error of Blender's included).
 """
@@ -27,6 +28,15 @@ NOISE = (
     re.compile(rb"^EGL Error \(0x[0-9A-Fa-f]+\): "),  # a Workbench render without a display
     # ... and Blender 5.1+ trying Vulkan first, before it falls back to OpenGL
     re.compile(rb"^[\d:.]+\s+gpu\.vulkan\s+\| WARNING Unable to initialize a Vulkan [\d.]+ instance\.\s*$"),
+    # --export: each exporter's progress, naming the temporary file, and the blank lines around it
+    re.compile(rb"^INFO Draco mesh compression is available, use library at "),
+    re.compile(rb"^ERROR (Draco|MeshOptimizer) is not available because library could not be found at "),  # 5.3's
+    # glTF exporter, which compresses nothing unless asked
+    re.compile(rb"^[\d:.]+ \| INFO: (Starting|Finished) glTF 2\.0 export"),
+    re.compile(rb"^FBX export starting\.\.\. '[^']*'\s*$"),
+    re.compile(rb"^export finished in [\d.]+ sec\.\s*$"),
+    re.compile(rb"^USD export of '[^']*' took [\d.]+ ms\s*$"),
+    re.compile(rb"^\s*$"),
 )
 
 

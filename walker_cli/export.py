@@ -40,7 +40,7 @@ def write(path, armatures, frames):
     import bpy
 
     with _exporting(bpy.context, [ob for armature in armatures for ob in character(armature)], frames):
-        EXPORTERS[format_of(path)](bpy, path)
+        EXPORTERS[format_of(path)](bpy, path, armatures[0].animation_data.action.name)
 
 
 def character(armature):
@@ -77,8 +77,9 @@ def _exporting(context, objects, frames):
         scene.frame_set(before[2])
 
 
-def _gltf(bpy, path):
-    """glTF: one animation, the armature's Action (not every Action it could play: the base walks too).
+def _gltf(bpy, path, name):
+    """glTF: one animation named `name`, the armatures' Actions (not every Action they could play: the
+    base walks too).
     A .gltf is written with its buffers embedded, so that it is one file, renamed into place whole:
     the exporter offers that format only where its preference allows it, which is set for the export."""
     prefs = bpy.context.preferences.addons["io_scene_gltf2"].preferences
@@ -92,14 +93,15 @@ def _gltf(bpy, path):
             export_animation_mode="ACTIVE_ACTIONS",
             export_frame_range=True,
             export_force_sampling=True,
+            export_nla_strips_merged_animation_name=name,
         )
     finally:
         prefs.allow_embedded_format = allowed
 
 
-def _fbx(bpy, path):
+def _fbx(bpy, path, name):
     """FBX: its key reduction off (at its default it moves the feet by millimetres), no leaf bones, one
-    take of the armature's Action."""
+    take of the armatures' Actions (FBX names it after the armature and the scene, not `name`)."""
     bpy.ops.export_scene.fbx(
         filepath=path,
         use_selection=True,
@@ -113,13 +115,16 @@ def _fbx(bpy, path):
     )
 
 
-def _usd(bpy, path):
+def _usd(bpy, path, name):
+    """USD: the armatures as skeletons, their Actions as skeletal animation (USD's time codes are the
+    frames, at the scene's rate); the meshes' textures referred to where they are, not copied into a
+    folder beside the file, so the export stays one file, renamed into place whole."""
     bpy.ops.wm.usd_export(
         filepath=path,
         selected_objects_only=True,
         export_animation=True,
         export_armatures=True,
-        export_materials=False,
+        export_textures_mode="KEEP",
     )
 
 

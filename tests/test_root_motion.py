@@ -154,3 +154,11 @@ def test_the_armatures_saved_setting_gives_root_bone_motion(clean_bpy):
         assert history.bake_settings(ob.walker).root_motion == "bone"
     finally:
         walker_addon.unregister_settings()
+
+
+def test_root_motion_must_be_object_or_bone(clean_bpy):
+    built = B.demo_course()
+    before = B.written()
+    with pytest.raises(WalkerError, match=r"^--root-motion 'hips' must be one of object, bone$"):
+        bake(built["armature"], built["terrain"], built["path"], built["walks"], Settings(root_motion="hips"))
+    assert B.written() == before

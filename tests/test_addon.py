@@ -190,6 +190,7 @@ def test_settings_survive_save_and_reload(scene, tmp_path):
         "smoothing": False,
         "smoothing_window": 0.75,
         "holes": "hold",
+        "root_motion": "bone",
     }
     points = {
         "left_heel": ("foot.L", "tail"),

@@ -90,8 +90,7 @@ def _root_pose(job, pose, turned, place):
     out = np.empty((len(pose), layout.width))
     for group, sl in job.layout.slices.items():
         out[:, layout.slices[group]] = pose[:, sl]
-    turn0, origin0 = _standing(job.armature)
-    scale = float(np.cbrt(abs(np.linalg.det(job.armature.matrix_basis.to_3x3()))))  # uniform (read.check_rig_object)
+    turn0, origin0, scale = _standing(job.armature)
     moved = quat_multiply(matrix_to_quat(turn0.T), turned)  # the object on the path, in its standing frame
     rest = rig.rest[b]
     to_rest = matrix_to_quat(rest[:3, :3])
@@ -108,9 +107,10 @@ def _root_pose(job, pose, turned, place):
 
 
 def _standing(ob):
-    """((3, 3) rotation, (3,) location) of the armature object where it stands, deltas included."""
+    """((3, 3) rotation, (3,) location, scale) of the armature object where it stands, deltas included;
+    its scale is uniform (read.check_rig_object)."""
     basis = np.array(ob.matrix_basis)
-    return unit_columns(basis[:3, :3]), basis[:3, 3]
+    return unit_columns(basis[:3, :3]), basis[:3, 3], float(np.linalg.norm(basis[:3, 0]))
 
 
 def _continuous(q):
@@ -148,7 +148,7 @@ def _played_points(job, frames, keyed):
         turn = _delta_rotation(ob) @ mode_matrix(values[:, 3 : len(keyed) - layout.width], ob.rotation_mode)
         place = values[:, :3] + np.array(ob.delta_location)
     else:
-        turn, place = _standing(ob)
+        turn, place, _ = _standing(ob)
         turn = np.broadcast_to(turn, (len(frames), 3, 3))
     world = np.einsum("fij,jk,fpk->fpi", turn, job.tilt.T, upright)
     return world + place.reshape(-1, 1, 3)

@@ -42,12 +42,12 @@ def _played(ob, frames):
 
 
 def _bake(root_motion, mode, **settings):
-    """The demo (its hips in rotation `mode`) with the armature moved and turned off the path's start,
-    baked; (the rig, the bake's frames, the Result)."""
+    """The demo (its hips in rotation `mode`) with the armature moved, turned and scaled off the path's
+    start, baked; (the rig, the bake's frames, the Result, the terrain)."""
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     built = B.demo_course({} if mode == "QUATERNION" else {"hips": mode})  # the demo's own hips: quaternions
     ob = built["armature"]
-    ob.location, ob.rotation_euler = (1.5, -2.0, 0.25), (0.0, 0.0, math.radians(40))
+    ob.location, ob.rotation_euler, ob.scale = (1.5, -2.0, 0.25), (0.0, 0.0, math.radians(40)), (1.1, 1.1, 1.1)
     result = bake(
         ob,
         built["terrain"],
@@ -63,7 +63,8 @@ def _bake(root_motion, mode, **settings):
 def test_the_root_bone_carries_the_travel_and_the_world_motion_is_the_objects(clean_bpy, mode):
     """Played on every frame, the bone mode's hips, ankles, balls and head are within 0.5 mm of where the
     object mode's bake puts them, while the armature object stays where it stood before the bake; its
-    Action keys no object channel and the hips' location and rotation."""
+    Action keys no object channel and the hips' location and rotation. (The object's location, heading
+    and scale all enter the root's keys: one left out would move the walker by decimetres.)"""
     ob, frames, _, _ = _bake("object", mode)
     by_object, _ = _played(ob, frames)
     ob, frames, result, _ = _bake("bone", mode)

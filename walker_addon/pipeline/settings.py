@@ -2,6 +2,8 @@
 
 from dataclasses import dataclass, field
 
+FEET = ("foot_ik", "foot_align", "foot_lock")  # the feet stage's switches: the legs are read if any is on
+
 
 @dataclass
 class Settings:
@@ -23,10 +25,15 @@ class Settings:
     simplify: float | None = None  # fewer keys, each curve within this of the dense bake; None: every frame
     holes: str = "error"  # no ground under the path: "error", or "hold" the last ground over it
     verify: str = "risky"  # the frames Blender plays to check the bake: "risky" ones and a spread, or "all"
+    root_motion: str = "object"  # what carries the travel: the armature "object", or its top-level "bone"
 
     def uses(self, feature):
         """Whether a feature beyond the paper is on: its own switch, unless paper mode is."""
         return not self.paper and getattr(self, feature)
+
+    def plants(self):
+        """Whether the feet stage plants the feet (so the bake needs the legs): any of its switches on."""
+        return any(self.uses(f) for f in FEET)
 
 
 @dataclass

@@ -10,6 +10,7 @@ from ..choices import AXES
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
 from ..pipeline.history import WALK_LABELS
+from ..pipeline.settings import Settings
 from . import live
 
 FIRST_FRAME, LAST_FRAME = read.playable_frames()
@@ -158,6 +159,16 @@ class WalkerSettings(bpy.types.PropertyGroup):
         name="Lock Stance",
         default=True,
         description="Keep planted feet fixed in the world for their whole stance",
+    )
+    swing_clearance: FloatProperty(
+        override=OVERRIDE,
+        name="Swing Clearance",
+        default=Settings.swing_clearance,
+        min=0.0,
+        soft_max=0.2,
+        unit="LENGTH",
+        description="How high a swinging foot's sole is kept over the terrain under it, eased in after lift-off "
+        "and out before strike (0: as high as the walk swings it; needs the leg IK)",
     )
     smoothing: BoolProperty(
         override=OVERRIDE,

@@ -295,3 +295,23 @@ def test_undo_of_a_path_edit_plans_the_path_as_it_was(scene):
     ob.walker.live = False
     bake(ob)
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def test_live_in_bone_mode_moves_the_root_bone_and_leaves_the_object_still_as_its_bake(scene):
+    """--root-motion bone live: the root bone carries the travel as the bone-mode bake plays it, the
+    armature object stays where it stands."""
+    ob = demo()
+    ob.walker.root_motion = "bone"
+    standing = np.array(ob.matrix_world)
+    ob.walker.live = True
+    frames = np.r_[bake_frames(ob)[::3], bake_frames(ob)[0] + 10.5]
+    shown, matrices = [], []
+    for f in frames:
+        scene.frame_set(int(f), subframe=f % 1)
+        shown.append(bone_points(ob))
+        matrices.append(np.array(ob.matrix_world))
+    assert ob.walker.live, ob.walker.live_error
+    assert np.abs(np.array(matrices) - standing).max() < 1e-6
+    ob.walker.live = False
+    bake(ob)
+    assert np.abs(np.array(shown) - play([ob], frames)[ob.name]).max() < TOLERANCE

@@ -81,8 +81,8 @@ class Preview:
     job: object
     measured: object
     course: object
-    table: np.ndarray  # (F, channels) float32: the object's location and rotation, then the pose's layout
-    rotation: str  # the object's rotation data path
+    table: np.ndarray  # (F, channels) float32: output.channels' order, the object's channels (if any) first
+    transform: list  # [(object property, its columns in the table)]: none with --root-motion bone
     bones: list  # [(pose bone property, the bones' indices in pose.bones, their columns in the table, a
     # buffer for the property of every pose bone)]
     inputs: Inputs
@@ -99,8 +99,8 @@ class Preview:
         row = self.table[i]
         if t > i:
             row = row + np.float32(t - i) * (self.table[i + 1] - row)
-        ob.location = row[:3]
-        setattr(ob, self.rotation, row[3 : self.table.shape[1] - self.job.layout.width])
+        for prop, columns in self.transform:
+            setattr(ob, prop, row[columns])
         for prop, bones, columns, values in self.bones:
             ob.pose.bones.foreach_get(prop, values)  # the bones Walker does not key keep their own
             values[bones] = row[columns]
@@ -133,17 +133,28 @@ def plan(ob, scene, old=None):
     keyed = output.channels(job, course, placed)
     table = np.column_stack([values for _, _, _, values in keyed]).astype(np.float32)
     watched = frozenset(_uid(b) for b in (ob.data, st.terrain, st.terrain.data, st.path, st.path.data))
-    bones = _bone_columns(ob, job, table)
-    return Preview(job, measured, course, table, keyed[3][0], bones, now, watched, walk_keys(ob))
+    layout = output.pose_layout(job)  # with --root-motion bone, the root's travel too
+    first = table.shape[1] - layout.width  # the object's channels, before the pose's
+    transform = [(path, slice(c[0], c[-1] + 1)) for path, c in _columns(keyed[:first]).items()]
+    bones = _bone_columns(ob, layout, first)
+    return Preview(job, measured, course, table, transform, bones, now, watched, walk_keys(ob))
 
 
-def _bone_columns(ob, job, table):
-    """Preview.bones: per pose bone property, the flat indices of the components the layout keys in a
-    buffer of every pose bone's, their columns in `table` (whose pose channels come last, in the
-    layout's order), and the buffer."""
-    first, by_prop = table.shape[1] - job.layout.width, {}
-    for bone, prop in job.layout.groups:
-        sl, width = job.layout.slices[(bone, prop)], len(DEFAULTS[prop])
+def _columns(keyed):
+    """{data path: its columns}, in the order of `keyed` (each path's side by side)."""
+    out = {}
+    for column, (path, _, _, _) in enumerate(keyed):
+        out.setdefault(path, []).append(column)
+    return out
+
+
+def _bone_columns(ob, layout, first):
+    """Preview.bones: per pose bone property, the flat indices of the components `layout` keys in a
+    buffer of every pose bone's, their columns in the table (the pose channels from column `first` on, in
+    the layout's order), and the buffer."""
+    by_prop = {}
+    for bone, prop in layout.groups:
+        sl, width = layout.slices[(bone, prop)], len(DEFAULTS[prop])
         flat, columns = by_prop.setdefault(prop, ([], []))
         flat += range(width * ob.pose.bones.find(bone), width * ob.pose.bones.find(bone) + width)
         columns += range(first + sl.start, first + sl.stop)

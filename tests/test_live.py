@@ -315,3 +315,35 @@ def test_live_in_bone_mode_moves_the_root_bone_and_leaves_the_object_still_as_it
     ob.walker.live = False
     bake(ob)
     assert np.abs(np.array(shown) - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def _root_above_hips(ob):
+    """A top-level 'root' bone at the rig's origin that the walks do not key, the hips hung from it."""
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    root = ob.data.edit_bones.new("root")
+    root.head, root.tail = (0.0, 0.0, 0.0), (0.0, 0.3, 0.0)
+    ob.data.edit_bones["hips"].parent = root
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_bake_walk_while_live_on_a_root_bone_the_walks_do_not_key(scene):
+    """With --root-motion bone on a root bone of its own, the preview keys its travel on the root: the
+    bake while live (and a plan made anew while live) must start from the root's own pose, not the
+    preview's."""
+    ob = demo()
+    _root_above_hips(ob)
+    ob.walker.root_motion = "bone"
+    ob.walker.live = True
+    frames = bake_frames(ob)[::4]
+    shown = play([ob], frames)[ob.name]
+    scene.frame_set(int(frames[-1]))  # the preview has the root far along the path
+    ob.walker.speed_mode = "FIXED"  # planned anew while live (twice) ...
+    scene.frame_set(int(frames[-2]))
+    ob.walker.speed_mode = "STRIDE"
+    again = play([ob], frames)[ob.name]
+    assert ob.walker.live, ob.walker.live_error
+    assert np.abs(again - shown).max() < TOLERANCE
+    bake(ob)  # ... and baked while live
+    ob.walker.live = False
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE

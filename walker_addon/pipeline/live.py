@@ -2,6 +2,7 @@
 frame's channels kept as one float32 table, as the Action's keys would hold them, and written into the
 rig as Blender changes frame (`Preview.show`)."""
 
+import contextlib
 import dataclasses
 from dataclasses import dataclass
 
@@ -108,9 +109,11 @@ class Preview:
         ob.update_tag(refresh=REFRESH)  # foreach_set tags nothing: the depsgraph must pose the rig again
 
 
-def plan(ob, scene, old=None):
+def plan(ob, scene, old=None, own=contextlib.nullcontext):
     """The rig's Preview on `scene`: `old` itself while nothing it was made from changed; with the read
-    and course stages of `old` kept when only settings read after them changed; else planned anew."""
+    and course stages of `old` kept when only settings read after them changed; else planned anew, the
+    rig read within `own(ob)`, which gives it its own pose and place back (a preview's pose is not the
+    rig's: a bone the walks do not key, such as the root bone with --root-motion bone, plays its own)."""
     now = inputs(ob, scene)
     fresh = old is not None and not old.stale
     if fresh and (old.inputs == now or old.inputs.shows_as(now)):
@@ -127,7 +130,8 @@ def plan(ob, scene, old=None):
         job, measured, course = old.job, old.measured, old.course
         job.settings = settings
     else:
-        job = prepare(ob, st.terrain, st.path, st.walks(), settings, scene)
+        with own(ob):
+            job = prepare(ob, st.terrain, st.path, st.walks(), settings, scene)
         measured, course = survey(job)
     placed = place(job, measured, course)
     keyed = output.channels(job, course, placed)

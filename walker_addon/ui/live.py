@@ -6,6 +6,7 @@ for that rig with the reason on it (`Object.walker.live_error`): nothing is rais
 The frame-change and depsgraph handlers are in Blender's lists only while some rig is live; the
 load, undo and redo handlers, always there, re-arm them for the file as it is then."""
 
+import contextlib
 import traceback
 
 import bpy
@@ -93,7 +94,7 @@ def _pose(scene, rigs):
         if baking(ob):  # the bake plays its own Action to check it
             continue
         try:
-            preview = _previews[ob.session_uid] = live.plan(ob, scene, _previews.get(ob.session_uid))
+            preview = _previews[ob.session_uid] = live.plan(ob, scene, _previews.get(ob.session_uid), own_pose)
             preview.show(ob, frame)
         except Exception as exc:  # never out of a handler: the rig's live preview goes off, saying why
             _stop(ob, exc)
@@ -124,6 +125,14 @@ def _own_pose(ob):
         pose[prop] = np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), dtype=np.float32)
         ob.pose.bones.foreach_get(prop, pose[prop])
     return {p: tuple(getattr(ob, p)) for p in OBJECT_PROPS}, pose
+
+
+@contextlib.contextmanager
+def own_pose(ob):
+    """`ob` in its own transform and pose from before live went on, for what reads the rig (a plan made
+    anew, a bake): the preview's pose is not its own. The next frame change poses it again."""
+    _give_back(ob, _own.get(ob.session_uid))
+    yield
 
 
 def _give_back(ob, own):

@@ -12,6 +12,7 @@ from ..pipeline.cycle import make_cycle
 from ..pipeline.history import bake_recorded, bake_settings, fill, missing
 from ..pipeline.job import walk_contacts
 from .context import active_armature, reports_errors
+from .live import own_pose
 
 
 def _poll_armature(cls, context):
@@ -49,7 +50,8 @@ class WALKER_OT_bake(bpy.types.Operator):
 
         wm.progress_begin(0, 100)
         try:
-            result = bake_recorded(ob, st.terrain, st.path, st.walks(), bake_settings(st), context.scene, progress)
+            with own_pose(ob):  # while live, the bake reads the rig's own pose, not the preview's
+                result = bake_recorded(ob, st.terrain, st.path, st.walks(), bake_settings(st), context.scene, progress)
         finally:
             wm.progress_end()
             if workspace is not None:

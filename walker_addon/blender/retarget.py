@@ -29,7 +29,7 @@ from ..core.feet.lock import smoothstep
 from ..core.fk import armature_matrices, parent_transform
 from ..core.gait import DEMO_WALK_NORMALS
 from ..core.pose import ROLES, Layout
-from ..core.rotations import matrix_to_quat, quat_to_matrix, rotation_between, unit
+from ..core.rotations import continuous, matrix_to_quat, quat_to_matrix, rotation_between, unit
 from . import demo, read
 
 # The demo walks' ground planes (through the origin), by upward unit normal in the demo rig's armature
@@ -261,7 +261,7 @@ def _matrix(rot, head):
 def _local(rot, head, rotscale, loc, with_location):
     """A bone's local values from its armature-space rotation (and head, when its location is keyed)."""
     basis_rot = np.linalg.inv(rotscale[:, :3, :3]) @ rot
-    out = {"rotation_quaternion": _continuous(matrix_to_quat(basis_rot))}
+    out = {"rotation_quaternion": continuous(matrix_to_quat(basis_rot))}
     if with_location:
         out["location"] = np.einsum("fij,fj->fi", np.linalg.inv(loc[:, :3, :3]), head - loc[:, :3, 3])
     return out
@@ -293,14 +293,6 @@ def _needed_drop(t, poses, ankles):
         zmax = math.inf if not len(d) else (ankles[side][:, 2] + np.sqrt(limit**2 - horiz)) - hip[:, 2]
         drop = max(drop, float(-np.min(zmax)))
     return drop + 1e-4
-
-
-def _continuous(q):
-    q = q.copy()
-    for i in range(1, len(q)):
-        if q[i] @ q[i - 1] < 0:
-            q[i] = -q[i]
-    return q
 
 
 # ------------------------------------------------------------------------------------ in Blender

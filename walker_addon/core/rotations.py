@@ -183,3 +183,12 @@ def inverse3(m):
 def unit_columns(m):
     """Rotation matrices (F, 3, 3) from rotation-scale ones, by normalising their columns."""
     return m / np.linalg.norm(m, axis=-2, keepdims=True)
+
+
+def continuous(q):
+    """Quaternions (F, 4) with each one's sign flipped where needed to stay next to the one before (the
+    same rotations, no half-turn jump for Blender's LINEAR keys to play through)."""
+    flips = np.cumsum(np.sum(q[1:] * q[:-1], axis=1) < 0) % 2 == 1
+    out = q.copy()
+    out[1:][flips] *= -1
+    return out

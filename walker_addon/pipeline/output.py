@@ -10,6 +10,7 @@ from ..core import simplify
 from ..core.feet.channels import rotation_prop
 from ..core.fk import basis_matrices
 from ..core.rotations import (
+    continuous,
     matrix_to_euler,
     matrix_to_quat,
     mode_matrix,
@@ -96,7 +97,7 @@ def _root_pose(job, pose, turned, place):
     to_rest = matrix_to_quat(rest[:3, :3])
     basis = basis_matrices(rig, job.layout, pose, b)
     own = matrix_to_quat(unit_columns(basis[:, :3, :3]))
-    rotation = _continuous(quat_multiply(quat_multiply(quat_multiply(to_rest * [1, -1, -1, -1], moved), to_rest), own))
+    rotation = continuous(quat_multiply(quat_multiply(quat_multiply(to_rest * [1, -1, -1, -1], moved), to_rest), own))
     frame = rest[:3, :3] if rig.local_location[b] else np.eye(3)  # the axes the root's location moves along
     head = basis[:, :3, 3] @ frame.T + rest[:3, 3]
     head = np.einsum("fij,fj->fi", quat_to_matrix(moved), head) + (place - origin0) @ turn0 / scale
@@ -111,13 +112,6 @@ def _standing(ob):
     its scale is uniform (read.check_rig_object)."""
     basis = np.array(ob.matrix_basis)
     return unit_columns(basis[:3, :3]), basis[:3, 3], float(np.linalg.norm(basis[:3, 0]))
-
-
-def _continuous(q):
-    """Quaternions (F, 4) with each one's sign flipped where needed to stay next to the one before."""
-    flips = np.cumsum(np.sum(q[1:] * q[:-1], axis=1) < 0) % 2 == 1
-    q[1:][flips] *= -1
-    return q
 
 
 def _simplified(job, frames, keyed):

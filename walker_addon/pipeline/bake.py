@@ -114,7 +114,6 @@ def place(job, measured, course, progress=None):
     placed = motion.paper(job, course, pose, grounded)
     if job.legs[0] is not None:
         placed = motion.feet(job, course, grounded, placed)
-    del pose, grounded  # the blended pose's matrices go before a million keys are written
     checks.refuse_off_ground(job, course, placed)
     return placed
 

@@ -45,11 +45,11 @@ def channels(job, course, placed):
     (with --root-motion bone, on the root bone), and every keyed pose channel, one value a frame."""
     turned = _turned(job.tilt, course.yaw)
     place = np.column_stack([course.pos, placed.offset])
+    layout = pose_layout(job)
     if job.root is None:
         out, pose = _object_channels(job.armature, turned, place), placed.pose
     else:
-        out, pose = [], _root_pose(job, placed.pose, turned, place)
-    layout = pose_layout(job)
+        out, pose = [], _root_pose(job, layout, placed.pose, turned, place)
     for bone, prop in layout.groups:
         sl = layout.slices[(bone, prop)]
         data_path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
@@ -82,12 +82,12 @@ def _object_channels(ob, turned, place):
     return out + [(rot_path, i, "Object Transforms", rotation[:, i]) for i in range(rotation.shape[1])]
 
 
-def _root_pose(job, pose, turned, place):
-    """(F, width of pose_layout) the pose with the root bone carrying the travel: the object stays where
-    it is (`_standing`), and the root's armature-space matrix on each frame becomes standing⁻¹ @ what
-    the object would be on the path @ the root's own, so the world motion is the one the object's
-    channels would give. The root's scale is kept: only its location and rotation change."""
-    rig, b, layout = job.rig, job.root, pose_layout(job)
+def _root_pose(job, layout, pose, turned, place):
+    """(F, width of `layout`, pose_layout's) the pose with the root bone carrying the travel: the object
+    stays where it is (`_standing`), and the root's armature-space matrix on each frame becomes
+    standing⁻¹ @ what the object would be on the path @ the root's own, so the world motion is the one
+    the object's channels would give. The root's scale is kept: only its location and rotation change."""
+    rig, b = job.rig, job.root
     out = np.empty((len(pose), layout.width))
     for group, sl in job.layout.slices.items():
         out[:, layout.slices[group]] = pose[:, sl]

@@ -182,6 +182,22 @@ def test_a_still_rig_gets_its_own_pose_back(scene):
     assert np.abs(bone_points(ob) - mine).max() < 1e-6
 
 
+def test_live_set_on_again_while_on_still_gives_the_rig_its_own_pose_back(scene):
+    """Setting live on when it is on (a script, an override) runs its update again: the rig's own pose
+    is still the one from before live, not the preview's."""
+    ob = demo()
+    scene.frame_set(3)
+    mine = bone_points(ob)
+    ob.walker.live = True
+    scene.frame_set(60)
+    ob.walker.live = True
+    scene.frame_set(80)
+    assert ob.walker.live, ob.walker.live_error
+    ob.walker.live = False
+    scene.frame_set(3)
+    assert np.abs(bone_points(ob) - mine).max() < 1e-6
+
+
 def test_two_live_rigs_on_one_terrain(scene):
     first = demo()
     second = demo()

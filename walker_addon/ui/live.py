@@ -39,7 +39,8 @@ def changed(ob):
             _disarm()
         return
     ob.walker.live_error = ""
-    _own[uid] = _own_pose(ob)
+    if uid not in _own:  # set on again while on: its own pose is still the one from before, not the preview's
+        _own[uid] = _own_pose(ob)
     _arm()
     scene = bpy.context.scene
     if scene is not None and scene.objects.get(ob.name) == ob:

@@ -286,6 +286,28 @@ def test_a_saved_live_rig_is_live_again_when_the_file_is_opened(scene, tmp_path)
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
 
 
+def test_a_live_rig_is_saved_in_its_own_pose_and_gets_it_back_after_opening(scene, tmp_path):
+    """The file holds the rig's own pose and place, not the preview's (a command-line bake of it reads
+    them): opened again and live turned off, the rig is as it was before live went on."""
+    ob = demo()
+    scene.frame_set(3)
+    mine, place = bone_points(ob), tuple(ob.location)
+    ob.walker.live = True
+    scene.frame_set(60)
+    shown = tuple(ob.location)
+    path = str(tmp_path / "live.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    assert tuple(ob.location) == shown != place  # posed again after the save
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
+    ob = bpy.data.objects["Walker"]
+    assert ob.walker.live
+    ob.walker.live = False
+    bpy.context.scene.frame_set(3)
+    assert tuple(ob.location) == place
+    assert np.abs(bone_points(ob) - mine).max() < 1e-6
+
+
 def test_undo_of_a_path_edit_plans_the_path_as_it_was(scene):
     """Undo reloads the data (headless undo needs ed.undo_push() first): the plans made from the old
     objects are dropped, the live rig stays live and follows the path as undo put it back."""

@@ -3,8 +3,9 @@ every frame as its bake would (pipeline/live.py), and its depsgraph handler mark
 an object or Action the rig uses is edited; the next frame change plans again. Bad input turns live off
 for that rig with the reason on it (`Object.walker.live_error`): nothing is raised inside a handler.
 
-The frame-change and depsgraph handlers are in Blender's lists only while some rig is live; the
-load, undo and redo handlers, always there, re-arm them for the file as it is then."""
+The frame-change, depsgraph and save handlers (a live rig is saved in its own pose) are in Blender's
+lists only while some rig is live; the load, undo and redo handlers, always there, re-arm them for the
+file as it is then."""
 
 import contextlib
 import traceback
@@ -29,13 +30,18 @@ def live_rigs(scene):
     return [ob for ob in scene.objects if ob.type == "ARMATURE" and ob.walker.live]
 
 
+def _all_live():
+    """The live rigs of the file, in any scene or none."""
+    return [ob for ob in bpy.data.objects if ob.type == "ARMATURE" and ob.walker.live]
+
+
 def changed(ob):
     """`Object.walker.live` set on or off (its update callback)."""
     uid = ob.session_uid
     _previews.pop(uid, None)
     if not ob.walker.live:
         _give_back(ob, _own.pop(uid, None))
-        if not any(o.type == "ARMATURE" and o.walker.live for o in bpy.data.objects):
+        if not _all_live():
             _disarm()
         return
     ob.walker.live_error = ""
@@ -69,7 +75,7 @@ def on_file_change(*args):
     """After a file is opened, or undo or redo, the handlers armed for the rigs live in it, planned anew
     (the plans held the objects as they were)."""
     _previews.clear()
-    if any(o.type == "ARMATURE" and o.walker.live for o in bpy.data.objects):
+    if _all_live():
         _arm()
     else:
         _disarm()
@@ -77,8 +83,27 @@ def on_file_change(*args):
 
 @persistent
 def on_load(*args):
+    """A live rig of the file opened was saved in its own pose (on_save): kept as its own."""
     _own.clear()  # a rig's own pose from before went with its file
+    for ob in _all_live():
+        _own[ob.session_uid] = _own_pose(ob)
     on_file_change()
+
+
+@persistent
+def on_save(*args):
+    """Before a save, each live rig given its own pose and place back, so that the file (and the
+    command line's bake of it, or its next opening) holds the rig's own pose, not the preview's."""
+    for ob in _all_live():
+        _give_back(ob, _own.get(ob.session_uid))
+
+
+@persistent
+def on_saved(*args):
+    """After a save, the live rigs posed again."""
+    scene = bpy.context.scene
+    if scene is not None and not _busy:
+        _guarded(_pose, scene, live_rigs(scene))
 
 
 def _note(updates):
@@ -147,7 +172,12 @@ def _give_back(ob, own):
     ob.update_tag()
 
 
-_ARMED = (("frame_change_post", on_frame_change), ("depsgraph_update_post", on_depsgraph_update))
+_ARMED = (
+    ("frame_change_post", on_frame_change),
+    ("depsgraph_update_post", on_depsgraph_update),
+    ("save_pre", on_save),
+    ("save_post", on_saved),
+)
 _ALWAYS = (("load_post", on_load), ("undo_post", on_file_change), ("redo_post", on_file_change))
 
 

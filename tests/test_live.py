@@ -182,6 +182,22 @@ def test_a_still_rig_gets_its_own_pose_back(scene):
     assert np.abs(bone_points(ob) - mine).max() < 1e-6
 
 
+def test_live_set_on_again_while_on_still_gives_the_rig_its_own_pose_back(scene):
+    """Setting live on when it is on (a script, an override) runs its update again: the rig's own pose
+    is still the one from before live, not the preview's."""
+    ob = demo()
+    scene.frame_set(3)
+    mine = bone_points(ob)
+    ob.walker.live = True
+    scene.frame_set(60)
+    ob.walker.live = True
+    scene.frame_set(80)
+    assert ob.walker.live, ob.walker.live_error
+    ob.walker.live = False
+    scene.frame_set(3)
+    assert np.abs(bone_points(ob) - mine).max() < 1e-6
+
+
 def test_two_live_rigs_on_one_terrain(scene):
     first = demo()
     second = demo()
@@ -270,6 +286,28 @@ def test_a_saved_live_rig_is_live_again_when_the_file_is_opened(scene, tmp_path)
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
 
 
+def test_a_live_rig_is_saved_in_its_own_pose_and_gets_it_back_after_opening(scene, tmp_path):
+    """The file holds the rig's own pose and place, not the preview's (a command-line bake of it reads
+    them): opened again and live turned off, the rig is as it was before live went on."""
+    ob = demo()
+    scene.frame_set(3)
+    mine, place = bone_points(ob), tuple(ob.location)
+    ob.walker.live = True
+    scene.frame_set(60)
+    shown = tuple(ob.location)
+    path = str(tmp_path / "live.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    assert tuple(ob.location) == shown != place  # posed again after the save
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
+    ob = bpy.data.objects["Walker"]
+    assert ob.walker.live
+    ob.walker.live = False
+    bpy.context.scene.frame_set(3)
+    assert tuple(ob.location) == place
+    assert np.abs(bone_points(ob) - mine).max() < 1e-6
+
+
 def test_undo_of_a_path_edit_plans_the_path_as_it_was(scene):
     """Undo reloads the data (headless undo needs ed.undo_push() first): the plans made from the old
     objects are dropped, the live rig stays live and follows the path as undo put it back."""
@@ -294,4 +332,56 @@ def test_undo_of_a_path_edit_plans_the_path_as_it_was(scene):
     assert np.abs(shown - moved).max() > 0.1
     ob.walker.live = False
     bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def test_live_in_bone_mode_moves_the_root_bone_and_leaves_the_object_still_as_its_bake(scene):
+    """--root-motion bone live: the root bone carries the travel as the bone-mode bake plays it, the
+    armature object stays where it stands."""
+    ob = demo()
+    ob.walker.root_motion = "bone"
+    standing = np.array(ob.matrix_world)
+    ob.walker.live = True
+    frames = np.r_[bake_frames(ob)[::3], bake_frames(ob)[0] + 10.5]
+    shown, matrices = [], []
+    for f in frames:
+        scene.frame_set(int(f), subframe=f % 1)
+        shown.append(bone_points(ob))
+        matrices.append(np.array(ob.matrix_world))
+    assert ob.walker.live, ob.walker.live_error
+    assert np.abs(np.array(matrices) - standing).max() < 1e-6
+    ob.walker.live = False
+    bake(ob)
+    assert np.abs(np.array(shown) - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def _root_above_hips(ob):
+    """A top-level 'root' bone at the rig's origin that the walks do not key, the hips hung from it."""
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    root = ob.data.edit_bones.new("root")
+    root.head, root.tail = (0.0, 0.0, 0.0), (0.0, 0.3, 0.0)
+    ob.data.edit_bones["hips"].parent = root
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_bake_walk_while_live_on_a_root_bone_the_walks_do_not_key(scene):
+    """With --root-motion bone on a root bone of its own, the preview keys its travel on the root: the
+    bake while live (and a plan made anew while live) must start from the root's own pose, not the
+    preview's."""
+    ob = demo()
+    _root_above_hips(ob)
+    ob.walker.root_motion = "bone"
+    ob.walker.live = True
+    frames = bake_frames(ob)[::4]
+    shown = play([ob], frames)[ob.name]
+    scene.frame_set(int(frames[-1]))  # the preview has the root far along the path
+    ob.walker.speed_mode = "FIXED"  # planned anew while live (twice) ...
+    scene.frame_set(int(frames[-2]))
+    ob.walker.speed_mode = "STRIDE"
+    again = play([ob], frames)[ob.name]
+    assert ob.walker.live, ob.walker.live_error
+    assert np.abs(again - shown).max() < TOLERANCE
+    bake(ob)  # ... and baked while live
+    ob.walker.live = False
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE

@@ -10,6 +10,7 @@ from ..core import simplify
 from ..core.feet.channels import rotation_prop
 from ..core.fk import basis_matrices
 from ..core.rotations import (
+    continuous,
     matrix_to_euler,
     matrix_to_quat,
     mode_matrix,
@@ -44,11 +45,11 @@ def channels(job, course, placed):
     (with --root-motion bone, on the root bone), and every keyed pose channel, one value a frame."""
     turned = _turned(job.tilt, course.yaw)
     place = np.column_stack([course.pos, placed.offset])
+    layout = pose_layout(job)
     if job.root is None:
         out, pose = _object_channels(job.armature, turned, place), placed.pose
     else:
-        out, pose = [], _root_pose(job, placed.pose, turned, place)
-    layout = pose_layout(job)
+        out, pose = [], _root_pose(job, layout, placed.pose, turned, place)
     for bone, prop in layout.groups:
         sl = layout.slices[(bone, prop)]
         data_path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
@@ -81,12 +82,12 @@ def _object_channels(ob, turned, place):
     return out + [(rot_path, i, "Object Transforms", rotation[:, i]) for i in range(rotation.shape[1])]
 
 
-def _root_pose(job, pose, turned, place):
-    """(F, width of pose_layout) the pose with the root bone carrying the travel: the object stays where
-    it is (`_standing`), and the root's armature-space matrix on each frame becomes standing⁻¹ @ what
-    the object would be on the path @ the root's own, so the world motion is the one the object's
-    channels would give. The root's scale is kept: only its location and rotation change."""
-    rig, b, layout = job.rig, job.root, pose_layout(job)
+def _root_pose(job, layout, pose, turned, place):
+    """(F, width of `layout`, pose_layout's) the pose with the root bone carrying the travel: the object
+    stays where it is (`_standing`), and the root's armature-space matrix on each frame becomes
+    standing⁻¹ @ what the object would be on the path @ the root's own, so the world motion is the one
+    the object's channels would give. The root's scale is kept: only its location and rotation change."""
+    rig, b = job.rig, job.root
     out = np.empty((len(pose), layout.width))
     for group, sl in job.layout.slices.items():
         out[:, layout.slices[group]] = pose[:, sl]
@@ -96,7 +97,7 @@ def _root_pose(job, pose, turned, place):
     to_rest = matrix_to_quat(rest[:3, :3])
     basis = basis_matrices(rig, job.layout, pose, b)
     own = matrix_to_quat(unit_columns(basis[:, :3, :3]))
-    rotation = _continuous(quat_multiply(quat_multiply(quat_multiply(to_rest * [1, -1, -1, -1], moved), to_rest), own))
+    rotation = continuous(quat_multiply(quat_multiply(quat_multiply(to_rest * [1, -1, -1, -1], moved), to_rest), own))
     frame = rest[:3, :3] if rig.local_location[b] else np.eye(3)  # the axes the root's location moves along
     head = basis[:, :3, 3] @ frame.T + rest[:3, 3]
     head = np.einsum("fij,fj->fi", quat_to_matrix(moved), head) + (place - origin0) @ turn0 / scale
@@ -111,13 +112,6 @@ def _standing(ob):
     its scale is uniform (read.check_rig_object)."""
     basis = np.array(ob.matrix_basis)
     return unit_columns(basis[:3, :3]), basis[:3, 3], float(np.linalg.norm(basis[:3, 0]))
-
-
-def _continuous(q):
-    """Quaternions (F, 4) with each one's sign flipped where needed to stay next to the one before."""
-    flips = np.cumsum(np.sum(q[1:] * q[:-1], axis=1) < 0) % 2 == 1
-    q[1:][flips] *= -1
-    return q
 
 
 def _simplified(job, frames, keyed):

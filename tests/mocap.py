@@ -44,10 +44,11 @@ def _ball_about_heel(heel_forward, pitch):
     return heel_forward + FOOT_LENGTH * np.cos(pitch), -FOOT_LENGTH * np.sin(pitch)
 
 
-def foot_path(t, offset, lift=LIFT):
+def foot_path(t, offset, lift=LIFT, arrive=0.8):
     """Ball (forward, up) in cm and foot pitch (radians, heel up positive) at cycle times t (floats,
     any number of cycles), the foot striking at cycle time `offset` (0 left, 0.5 right): a heel strike,
-    the foot flat with its ball on the floor, a roll onto the ball, and a swing lifting the ball `lift` cm."""
+    the foot flat with its ball on the floor, a roll onto the ball, and a swing lifting the ball `lift` cm,
+    its forward travel done at `arrive` of the swing (1: still travelling into the strike, as captures do)."""
     u = t - offset
     c, p = np.floor(u), u - np.floor(u)
     planted = STRIDE * (c + STANCE / 2) + FOOT_LENGTH + STRIDE * offset  # ankle under the hips mid-stance
@@ -59,7 +60,7 @@ def foot_path(t, offset, lift=LIFT):
     s = (p - STANCE) / (1 - STANCE)
     lands_forward, lands_up = _ball_about_heel(planted + STRIDE - FOOT_LENGTH, STRIKE_PITCH)
     swing = p >= STANCE
-    forward = np.where(swing, planted + (lands_forward - planted) * _smooth((s - 0.2) / 0.6), forward)
+    forward = np.where(swing, planted + (lands_forward - planted) * _smooth((s - 0.2) / (arrive - 0.2)), forward)
     up = np.where(swing, lift * np.sin(math.pi * s) + lands_up * _smooth(s), up)
     pitch = np.where(swing, ROLL_PITCH + (STRIKE_PITCH - ROLL_PITCH) * _smooth(s), pitch)
     return forward, up, pitch
@@ -82,17 +83,18 @@ def _leg_angles(hip, ankle):
     return thigh, np.arctan2(-e[:, 0], -e[:, 1])
 
 
-def walk_take(cycles=5, dip=None, noise=0.0, seed=0, lift=LIFT):
+def walk_take(cycles=5, dip=None, noise=0.0, seed=0, lift=LIFT, arrive=0.8):
     """(frames, channels) of the take, cycles + 1 frames a cycle apart so the last equals the first of
     the next. dip: (frame index, side, cm) lowers that foot's ankle target for one frame (a capture
-    glitch); noise: cm of Gaussian noise on the ankle targets; lift: cm the ball rises in swing."""
+    glitch); noise: cm of Gaussian noise on the ankle targets; lift: cm the ball rises in swing; arrive:
+    foot_path's."""
     t = np.arange(cycles * CYCLE + 1) / CYCLE
     hz, hy = hips_path(t)
     rng = np.random.default_rng(seed)
     rows = [np.stack([np.zeros_like(t), hy, hz, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)], 1)]
     legs = []
     for side, offset in ((0, 0.0), (1, 0.5)):
-        fz, fy, pitch = foot_path(t, offset, lift)
+        fz, fy, pitch = foot_path(t, offset, lift, arrive)
         # the ankle from the ball: the foot vector (up ANKLE_HEIGHT, back FOOT_LENGTH) pitched heel-up
         az = fz - FOOT_LENGTH * np.cos(pitch) + ANKLE_HEIGHT * np.sin(pitch)
         ay = fy + ANKLE_HEIGHT * np.cos(pitch) + FOOT_LENGTH * np.sin(pitch)

@@ -35,15 +35,7 @@ def test_a_real_take_bakes_with_its_feet_on_the_ground(clean_bpy, count):
         assert abs(played[figure] - report[figure]) < 0.5, (figure, played, report)
 
 
-FIVE_CYCLES_SKATE = pytest.mark.xfail(
-    strict=True,
-    reason="GMD counts a heel strike whose ball is under 5 cm as skating, its speed taken from the swing's last "
-    "frame: with the swing clearance no swinging foot skates, but 7 of the right foot's 10 strikes land with "
-    "the ball 48 mm up at 1.0-1.1 m/s, and one left strike (8 of 391 frames, 0.0205; benchmarks/mocap_targets.py)",
-)
-
-
-@pytest.mark.parametrize("count", [pytest.param(5, marks=FIVE_CYCLES_SKATE), 1], ids=list(SETUPS))
+@pytest.mark.parametrize("count", SETUPS.values(), ids=SETUPS.keys())
 def test_a_real_take_skates_no_more_than_the_target(clean_bpy, count):
     played, _ = bake_setup(count)
     assert played["skating_ratio"] <= real_take.TARGETS["skating_ratio"], played

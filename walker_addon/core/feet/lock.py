@@ -9,6 +9,8 @@ from ..rotations import axis_angle_matrix, rotation_axis_angle, rotation_between
 from ..runs import intervals
 from . import toes
 
+SETTLE = 0.5  # of the ease-in before a strike: the last part, over which a landing foot slows to rest
+
 
 def ramps(mask, length):
     """(F,) weight 1 on planted frames, easing to 0 over `length` frames before and after each stance
@@ -121,7 +123,7 @@ def lock(points, ankle, rot, body, ground_z, planted, flat, release, settle, bal
     d[f] = placed[k] @ np.transpose(rot[f], (0, 2, 1))
     t[f] = (np.einsum("kij,kj->ki", turns, ankle[st.fs] - anchors) + anchors)[k] - ankle[f]
     _roll(st, points, ankle, rot, body, toe_up, d, t)
-    _ease(st, d, t)
+    _ease(st, ankle, d, t)
     return d, t, bend
 
 
@@ -181,13 +183,20 @@ def _hold(f, edge, step, lower, run, points, ankle, d, t):
         t[f[m]] = held - ankle[f[m]] - np.einsum("fij,fj->fi", d[f[m]], points[f[m], lower[m]] - ankle[f[m]])
 
 
-def _ease(st, d, t):
-    """The correction eased in before touch-down and out into the swing (in place)."""
-    for frames, stance, edges, length in (
-        _spans(st.s - st.into, st.s - 1) + (st.s, st.into),
-        _spans(st.e + 1, st.e + st.out) + (st.e, st.out),
+def _ease(st, ankle, d, t):
+    """The correction eased in before touch-down and out into the swing (in place). Over the ease-in's
+    last SETTLE, the walk's own travel toward the strike frame is taken out too, so a foot still
+    travelling as it lands (as captured feet do) slows to rest on its spot, rather than moving at the
+    walk's speed until the strike frame and stopping dead there (GMD counts that frame as skating)."""
+    for frames, stance, edges, length, landing in (
+        _spans(st.s - st.into, st.s - 1) + (st.s, st.into, True),
+        _spans(st.e + 1, st.e + st.out) + (st.e, st.out, False),
     ):
-        x = smoothstep(1 - np.abs(frames - edges[stance]) / (length[stance] + 1))
+        away = np.abs(frames - edges[stance])
+        x = smoothstep(1 - away / (length[stance] + 1))
         axis, angle = rotation_axis_angle(d[edges])
         d[frames] = axis_angle_matrix(axis[stance], angle[stance] * x)
         t[frames] = t[edges][stance] * x[:, None]
+        if landing:
+            settle = smoothstep(np.clip(1 - away / (SETTLE * length[stance] + 1), 0.0, 1.0))
+            t[frames] += (ankle[edges][stance] - ankle[frames]) * settle[:, None]

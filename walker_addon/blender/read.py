@@ -172,6 +172,17 @@ def check_rig_object(ob):
         )
 
 
+def check_not_generated(ob):
+    """Refuse a rig Rigify generated: its ORG- and DEF- bones follow its controls through constraints
+    and drivers, which Walker's FK does not model, and a bake must stay on the controls animators key."""
+    if "rig_id" in ob.data:  # Rigify stamps every rig it generates, and no metarig, with its rig_id
+        raise WalkerError(
+            f"armature '{ob.name}' is a rig Rigify generated, whose feet follow its controls (foot_ik, "
+            f"thigh_fk, ...) through constraints that Walker does not bake onto yet; bake the walks on "
+            f"its metarig instead (Walker bakes bones keyed directly)"
+        )
+
+
 def _evaluated_in(layer_collection, ob):
     """Whether `ob` is in a collection under `layer_collection` that is, all the way up, neither
     excluded from the view layer nor disabled in viewports: those objects alone Blender evaluates."""

@@ -31,6 +31,7 @@ from ..core.gait import DEMO_WALK_NORMALS
 from ..core.pose import ROLES, Layout
 from ..core.rotations import matrix_to_quat, quat_to_matrix, rotation_between, unit
 from . import demo, read
+from .rigify import rigify_enabled
 
 # The demo walks' ground planes (through the origin), by upward unit normal in the demo rig's armature
 # space (core/gait.py; scripts/make_demo_walks.py made the walks on them).
@@ -42,43 +43,14 @@ STRAIGHTEST = 0.99999  # the IK's limit (fraction of thigh + shin); past REACH t
 # ------------------------------------------------------------------------------------ the metarig
 def add_rigify_metarig(scene, name="metarig"):
     """Rigify's human metarig in `scene` (Rigify is enabled for the call only, unless it already was)."""
-    import addon_utils
-
-    was_enabled = "rigify" in bpy.context.preferences.addons
-    handlers = _handlers()
-    if not was_enabled:
-        addon_utils.enable("rigify", default_set=True)
-    try:
-        for other in bpy.context.view_layer.objects:
-            if other is not None:
-                other.select_set(False)
-        with bpy.context.temp_override(scene=scene):
-            bpy.ops.object.armature_human_metarig_add()
-        ob = bpy.context.view_layer.objects.active
-    finally:
-        if not was_enabled:
-            addon_utils.disable("rigify", default_set=True)
-            _remove_new_handlers(handlers)
+    for other in bpy.context.view_layer.objects:
+        if other is not None:
+            other.select_set(False)
+    with rigify_enabled(), bpy.context.temp_override(scene=scene):
+        bpy.ops.object.armature_human_metarig_add()
+    ob = bpy.context.view_layer.objects.active
     ob.name = name
     return ob
-
-
-def _handlers():
-    """Every app handler list (bpy.app.handlers.load_post, ...) by name, with the functions it holds."""
-    return {
-        name: list(getattr(bpy.app.handlers, name))
-        for name in dir(bpy.app.handlers)
-        if isinstance(getattr(bpy.app.handlers, name), list)
-    }
-
-
-def _remove_new_handlers(before):
-    """Remove the app handlers added since `before`: Rigify's unregister leaves its load_post handler
-    (versioning_5_0, Blender 5.0) registered, which would then run on every file opened."""
-    for name, funcs in _handlers().items():
-        for func in funcs:
-            if func not in before.get(name, ()):
-                getattr(bpy.app.handlers, name).remove(func)
 
 
 # ------------------------------------------------------------------------------------ retarget

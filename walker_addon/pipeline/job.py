@@ -120,6 +120,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
             "local (Object > Relations > Make Local)"
         )
     read.check_rig_object(armature)
+    read.check_not_generated(armature)
     walks = names.check_roles(walks)
     _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)

@@ -1,0 +1,197 @@
+"""Generated Rigify rigs: Rigify enabled for a call, a rig generated from a metarig, and walks keyed on
+the metarig moved onto the generated rig's controls, the rig animators animate.
+
+A generated rig's `ORG-` bones stand at rest exactly where the metarig's bones do, and its `DEF-`
+bones follow them; its controls place the `ORG-` bones through constraints and drivers that Walker's
+FK does not model, so the controls' values are found with Blender itself: on each frame of a walk,
+each control is set (`PoseBone.matrix`) so that the `ORG-` bone it drives stands where the metarig's
+bone does, controls nearer the root first and Blender re-evaluating the rig in between. The legs are
+keyed in IK (`IK_FK` 0 on `thigh_parent.L/R`, Rigify's default): `foot_ik` places the foot, `toe_ik`
+turns the toe and `thigh_ik`'s Y rotation, the only one Rigify leaves it, turns the knee; the arms in
+FK (`IK_FK` 1 on `upper_arm_parent.L/R`)."""
+
+from contextlib import contextmanager
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+# Each generated rig's control with the metarig bone whose ORG- twin it places, in the order they
+# are set: a control's parents before it, each group evaluated by Blender before the next is set.
+CONTROLS = (
+    (("torso", "spine"), ("foot_ik.L", "foot.L"), ("foot_ik.R", "foot.R")),
+    (("spine_fk.002", "spine.002"), ("spine_fk.003", "spine.003")),
+    (("toe_ik.L", "toe.L"), ("toe_ik.R", "toe.R"), ("thigh_ik.L", "thigh.L"), ("thigh_ik.R", "thigh.R")),
+    (
+        ("neck", "spine.004"),
+        ("head", "spine.006"),
+        ("upper_arm_fk.L", "upper_arm.L"),
+        ("upper_arm_fk.R", "upper_arm.R"),
+    ),
+    (("forearm_fk.L", "forearm.L"), ("forearm_fk.R", "forearm.R")),
+)
+PLACING = ("torso", "foot_ik.L", "foot_ik.R")  # the controls keyed by location as well as rotation
+KNEES = {"thigh_ik.L": "L", "thigh_ik.R": "R"}  # the IK controls that turn each knee, about their Y axis
+CORRECTIONS = 2  # passes setting the controls again from where Blender put their ORG- bones
+LIMB_MODES = {"thigh_parent": 0.0, "upper_arm_parent": 1.0}  # IK_FK: the legs in IK, the arms in FK
+
+
+@contextmanager
+def rigify_enabled():
+    """Rigify enabled over the block, unless it already was, and nothing of it left registered after:
+    its unregister leaves its load_post handler (versioning_5_0, Blender 5.0), which would run on every
+    file opened."""
+    import addon_utils
+
+    if "rigify" in bpy.context.preferences.addons:
+        yield
+        return
+    handlers = _handlers()
+    addon_utils.enable("rigify", default_set=True)
+    try:
+        yield
+    finally:
+        addon_utils.disable("rigify", default_set=True)
+        for name, funcs in _handlers().items():
+            for func in funcs:
+                if func not in handlers.get(name, ()):
+                    getattr(bpy.app.handlers, name).remove(func)
+
+
+def _handlers():
+    """Every app handler list (bpy.app.handlers.load_post, ...) by name, with the functions it holds."""
+    return {
+        name: list(getattr(bpy.app.handlers, name))
+        for name in dir(bpy.app.handlers)
+        if isinstance(getattr(bpy.app.handlers, name), list)
+    }
+
+
+def generate(metarig):
+    """The rig Rigify generates from `metarig` (Generate Rig), its limbs in LIMB_MODES. The metarig is
+    posed at rest for it: Rigify builds some DEF- bones' rest from the metarig's pose (a walk playing
+    on it moves the legs' DEF- bones off their ORG- bones)."""
+    view_layer = bpy.context.view_layer
+    for other in view_layer.objects:
+        other.select_set(False)
+    view_layer.objects.active = metarig
+    metarig.select_set(True)
+    with _posed_at_rest(metarig), rigify_enabled():
+        bpy.ops.pose.rigify_generate()
+        rig = metarig.data.rigify_target_rig  # a property of Rigify's, gone once it is disabled
+    for bone, mode in LIMB_MODES.items():
+        for side in "LR":
+            rig.pose.bones[f"{bone}.{side}"]["IK_FK"] = mode
+    rig.update_tag()  # the drivers read IK_FK only once the rig is evaluated again
+    view_layer.update()
+    return rig
+
+
+@contextmanager
+def _posed_at_rest(ob):
+    """`ob` playing no Action and posed at rest over the block, then as it was."""
+    from . import actions
+
+    played = ob.animation_data.action if ob.animation_data else None
+    slot = ob.animation_data.action_slot if played else None
+    poses = {pb.name: pb.matrix_basis.copy() for pb in ob.pose.bones}
+    if played:
+        ob.animation_data.action = None
+    for pb in ob.pose.bones:
+        pb.matrix_basis = Matrix()
+    try:
+        yield
+    finally:
+        for pb in ob.pose.bones:
+            pb.matrix_basis = poses[pb.name]
+        if played:
+            actions.assign(ob, played, slot)
+
+
+def walks_on_controls(metarig, rig, walks):
+    """{role: Action} of `rig` (generated from `metarig`): each of the metarig's `walks` ({role:
+    Action}) keyed on the rig's controls on every frame of its range, so that as Blender plays it the
+    rig's ORG- bones stand where the metarig's bones do. The metarig is left playing what it played."""
+    from . import actions, demo
+
+    played = metarig.animation_data.action if metarig.animation_data else None
+    rig.animation_data_create().action = None  # keep its drivers, which place the ORG- bones
+    out = {}
+    try:
+        for role, walk in walks.items():
+            actions.assign(metarig, walk, actions.object_slot(walk, metarig) or walk.slots[0])
+            first, last = (int(f) for f in walk.frame_range)
+            values = [_controls_on(metarig, rig, frame) for frame in range(first, last + 1)]
+            channels = [
+                (bone, prop, i, np.array([v[(bone, prop)][i] for v in values]))
+                for bone, prop in values[0]
+                for i in range(len(values[0][(bone, prop)]))
+            ]
+            name = f"{rig.name}_{walk.name.removeprefix(metarig.name + '_')}"
+            out[role] = demo.cycle_action(rig, name, {"frame_start": first, "frame_end": last}, channels)
+    finally:
+        if played is not None:
+            actions.assign(metarig, played, actions.object_slot(played, metarig) or played.slots[0])
+        for pb in rig.pose.bones:
+            pb.matrix_basis = Matrix()
+    return demo.assign_flat(rig, out)
+
+
+def _controls_on(metarig, rig, frame):
+    """{(control, prop): values} placing the rig's ORG- bones where the metarig's bones are on `frame`."""
+    bpy.context.scene.frame_set(frame)
+    bpy.context.view_layer.update()
+    want = {bone: metarig.pose.bones[bone].matrix.copy() for group in CONTROLS for _, bone in group}
+    want |= {f"shin.{side}": metarig.pose.bones[f"shin.{side}"].matrix.copy() for side in "LR"}
+    for pb in rig.pose.bones:
+        pb.matrix_basis = Matrix()
+    for group in CONTROLS:  # the first guess: each control turned from its rest as the metarig's bone is
+        for control, bone in group:
+            turn = want[bone] @ metarig.data.bones[bone].matrix_local.inverted()
+            _set(rig, control, turn @ rig.data.bones[control].matrix_local)
+        bpy.context.view_layer.update()
+    for _ in range(CORRECTIONS):  # then each turned by what its ORG- bone still lacks
+        for group in CONTROLS:
+            for control, bone in group:
+                if control not in PLACING and control not in KNEES:
+                    pb = rig.pose.bones[control]
+                    _set(rig, control, want[bone] @ rig.pose.bones[f"ORG-{bone}"].matrix.inverted() @ pb.matrix)
+            bpy.context.view_layer.update()
+        for control, side in KNEES.items():
+            rig.pose.bones[control].rotation_euler.y += _knee_error(rig, want[f"shin.{side}"], side)
+        bpy.context.view_layer.update()
+    out = {}
+    for group in CONTROLS:
+        for control, _ in group:
+            pb = rig.pose.bones[control]
+            if control in KNEES:
+                out[(control, "rotation_euler")] = (0.0, pb.rotation_euler.y, 0.0)
+            else:
+                out[(control, "rotation_quaternion")] = tuple(pb.rotation_quaternion)
+            if control in PLACING:
+                out[(control, "location")] = tuple(pb.location)
+    return out
+
+
+def _set(rig, control, matrix):
+    """Pose `control` at the armature-space `matrix`: its rotation alone, unless it places a body part
+    (PLACING), and its Y rotation alone where it turns a knee (KNEES)."""
+    pb = rig.pose.bones[control]
+    pb.matrix = matrix
+    if control not in PLACING:
+        pb.location = (0.0, 0.0, 0.0)
+    if control in KNEES:
+        pb.rotation_euler = (0.0, pb.rotation_euler.y, 0.0)
+
+
+def _knee_error(rig, shin, side):
+    """The angle to turn thigh_ik about its Y axis by so that the knee (ORG-shin's head) bends toward
+    the metarig's knee (`shin`'s head), both taken square to the hip-ankle line."""
+    thigh = rig.pose.bones[f"ORG-thigh.{side}"]
+    hip, ankle = thigh.head, rig.pose.bones[f"ORG-foot.{side}"].head
+    axis = (ankle - hip).normalized()
+    have, want = rig.pose.bones[f"ORG-shin.{side}"].head - hip, shin.translation - hip
+    have, want = have - axis * have.dot(axis), want - axis * want.dot(axis)
+    turn = have.angle(want, 0.0) * (1.0 if have.cross(want).dot(axis) > 0 else -1.0)
+    y_axis = rig.pose.bones[f"thigh_ik.{side}"].matrix.col[1].to_3d()
+    return turn if y_axis.dot(axis) > 0 else -turn

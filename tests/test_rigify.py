@@ -21,13 +21,29 @@ CLI = os.path.join(ROOT, "scripts", "bake_cli.py")
 SOLE = (("ORG-heel.02", "heel.02"), ("DEF-foot", "foot"), ("DEF-toe", "toe"))
 
 
+# the legs' modes the walks are keyed in, and the metarig walks moved onto the controls in each
+MODES = {
+    "IK": ({"L": "IK", "R": "IK"}, ROLES),
+    "FK": ({"L": "FK", "R": "FK"}, ("flat", "downhill")),
+    "mixed": ({"L": "IK", "R": "FK"}, ("flat",)),
+}
+
+
 @pytest.fixture(scope="module")
 def generated():
-    """The metarig demo, a rig generated from it and the five walks keyed on the rig's controls."""
+    """The metarig demo, a rig generated from it and the metarig's walks keyed on the rig's controls in
+    each of MODES (the rig left in IK, as Rigify generates it)."""
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     built = retarget.build_demo(bpy.context.scene, "rigify-metarig")
-    rig = rigify.generate(built["armature"])
-    built["rig"], built["rig_walks"] = rig, rigify.walks_on_controls(built["armature"], rig, built["walks"])
+    meta = built["armature"]
+    built["rig"] = rig = rigify.generate(meta)
+    built["moved"] = {}
+    for mode in ("FK", "mixed", "IK"):
+        legs, roles = MODES[mode]
+        walks = {role: built["walks"][role] for role in roles}
+        suffix = "" if mode == "IK" else f"_{mode.lower()}"
+        built["moved"][mode] = rigify.walks_on_controls(meta, rig, walks, legs, suffix)
+    built["rig_walks"] = built["moved"]["IK"]
     yield built
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
 
@@ -42,29 +58,39 @@ def _sole(ob, bones, side):
     return np.array([list(getattr(ob.pose.bones[f"{b}.{side}"], end)) for b in bones for end in ("head", "tail")])
 
 
-def test_the_walks_key_only_the_rigs_controls_with_the_legs_in_ik(generated):
+def test_the_walks_key_only_the_rigs_controls(generated):
     import addon_utils  # importable once bpy is
 
     rig = generated["rig"]
     assert "rigify" not in bpy.context.preferences.addons and not addon_utils.check("rigify")[1]
-    assert [rig.pose.bones[f"thigh_parent.{s}"]["IK_FK"] for s in "LR"] == [0.0, 0.0]
-    controls = {control for group in rigify.CONTROLS for control, _ in group}
-    for role in ROLES:
-        walk = generated["rig_walks"][role]
-        assert walk.name == f"rig_{generated['walks'][role].name.removeprefix('metarig_')}"
-        keyed = _keyed_bones(walk)
-        assert keyed == controls
-        assert not [b for b in keyed if b.startswith(("ORG-", "MCH-", "DEF-"))]
-        assert tuple(walk.frame_range) == tuple(generated["walks"][role].frame_range) and walk.use_cyclic
+    assert [rig.pose.bones[f"{limb}.{s}"]["IK_FK"] for limb in ("thigh_parent", "upper_arm_parent") for s in "LR"] == [
+        0.0,
+        0.0,
+        1.0,
+        1.0,
+    ]
+    for mode, (legs, roles) in MODES.items():
+        controls = {control for group in rigify.controls(legs) for control, _ in group}
+        assert ("foot_ik.L" in controls, "thigh_fk.R" in controls) == (mode != "FK", mode != "IK")
+        for role in roles:
+            walk = generated["moved"][mode][role]
+            suffix = "" if mode == "IK" else f"_{mode.lower()}"
+            assert walk.name == f"rig_{generated['walks'][role].name.removeprefix('metarig_')}{suffix}"
+            keyed = _keyed_bones(walk)
+            assert keyed == controls
+            assert not [b for b in keyed if b.startswith(("ORG-", "MCH-", "DEF-"))]
+            assert tuple(walk.frame_range) == tuple(generated["walks"][role].frame_range) and walk.use_cyclic
     assert rig.animation_data.action == generated["rig_walks"]["flat"]
 
 
-@pytest.mark.parametrize("role", ROLES)
-def test_the_deform_feet_follow_the_metarigs_on_every_frame(generated, role):
-    """As Blender plays each walk on both rigs, every point of the generated rig's sole (the heel's
-    corners, the ankle, the ball, the toe tip, on its ORG- and DEF- bones) stands where the metarig's does."""
+@pytest.mark.parametrize("mode, role", [(mode, role) for mode, (_, roles) in MODES.items() for role in roles])
+def test_the_deform_feet_follow_the_metarigs_on_every_frame(generated, mode, role):
+    """As Blender plays each walk on both rigs, the legs in IK, in FK or one of each, every point of the
+    generated rig's sole (the heel's corners, the ankle, the ball, the toe tip, on its ORG- and DEF-
+    bones) stands where the metarig's does."""
     meta, rig = generated["armature"], generated["rig"]
-    walk, rig_walk = generated["walks"][role], generated["rig_walks"][role]
+    walk, rig_walk = generated["walks"][role], generated["moved"][mode][role]
+    rigify.set_modes(rig, "thigh_parent", MODES[mode][0])
     actions.assign(meta, walk, actions.object_slot(walk, meta))
     actions.assign(rig, rig_walk, actions.object_slot(rig_walk, rig))
     worst = 0.0
@@ -74,7 +100,8 @@ def test_the_deform_feet_follow_the_metarigs_on_every_frame(generated, role):
             ours = _sole(rig, [b for b, _ in SOLE], side)
             theirs = _sole(meta, [b for _, b in SOLE], side)
             worst = max(worst, float(np.linalg.norm(ours - theirs, axis=1).max()))
-    assert worst < 0.001, f"{worst * 1000:.2f} mm"  # measured 0.25 mm: Blender's IK, its leg stretch
+    rigify.set_modes(rig, "thigh_parent", MODES["IK"][0])
+    assert worst < 0.001, f"{worst * 1000:.2f} mm"  # measured 0.25 mm in IK: Blender's IK, its leg stretch
     actions.assign(meta, generated["walks"]["flat"], actions.object_slot(generated["walks"]["flat"], meta))
     actions.assign(rig, generated["rig_walks"]["flat"], actions.object_slot(generated["rig_walks"]["flat"], rig))
 

@@ -16,12 +16,13 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-# Each generated rig's control with the metarig bone whose ORG- twin it places, in the order they
-# are set: a control's parents before it, each group evaluated by Blender before the next is set.
-CONTROLS = (
-    (("torso", "spine"), ("foot_ik.L", "foot.L"), ("foot_ik.R", "foot.R")),
+# Each generated rig's control with the metarig bone whose ORG- twin it places, in groups set in
+# order: a control's parents before it, each group evaluated by Blender before the next is set. The
+# body's, then each leg's by its mode (IK_FK 0 or 1 on thigh_parent), per side (".L", ".R").
+BODY = (
+    (("torso", "spine"),),
     (("spine_fk.002", "spine.002"), ("spine_fk.003", "spine.003")),
-    (("toe_ik.L", "toe.L"), ("toe_ik.R", "toe.R"), ("thigh_ik.L", "thigh.L"), ("thigh_ik.R", "thigh.R")),
+    (),
     (
         ("neck", "spine.004"),
         ("head", "spine.006"),
@@ -30,10 +31,14 @@ CONTROLS = (
     ),
     (("forearm_fk.L", "forearm.L"), ("forearm_fk.R", "forearm.R")),
 )
+LEGS = {
+    "IK": ((("foot_ik", "foot"),), (), (("toe_ik", "toe"), ("thigh_ik", "thigh")), (), ()),
+    "FK": ((), (("thigh_fk", "thigh"),), (("shin_fk", "shin"),), (("foot_fk", "foot"),), (("toe_fk", "toe"),)),
+}
+IK_FK = {"IK": 0.0, "FK": 1.0}  # Rigify's IK_FK of a limb in each mode
 PLACING = ("torso", "foot_ik.L", "foot_ik.R")  # the controls keyed by location as well as rotation
 KNEES = {"thigh_ik.L": "L", "thigh_ik.R": "R"}  # the IK controls that turn each knee, about their Y axis
 CORRECTIONS = 2  # passes setting the controls again from where Blender put their ORG- bones
-LIMB_MODES = {"thigh_parent": 0.0, "upper_arm_parent": 1.0}  # IK_FK: the legs in IK, the arms in FK
 
 
 @contextmanager
@@ -68,7 +73,7 @@ def _handlers():
 
 
 def generate(metarig):
-    """The rig Rigify generates from `metarig` (Generate Rig), its limbs in LIMB_MODES. The metarig is
+    """The rig Rigify generates from `metarig` (Generate Rig), its arms in FK. The metarig is
     posed at rest for it: Rigify builds some DEF- bones' rest from the metarig's pose (a walk playing
     on it moves the legs' DEF- bones off their ORG- bones)."""
     view_layer = bpy.context.view_layer
@@ -79,12 +84,25 @@ def generate(metarig):
     with _posed_at_rest(metarig), rigify_enabled():
         bpy.ops.pose.rigify_generate()
         rig = metarig.data.rigify_target_rig  # a property of Rigify's, gone once it is disabled
-    for bone, mode in LIMB_MODES.items():
-        for side in "LR":
-            rig.pose.bones[f"{bone}.{side}"]["IK_FK"] = mode
-    rig.update_tag()  # the drivers read IK_FK only once the rig is evaluated again
-    view_layer.update()
+    set_modes(rig, "upper_arm_parent", {"L": "FK", "R": "FK"})
     return rig
+
+
+def controls(legs):
+    """The control groups, in the order they are set, for legs in the modes `legs` {"L": "IK" | "FK", ...}."""
+    groups = [list(group) for group in BODY]
+    for side, mode in legs.items():
+        for group, leg in zip(groups, LEGS[mode]):
+            group += [(f"{control}.{side}", f"{bone}.{side}") for control, bone in leg]
+    return groups
+
+
+def set_modes(rig, limb, modes):
+    """Each side's `limb` (thigh_parent, upper_arm_parent) of `rig` in its mode (IK_FK) of `modes`."""
+    for side, mode in modes.items():
+        rig.pose.bones[f"{limb}.{side}"]["IK_FK"] = IK_FK[mode]
+    rig.update_tag()  # the drivers read IK_FK only once the rig is evaluated again
+    bpy.context.view_layer.update()
 
 
 @contextmanager
@@ -108,26 +126,31 @@ def _posed_at_rest(ob):
             actions.assign(ob, played, slot)
 
 
-def walks_on_controls(metarig, rig, walks):
+def walks_on_controls(metarig, rig, walks, legs=None, suffix=""):
     """{role: Action} of `rig` (generated from `metarig`): each of the metarig's `walks` ({role:
-    Action}) keyed on the rig's controls on every frame of its range, so that as Blender plays it the
-    rig's ORG- bones stand where the metarig's bones do. The metarig is left playing what it played."""
+    Action}) keyed on the rig's controls on every frame of its range, with each leg in its mode of
+    `legs` ({"L": "IK" | "FK", "R": ...}; IK by default), set on the rig too, so that as Blender plays it
+    the rig's ORG- bones stand where the metarig's bones do. Each Action is named after the rig and the
+    walk, with `suffix` after. The metarig is left playing what it played."""
     from . import actions, demo
 
+    legs = legs or {"L": "IK", "R": "IK"}
+    groups = controls(legs)
     played = metarig.animation_data.action if metarig.animation_data else None
     rig.animation_data_create().action = None  # keep its drivers, which place the ORG- bones
+    set_modes(rig, "thigh_parent", legs)
     out = {}
     try:
         for role, walk in walks.items():
             actions.assign(metarig, walk, actions.object_slot(walk, metarig) or walk.slots[0])
             first, last = (int(f) for f in walk.frame_range)
-            values = [_controls_on(metarig, rig, frame) for frame in range(first, last + 1)]
+            values = [_controls_on(metarig, rig, groups, frame) for frame in range(first, last + 1)]
             channels = [
                 (bone, prop, i, np.array([v[(bone, prop)][i] for v in values]))
                 for bone, prop in values[0]
                 for i in range(len(values[0][(bone, prop)]))
             ]
-            name = f"{rig.name}_{walk.name.removeprefix(metarig.name + '_')}"
+            name = f"{rig.name}_{walk.name.removeprefix(metarig.name + '_')}{suffix}"
             out[role] = demo.cycle_action(rig, name, {"frame_start": first, "frame_end": last}, channels)
     finally:
         if played is not None:
@@ -137,31 +160,33 @@ def walks_on_controls(metarig, rig, walks):
     return demo.assign_flat(rig, out)
 
 
-def _controls_on(metarig, rig, frame):
-    """{(control, prop): values} placing the rig's ORG- bones where the metarig's bones are on `frame`."""
+def _controls_on(metarig, rig, groups, frame):
+    """{(control, prop): values} of the controls in `groups` (controls()) placing the rig's ORG- bones
+    where the metarig's bones are on `frame`."""
     bpy.context.scene.frame_set(frame)
     bpy.context.view_layer.update()
-    want = {bone: metarig.pose.bones[bone].matrix.copy() for group in CONTROLS for _, bone in group}
-    want |= {f"shin.{side}": metarig.pose.bones[f"shin.{side}"].matrix.copy() for side in "LR"}
+    want = {bone: metarig.pose.bones[bone].matrix.copy() for group in groups for _, bone in group}
+    knees = {control: KNEES[control] for group in groups for control, _ in group if control in KNEES}
+    want |= {f"shin.{side}": metarig.pose.bones[f"shin.{side}"].matrix.copy() for side in knees.values()}
     for pb in rig.pose.bones:
         pb.matrix_basis = Matrix()
-    for group in CONTROLS:  # the first guess: each control turned from its rest as the metarig's bone is
+    for group in groups:  # the first guess: each control turned from its rest as the metarig's bone is
         for control, bone in group:
             turn = want[bone] @ metarig.data.bones[bone].matrix_local.inverted()
             _set(rig, control, turn @ rig.data.bones[control].matrix_local)
         bpy.context.view_layer.update()
     for _ in range(CORRECTIONS):  # then each turned by what its ORG- bone still lacks
-        for group in CONTROLS:
+        for group in groups:
             for control, bone in group:
                 if control not in PLACING and control not in KNEES:
                     pb = rig.pose.bones[control]
                     _set(rig, control, want[bone] @ rig.pose.bones[f"ORG-{bone}"].matrix.inverted() @ pb.matrix)
             bpy.context.view_layer.update()
-        for control, side in KNEES.items():
+        for control, side in knees.items():
             rig.pose.bones[control].rotation_euler.y += _knee_error(rig, want[f"shin.{side}"], side)
         bpy.context.view_layer.update()
     out = {}
-    for group in CONTROLS:
+    for group in groups:
         for control, _ in group:
             pb = rig.pose.bones[control]
             if control in KNEES:

@@ -131,12 +131,13 @@ def walks_on_controls(metarig, rig, walks, legs=None, suffix=""):
     Action}) keyed on the rig's controls on every frame of its range, with each leg in its mode of
     `legs` ({"L": "IK" | "FK", "R": ...}; IK by default), set on the rig too, so that as Blender plays it
     the rig's ORG- bones stand where the metarig's bones do. Each Action is named after the rig and the
-    walk, with `suffix` after. The metarig is left playing what it played."""
+    walk, with `suffix` after. The metarig is left playing what it played, the scene on its frame."""
     from . import actions, demo
 
     legs = legs or {"L": "IK", "R": "IK"}
     groups = controls(legs)
     played = metarig.animation_data.action if metarig.animation_data else None
+    current = bpy.context.scene.frame_current
     rig.animation_data_create().action = None  # keep its drivers, which place the ORG- bones
     set_modes(rig, "thigh_parent", legs)
     out = {}
@@ -157,6 +158,7 @@ def walks_on_controls(metarig, rig, walks, legs=None, suffix=""):
             actions.assign(metarig, played, actions.object_slot(played, metarig) or played.slots[0])
         for pb in rig.pose.bones:
             pb.matrix_basis = Matrix()
+        bpy.context.scene.frame_set(current)
     return demo.assign_flat(rig, out)
 
 

@@ -151,3 +151,21 @@ def test_a_bake_of_a_generated_rig_is_refused_writing_nothing(generated, tmp_pat
     assert p.returncode == 2, p.stderr
     assert p.stderr.strip().splitlines() == [f"walker: error: {message}"]
     assert not out.exists()
+
+
+def test_the_metarig_beside_its_generated_rig_bakes_from_the_command_line(generated, tmp_path):
+    """The refusal's advice, taken: in the animator's file (the metarig, the rig generated from it and
+    its 200-odd widget meshes) the metarig bakes from the command line with no --terrain, the widgets
+    (bones' custom shapes) never taken for the terrain (the bake itself: tests/test_rigs.py)."""
+    shot, out = tmp_path / "rigify.blend", tmp_path / "out.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(shot), copy=True)
+    widgets = [ob for ob in bpy.data.objects if ob.type == "MESH" and ob is not generated["terrain"]]
+    assert len(widgets) > 100 and all(ob.name.startswith("WGT-") for ob in widgets)
+    args = [sys.executable, CLI, "--blend", str(shot), "--out", str(out)]
+    args += ["--armature", "metarig", "--path", generated["path"].name]
+    args += [arg for role in ROLES for arg in ("--" + role.replace("_", "-"), generated["walks"][role].name)]
+    p = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "walker: terrain: 'Terrain' (the only mesh in the file but the bones' custom shapes)" in p.stdout
+    with bpy.data.libraries.load(str(out)) as (baked, _):
+        assert "metarig_walk" in baked.actions

@@ -243,11 +243,14 @@ def pick_object(name, kind, role, saved=None):
         print(f"walker: {role}: '{saved.name}' (from the armature's Walker settings)")
         return saved
     overridden = {ob.override_library.reference for ob in bpy.data.objects if ob.override_library}
-    found = [ob for ob in bpy.data.objects if ob.type == kind and ob not in overridden]  # the override stands for it
+    shapes = {pb.custom_shape for ob in bpy.data.objects if ob.type == "ARMATURE" for pb in ob.pose.bones} - {None}
+    # the override stands for what it overrides; a bone's custom shape (a Rigify widget) is never the terrain
+    found = [ob for ob in bpy.data.objects if ob.type == kind and ob not in overridden and ob not in shapes]
     if len(found) != 1:
         listed = ", ".join(sorted(o.name_full for o in found)) or "none"
         raise InputError(f"give --{role}: the file has {len(found)} {kind.lower()} objects ({listed})")
-    print(f"walker: {role}: '{found[0].name}' (the only {kind.lower()} in the file)")
+    but = " but the bones' custom shapes" if any(ob.type == kind for ob in shapes) else ""
+    print(f"walker: {role}: '{found[0].name}' (the only {kind.lower()} in the file{but})")
     return found[0]
 
 

@@ -5,10 +5,11 @@ A generated rig's `ORG-` bones stand at rest exactly where the metarig's bones d
 bones follow them; its controls place the `ORG-` bones through constraints and drivers that Walker's
 FK does not model, so the controls' values are found with Blender itself: on each frame of a walk,
 each control is set (`PoseBone.matrix`) so that the `ORG-` bone it drives stands where the metarig's
-bone does, controls nearer the root first and Blender re-evaluating the rig in between. The legs are
-keyed in IK (`IK_FK` 0 on `thigh_parent.L/R`, Rigify's default): `foot_ik` places the foot, `toe_ik`
-turns the toe and `thigh_ik`'s Y rotation, the only one Rigify leaves it, turns the knee; the arms in
-FK (`IK_FK` 1 on `upper_arm_parent.L/R`)."""
+bone does, controls nearer the root first and Blender re-evaluating the rig in between. Each leg is
+keyed in IK (`IK_FK` 0 on `thigh_parent.L/R`, Rigify's default: `foot_ik` places the foot, `toe_ik`
+turns the toe and `thigh_ik`'s Y rotation, the only one Rigify leaves it, turns the knee) or in FK
+(`IK_FK` 1: `thigh_fk`, `shin_fk`, `foot_fk`, `toe_fk`); the body by `torso`, the spine's FK, `neck`
+and `head`; the arms in FK (`IK_FK` 1 on `upper_arm_parent.L/R`)."""
 
 from contextlib import contextmanager
 

@@ -47,11 +47,13 @@ def bake_settings(st):
         foot_ik=st.foot_ik,
         foot_align=st.foot_align,
         foot_lock=st.foot_lock,
+        swing_clearance=st.swing_clearance,
         smoothing=st.smoothing,
         smoothing_window=st.smoothing_window or None,
         holes=st.holes,
         allow_ground_error=st.allow_ground_error or None,
         verify="all" if st.verify_all else "risky",
+        root_motion=st.root_motion,
     )
 
 

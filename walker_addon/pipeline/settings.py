@@ -2,6 +2,8 @@
 
 from dataclasses import dataclass, field
 
+FEET = ("foot_ik", "foot_align", "foot_lock")  # the feet stage's switches: the legs are read if any is on
+
 
 @dataclass
 class Settings:
@@ -16,16 +18,22 @@ class Settings:
     foot_ik: bool = True  # plant the feet by two-bone leg IK
     foot_align: bool = True  # pitch and roll planted feet to the surface
     foot_lock: bool = True  # keep planted feet fixed in the world for their stance
+    swing_clearance: float = 0.05  # m a swinging foot's sole is kept over the terrain (with the IK); 0: off
     smoothing: bool = True  # slopes from the footprint, not one point
     smoothing_window: float | None = None  # metres along the path; default: the flat walk's stride
     allow_ground_error: float | None = None  # mm of ground error accepted on purpose; None: the checks' own
     simplify: float | None = None  # fewer keys, each curve within this of the dense bake; None: every frame
     holes: str = "error"  # no ground under the path: "error", or "hold" the last ground over it
     verify: str = "risky"  # the frames Blender plays to check the bake: "risky" ones and a spread, or "all"
+    root_motion: str = "object"  # what carries the travel: the armature "object", or its top-level "bone"
 
     def uses(self, feature):
         """Whether a feature beyond the paper is on: its own switch, unless paper mode is."""
         return not self.paper and getattr(self, feature)
+
+    def plants(self):
+        """Whether the feet stage plants the feet (so the bake needs the legs): any of its switches on."""
+        return any(self.uses(f) for f in FEET)
 
 
 @dataclass

@@ -43,6 +43,12 @@ class WALKER_PT_main(_WalkerPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.scale_y = 1.4
         row.operator("walker.bake", icon="RENDER_ANIMATION")
+        layout.prop(ob.walker, "live", toggle=True, icon="PLAY")
+        if ob.walker.live_error:
+            box = layout.box()
+            box.alert = True
+            box.label(text="Live preview stopped:", icon="ERROR")
+            box.label(text=ob.walker.live_error)
         layout.operator("walker.add_demo", icon="ARMATURE_DATA")
 
 
@@ -109,9 +115,9 @@ class WALKER_PT_feet(_ArmaturePanel, bpy.types.Panel):
         layout.prop(st, "paper")
         col = layout.column(heading="Beyond the Paper")
         col.active = not st.paper
-        for name in ("foot_ik", "foot_lock", "foot_align", "smoothing"):
+        for name in ("foot_ik", "foot_lock", "swing_clearance", "foot_align", "smoothing"):
             row = col.row()
-            row.active = name != "foot_lock" or st.foot_ik
+            row.active = name not in ("foot_lock", "swing_clearance") or st.foot_ik
             row.prop(st, name)
         sub = col.row()
         sub.active = st.smoothing
@@ -127,6 +133,7 @@ class WALKER_PT_output(_ArmaturePanel, bpy.types.Panel):
         st = ob.walker
         layout.prop(st, "action_name", placeholder=default_action_name(ob.name))
         layout.prop(st, "replace")
+        layout.prop(st, "root_motion")
         layout.prop(st, "allow_ground_error")
         layout.prop(st, "verify_all")
         row = layout.row(align=True)

@@ -10,6 +10,8 @@ from ..choices import AXES
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import ROLES
 from ..pipeline.history import WALK_LABELS
+from ..pipeline.settings import Settings
+from . import live
 
 FIRST_FRAME, LAST_FRAME = read.playable_frames()
 # Every setting can be set on a library override of a linked rig, and its bake record is kept there:
@@ -158,6 +160,16 @@ class WalkerSettings(bpy.types.PropertyGroup):
         default=True,
         description="Keep planted feet fixed in the world for their whole stance",
     )
+    swing_clearance: FloatProperty(
+        override=OVERRIDE,
+        name="Swing Clearance",
+        default=Settings.swing_clearance,
+        min=0.0,
+        soft_max=0.2,
+        unit="LENGTH",
+        description="How high a swinging foot's sole is kept over the terrain under it, eased in after lift-off "
+        "and out before strike (0: as high as the walk swings it; needs the leg IK)",
+    )
     smoothing: BoolProperty(
         override=OVERRIDE,
         name="Smooth Slopes",
@@ -192,11 +204,32 @@ class WalkerSettings(bpy.types.PropertyGroup):
         description="Millimetres of ground error to accept on purpose (0: refuse a planted foot more than 5 mm off "
         "the ground, or Blender playing a contact point more than 2 mm from where Walker put it)",
     )
+    root_motion: EnumProperty(
+        override=OVERRIDE,
+        name="Root Motion",
+        default="object",
+        items=[
+            ("object", "Object", "Key the travel and turning along the path on the armature object"),
+            ("bone", "Root Bone", "Key the travel and turning on the top-level bone, where game engines read it"),
+        ],
+        description="What carries the travel along the path; the world motion is the same",
+    )
     verify_all: BoolProperty(
         override=OVERRIDE,
         name="Verify Every Frame",
         default=False,
         description="Check every frame as Blender plays the bake, not only the risky ones and a spread (slower)",
+    )
+    live: BoolProperty(
+        override=OVERRIDE,
+        name="Live Preview",
+        default=False,
+        description="Pose the rig on every frame as Bake Walk would, following edits of its path, terrain, walks "
+        "and settings, without writing an Action",
+        update=lambda self, context: live.changed(self.id_data),
+    )
+    live_error: StringProperty(
+        override=OVERRIDE, name="Live Preview Error", description="Why live preview last turned itself off"
     )
     baked_action: PointerProperty(
         override=OVERRIDE, type=bpy.types.Action, name="Baked Action", description="The last bake"

@@ -215,3 +215,59 @@ def test_a_path_beside_the_terrain_is_refused_as_before(clean_bpy):
     assert str(refused.value).startswith("terrain 'Bumps' has no ground under path 'Path' at frames 1-")
     assert str(refused.value).endswith("or pass --holes hold to walk on over them")
     assert set(bpy.data.actions) == before
+
+
+@pytest.mark.parametrize("shading", ["smooth", "flat"])
+def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
+    """A connected, uneven, jittered grid of quads with every third one split in two (so vertices
+    join quads and triangles at many angles), shaded smooth or flat: the normals Walker works out for
+    its triangles and quads are Blender's own, on the whole terrain and on a corridor of it."""
+    rng = np.random.default_rng(7)
+    n = 24
+    xs = np.arange(n + 1, dtype=float)
+    x, y = np.meshgrid(xs, xs)
+    verts = np.column_stack([(x + rng.uniform(-0.3, 0.3, x.shape)).ravel(), y.ravel(), rng.uniform(0, 0.8, x.size)])
+    verts[:, :2] += 20.0  # far enough from the origin for float32 to round
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    faces = []
+    quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 4)
+    for k, (a, b, c, d) in enumerate(quads):
+        faces += [(a, b, c), (a, c, d)] if k % 3 == 0 else [(a, b, c, d)]
+    me = bpy.data.meshes.new("Grid")
+    me.from_pydata(verts.tolist(), [], [list(map(int, f)) for f in faces])
+    if shading == "smooth":
+        me.shade_smooth()
+    ob = B.link(bpy.data.objects.new("Grid", me))
+    ob.matrix_world = Matrix.Translation((1, 2, 3)) @ Matrix.Rotation(0.3, 4, "Z")
+    assert me.normals_domain == ("POINT" if shading == "smooth" else "FACE")
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    path = B.line(start=(18.0, 28.0, 0.0), length=12.0)
+    me.calc_loop_triangles()
+    loops = np.array([list(t.loops) for t in me.loop_triangles])
+    corner_verts = np.array([lp.vertex_index for lp in me.loops])
+    normals = np.array([list(me.corner_normals[i].vector) for i in loops.ravel()]).reshape(-1, 3, 3)
+    blenders = dict(zip(map(tuple, corner_verts[loops]), normals @ np.array(ob.matrix_world.to_3x3()).T))
+    for ground in (read.ground(ob, depsgraph), read.ground(ob, depsgraph, read.route(path, depsgraph, []), 1.0)):
+        mine = dict(zip(map(tuple, ground.tris), ground.corner_normals))
+        assert set(mine) <= set(blenders)
+        np.testing.assert_allclose([mine[t] for t in mine], [blenders[t] for t in mine], atol=1e-6)
+    assert len(mine) < len(blenders)  # the corridor's triangles, their normals from their faces alone
+
+
+def test_where_triangles_meet_the_corridor_answers_as_the_whole_terrain(clean_bpy):
+    """Points on the bumpy grid's vertices and edges, where a ray may find any of the triangles that meet
+    there and two trees find different ones: the corridor's tree and the whole terrain's give the very
+    same ground points and normals, the hit triangle's plane in float64 either way."""
+    terrain = B.bumpy(n=120)  # vertices every 0.5 m
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    path = B.line(start=(-8.0, 0.0, 0.0), length=16.0)
+    narrow = read.ground(terrain, depsgraph, read.route(path, depsgraph, []), 1.0)
+    whole = read.ground(terrain, depsgraph)
+    x, y = np.meshgrid(np.arange(-7.0, 7.0, 0.25), np.arange(-0.75, 1.0, 0.25))  # vertices, edge middles
+    xy = np.column_stack([x.ravel(), y.ravel()])
+    assert narrow.corridor.covers(xy).all()
+    (points, normals, hit), (points_whole, normals_whole, hit_whole) = narrow.cast(xy), whole.cast(xy)
+    assert hit.all() and hit_whole.all()
+    np.testing.assert_array_equal(points, points_whole)
+    np.testing.assert_allclose(normals, normals_whole, rtol=0, atol=1e-15)
+    assert narrow.corridor is not None  # it never had to widen

@@ -411,13 +411,15 @@ def _corridor_key(corridor):
 
 
 def _mesh_fingerprint(me):
-    """(vertex positions, face corners' vertices, face starts, the normals' domain, its normals) of a
+    """(vertex positions, face corners' vertices, face starts, the normals' domain, corner normals) of a
     mesh, as float32 and int32 arrays.
 
     Positions and corners are attributes, read whole; a mesh without them (none Walker supports) is
-    read through its vertices and loops instead. The normals are those of the domain Blender shades
-    the mesh with (`normals_domain`): a smooth mesh's vertex normals and a flat one's face normals are
-    its corner normals, read in a quarter of the values.
+    read through its vertices and loops instead. A mesh shaded smooth or flat alone (`normals_domain`
+    POINT or FACE) shades with normals its positions and faces give, worked out for the corridor's
+    faces alone (_shading): asking Blender for them would work them out over the whole mesh. Only a
+    mesh with sharp edges, some faces flat or custom normals (domain CORNER) has its corner normals
+    read; the others' are empty.
     """
     pos = _bulk(
         me,
@@ -433,10 +435,11 @@ def _mesh_fingerprint(me):
     )
     starts = np.empty(len(me.polygons), dtype=np.int32)
     me.polygons.foreach_get("loop_start", starts)
-    domain = me.normals_domain
-    shading = {"POINT": me.vertex_normals, "FACE": me.polygon_normals, "CORNER": me.corner_normals}[domain]
-    normals = np.empty(len(shading) * 3, dtype=np.float32)  # the shading: flat faces, sharp edges
-    shading.foreach_get("vector", normals)
+    ngons = (np.diff(np.r_[starts, len(corners)]) > 4).any()
+    domain = "CORNER" if ngons else me.normals_domain  # Newell's normal of an ngon is Blender's to give
+    normals = np.empty(len(me.corner_normals) * 3 if domain == "CORNER" else 0, dtype=np.float32)
+    if domain == "CORNER":  # flat faces beside smooth ones, sharp edges, custom normals: Blender's own
+        me.corner_normals.foreach_get("vector", normals)
     return pos, corners, starts, domain, normals
 
 
@@ -461,9 +464,9 @@ def _triangles(faces, ngons, verts, inverse, kept=None):
     folds it (then along 1-3, Blender's is_quad_flip_v3_first_third_fast), a larger face as read. The
     triangles come first, then the quads' first and second halves, then the larger faces'."""
     pos, corners, starts, domain, normals = faces
-    sizes = np.diff(np.r_[starts, len(corners)])
-    kept = np.ones(len(starts), dtype=bool) if kept is None else kept
-    tri, quad = np.flatnonzero(kept & (sizes == 3)), np.flatnonzero(kept & (sizes == 4))
+    chosen = np.arange(len(starts)) if kept is None else np.flatnonzero(kept)
+    sizes = _sizes(starts, len(corners), chosen)
+    tri, quad = chosen[sizes == 3], chosen[sizes == 4]
     s = starts[quad][:, None]
     p = pos.reshape(-1, 3)[corners[s + np.arange(4)]]  # local float32 positions, as Blender tests them
     d13 = p[:, 2] - p[:, 0]
@@ -473,15 +476,86 @@ def _triangles(faces, ngons, verts, inverse, kept=None):
     loops = [starts[tri][:, None] + np.arange(3), first, second]
     face = [tri, quad, quad]
     if ngons is not None:
-        big = kept[ngons[1]]
+        big = slice(None) if kept is None else kept[ngons[1]]
         loops.append(ngons[0][big])
         face.append(ngons[1][big])
     loops, face = np.concatenate(loops), np.concatenate(face)
     vert = corners[loops]
-    at = {"POINT": vert, "FACE": np.repeat(face, 3), "CORNER": loops}[domain].ravel()
-    shading = normals.reshape(-1, 3)[at].astype(float) @ inverse  # by the inverse transpose
+    shading = _shading(faces, vert, face, loops) @ inverse  # by the inverse transpose
     shading /= np.maximum(np.linalg.norm(shading, axis=1, keepdims=True), 1e-12)
     return vert, shading.reshape(-1, 3, 3)
+
+
+def _sizes(starts, corners, chosen):
+    """The corner counts of faces `chosen` (indices) of a mesh of `corners` corners."""
+    ends = np.append(starts, corners)
+    return ends[chosen + 1] - ends[chosen]
+
+
+def _shading(faces, vert, face, loops):
+    """(T * 3, 3) local normals the corners of triangles (vertex indices `vert`, faces `face`, corners
+    `loops`) shade with: Blender's corner normals where it was asked for them, else the smooth mesh's
+    vertex normals or the flat mesh's face normals, worked out here as Blender does."""
+    pos, corners, starts, domain, normals = faces
+    if domain == "CORNER":
+        return normals.reshape(-1, 3)[loops.ravel()].astype(float)
+    if domain == "FACE":
+        which, at = np.unique(face, return_inverse=True)
+        return np.repeat(_face_normals(pos, corners, starts, which)[at.ravel()], 3, axis=0)
+    return _vertex_normals(pos, corners, starts, vert.ravel())
+
+
+def _face_normals(pos, corners, starts, which):
+    """(F, 3) normals of triangles and quads `which` as Blender's face_normal_calc works them out:
+    Newell's sum, from the last corner round, in float32."""
+    p = pos.reshape(-1, 3)
+    sizes = _sizes(starts, len(corners), which)
+    normal = np.zeros((len(which), 3), dtype=np.float32)
+    for size in (3, 4):
+        these = sizes == size
+        ring = [p[corners[starts[which[these]] + k]] for k in range(size)]
+        total = np.zeros((len(ring[0]), 3), dtype=np.float32)
+        for prev, cur in zip(ring[-1:] + ring[:-1], ring):
+            total += (prev[:, [1, 2, 0]] - cur[:, [1, 2, 0]]) * (prev[:, [2, 0, 1]] + cur[:, [2, 0, 1]])
+        normal[these] = total
+    normal = normal.astype(float)
+    return normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-30)
+
+
+def _vertex_normals(pos, corners, starts, verts):
+    """(len(verts), 3) smooth normals of vertices `verts` as Blender's normals_calc_verts works them
+    out, from the faces (triangles and quads) around them alone: each face's normal weighted by its
+    angle at the vertex."""
+    around = np.zeros(len(pos) // 3, dtype=bool)
+    around[verts] = True
+    touching = np.zeros(len(starts), dtype=bool)  # the faces with a corner at one of these vertices
+    touching[np.searchsorted(starts, np.flatnonzero(around[corners]), side="right") - 1] = True
+    which = np.flatnonzero(touching)
+    sizes = _sizes(starts, len(corners), which)
+    face = np.repeat(np.arange(len(which)), sizes)
+    first, size = starts[which][face], sizes[face]
+    offset = np.arange(len(face)) - np.repeat(np.cumsum(sizes) - sizes, sizes)  # each corner's place
+    here = corners[first + offset]
+    p = pos.reshape(-1, 3)
+    edge = p[corners[first + (offset + 1) % size]] - p[here]  # from each corner to the next, unit
+    edge /= np.sqrt(_dot(edge, edge))[:, None]
+    before = np.arange(len(face)) + (offset - 1) % size - offset  # each corner's previous corner, here
+    angle = _acos_approx(-_dot(edge[before], edge))
+    normal = _face_normals(pos, corners, starts, which)[face]
+    summed = [np.bincount(here, normal[:, k] * angle, len(around))[verts] for k in range(3)]
+    return np.column_stack(summed)
+
+
+def _dot(a, b):
+    """Row-wise dot products, summed in the same order whatever the rows (einsum's SIMD sums are not)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def _acos_approx(x):
+    """Blender's safe_acos_approx (within 5e-5 of arccos), which weighs a vertex normal's faces."""
+    f = np.minimum(np.abs(x), 1.0)
+    a = np.sqrt(1.0 - f) * (1.5707963267 + f * (-0.213300989 + f * (0.077980478 + f * -0.02164095)))
+    return np.where(x < 0, np.pi - a, a)
 
 
 def _bulk(me, attribute, fallback, out):

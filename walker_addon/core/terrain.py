@@ -193,9 +193,13 @@ class Ground:
         found = [ray((x, y, top), down, depth) for x, y in xy[rows].tolist()]
         got = [i for i, r in enumerate(found) if r[0] is not None]  # (location, normal, index, distance)
         if got:
-            pts[rows[got]] = np.array([c for i in got for c in found[i][0]]).reshape(-1, 3)
-            nrm[rows[got]] = np.array([c for i in got for c in found[i][1]]).reshape(-1, 3)
-            tri[rows[got]] = [found[i][2] for i in got]
+            # The point from the hit triangle's plane in float64, as a cached cell answers it, not the
+            # tree's float32 location: where triangles meet, whichever of them a tree finds, the same point.
+            at, hit = rows[got], np.array([found[i][2] for i in got])
+            pts[at], nrm[at] = self._on_planes(xy[at], hit)
+            for i in np.flatnonzero(~np.isfinite(pts[at, 2])):  # a triangle seen edge-on: the tree's point
+                pts[at[i]] = found[got[i]][0]
+            tri[at] = hit
 
     def fresh(self):
         """The same terrain and tree with no casts counted or remembered: for another bake."""
@@ -243,10 +247,15 @@ class Ground:
             w1 = (d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]) / den
             w2 = (e1[:, 0] * d[:, 1] - e1[:, 1] * d[:, 0]) / den
         inside = (np.abs(den) > 1e-12) & (w1 >= 1e-9) & (w2 >= 1e-9) & (w1 + w2 <= 1 - 1e-9)
-        cand, t, w1, w2 = cand[inside], t[inside], w1[inside], w2[inside]
-        a, b, c = a[inside], b[inside], c[inside]
-        pts[cand, :2] = xy[cand]
-        pts[cand, 2] = a[:, 2] + w1 * (b[:, 2] - a[:, 2]) + w2 * (c[:, 2] - a[:, 2])
+        cand = cand[inside]
+        pts[cand], nrm[cand] = self._on_planes(xy[cand], t[inside])
+        tri[cand] = t[inside]
+        known[cand] = True
+        return known
+
+    def _on_planes(self, xy, t):
+        """Points (N, 3) above `xy` on the planes of triangles `t`, and those planes' unit normals."""
+        a, b, c = (self.verts[self.tris[t, i]] for i in range(3))
         u, v = b - a, c - a  # their cross product, as np.cross works it out, without its overhead
         n = np.column_stack(
             [
@@ -255,10 +264,9 @@ class Ground:
                 u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
             ]
         )
-        nrm[cand] = n / np.linalg.norm(n, axis=1, keepdims=True)
-        tri[cand] = t
-        known[cand] = True
-        return known
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = a[:, 2] - ((xy[:, 0] - a[:, 0]) * n[:, 0] + (xy[:, 1] - a[:, 1]) * n[:, 1]) / n[:, 2]
+        return np.column_stack([xy, z]), n / np.linalg.norm(n, axis=1, keepdims=True)
 
     def _interpolated(self, pts, tri, face_up):
         """Corner normals blended by the barycentric weights of each point in its triangle."""

@@ -13,6 +13,7 @@ REUSE = 0.01  # metres: the cell within which a point already cast answers for o
 RAYS = 8192  # rays cast per batch
 POINTS = 65536  # points answered per batch
 CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of counts)
+CELLS_ACROSS = 8  # cells across a corridor's half width: finer hugs the route closer, with fewer triangles
 
 
 class Corridor:
@@ -28,7 +29,7 @@ class Corridor:
     def __init__(self, route, half_width):
         lo, hi = route.points.min(axis=0), route.points.max(axis=0)
         area = float(np.prod(hi - lo + 2 * half_width))
-        self.cell = max(half_width / 4, math.sqrt(area / CORRIDOR_CELLS))  # a few cells across the width
+        self.cell = max(half_width / CELLS_ACROSS, math.sqrt(area / CORRIDOR_CELLS))
         samples, _ = route.sample(np.linspace(0.0, route.length, int(route.length / self.cell) + 2))
         reach = half_width + self.cell / 2
         r = int(reach // self.cell) + 1
@@ -56,28 +57,29 @@ class Corridor:
     def faces(self, xy, corners, starts):
         """(F,) whether each face (its corners' vertex indices `corners`, face f's from starts[f]) of
         vertices `xy` overlaps a marked cell: a summed-area count over the cells of its XY bounds."""
-        at = self._index(xy).astype(np.int32)
         top = np.array(self.marked.shape) - 1
-        a, b = np.empty((len(starts), 2), dtype=np.int32), np.empty((len(starts), 2), dtype=np.int32)
         size = len(corners) // len(starts)
         same = len(corners) == size * len(starts) and np.array_equal(starts, np.arange(0, len(corners), size))
+        ok = np.ones(len(starts), dtype=bool)
+        lo, hi = [], []
         for k in range(2):  # one axis at a time: a temporary of one cell a corner
-            cells = at[:, k][corners]
+            cells = np.floor((xy[:, k] - self.origin[k]) / self.cell).astype(np.int32)[corners]
             if same:  # faces of one size (a grid's quads, a scan's triangles): corner by corner, far faster
                 cells = cells.reshape(-1, size)
-                a[:, k], b[:, k] = cells[:, 0], cells[:, 0]
+                a, b = cells[:, 0].copy(), cells[:, 0].copy()
                 for j in range(1, size):
-                    np.minimum(a[:, k], cells[:, j], out=a[:, k])
-                    np.maximum(b[:, k], cells[:, j], out=b[:, k])
+                    np.minimum(a, cells[:, j], out=a)
+                    np.maximum(b, cells[:, j], out=b)
             else:
-                a[:, k], b[:, k] = np.minimum.reduceat(cells, starts), np.maximum.reduceat(cells, starts)
-        np.maximum(a, 0, out=a)
-        np.minimum(b, top, out=b)
-        ok = (a <= b).all(axis=1)
-        a, b, c = a[ok], b[ok] + 1, self._counts
-        found = np.zeros(len(starts), dtype=bool)
-        found[ok] = c[b[:, 0], b[:, 1]] - c[a[:, 0], b[:, 1]] - c[b[:, 0], a[:, 1]] + c[a[:, 0], a[:, 1]] > 0
-        return found
+                a, b = np.minimum.reduceat(cells, starts), np.maximum.reduceat(cells, starts)
+            np.maximum(a, 0, out=a)
+            np.minimum(b, top[k], out=b)
+            ok &= a <= b
+            lo.append(np.minimum(a, top[k]))  # faces off the grid still index it, and are not ok
+            hi.append(np.maximum(b, 0) + 1)
+        c, w = self._counts.ravel(), self._counts.shape[1]  # flat indices: far faster than 2-D ones
+        a0, b0 = lo[0] * w, hi[0] * w
+        return ok & (c[b0 + hi[1]] - c[a0 + hi[1]] - c[b0 + lo[1]] + c[a0 + lo[1]] > 0)
 
 
 class Ground:

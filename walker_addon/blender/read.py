@@ -539,10 +539,11 @@ def _vertex_normals(pos, corners, starts, verts):
     p = pos.reshape(-1, 3)
     edge = p[corners[first + (offset + 1) % size]] - p[here]  # from each corner to the next, unit
     edge /= np.sqrt(_dot(edge, edge))[:, None]
-    before = np.arange(len(face)) + (offset - 1) % size - offset  # each corner's previous corner, here
-    angle = _acos_approx(-_dot(edge[before], edge))
-    normal = _face_normals(pos, corners, starts, which)[face]
-    summed = [np.bincount(here, normal[:, k] * angle, len(around))[verts] for k in range(3)]
+    wanted = np.flatnonzero(around[here])  # the corners at these vertices: the others only shape faces
+    before = wanted + ((offset - 1) % size - offset)[wanted]  # their previous corners, here
+    angle = _acos_approx(-_dot(edge[before], edge[wanted]))
+    normal = _face_normals(pos, corners, starts, which)[face[wanted]]
+    summed = [np.bincount(here[wanted], normal[:, k] * angle, len(around))[verts] for k in range(3)]
     return np.column_stack(summed)
 
 

@@ -119,7 +119,7 @@ class Ground:
         self.corner_normals = None if corner_normals is None else np.asarray(corner_normals, dtype=float)
         used = np.zeros(len(self.verts), dtype=bool)
         used[self.tris] = True
-        local = np.cumsum(used) - 1  # each used vertex's index among them
+        local = np.cumsum(used, dtype=np.int32) - 1  # each used vertex's index among them
         self.tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[self.tris].tolist())
 
     def _widen(self, xy):

@@ -220,14 +220,17 @@ def test_a_path_beside_the_terrain_is_refused_as_before(clean_bpy):
 @pytest.mark.parametrize("shading", ["smooth", "flat"])
 def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
     """A connected, uneven, jittered grid of quads with every third one split in two (so vertices
-    join quads and triangles at many angles), shaded smooth or flat: the normals Walker works out for
-    its triangles and quads are Blender's own, on the whole terrain and on a corridor of it."""
+    join quads and triangles at many angles), an edge of no length and a triangle of no area, shaded
+    smooth or flat: the normals Walker works out for its triangles and quads are Blender's own, on the
+    whole terrain and on a corridor of it."""
     rng = np.random.default_rng(7)
     n = 24
     xs = np.arange(n + 1, dtype=float)
     x, y = np.meshgrid(xs, xs)
     verts = np.column_stack([(x + rng.uniform(-0.3, 0.3, x.shape)).ravel(), y.ravel(), rng.uniform(0, 0.8, x.size)])
     verts[:, :2] += 20.0  # far enough from the origin for float32 to round
+    verts[31] = verts[30]  # an edge of no length
+    verts[1] = verts[n + 2] = verts[0]  # the first split quad's first triangle (0, 1, n + 2): no area
     idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
     faces = []
     quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 4)

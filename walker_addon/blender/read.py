@@ -518,8 +518,9 @@ def _face_normals(pos, corners, starts, which):
         for prev, cur in zip(ring[-1:] + ring[:-1], ring):
             total += (prev[:, [1, 2, 0]] - cur[:, [1, 2, 0]]) * (prev[:, [2, 0, 1]] + cur[:, [2, 0, 1]])
         normal[these] = total
-    normal = normal.astype(float)
-    return normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-30)
+    normal = _unit(normal.astype(float))
+    normal[~normal.any(axis=1), 2] = 1.0  # a face of no area: Blender gives it +Z
+    return normal
 
 
 def _vertex_normals(pos, corners, starts, verts):
@@ -538,13 +539,20 @@ def _vertex_normals(pos, corners, starts, verts):
     here = corners[first + offset]
     p = pos.reshape(-1, 3)
     edge = p[corners[first + (offset + 1) % size]] - p[here]  # from each corner to the next, unit
-    edge /= np.sqrt(_dot(edge, edge))[:, None]
+    edge = _unit(edge)
     wanted = np.flatnonzero(around[here])  # the corners at these vertices: the others only shape faces
     before = wanted + ((offset - 1) % size - offset)[wanted]  # their previous corners, here
     angle = _acos_approx(-_dot(edge[before], edge[wanted]))
     normal = _face_normals(pos, corners, starts, which)[face[wanted]]
     summed = [np.bincount(here[wanted], normal[:, k] * angle, len(around))[verts] for k in range(3)]
     return np.column_stack(summed)
+
+
+def _unit(v):
+    """Rows of `v` scaled to unit length; a row of no length (squared under 1e-35) zero, as Blender's
+    math::normalize makes it."""
+    squared = _dot(v, v)
+    return v * np.where(squared > 1e-35, 1.0 / np.sqrt(np.maximum(squared, 1e-35)), 0.0)[:, None]
 
 
 def _dot(a, b):

@@ -251,20 +251,29 @@ def walk_curves(action, ob, role):
 
 def check_keys(action, role, curves):
     """Refuse a key or handle of a walk's channels that is NaN, infinite or past MAX_TRANSFORM (Blender
-    evaluates such a channel to NaN or infinity), naming the Action, the channel and the key's frame."""
-    for fc in curves.values():
-        got = {}
-        for prop in KEY_PARTS:
-            got[prop] = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
-            fc.keyframe_points.foreach_get(prop, got[prop])
-        for prop, what in KEY_PARTS.items():
-            bad = np.flatnonzero(~(np.abs(got[prop]) <= MAX_TRANSFORM))  # NaN compares false
-            if len(bad):
-                raise WalkerError(
-                    f"Action '{action.name}' ({role} walk) has a {what} of {got[prop][bad[0]]:g} at frame "
-                    f"{got['co'][bad[0] // 2 * 2]:g} in {fc.data_path}[{fc.array_index}]; Walker takes keys and "
-                    f"handles within ±{MAX_TRANSFORM:g}: fix or delete that key"
-                )
+    evaluates such a channel to NaN or infinity), naming the Action, the channel and the key's frame:
+    the first channel with one, and in it its keys before its handles. Checked over all the channels
+    at once (a check for each of a rig's hundreds of channels cost more than reading them)."""
+    fcurves = list(curves.values())
+    sizes = np.array([2 * len(fc.keyframe_points) for fc in fcurves])
+    starts = np.cumsum(sizes) - sizes
+    got, bad = {}, {}
+    for prop in KEY_PARTS:
+        got[prop] = np.empty(sizes.sum(), dtype=np.float32)
+        for fc, at, n in zip(fcurves, starts, sizes):
+            fc.keyframe_points.foreach_get(prop, got[prop][at : at + n])
+        bad[prop] = ~(np.abs(got[prop]) <= MAX_TRANSFORM)  # NaN compares false
+    if not any(flags.any() for flags in bad.values()):
+        return
+    c = min(int(np.flatnonzero(np.logical_or.reduceat(flags, starts))[0]) for flags in bad.values() if flags.any())
+    prop = next(p for p in KEY_PARTS if bad[p][starts[c] : starts[c] + sizes[c]].any())
+    at = starts[c] + int(np.flatnonzero(bad[prop][starts[c] : starts[c] + sizes[c]])[0])
+    fc = fcurves[c]
+    raise WalkerError(
+        f"Action '{action.name}' ({role} walk) has a {KEY_PARTS[prop]} of {got[prop][at]:g} at frame "
+        f"{got['co'][starts[c] + (at - starts[c]) // 2 * 2]:g} in {fc.data_path}[{fc.array_index}]; Walker takes "
+        f"keys and handles within ±{MAX_TRANSFORM:g}: fix or delete that key"
+    )
 
 
 KEY_PARTS = {"co": "key", "handle_left": "key's left handle", "handle_right": "key's right handle"}

@@ -13,6 +13,7 @@ REUSE = 0.01  # metres: the cell within which a point already cast answers for o
 RAYS = 8192  # rays cast per batch
 POINTS = 65536  # points answered per batch
 CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of counts)
+CELLS_ACROSS = 8  # cells across a corridor's half width: finer hugs the route closer, with fewer triangles
 
 
 class Corridor:
@@ -28,7 +29,7 @@ class Corridor:
     def __init__(self, route, half_width):
         lo, hi = route.points.min(axis=0), route.points.max(axis=0)
         area = float(np.prod(hi - lo + 2 * half_width))
-        self.cell = max(half_width / 4, math.sqrt(area / CORRIDOR_CELLS))  # a few cells across the width
+        self.cell = max(half_width / CELLS_ACROSS, math.sqrt(area / CORRIDOR_CELLS))
         samples, _ = route.sample(np.linspace(0.0, route.length, int(route.length / self.cell) + 2))
         reach = half_width + self.cell / 2
         r = int(reach // self.cell) + 1
@@ -56,28 +57,29 @@ class Corridor:
     def faces(self, xy, corners, starts):
         """(F,) whether each face (its corners' vertex indices `corners`, face f's from starts[f]) of
         vertices `xy` overlaps a marked cell: a summed-area count over the cells of its XY bounds."""
-        at = self._index(xy).astype(np.int32)
         top = np.array(self.marked.shape) - 1
-        a, b = np.empty((len(starts), 2), dtype=np.int32), np.empty((len(starts), 2), dtype=np.int32)
         size = len(corners) // len(starts)
         same = len(corners) == size * len(starts) and np.array_equal(starts, np.arange(0, len(corners), size))
+        ok = np.ones(len(starts), dtype=bool)
+        lo, hi = [], []
         for k in range(2):  # one axis at a time: a temporary of one cell a corner
-            cells = at[:, k][corners]
+            cells = np.floor((xy[:, k] - self.origin[k]) / self.cell).astype(np.int32)[corners]
             if same:  # faces of one size (a grid's quads, a scan's triangles): corner by corner, far faster
                 cells = cells.reshape(-1, size)
-                a[:, k], b[:, k] = cells[:, 0], cells[:, 0]
+                a, b = cells[:, 0].copy(), cells[:, 0].copy()
                 for j in range(1, size):
-                    np.minimum(a[:, k], cells[:, j], out=a[:, k])
-                    np.maximum(b[:, k], cells[:, j], out=b[:, k])
+                    np.minimum(a, cells[:, j], out=a)
+                    np.maximum(b, cells[:, j], out=b)
             else:
-                a[:, k], b[:, k] = np.minimum.reduceat(cells, starts), np.maximum.reduceat(cells, starts)
-        np.maximum(a, 0, out=a)
-        np.minimum(b, top, out=b)
-        ok = (a <= b).all(axis=1)
-        a, b, c = a[ok], b[ok] + 1, self._counts
-        found = np.zeros(len(starts), dtype=bool)
-        found[ok] = c[b[:, 0], b[:, 1]] - c[a[:, 0], b[:, 1]] - c[b[:, 0], a[:, 1]] + c[a[:, 0], a[:, 1]] > 0
-        return found
+                a, b = np.minimum.reduceat(cells, starts), np.maximum.reduceat(cells, starts)
+            np.maximum(a, 0, out=a)
+            np.minimum(b, top[k], out=b)
+            ok &= a <= b
+            lo.append(np.minimum(a, top[k]))  # faces off the grid still index it, and are not ok
+            hi.append(np.maximum(b, 0) + 1)
+        c, w = self._counts.ravel(), self._counts.shape[1]  # flat indices: far faster than 2-D ones
+        a0, b0 = lo[0] * w, hi[0] * w
+        return ok & (c[b0 + hi[1]] - c[a0 + hi[1]] - c[b0 + lo[1]] + c[a0 + lo[1]] > 0)
 
 
 class Ground:
@@ -117,7 +119,7 @@ class Ground:
         self.corner_normals = None if corner_normals is None else np.asarray(corner_normals, dtype=float)
         used = np.zeros(len(self.verts), dtype=bool)
         used[self.tris] = True
-        local = np.cumsum(used) - 1  # each used vertex's index among them
+        local = np.cumsum(used, dtype=np.int32) - 1  # each used vertex's index among them
         self.tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[self.tris].tolist())
 
     def _widen(self, xy):
@@ -193,9 +195,13 @@ class Ground:
         found = [ray((x, y, top), down, depth) for x, y in xy[rows].tolist()]
         got = [i for i, r in enumerate(found) if r[0] is not None]  # (location, normal, index, distance)
         if got:
-            pts[rows[got]] = np.array([c for i in got for c in found[i][0]]).reshape(-1, 3)
-            nrm[rows[got]] = np.array([c for i in got for c in found[i][1]]).reshape(-1, 3)
-            tri[rows[got]] = [found[i][2] for i in got]
+            # The point from the hit triangle's plane in float64, as a cached cell answers it, not the
+            # tree's float32 location: where triangles meet, whichever of them a tree finds, the same point.
+            at, hit = rows[got], np.array([found[i][2] for i in got])
+            pts[at], nrm[at] = self._on_planes(xy[at], hit)
+            for i in np.flatnonzero(~np.isfinite(pts[at, 2])):  # a triangle seen edge-on: the tree's point
+                pts[at[i]] = found[got[i]][0]
+            tri[at] = hit
 
     def fresh(self):
         """The same terrain and tree with no casts counted or remembered: for another bake."""
@@ -243,10 +249,15 @@ class Ground:
             w1 = (d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]) / den
             w2 = (e1[:, 0] * d[:, 1] - e1[:, 1] * d[:, 0]) / den
         inside = (np.abs(den) > 1e-12) & (w1 >= 1e-9) & (w2 >= 1e-9) & (w1 + w2 <= 1 - 1e-9)
-        cand, t, w1, w2 = cand[inside], t[inside], w1[inside], w2[inside]
-        a, b, c = a[inside], b[inside], c[inside]
-        pts[cand, :2] = xy[cand]
-        pts[cand, 2] = a[:, 2] + w1 * (b[:, 2] - a[:, 2]) + w2 * (c[:, 2] - a[:, 2])
+        cand = cand[inside]
+        pts[cand], nrm[cand] = self._on_planes(xy[cand], t[inside])
+        tri[cand] = t[inside]
+        known[cand] = True
+        return known
+
+    def _on_planes(self, xy, t):
+        """Points (N, 3) above `xy` on the planes of triangles `t`, and those planes' unit normals."""
+        a, b, c = (self.verts[self.tris[t, i]] for i in range(3))
         u, v = b - a, c - a  # their cross product, as np.cross works it out, without its overhead
         n = np.column_stack(
             [
@@ -255,10 +266,9 @@ class Ground:
                 u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
             ]
         )
-        nrm[cand] = n / np.linalg.norm(n, axis=1, keepdims=True)
-        tri[cand] = t
-        known[cand] = True
-        return known
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = a[:, 2] - ((xy[:, 0] - a[:, 0]) * n[:, 0] + (xy[:, 1] - a[:, 1]) * n[:, 1]) / n[:, 2]
+        return np.column_stack([xy, z]), n / np.linalg.norm(n, axis=1, keepdims=True)
 
     def _interpolated(self, pts, tri, face_up):
         """Corner normals blended by the barycentric weights of each point in its triangle."""

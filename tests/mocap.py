@@ -256,9 +256,7 @@ def mixamo_fbx(folder, name="Hero"):
     return next(o for o in bpy.context.selected_objects if o.type == "ARMATURE")
 
 
-BUMPS = 0.15  # m: slopes to 7° under the path. The five walks are cycles of one take on flat ground, so none
-# lifts a swing foot for a slope: on builders.bumpy's 0.3 m (slopes to 13°) the swing foot clips the
-# rising ground by 11 mm after toe-off, which Walker refuses (the leg cannot put the foot on the ground).
+BUMPS = 0.15  # m: slopes to 7° under the path (the five walks are cycles of one take on flat ground)
 
 
 def course():

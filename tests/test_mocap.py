@@ -5,6 +5,7 @@ played by Blender on every frame."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -111,8 +112,8 @@ def test_the_flat_walks_ground_is_where_its_planted_feet_rest(clean_bpy, dip):
     """Within 5 mm of the floor under each foot, with 1 mm of noise on the ankles and one of them
     dipping 3 or 6 cm for a frame in the flat walk (cycle 1 of the take), the foot lying flat.
 
-    (The other walks, flat cycles too, have their ground taken along their 45° normals, as Walker
-    models them: flat walking measured on a slope's normal rests at no one height.)"""
+    (The other walks are flat cycles too, and their ground is found level: see
+    test_flat_cycles_as_slope_walks_land_as_the_flat_walk_alone.)"""
     ob, walks = bvh_rig(dip=dip, seed=3)
     assert dip[0] + 1 in mocap.flat_stance_frames(dip[1])
     measured = cycles.measure(prepare(ob, *mocap.course(), walks, Settings()))
@@ -144,6 +145,38 @@ def baked_right(ob, walks):
 
 def test_a_bvh_take_bakes_on_bumpy_ground_with_its_feet_on_it(clean_bpy):
     baked_right(*bvh_rig())
+
+
+def swing_falls(ob, terrain, result):
+    """(2,) the most each foot's lowest contact point falls toward the terrain in one frame, from a frame
+    on which it swings (onto its strike frame included), as Blender plays every frame."""
+    frames = np.array([r["frame"] for r in result.report["frames"]])
+    planted = np.array([r["planted"] for r in result.report["frames"]])
+    lowest = gaps(ob, terrain, result.report["summary"]["contact_points"], frames).reshape(len(frames), 2, 2)
+    fall = lowest.min(axis=2)[:-1] - lowest.min(axis=2)[1:]
+    return np.where(planted[:-1], 0.0, fall).max(axis=0)
+
+
+def test_flat_cycles_as_slope_walks_land_as_the_flat_walk_alone(clean_bpy):
+    """Five flat cycles as the five walks: each walk's ground is the plane its feet rest on (level, not
+    its slot's 45°), noted by name, so no swinging foot is held up by a height measured along a 45°
+    normal and dropped on its strike frame: each foot falls in one frame no more than 3 mm further than
+    with the flat walk alone, every frame played."""
+    ob, walks = bvh_rig()
+    terrain, path = mocap.course()
+    results, falls = {}, {}
+    for name, given in (("five", walks), ("flat", {"flat": walks["flat"]})):
+        results[name] = bake(ob, terrain, path, given, Settings(verify="all", action_name=f"baked_{name}"))
+        falls[name] = swing_falls(ob, terrain, results[name])
+    assert (falls["five"] < falls["flat"] + 3 * MM).all(), falls
+    measured = cycles.measure(prepare(ob, terrain, path, walks, Settings()))
+    assert np.degrees(np.arccos(measured.normals[:, 2])).max() < 1.0, measured.normals  # all five level
+    notes = results["five"].ground_notes
+    assert notes == results["five"].report["summary"]["ground_notes"]
+    for role in ("uphill", "downhill", "cross_left_high", "cross_right_high"):
+        name = role.replace("_", " ")
+        said = rf"walk 'walk_{role}' \({name} walk\) was made on ground tilted 0°, 4[56]° off the 45° its slot is for"
+        assert any(re.match(said, note) for note in notes), notes
 
 
 def test_a_mixamo_rig_bakes_on_bumpy_ground_with_its_feet_on_it(clean_bpy, tmp_path):

@@ -357,7 +357,7 @@ def bake_one(bake, settings):
         print(f"walker: heel and toe points: {source_text(result.report['summary']['contacts'])}")
     for w in result.warnings:
         print(f"walker: warning: {w}", file=sys.stderr)
-    for note in result.notes:
+    for note in result.notes + result.ground_notes:
         print(f"walker: note: {note}")
     return result
 

@@ -72,25 +72,54 @@ PLANTED_HEIGHT = 0.03  # metres above the walk's own ground at which a foot stil
 FLAT_HEIGHT = 0.01  # metres: a planted foot is flat while both its heel and toe are this low
 
 
-def planted(grid, contacts, forward, drift, stride_value, normal):
+PLANE_PASSES = 3  # fits of a walk's ground plane, each through the resting points the last one finds
+PLANE_SPREAD = 0.02  # metres (std): resting points closer together than this along or across tilt no plane
+
+
+def planted(grid, contacts, forward, drift, stride_value, slot_normal):
     """((n, 2) whether each foot is planted, whether it is flat, and how high its lowest point is over
-    the walk's own ground, at each grid phase of one base walk; (2,) that ground under each foot).
+    the walk's own ground, at each grid phase of one base walk; (2,) that ground under each foot; (3,)
+    that ground's unit normal).
 
     drift: (3,) the root's travel over the cycle, taken out (zero for a walk in place). A foot is
-    planted when its lowest point is near the walk's own ground (its height along the walk's ground
-    normal over rest_height) and neither the foot nor that point moves forward relative to the ground:
-    the height and speed of the heel and toe, as the issue asks.
+    planted when its lowest point is near the walk's own ground (its height along the ground's normal
+    over rest_height) and neither the foot nor that point moves forward relative to the ground: the
+    height and speed of the heel and toe, as the issue asks. The ground is the plane the planted feet
+    rest on (stance_plane), found from `slot_normal`, the ground the walk's slot is for: a walk made
+    on other ground than its slot's is measured over the ground it was made on.
     """
     pts = (contacts - grid[:, None, None] * drift).reshape(len(grid), 2, 2, 3)
-    heights = pts @ normal  # (n, 2 feet, heel and toe)
     speed = np.gradient(pts @ forward, grid, axis=0)  # metres per cycle of each point, backward is negative
-    lowest = np.take_along_axis(speed, np.argmin(heights, axis=2)[..., None], axis=2)[..., 0]
-    # Still: the foot as a whole, or its lowest point, as a foot rolling onto its toes from a heel that rises
-    still = np.minimum(speed.mean(axis=2), lowest) < 0.25 * (stride_value or 0.0)
-    ground = rest_height(heights.min(axis=2), still)
-    heights = heights - ground[None, :, None]
+    normal = slot_normal
+    for k in range(PLANE_PASSES + 1):
+        heights = pts @ normal  # (n, 2 feet, heel and toe)
+        low = np.argmin(heights, axis=2)[..., None]
+        lowest = np.take_along_axis(speed, low, axis=2)[..., 0]
+        # Still: the foot as a whole, or its lowest point, as a foot rolling onto its toes from a heel that rises
+        still = np.minimum(speed.mean(axis=2), lowest) < 0.25 * (stride_value or 0.0)
+        ground = rest_height(heights.min(axis=2), still)
+        heights = heights - ground[None, :, None]
+        if k < PLANE_PASSES:  # the first fit through every still frame, the next through those resting
+            resting = still if k == 0 else still & (np.abs(heights.min(axis=2)) < PLANTED_HEIGHT)
+            normal = stance_plane(np.take_along_axis(pts, low[..., None], axis=2)[:, :, 0][resting], slot_normal)
     down = (heights.min(axis=2) < PLANTED_HEIGHT) & still
-    return (down, down & (heights.max(axis=2) < FLAT_HEIGHT), heights.min(axis=2)), ground
+    return (down, down & (heights.max(axis=2) < FLAT_HEIGHT), heights.min(axis=2)), ground, normal
+
+
+def stance_plane(points, fallback):
+    """(3,) the unit normal (upward) of the least-squares plane z = a + b x + c y through a walk's
+    resting points (k, 3), both feet over its cycle; `fallback` where they spread too little along or
+    across (PLANE_SPREAD) to tilt a plane, as feet that never pass each other or stand in line."""
+    xy = points[:, :2] - points[:, :2].mean(axis=0)
+    if len(points) < 3 or np.linalg.svd(xy, compute_uv=False)[-1] < PLANE_SPREAD * np.sqrt(len(points)):
+        return fallback
+    (b, c), *_ = np.linalg.lstsq(xy, points[:, 2] - points[:, 2].mean(), rcond=None)
+    return np.array([-b, -c, 1.0]) / np.sqrt(1.0 + b * b + c * c)
+
+
+def tilt(normal):
+    """Degrees a ground of unit normal (3,) is tilted from level."""
+    return float(np.degrees(np.arccos(np.clip(normal[2], -1.0, 1.0))))
 
 
 REST_QUANTILE = 25  # percent: a foot rests at the lower quartile of its lowest point's heights while still

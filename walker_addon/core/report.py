@@ -1,6 +1,6 @@
 """The bake report: one row per frame and a summary, as plain JSON-ready data."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -50,6 +50,7 @@ class Summary:
     warnings: list
     simplify: dict | None = None
     allowed_ground_error_mm: float | None = None  # what --allow-ground-error accepted, when given
+    ground_notes: list = field(default_factory=list)  # walks made on other ground than their slot's
 
 
 def build_report(course, placed, played, summary):
@@ -113,6 +114,7 @@ def _summary(course, placed, played, summary):
         "walks": dict(summary.walks),
         "left_out": list(summary.left_out),
         "notes": left_out_notes(summary.left_out),
+        "ground_notes": list(summary.ground_notes),
         "strides_m": {k: None if v is None else round(v, 4) for k, v in summary.strides.items()},
         "contacts": summary.contacts,
         "contact_points": summary.points,

@@ -91,9 +91,10 @@ def _bake(armature, terrain, path, walks, settings, scene, progress):
         job.warnings,
         simplified,
         settings.allow_ground_error,
+        cycles.plane_notes(job, measured),
     )
     report = build_report(course, placed, played, summary)
-    return Result(action, report, job.warnings, report["summary"]["notes"])
+    return Result(action, report, job.warnings, report["summary"]["notes"], report["summary"]["ground_notes"])
 
 
 def survey(job):

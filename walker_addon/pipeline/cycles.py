@@ -21,6 +21,8 @@ FORWARD = np.array([1.0, 0.0, 0.0])  # the walker's facing in the upright frame
 
 IN_STEP = 0.5  # frames: a walk whose foot events all lie this close to the flat walk's plays as keyed
 
+PLANE_NOTED = 10.0  # degrees: a walk whose ground is this far off its slot's is noted
+
 
 @dataclass
 class Cycles:
@@ -30,6 +32,7 @@ class Cycles:
     drift: np.ndarray  # (5, width) root travel per cycle, taken out of walks not in place
     contacts: np.ndarray  # (planted, flat, height; walk, phase, foot): each walk's contact phases
     grounds: np.ndarray  # (walk, foot) each walk's own ground: the height its planted feet rest at
+    normals: np.ndarray  # (walk, 3) that ground's normal in the upright frame: the plane its planted feet rest on
 
 
 def measure(job):
@@ -49,7 +52,7 @@ def strides(job):
     # Root motion is carried by the topmost bone over both feet whose location is keyed.
     root = travel_root(job.rig, job.contacts.values(), job.layout.slices)
     root_loc = job.layout.slices.get((job.rig.names[root], "location")) if root is not None else None
-    values, drift, planted, grounds = [], np.zeros((5, job.layout.width)), [], []
+    values, drift, planted, grounds, normals = [], np.zeros((5, job.layout.width)), [], [], []
     m = len(grid)
     all_pts, all_mats = job.contact_points(samples.reshape(-1, job.layout.width))  # the five walks in one FK
     for k, role in enumerate(ROLES):
@@ -57,9 +60,10 @@ def strides(job):
         root_head = None if root is None else all_mats[root][k * m : (k + 1) * m, :3, 3] @ job.upright.T
         value, moves = gait.stride(grid, pts, root_head, FORWARD)
         travel = root_head[-1] - root_head[0] if moves else np.zeros(3)
-        phases, ground = gait.planted(grid, pts, FORWARD, travel, value, gait.WALK_NORMALS[k])
+        phases, ground, normal = gait.planted(grid, pts, FORWARD, travel, value, gait.WALK_NORMALS[k])
         planted.append(phases)
         grounds.append(ground)
+        normals.append(normal)
         if value is None and job.settings.speed is None:
             raise WalkerError(
                 f"walk '{job.walks[role].name}': its stance foot does not travel backward and its root does "
@@ -68,8 +72,8 @@ def strides(job):
         values.append(value)
         if moves:
             drift[k, root_loc] = samples[k][-1, root_loc] - samples[k][0, root_loc]
-    # contacts (planted, flat, height; walk, phase, foot), grounds (walk, foot)
-    return values, drift, np.array(planted).transpose(1, 0, 2, 3), np.array(grounds)
+    # contacts (planted, flat, height; walk, phase, foot), grounds (walk, foot), normals (walk, 3)
+    return values, drift, np.array(planted).transpose(1, 0, 2, 3), np.array(grounds), np.array(normals)
 
 
 def walk_warnings(job, drift):
@@ -134,10 +138,27 @@ def in_step(job, cycles):
     if warped:
         pts = _in_place_points(job, cycles.drift, grid)
         for k in warped:
-            phases, cycles.grounds[k] = gait.planted(
+            phases, cycles.grounds[k], cycles.normals[k] = gait.planted(
                 grid, pts[k], FORWARD, np.zeros(3), cycles.strides[k], gait.WALK_NORMALS[k]
             )
             cycles.contacts[:, k] = phases
+    return out
+
+
+def plane_notes(job, cycles):
+    """A note for each walk given whose ground (the plane its feet rest on) is PLANE_NOTED or more off
+    the ground its slot is for, as flat cycles given as slope walks: nothing is wrong, as its heights
+    are measured over its own ground, but the user should know which walk and both angles."""
+    out = []
+    for k, role in enumerate(ROLES):
+        slot, found = gait.WALK_NORMALS[k], cycles.normals[k]
+        apart = np.degrees(np.arccos(np.clip(slot @ found, -1.0, 1.0)))
+        if role in job.walks and apart >= PLANE_NOTED:
+            out.append(
+                f"walk '{job.walks[role].name}' ({role.replace('_', ' ')} walk) was made on ground tilted "
+                f"{gait.tilt(found):.0f}°, {apart:.0f}° off the {gait.tilt(slot):.0f}° its slot is for: its "
+                f"feet are measured over the ground they rest on"
+            )
     return out
 
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import gait, quality
+from ..core import quality
 from ..core.errors import WalkerError, frame_ranges
 from ..core.feet import plant
 from ..core.grounding import ground_offsets
@@ -77,7 +77,7 @@ def ground(job, cycles, course, pose):
     offset, support = ground_offsets(points, ground_z)
     at = np.round(course.phase * (cycles.contacts.shape[2] - 1)).astype(int)
     planted, flat, height = (w.blend(list(g[:, at])) for g in cycles.contacts)
-    normal = np.stack([w.blend(gait.WALK_NORMALS[:, k]) for k in range(3)], axis=1)
+    normal = np.stack([w.blend(cycles.normals[:, k]) for k in range(3)], axis=1)
     stance = plant.Stance(
         planted > 0.5, flat > 0.5, height, unit(np.einsum("fij,fj->fi", rotation_about_z(yaw), normal))
     )

@@ -42,3 +42,4 @@ class Result:
     report: dict
     warnings: list = field(default_factory=list)
     notes: list = field(default_factory=list)  # what the user should know and nothing is wrong with: walks left out
+    ground_notes: list = field(default_factory=list)  # and walks made on other ground than their slot's

@@ -59,7 +59,7 @@ class WALKER_OT_bake(bpy.types.Operator):
         s = result.report["summary"]
         for w in result.warnings:
             self.report({"WARNING"}, w)
-        for note in result.notes:
+        for note in result.notes + result.ground_notes:
             self.report({"INFO"}, note)
         self.report(
             {"INFO"},

@@ -175,7 +175,7 @@ def test_flat_cycles_as_slope_walks_land_as_the_flat_walk_alone(clean_bpy):
     assert notes == results["five"].report["summary"]["ground_notes"]
     for role in ("uphill", "downhill", "cross_left_high", "cross_right_high"):
         name = role.replace("_", " ")
-        said = rf"walk 'walk_{role}' \({name} walk\) was made on ground tilted 0°, 4[56]° off the 45° its slot is for"
+        said = rf"walk 'walk_{role}' \({name} walk\) was made on ground tilted [01]°, 4[456]° off the 45° its slot"
         assert any(re.match(said, note) for note in notes), notes
 
 

@@ -74,6 +74,8 @@ FLAT_HEIGHT = 0.01  # metres: a planted foot is flat while both its heel and toe
 
 PLANE_PASSES = 3  # fits of a walk's ground plane, each through the resting points the last one finds
 PLANE_SPREAD = 0.02  # metres (std): resting points closer together than this along or across tilt no plane
+PLANE_OFF = 10.0  # degrees: a walk's stance plane this far off its slot's ground is the ground it was made
+# on; nearer, the slot's ground is kept (a level walk's fit tilts a degree or two with the sole's shape)
 
 
 def planted(grid, contacts, forward, drift, stride_value, slot_normal):
@@ -84,26 +86,35 @@ def planted(grid, contacts, forward, drift, stride_value, slot_normal):
     drift: (3,) the root's travel over the cycle, taken out (zero for a walk in place). A foot is
     planted when its lowest point is near the walk's own ground (its height along the ground's normal
     over rest_height) and neither the foot nor that point moves forward relative to the ground: the
-    height and speed of the heel and toe, as the issue asks. The ground is the plane the planted feet
-    rest on (stance_plane), found from `slot_normal`, the ground the walk's slot is for: a walk made
-    on other ground than its slot's is measured over the ground it was made on.
+    height and speed of the heel and toe, as the issue asks. The ground is the one the walk's slot is
+    for (`slot_normal`), unless the plane its planted feet rest on (stance_plane) is PLANE_OFF or more
+    off it: a walk made on other ground than its slot's is measured over the ground it was made on.
     """
     pts = (contacts - grid[:, None, None] * drift).reshape(len(grid), 2, 2, 3)
     speed = np.gradient(pts @ forward, grid, axis=0)  # metres per cycle of each point, backward is negative
     normal = slot_normal
-    for k in range(PLANE_PASSES + 1):
-        heights = pts @ normal  # (n, 2 feet, heel and toe)
-        low = np.argmin(heights, axis=2)[..., None]
-        lowest = np.take_along_axis(speed, low, axis=2)[..., 0]
-        # Still: the foot as a whole, or its lowest point, as a foot rolling onto its toes from a heel that rises
-        still = np.minimum(speed.mean(axis=2), lowest) < 0.25 * (stride_value or 0.0)
-        ground = rest_height(heights.min(axis=2), still)
-        heights = heights - ground[None, :, None]
-        if k < PLANE_PASSES:  # the first fit through every still frame, the next through those resting
-            resting = still if k == 0 else still & (np.abs(heights.min(axis=2)) < PLANTED_HEIGHT)
-            normal = stance_plane(np.take_along_axis(pts, low[..., None], axis=2)[:, :, 0][resting], slot_normal)
+    for k in range(PLANE_PASSES):  # the first fit through every still phase, the next through those resting
+        still, low, heights, _ = _rest(pts, speed, stride_value, normal)
+        resting = still if k == 0 else still & (np.abs(heights.min(axis=2)) < PLANTED_HEIGHT)
+        normal = stance_plane(np.take_along_axis(pts, low[..., None], axis=2)[:, :, 0][resting], slot_normal)
+    if angle(normal, slot_normal) < PLANE_OFF:
+        normal = slot_normal
+    still, _, heights, ground = _rest(pts, speed, stride_value, normal)
     down = (heights.min(axis=2) < PLANTED_HEIGHT) & still
     return (down, down & (heights.max(axis=2) < FLAT_HEIGHT), heights.min(axis=2)), ground, normal
+
+
+def _rest(pts, speed, stride_value, normal):
+    """Over a walk's ground of unit normal (3,): the (n, 2) phases each foot is still, the index of its
+    lowest point (n, 2, 1), the points' heights over the ground its feet rest at (n, 2, 2), and that
+    ground under each foot (2,)."""
+    heights = pts @ normal  # (n, 2 feet, heel and toe)
+    low = np.argmin(heights, axis=2)[..., None]
+    lowest = np.take_along_axis(speed, low, axis=2)[..., 0]
+    # Still: the foot as a whole, or its lowest point, as a foot rolling onto its toes from a heel that rises
+    still = np.minimum(speed.mean(axis=2), lowest) < 0.25 * (stride_value or 0.0)
+    ground = rest_height(heights.min(axis=2), still)
+    return still, low, heights - ground[None, :, None], ground
 
 
 def stance_plane(points, fallback):
@@ -117,9 +128,14 @@ def stance_plane(points, fallback):
     return np.array([-b, -c, 1.0]) / np.sqrt(1.0 + b * b + c * c)
 
 
+def angle(a, b):
+    """Degrees between two unit normals (3,)."""
+    return float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
+
+
 def tilt(normal):
     """Degrees a ground of unit normal (3,) is tilted from level."""
-    return float(np.degrees(np.arccos(np.clip(normal[2], -1.0, 1.0))))
+    return angle(normal, np.array([0.0, 0.0, 1.0]))
 
 
 REST_QUANTILE = 25  # percent: a foot rests at the lower quartile of its lowest point's heights while still

@@ -21,8 +21,6 @@ FORWARD = np.array([1.0, 0.0, 0.0])  # the walker's facing in the upright frame
 
 IN_STEP = 0.5  # frames: a walk whose foot events all lie this close to the flat walk's plays as keyed
 
-PLANE_NOTED = 10.0  # degrees: a walk whose ground is this far off its slot's is noted
-
 
 @dataclass
 class Cycles:
@@ -146,14 +144,14 @@ def in_step(job, cycles):
 
 
 def plane_notes(job, cycles):
-    """A note for each walk given whose ground (the plane its feet rest on) is PLANE_NOTED or more off
-    the ground its slot is for, as flat cycles given as slope walks: nothing is wrong, as its heights
-    are measured over its own ground, but the user should know which walk and both angles."""
+    """A note for each walk given whose ground is not the one its slot is for (gait.PLANE_OFF), as flat
+    cycles given as slope walks: nothing is wrong, as its heights are measured over its own ground,
+    but the user should know which walk and both angles."""
     out = []
     for k, role in enumerate(ROLES):
         slot, found = gait.WALK_NORMALS[k], cycles.normals[k]
-        apart = np.degrees(np.arccos(np.clip(slot @ found, -1.0, 1.0)))
-        if role in job.walks and apart >= PLANE_NOTED:
+        apart = gait.angle(slot, found)
+        if role in job.walks and apart >= gait.PLANE_OFF:
             out.append(
                 f"walk '{job.walks[role].name}' ({role.replace('_', ' ')} walk) was made on ground tilted "
                 f"{gait.tilt(found):.0f}°, {apart:.0f}° off the {gait.tilt(slot):.0f}° its slot is for: its "

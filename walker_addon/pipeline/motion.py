@@ -8,7 +8,7 @@ import numpy as np
 
 from ..core import gait, quality
 from ..core.errors import WalkerError, frame_ranges
-from ..core.feet import plant
+from ..core.feet import plant, soles
 from ..core.grounding import ground_offsets
 from ..core.pose import blend_pose_at
 from ..core.rotations import rotation_about_z, unit
@@ -97,7 +97,10 @@ def paper(job, course, pose, g):
 
 def feet(job, course, g, placed):
     """Full mode on top of the paper's placement: the feet locked, aligned and reached by leg IK."""
-    posed = plant.Posed(job.rig, job.layout, placed.pose, g.mats, job.legs)
+    up = np.linalg.solve(job.upright, [0.0, 0.0, 1.0])  # the world's up in armature space
+    posed = plant.Posed(
+        job.rig, job.layout, placed.pose, g.mats, job.legs, soles.heel_corners(job.rig, job.contacts, up)
+    )
     settings = job.settings
     clearance = settings.swing_clearance if settings.uses("swing_clearance") else 0.0
     pose, offset, hyper = plant.plant(

@@ -8,11 +8,12 @@ follows the lowest planted foot, damped, and lowered where a leg would otherwise
 the IK, a swinging foot's sole is also kept a clearance over the terrain under it (feet.swing).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..rotations import inverse3, unit, unit_columns
+from ..fk import bone_point
+from ..rotations import axis_angle_matrix, inverse3, unit, unit_columns
 from . import body, lock, sole, swing, toes
 from .channels import local_rotation, write_rotation
 from .legs import hyperextended, knee_bend, reach_excess, solve_leg, within_reach
@@ -31,6 +32,7 @@ class Posed:
     pose: np.ndarray
     mats: dict
     legs: list
+    corners: list = field(default_factory=lambda: [None, None])  # per foot soles.heel_corners' (bone, end)
 
 
 @dataclass
@@ -130,8 +132,9 @@ def _correct_foot(j, posed, placement, stance, pts, under, ground, uses, release
     ankle = placement.to_world(mats[leg.foot][:, :3, 3]) if leg else pts.mean(axis=1)
     w = lock.ramps(stance.planted[:, j], release)
     bend = None  # the toe bone's turn in the foot's own frame (F, 3, 3), where the rig has one
+    rest = []  # the sole's points beyond heel and toe, as animated: the heel's other corner, the ball
     if uses("foot_lock") and ik:
-        d, t, bend, pts = _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release)
+        d, t, bend, pts, rest = _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release)
     elif uses("foot_align"):  # no lock: turn each frame's foot about its lowest point
         cast, normal, hit = ground.cast(pts[..., :2].reshape(-1, 2))
         gap = pts[..., 2] - np.where(hit, cast[:, 2], pts[..., 2].ravel()).reshape(n, 2)
@@ -141,8 +144,12 @@ def _correct_foot(j, posed, placement, stance, pts, under, ground, uses, release
     else:
         d, t = np.broadcast_to(np.eye(3), (n, 3, 3)), np.zeros((n, 3))
     pts = np.einsum("fij,fkj->fki", d, pts - ankle[:, None]) + (ankle + t)[:, None]
-    cast, _, _ = ground.cast(pts[..., :2].reshape(-1, 2))
-    lowest = (cast[:, 2].reshape(n, 2) - pts[..., 2]).max(axis=1)  # the offset putting it on the ground
+    rest = np.einsum("fij,kfj->fki", d, np.reshape(rest, (-1, n, 3)) - ankle) + (ankle + t)[:, None]
+    sole_pts = np.concatenate([pts, rest], axis=1)
+    cast, _, _ = ground.cast(sole_pts[..., :2].reshape(-1, 2), normals=False)
+    below = cast[:, 2].reshape(n, -1) - sole_pts[..., 2]
+    below[:, 2:] = np.nan_to_num(below[:, 2:], nan=-np.inf)  # no ground under the rest of the sole: no say
+    lowest = below.max(axis=1)  # the offset putting its lowest sole point on the ground
     return Foot(pts, ankle + t, d, bend, w, lowest)
 
 
@@ -174,9 +181,51 @@ def _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release)
         settle,
         balls,
     )
+    corner = None if posed.corners[j] is None else placement.to_world(bone_point(posed.rig, mats, *posed.corners[j]))
+    near = lock.ramps(stance.planted[:, j], release) > 0
+    d, t, bend = _sole_up(d, t, bend, pts, ankle, rot, balls, corner, ground, near)
     if bend is not None:
         pts = np.stack([pts[:, 0], toes.bent(pts[:, 1], balls, rot, bend)], axis=1)
-    return d, t, bend, pts
+    return d, t, bend, pts, [p for p in (corner, balls) if p is not None]
+
+
+def _sole_up(d, t, bend, pts, ankle, rot, balls, corner, ground, near):
+    """The lock's corrections (turn d, shift t, toe bend) turned and shifted where the foot is `near`
+    the ground (F,) so that no point of its sole is lower over the terrain than its lower contact
+    point, which the body height then puts on the ground: the foot rolled about its heel-toe line
+    until its heel's other corner (or None) is that high, then its toe turned about its tip until the
+    ball (the toe bone's head, or None) is, the foot following (it pivots about the ball, then the
+    toe, as the heel rises). Points with the body at height 0."""
+
+    def world(p):
+        return np.einsum("fij,fj->fi", d, p - ankle) + ankle + t
+
+    def tip():
+        return world(pts[:, 1] if bend is None else toes.bent(pts[:, 1], balls, rot, bend))
+
+    heel = world(pts[:, 0])
+    level = np.fmin(heel[:, 2] - _ground_z(ground, heel), tip()[:, 2] - _ground_z(ground, tip()))
+    level = np.where(near & np.isfinite(level), level, np.nan)  # the lower contact's height over the terrain
+
+    if corner is not None:
+        at = world(corner)
+        turn = sole.lift_corner(heel, tip(), at, _ground_z(ground, at) + level)
+        t = np.einsum("fij,fj->fi", turn, ankle + t - heel) + heel - ankle
+        d = turn @ d
+    if bend is not None:
+        ball, end = world(balls), tip()
+        axis, angle = toes.lift_ball(ball, end, _ground_z(ground, ball) + level)
+        toe_turn = axis_angle_matrix(axis, angle)
+        t = t + end + np.einsum("fij,fj->fi", toe_turn, ball - end) - ball
+        foot = d @ rot  # the foot's world rotation: the toe's turn in its own frame
+        bend = np.transpose(foot, (0, 2, 1)) @ toe_turn @ foot @ bend
+    return d, t, bend
+
+
+def _ground_z(ground, p):
+    """(N,) the terrain's height under world points (N, 3), -inf where there is none."""
+    cast, _, hit = ground.cast(p[:, :2], normals=False)
+    return np.where(hit, cast[:, 2], -np.inf)
 
 
 def _turn_feet(posed, placement, feet):

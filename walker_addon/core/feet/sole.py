@@ -76,3 +76,19 @@ def align(normal_assumed, normal_ground, weight):
     under the foot, at most ALIGN_LIMIT, scaled by `weight` (F,)."""
     axis, angle = rotation_axis_angle(rotation_between(normal_assumed, normal_ground))
     return axis_angle_matrix(axis, np.minimum(angle, ALIGN_LIMIT) * weight)
+
+
+def lift_corner(heel, tip, corner, ground_corner):
+    """(N, 3, 3) turns about each foot's heel-tip line (through the heel) that raise its heel's other
+    corner onto the ground under it (N,) where it is under it (a cross slope), by at most ALIGN_LIMIT;
+    none elsewhere. heel, tip, corner: (N, 3) world points."""
+    axis = unit(tip - heel)
+    r = corner - heel
+    r -= np.sum(r * axis, axis=1, keepdims=True) * axis  # the corner's arm about the line
+    p, q = r[:, 2], np.cross(axis, r)[:, 2]  # turned by a, its height is p cos a + q sin a
+    sink = np.maximum(ground_corner - corner[:, 2], 0.0)
+    phi = np.arctan2(q, p)
+    spread = np.arccos(np.clip((p + sink) / np.maximum(np.hypot(p, q), 1e-12), -1.0, 1.0))
+    turns = np.angle(np.exp(1j * (phi[:, None] + np.array([-1.0, 1.0]) * spread[:, None])))  # the two a, wrapped
+    angle = turns[np.arange(len(turns)), np.argmin(np.abs(turns), axis=1)]
+    return axis_angle_matrix(axis, np.where(sink > 0, np.clip(angle, -ALIGN_LIMIT, ALIGN_LIMIT), 0.0))

@@ -12,6 +12,7 @@ import re
 
 import numpy as np
 
+from ..fk import bone_point
 from ..gait import rest_height
 
 STANCE_SPEED = 0.1  # of the swing's fastest: a foot moving slower than this over the ground is in stance
@@ -80,3 +81,24 @@ def _median_per_foot(values, mask):
     return np.stack(
         [np.median(values[mask[:, j], j], axis=0) if mask[:, j].any() else np.full(3, np.nan) for j in range(2)]
     )
+
+
+ACROSS = 0.5  # |cos| under which a heel bone lies across the foot (square to its heel-toe line and to up)
+
+
+def heel_corners(rig, contacts, up):
+    """Per foot, (bone, end) of the heel's other corner, or None: the far end of the heel point's bone
+    where that bone lies across the foot at rest, flat (Rigify's heel.02, its head the heel point); `up`
+    is the world's up in armature space."""
+    rest = {b: rig.rest[b][None] for b in range(len(rig.names))}
+    out = []
+    for heel, toe in (("left_heel", "left_toe"), ("right_heel", "right_toe")):
+        bone, end = contacts[heel]
+        if end not in ("head", "tail"):
+            out.append(None)
+            continue
+        across = rig.rest[bone][:3, 1]
+        along = bone_point(rig, rest, *contacts[toe])[0] - bone_point(rig, rest, bone, end)[0]
+        cosines = np.abs([along @ across / max(np.linalg.norm(along), 1e-12), up @ across / np.linalg.norm(up)])
+        out.append((bone, "tail" if end == "head" else "head") if (cosines < ACROSS).all() else None)
+    return out

@@ -22,3 +22,11 @@ def bent(tips, balls, rot, bend):
     the foot's own frame (the foot's world rotation `rot` (F, 3, 3) maps it to the world)."""
     turn = rot @ bend @ np.transpose(rot, (0, 2, 1))
     return balls + np.einsum("fij,fj->fi", turn, tips - balls)
+
+
+def lift_ball(ball, tip, ground_ball):
+    """World axes (N, 3) and angles (N,) that turn each toe about its tip so that a ball under the
+    ground (N,) comes up onto it, the foot following (as it rolls off its toe), by at most TOE_LIMIT;
+    angle 0 where the ball is not under."""
+    axis, angle = bend_to(tip, ball, ground_ball)
+    return axis, np.where(ball[:, 2] < ground_ball, np.maximum(angle, 0.0), 0.0)

@@ -1,4 +1,5 @@
-"""Quality figures of a bake, measured against the terrain under each contact point, in millimetres."""
+"""Quality figures of a bake, measured against the terrain under each contact point (and, for the
+penetration, every point of the sole), in millimetres."""
 
 import numpy as np
 
@@ -28,13 +29,15 @@ def _height_over(balls, points, ground_z):
     return balls[..., 2] - (ground_z[:, 0::2] + u * (ground_z[:, 1::2] - ground_z[:, 0::2]))
 
 
-def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls):
+def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls, sole_gap=None):
     """The report's quality figures.
 
     points: (F, 4, 3) world heel/toe points (left heel, left toe, right heel, right toe);
     ground_z: (F, 4) terrain height under each; planted: (F, 2) bool per foot; pelvis_z: (F,) world
     height of the pelvis; hyperextended: (F, 2) bool per leg; balls: (F, 2, 3) world ball of each
-    foot, the joint whose height and speed GMD's skating ratio follows.
+    foot, the joint whose height and speed GMD's skating ratio follows; sole_gap: (F, k) height over
+    the terrain of the soles' other points (the balls, the heels' other corners; NaN over no ground),
+    which the penetration counts too.
     """
     n = len(points)
     gap = points[..., 2] - ground_z
@@ -65,8 +68,9 @@ def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls):
     skating = (contact & (speed > SKATE_SPEED) & (window > SKATE_SPEED)).any(axis=1)
 
     jerk = np.diff(pelvis_z, 3) * fps**3 if n > 3 else np.zeros(1)
+    deepest = gap.min() if sole_gap is None else min(gap.min(), np.nanmin(sole_gap, initial=np.inf))
     return {
-        "penetration_max_mm": _mm(max(0.0, -gap.min())),
+        "penetration_max_mm": _mm(max(0.0, -deepest)),
         "stance_float_max_mm": _mm(stance_gap.max()) if stance_gap.size else 0.0,
         "stance_float_median_mm": _mm(np.median(stance_gap)) if stance_gap.size else 0.0,
         "stance_drift_max_mm": _mm(max(drifts)) if drifts else 0.0,

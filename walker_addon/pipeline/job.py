@@ -13,7 +13,7 @@ from ..core.errors import WalkerError
 from ..core.feet.channels import rotation_prop
 from ..core.feet.hierarchy import chain_text, find_chains
 from ..core.feet.legs import feet_and_toes, find_legs
-from ..core.feet.soles import invented_tail, soles
+from ..core.feet.soles import heel_corners, invented_tail, soles
 from ..core.fk import armature_matrices, bone_point
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import PROPS, ROLES, Layout
@@ -105,6 +105,16 @@ class Job:
         for role, (_, toe) in zip(("left_toe", "right_toe"), feet_and_toes(self.rig, self.contacts)):
             out.append(bone_point(self.rig, mats, *((toe, "head") if toe is not None else self.contacts[role])))
         return np.stack(out, 1) @ self.upright.T
+
+    def heel_corners(self):
+        """Per foot, (bone, end) of its heel's other corner where it has one (soles.heel_corners), else None."""
+        return heel_corners(self.rig, self.contacts, np.linalg.solve(self.upright, [0.0, 0.0, 1.0]))
+
+    def sole_rest(self, mats):
+        """(F, k, 3) the points of the soles beyond heel and toe, in the upright frame: the balls
+        (job.balls) and the heels' other corners where the rig has them."""
+        corners = [bone_point(self.rig, mats, *c)[:, None] @ self.upright.T for c in self.heel_corners() if c]
+        return np.concatenate([self.balls(mats), *corners], axis=1)
 
 
 def prepare(armature, terrain, path, walks, settings=None, scene=None):

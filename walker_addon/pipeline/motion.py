@@ -8,7 +8,7 @@ import numpy as np
 
 from ..core import gait, quality
 from ..core.errors import WalkerError, frame_ranges
-from ..core.feet import plant, soles
+from ..core.feet import plant
 from ..core.grounding import ground_offsets
 from ..core.pose import blend_pose_at
 from ..core.rotations import rotation_about_z, unit
@@ -97,10 +97,7 @@ def paper(job, course, pose, g):
 
 def feet(job, course, g, placed):
     """Full mode on top of the paper's placement: the feet locked, aligned and reached by leg IK."""
-    up = np.linalg.solve(job.upright, [0.0, 0.0, 1.0])  # the world's up in armature space
-    posed = plant.Posed(
-        job.rig, job.layout, placed.pose, g.mats, job.legs, soles.heel_corners(job.rig, job.contacts, up)
-    )
+    posed = plant.Posed(job.rig, job.layout, placed.pose, g.mats, job.legs, job.heel_corners())
     settings = job.settings
     clearance = settings.swing_clearance if settings.uses("swing_clearance") else 0.0
     pose, offset, hyper = plant.plant(
@@ -118,7 +115,10 @@ def feet(job, course, g, placed):
 def _figures(job, course, points, ground_z, planted, mats, offset, hyper):
     pelvis_z = (mats[_pelvis(job)][:, :3, 3] @ job.upright.T)[:, 2] + offset
     balls = _world(job.balls(mats), course.yaw, course.pos) + UP * offset[:, None, None]
-    return quality.figures(points, ground_z, planted, job.fps, pelvis_z, hyper, balls)
+    sole = _world(job.sole_rest(mats), course.yaw, course.pos) + UP * offset[:, None, None]
+    under, _, _ = job.ground.cast(sole[..., :2].reshape(-1, 2), normals=False)
+    sole_gap = sole[..., 2] - under[:, 2].reshape(sole.shape[:2])  # NaN where there is no ground
+    return quality.figures(points, ground_z, planted, job.fps, pelvis_z, hyper, balls, sole_gap)
 
 
 def _world(up_pts, yaw, pos):

@@ -1,0 +1,87 @@
+"""The whole sole on the ground (issue 15): every point of it, not only Walker's two contact points,
+measured as Blender plays every frame of the bake against the terrain as Blender evaluates it."""
+
+import bpy
+import numpy as np
+import pytest
+from builders import bumpy, curve
+from evaluate import ground_height
+
+from walker_addon.blender import demo, retarget
+from walker_addon.pipeline import Settings, bake
+
+UNDER = 0.002  # m: a sole point may be this far under the terrain, no more
+ON_GROUND = 0.001  # m: the lower contact point of a planted foot (as tests/test_rigs.py asks)
+
+
+def _sole(ob):
+    """{label: (bone, end)}: each foot's heel corners (Rigify's heel.02 head and tail) or its heel
+    point (the demo rig's heel head), the ball (the toe bone's head) and the toe tip."""
+    out = {}
+    for side in "LR":
+        heel = f"heel.02.{side}" if f"heel.02.{side}" in ob.pose.bones else f"heel.{side}"
+        ends = ("head", "tail") if heel.startswith("heel.02") else ("head",)
+        out.update({f"{heel}:{end}": (heel, end) for end in ends})
+        out.update({f"toe.{side}:head": (f"toe.{side}", "head"), f"toe.{side}:tail": (f"toe.{side}", "tail")})
+    return out
+
+
+def _played(ob, terrain, result):
+    """(labels, frames, (F, k) heights of the sole's points over the terrain) on every frame of the bake."""
+    points = _sole(ob)
+    first, last = result.report["summary"]["frame_range"]
+    frames = np.arange(first, last + 1)
+    heights = np.empty((len(frames), len(points)))
+    for i, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f))
+        xyz = np.array([ob.matrix_world @ getattr(ob.pose.bones[b], end) for b, end in points.values()])
+        heights[i] = xyz[:, 2] - ground_height(terrain, xyz[:, :2])
+    return list(points), frames, heights
+
+
+def _assert_sole_on_or_over(ob, terrain, result):
+    labels, frames, heights = _played(ob, terrain, result)
+    for k, label in enumerate(labels):
+        worst = int(heights[:, k].argmin())
+        assert heights[worst, k] > -UNDER, (
+            f"{label} {-heights[worst, k] * 1000:.1f} mm under the terrain at frame {frames[worst]} "
+            f"({(heights[:, k] < -UNDER).sum()} of {len(frames)} frames)"
+        )
+    return labels, heights
+
+
+@pytest.fixture(scope="module")
+def metarig():
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    yield retarget.build_demo(bpy.context.scene, "rigify-metarig")
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+
+
+def test_the_metarigs_whole_sole_stays_on_the_demo_course(metarig):
+    """Toe-off pivots about the ball (the toe bends up, its tip planted), and a heel corner does not dig
+    into a cross slope: heel.02's head and tail, the ball and the tip all stay on or over the ground,
+    while the lower contact point of each planted foot stays on it."""
+    ob, terrain = metarig["armature"], metarig["terrain"]
+    result = bake(ob, terrain, metarig["path"], metarig["walks"], Settings())
+    labels, heights = _assert_sole_on_or_over(ob, terrain, result)
+    for side in "LR":
+        contacts = heights[:, [labels.index(f"heel.02.{side}:head"), labels.index(f"toe.{side}:tail")]]
+        planted = contacts.min(axis=1) < 0.01  # the foot on the ground (or meant to be)
+        assert np.abs(contacts[planted].min(axis=1)).max() < ON_GROUND
+
+
+def test_the_metarigs_whole_sole_stays_on_a_bumpy_course(metarig):
+    """The same walks over bumps, along a curving path: slopes change under each foot."""
+    ob = metarig["armature"]
+    terrain = bumpy(amp=0.15)
+    path = curve("Bumpy path", [(0, 0, 0), (4, 1, 0), (8, 4, 0), (10, 8, 0)], kind="BEZIER")
+    result = bake(ob, terrain, path, metarig["walks"], Settings(action_name="metarig_bumps"))
+    _assert_sole_on_or_over(ob, terrain, result)
+
+
+def test_the_demo_rigs_sole_stays_on_the_demo_course(clean_bpy):
+    """The demo rig has no heel corners: its heel point, ball and tip."""
+    built = demo.build_demo(bpy.context.scene)
+    ob, terrain = built["armature"], built["terrain"]
+    result = bake(ob, terrain, built["path"], built["walks"], Settings())
+    _assert_sole_on_or_over(ob, terrain, result)

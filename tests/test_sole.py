@@ -8,6 +8,8 @@ from builders import bumpy, curve
 from evaluate import ground_height
 
 from walker_addon.blender import demo, retarget
+from walker_addon.core.feet import sole, toes
+from walker_addon.core.rotations import axis_angle_matrix
 from walker_addon.pipeline import Settings, bake
 
 UNDER = 0.002  # m: a sole point may be this far under the terrain, no more
@@ -85,3 +87,22 @@ def test_the_demo_rigs_sole_stays_on_the_demo_course(clean_bpy):
     ob, terrain = built["armature"], built["terrain"]
     result = bake(ob, terrain, built["path"], built["walks"], Settings())
     _assert_sole_on_or_over(ob, terrain, result)
+
+
+def test_a_sunk_heel_corner_is_rolled_up_about_the_heel_toe_line():
+    """On arrays: the turn keeps heel and tip where they are and brings the corner up to the ground."""
+    heel, tip = np.array([[0.0, 0.0, 0.0]]), np.array([[0.03, -0.2, 0.0]])
+    corner = np.array([[0.08, 0.0, -0.009]])
+    turn = sole.lift_corner(heel, tip, corner, np.array([0.0]))
+    np.testing.assert_allclose(turn[0] @ (tip - heel)[0], (tip - heel)[0], atol=1e-12)
+    assert (turn[0] @ (corner - heel)[0])[2] == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_allclose(sole.lift_corner(heel, tip, corner, np.array([-0.01])), [np.eye(3)])  # not under
+
+
+def test_a_sunk_ball_is_lifted_by_turning_the_toe_about_its_tip():
+    """On arrays: the toe turns about its tip (upward only) until the ball is on the ground."""
+    ball, tip = np.array([[0.0, 0.0, -0.017]]), np.array([[0.0, -0.07, 0.0]])
+    axis, angle = toes.lift_ball(ball, tip, np.array([0.0]))
+    lifted = tip + axis_angle_matrix(axis, angle)[0] @ (ball - tip)[0]
+    assert angle[0] > 0 and lifted[0, 2] == pytest.approx(0.0, abs=1e-9)
+    assert toes.lift_ball(ball, tip, np.array([-0.02]))[1][0] == 0.0  # over the ground: left as it is

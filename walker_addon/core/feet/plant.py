@@ -134,7 +134,7 @@ def _correct_foot(j, posed, placement, stance, pts, under, ground, uses, release
     bend = None  # the toe bone's turn in the foot's own frame (F, 3, 3), where the rig has one
     rest = []  # the sole's points beyond heel and toe, as animated: the heel's other corner, the ball
     if uses("foot_lock") and ik:
-        d, t, bend, pts, rest = _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release)
+        d, t, bend, pts, rest = _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release, w > 0)
     elif uses("foot_align"):  # no lock: turn each frame's foot about its lowest point
         cast, normal, hit = ground.cast(pts[..., :2].reshape(-1, 2))
         gap = pts[..., 2] - np.where(hit, cast[:, 2], pts[..., 2].ravel()).reshape(n, 2)
@@ -153,8 +153,10 @@ def _correct_foot(j, posed, placement, stance, pts, under, ground, uses, release
     return Foot(pts, ankle + t, d, bend, w, lowest)
 
 
-def _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release):
-    """lock.lock's corrections of foot j (turn, shift, toe bend) and its heel and toe with the toe bent."""
+def _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release, near):
+    """lock.lock's corrections of foot j (turn, shift, toe bend), with its whole sole kept out of the
+    ground where it is `near` it (_sole_up); its heel and toe with the toe bent, and the rest of its sole
+    as animated (the heel's other corner, the ball: those the rig has, each (F, 3))."""
     leg, mats = posed.legs[j], posed.mats
     rot = unit_columns(placement.rot @ mats[leg.foot][:, :3, :3])
     balls = placement.to_world(mats[leg.toe][:, :3, 3]) if leg.toe is not None else None
@@ -182,7 +184,6 @@ def _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release)
         balls,
     )
     corner = None if posed.corners[j] is None else placement.to_world(bone_point(posed.rig, mats, *posed.corners[j]))
-    near = lock.ramps(stance.planted[:, j], release) > 0
     d, t, bend = _sole_up(d, t, bend, pts, ankle, rot, balls, corner, ground, near)
     if bend is not None:
         pts = np.stack([pts[:, 0], toes.bent(pts[:, 1], balls, rot, bend)], axis=1)
@@ -203,13 +204,13 @@ def _sole_up(d, t, bend, pts, ankle, rot, balls, corner, ground, near):
     def tip():
         return world(pts[:, 1] if bend is None else toes.bent(pts[:, 1], balls, rot, bend))
 
-    heel = world(pts[:, 0])
-    level = np.fmin(heel[:, 2] - _ground_z(ground, heel), tip()[:, 2] - _ground_z(ground, tip()))
+    heel, end = world(pts[:, 0]), tip()
+    level = np.fmin(heel[:, 2] - _ground_z(ground, heel), end[:, 2] - _ground_z(ground, end))
     level = np.where(near & np.isfinite(level), level, np.nan)  # the lower contact's height over the terrain
 
     if corner is not None:
         at = world(corner)
-        turn = sole.lift_corner(heel, tip(), at, _ground_z(ground, at) + level)
+        turn = sole.lift_corner(heel, end, at, _ground_z(ground, at) + level)
         t = np.einsum("fij,fj->fi", turn, ankle + t - heel) + heel - ankle
         d = turn @ d
     if bend is not None:

@@ -229,22 +229,24 @@ def test_a_fixed_speed_past_the_walks_play_rate_is_refused_on_uneven_ground(clea
 
 def test_a_planted_foot_the_leg_cannot_bring_down_is_refused(clean_bpy):
     """Found by fuzzing the full mode: over 6 cells of 3 m random heights the left leg cannot bring its
-    planted foot down on frame 14 (Walker's own figures say 18 mm off, as Blender plays it too). It is
-    refused before anything is written, naming the frame; accepted on purpose, it bakes with a warning."""
+    planted foot down on frame 14 (Walker's own figures say 14 mm off, as Blender plays it too; 18 mm
+    while the other foot's ball sank 33.7 mm into the ground as it rolled off its toe, before the whole
+    sole was kept out of it). It is refused before anything is written, naming the frame; accepted on
+    purpose, it bakes with a warning."""
     ob, walks = demo_rig()
     terrain = height_field({"cells": 6, "amp": 3.0, "seed": 16039, "tilt": 0.0})
     path = B.curve("Path", [(-1.0, 0.0, 0.0), (0.0, 4.0, 0.0)], "POLY")
     result = check(ob, terrain, path, walks, frame_end=32)
     assert isinstance(result, WalkerError), result
     said = str(result)
-    assert said.startswith("a planted foot is 18.2 mm off the ground on frame 14 (more than 5 mm off on frames ")
+    assert said.startswith("a planted foot is 14.1 mm off the ground on frame 14 (more than 5 mm off on frames ")
     assert said.endswith(
         "; nothing was written. The ground may be too steep or rough there for the walks: smooth it "
-        "or route the path around it, or pass --allow-ground-error 19 to accept it"
+        "or route the path around it, or pass --allow-ground-error 15 to accept it"
     )
-    result = check(ob, terrain, path, walks, worst_mm=25.0, frame_end=32, allow_ground_error=19.0)
-    assert result.report["summary"]["allowed_ground_error_mm"] == 19.0
-    assert any(w.startswith("a planted foot is 18.2 mm off") for w in result.warnings), result.warnings
+    result = check(ob, terrain, path, walks, worst_mm=25.0, frame_end=32, allow_ground_error=15.0)
+    assert result.report["summary"]["allowed_ground_error_mm"] == 15.0
+    assert any(w.startswith("a planted foot is 14.1 mm off") for w in result.warnings), result.warnings
 
 
 def demo_rig_on_flat_ground():

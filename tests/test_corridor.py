@@ -274,3 +274,28 @@ def test_where_triangles_meet_the_corridor_answers_as_the_whole_terrain(clean_bp
     np.testing.assert_array_equal(points, points_whole)
     np.testing.assert_allclose(normals, normals_whole, rtol=0, atol=1e-15)
     assert narrow.corridor is not None  # it never had to widen
+
+
+@pytest.mark.parametrize("domain", ["POINT", "FACE"])
+def test_custom_normals_on_points_or_faces_are_blenders_own(clean_bpy, domain):
+    """Custom normals stored on the points or the faces (as Geometry Nodes' Set Mesh Normal leaves them),
+    where the mesh's normals_domain says POINT or FACE as for a mesh shaded smooth or flat: the terrain
+    shades with those normals, not ones worked out from its positions, on the whole terrain and on a
+    corridor of it."""
+    terrain = B.bumpy(n=40)
+    me = terrain.data
+    normals = me.attributes.new("custom_normal", "FLOAT_VECTOR", domain)
+    tilt = np.random.default_rng(3).uniform(-0.5, 0.5, (len(normals.data), 3)) + [0.0, 0.0, 1.0]
+    normals.data.foreach_set("vector", (tilt / np.linalg.norm(tilt, axis=1, keepdims=True)).astype(np.float32).ravel())
+    assert me.normals_domain == domain
+    terrain.matrix_world = Matrix.Rotation(0.3, 4, "Z")
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    me.calc_loop_triangles()
+    loops = np.array([list(t.loops) for t in me.loop_triangles])
+    corner_verts = np.array([lp.vertex_index for lp in me.loops])
+    shaded = np.array([list(me.corner_normals[i].vector) for i in loops.ravel()]).reshape(-1, 3, 3)
+    blenders = dict(zip(map(tuple, corner_verts[loops]), shaded @ np.array(terrain.matrix_world.to_3x3()).T))
+    route = read.route(B.line(start=(-8.0, 0.0, 0.0), length=16.0), depsgraph, [])
+    for ground in (read.ground(terrain, depsgraph), read.ground(terrain, depsgraph, route, 1.0)):
+        mine = dict(zip(map(tuple, ground.tris), ground.corner_normals))
+        np.testing.assert_allclose([mine[t] for t in mine], [blenders[t] for t in mine], atol=1e-6)

@@ -438,8 +438,9 @@ def _mesh_fingerprint(me):
     read through its vertices and loops instead. A mesh shaded smooth or flat alone (`normals_domain`
     POINT or FACE) shades with normals its positions and faces give, worked out for the corridor's
     faces alone (_shading): asking Blender for them would work them out over the whole mesh. Only a
-    mesh with sharp edges, some faces flat or custom normals (domain CORNER) has its corner normals
-    read; the others' are empty.
+    mesh with sharp edges, some faces flat, ngons or custom normals (on any domain: Set Mesh Normal
+    stores them on points or faces too, where `normals_domain` says POINT or FACE) has its corner
+    normals read; the others' are empty.
     """
     pos = _bulk(
         me,
@@ -455,8 +456,9 @@ def _mesh_fingerprint(me):
     )
     starts = np.empty(len(me.polygons), dtype=np.int32)
     me.polygons.foreach_get("loop_start", starts)
-    ngons = (np.diff(np.r_[starts, len(corners)]) > 4).any()
-    domain = "CORNER" if ngons else me.normals_domain  # Newell's normal of an ngon is Blender's to give
+    ngons = (np.diff(np.r_[starts, len(corners)]) > 4).any()  # Newell's normal of an ngon is Blender's to give
+    custom = "custom_normal" in me.attributes  # normals set, not worked out from the positions
+    domain = "CORNER" if ngons or custom else me.normals_domain
     normals = np.empty(len(me.corner_normals) * 3 if domain == "CORNER" else 0, dtype=np.float32)
     if domain == "CORNER":  # flat faces beside smooth ones, sharp edges, custom normals: Blender's own
         me.corner_normals.foreach_get("vector", normals)

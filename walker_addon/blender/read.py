@@ -274,15 +274,17 @@ def check_keys(action, role, curves):
         for fc, at, n in zip(fcurves, starts, sizes):
             fc.keyframe_points.foreach_get(prop, got[prop][at : at + n])
         bad[prop] = ~(np.abs(got[prop]) <= MAX_TRANSFORM)  # NaN compares false
-    if not any(flags.any() for flags in bad.values()):
+    anywhere = np.logical_or.reduce(list(bad.values()))
+    if not anywhere.any():
         return
-    c = min(int(np.flatnonzero(np.logical_or.reduceat(flags, starts))[0]) for flags in bad.values() if flags.any())
-    prop = next(p for p in KEY_PARTS if bad[p][starts[c] : starts[c] + sizes[c]].any())
-    at = starts[c] + int(np.flatnonzero(bad[prop][starts[c] : starts[c] + sizes[c]])[0])
+    c = int(np.searchsorted(starts, np.argmax(anywhere), side="right")) - 1  # the first channel with one
+    span = slice(starts[c], starts[c] + sizes[c])
+    prop = next(p for p in KEY_PARTS if bad[p][span].any())  # in it, its keys before its handles
+    at = starts[c] + int(np.argmax(bad[prop][span]))
     fc = fcurves[c]
     raise WalkerError(
         f"Action '{action.name}' ({role} walk) has a {KEY_PARTS[prop]} of {got[prop][at]:g} at frame "
-        f"{got['co'][starts[c] + (at - starts[c]) // 2 * 2]:g} in {fc.data_path}[{fc.array_index}]; Walker takes "
+        f"{got['co'][at // 2 * 2]:g} in {fc.data_path}[{fc.array_index}]; Walker takes "  # (x, y) pairs
         f"keys and handles within ±{MAX_TRANSFORM:g}: fix or delete that key"
     )
 

@@ -17,6 +17,8 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
+from . import actions, demo
+
 # Each generated rig's control with the metarig bone whose ORG- twin it places, in groups set in
 # order: a control's parents before it, each group evaluated by Blender before the next is set. The
 # body's, then each leg's by its mode (IK_FK 0 or 1 on thigh_parent), per side (".L", ".R").
@@ -77,11 +79,7 @@ def generate(metarig):
     """The rig Rigify generates from `metarig` (Generate Rig), its arms in FK. The metarig is
     posed at rest for it: Rigify builds some DEF- bones' rest from the metarig's pose (a walk playing
     on it moves the legs' DEF- bones off their ORG- bones)."""
-    view_layer = bpy.context.view_layer
-    for other in view_layer.objects:
-        other.select_set(False)
-    view_layer.objects.active = metarig
-    metarig.select_set(True)
+    demo.make_active(metarig)  # Generate Rig generates from the active metarig
     with _posed_at_rest(metarig), rigify_enabled():
         bpy.ops.pose.rigify_generate()
         rig = metarig.data.rigify_target_rig  # a property of Rigify's, gone once it is disabled
@@ -109,8 +107,6 @@ def set_modes(rig, limb, modes):
 @contextmanager
 def _posed_at_rest(ob):
     """`ob` playing no Action and posed at rest over the block, then as it was."""
-    from . import actions
-
     played = ob.animation_data.action if ob.animation_data else None
     slot = ob.animation_data.action_slot if played else None
     poses = {pb.name: pb.matrix_basis.copy() for pb in ob.pose.bones}
@@ -133,8 +129,6 @@ def walks_on_controls(metarig, rig, walks, legs=None, suffix=""):
     `legs` ({"L": "IK" | "FK", "R": ...}; IK by default), set on the rig too, so that as Blender plays it
     the rig's ORG- bones stand where the metarig's bones do. Each Action is named after the rig and the
     walk, with `suffix` after. The metarig is left playing what it played, the scene on its frame."""
-    from . import actions, demo
-
     legs = legs or {"L": "IK", "R": "IK"}
     groups = controls(legs)
     played = metarig.animation_data.action if metarig.animation_data else None

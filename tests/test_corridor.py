@@ -217,6 +217,17 @@ def test_a_path_beside_the_terrain_is_refused_as_before(clean_bpy):
     assert set(bpy.data.actions) == before
 
 
+def _blenders_normals(ob):
+    """{vertex indices of a triangle: (3, 3) world normals its corners shade with}, as Blender gives them,
+    of `ob`'s mesh (no modifiers), turned by its world matrix (a rotation)."""
+    me = ob.data
+    me.calc_loop_triangles()
+    loops = np.array([list(t.loops) for t in me.loop_triangles])
+    corner_verts = np.array([lp.vertex_index for lp in me.loops])
+    normals = np.array([list(me.corner_normals[i].vector) for i in loops.ravel()]).reshape(-1, 3, 3)
+    return dict(zip(map(tuple, corner_verts[loops]), normals @ np.array(ob.matrix_world.to_3x3()).T))
+
+
 @pytest.mark.parametrize("shading", ["smooth", "flat"])
 def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
     """A connected, uneven, jittered grid of quads with every third one split in two (so vertices
@@ -245,11 +256,7 @@ def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
     assert me.normals_domain == ("POINT" if shading == "smooth" else "FACE")
     depsgraph = bpy.context.evaluated_depsgraph_get()
     path = B.line(start=(18.0, 28.0, 0.0), length=12.0)
-    me.calc_loop_triangles()
-    loops = np.array([list(t.loops) for t in me.loop_triangles])
-    corner_verts = np.array([lp.vertex_index for lp in me.loops])
-    normals = np.array([list(me.corner_normals[i].vector) for i in loops.ravel()]).reshape(-1, 3, 3)
-    blenders = dict(zip(map(tuple, corner_verts[loops]), normals @ np.array(ob.matrix_world.to_3x3()).T))
+    blenders = _blenders_normals(ob)
     for ground in (read.ground(ob, depsgraph), read.ground(ob, depsgraph, read.route(path, depsgraph, []), 1.0)):
         mine = dict(zip(map(tuple, ground.tris), ground.corner_normals))
         assert set(mine) <= set(blenders)
@@ -290,11 +297,7 @@ def test_custom_normals_on_points_or_faces_are_blenders_own(clean_bpy, domain):
     assert me.normals_domain == domain
     terrain.matrix_world = Matrix.Rotation(0.3, 4, "Z")
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    me.calc_loop_triangles()
-    loops = np.array([list(t.loops) for t in me.loop_triangles])
-    corner_verts = np.array([lp.vertex_index for lp in me.loops])
-    shaded = np.array([list(me.corner_normals[i].vector) for i in loops.ravel()]).reshape(-1, 3, 3)
-    blenders = dict(zip(map(tuple, corner_verts[loops]), shaded @ np.array(terrain.matrix_world.to_3x3()).T))
+    blenders = _blenders_normals(terrain)
     route = read.route(B.line(start=(-8.0, 0.0, 0.0), length=16.0), depsgraph, [])
     for ground in (read.ground(terrain, depsgraph), read.ground(terrain, depsgraph, route, 1.0)):
         mine = dict(zip(map(tuple, ground.tris), ground.corner_normals))

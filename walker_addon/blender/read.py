@@ -274,15 +274,17 @@ def check_keys(action, role, curves):
         for fc, at, n in zip(fcurves, starts, sizes):
             fc.keyframe_points.foreach_get(prop, got[prop][at : at + n])
         bad[prop] = ~(np.abs(got[prop]) <= MAX_TRANSFORM)  # NaN compares false
-    if not any(flags.any() for flags in bad.values()):
+    anywhere = np.logical_or.reduce(list(bad.values()))
+    if not anywhere.any():
         return
-    c = min(int(np.flatnonzero(np.logical_or.reduceat(flags, starts))[0]) for flags in bad.values() if flags.any())
-    prop = next(p for p in KEY_PARTS if bad[p][starts[c] : starts[c] + sizes[c]].any())
-    at = starts[c] + int(np.flatnonzero(bad[prop][starts[c] : starts[c] + sizes[c]])[0])
+    c = int(np.searchsorted(starts, np.argmax(anywhere), side="right")) - 1  # the first channel with one
+    span = slice(starts[c], starts[c] + sizes[c])
+    prop = next(p for p in KEY_PARTS if bad[p][span].any())  # in it, its keys before its handles
+    at = starts[c] + int(np.argmax(bad[prop][span]))
     fc = fcurves[c]
     raise WalkerError(
         f"Action '{action.name}' ({role} walk) has a {KEY_PARTS[prop]} of {got[prop][at]:g} at frame "
-        f"{got['co'][starts[c] + (at - starts[c]) // 2 * 2]:g} in {fc.data_path}[{fc.array_index}]; Walker takes "
+        f"{got['co'][at // 2 * 2]:g} in {fc.data_path}[{fc.array_index}]; Walker takes "  # (x, y) pairs
         f"keys and handles within ±{MAX_TRANSFORM:g}: fix or delete that key"
     )
 
@@ -438,8 +440,9 @@ def _mesh_fingerprint(me):
     read through its vertices and loops instead. A mesh shaded smooth or flat alone (`normals_domain`
     POINT or FACE) shades with normals its positions and faces give, worked out for the corridor's
     faces alone (_shading): asking Blender for them would work them out over the whole mesh. Only a
-    mesh with sharp edges, some faces flat or custom normals (domain CORNER) has its corner normals
-    read; the others' are empty.
+    mesh with sharp edges, some faces flat, ngons or custom normals (on any domain: Set Mesh Normal
+    stores them on points or faces too, where `normals_domain` says POINT or FACE) has its corner
+    normals read; the others' are empty.
     """
     pos = _bulk(
         me,
@@ -455,8 +458,9 @@ def _mesh_fingerprint(me):
     )
     starts = np.empty(len(me.polygons), dtype=np.int32)
     me.polygons.foreach_get("loop_start", starts)
-    ngons = (np.diff(np.r_[starts, len(corners)]) > 4).any()
-    domain = "CORNER" if ngons else me.normals_domain  # Newell's normal of an ngon is Blender's to give
+    ngons = (np.diff(np.r_[starts, len(corners)]) > 4).any()  # Newell's normal of an ngon is Blender's to give
+    custom = "custom_normal" in me.attributes  # normals set, not worked out from the positions
+    domain = "CORNER" if ngons or custom else me.normals_domain
     normals = np.empty(len(me.corner_normals) * 3 if domain == "CORNER" else 0, dtype=np.float32)
     if domain == "CORNER":  # flat faces beside smooth ones, sharp edges, custom normals: Blender's own
         me.corner_normals.foreach_get("vector", normals)

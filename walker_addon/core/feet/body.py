@@ -38,7 +38,10 @@ def body_height(planted_gap, reach_excess, sigma):
     frames = np.arange(len(need))
     need = np.interp(frames, frames[known], need[known])
     z = gaussian(need, sigma)
-    if reach_excess is not None:
-        # A running max as wide as the smoothing kernel, so the smoothed lowering meets every frame's need.
-        z -= gaussian(running_max(reach_excess, int(np.ceil(3 * sigma))), sigma)
-    return z
+    return z if reach_excess is None else lowered(z, reach_excess, sigma)
+
+
+def lowered(z, excess, sigma):
+    """Body heights z (F,) brought down by each frame's excess (F,), damped as body_height damps."""
+    # A running max as wide as the smoothing kernel, so the smoothed lowering meets every frame's need.
+    return z - gaussian(running_max(excess, int(np.ceil(3 * sigma))), sigma)

@@ -85,8 +85,9 @@ def place_knee(hip, target, l1, l2, bend, reach):
     return hip + direction * a[..., None] + bend * h[..., None], hip + direction * dc[..., None], d
 
 
-def reach_excess(hip, targets, lengths, planted):
-    """(F,) how far the body must come down for every planted foot's ankle target to be in reach.
+def reach_excess(hip, targets, lengths, most):
+    """(F,) how far the body must come down for every foot's ankle target to be in reach, each foot
+    asking at most `most` (F, 2) of it (inf for a planted foot, 0 for one that asks nothing).
 
     hip, targets: (F, 2, 3) world positions with the body at its current height; lengths (F, 2).
     """
@@ -94,7 +95,7 @@ def reach_excess(hip, targets, lengths, planted):
     longest = lengths * REACH
     dz_max = np.sqrt(np.maximum(longest**2 - dxy**2, 0.0))
     excess = (hip[..., 2] - targets[..., 2]) - dz_max
-    return np.where(planted, np.maximum(excess, 0.0), 0.0).max(axis=1)
+    return np.clip(excess, 0.0, most).max(axis=1)
 
 
 def within_reach(hip, targets, lengths, planted):

@@ -25,6 +25,19 @@ def ramps(mask, length):
     return w
 
 
+def landing(planted, height, length):
+    """(F,) the walk's height over its own ground on each stance's first frame (height: (F,); 0 where
+    it is under it), eased in over the `length` frames before it as `ramps` eases (to 1 at the strike),
+    0 elsewhere. Taken off the swing's height, it brings the foot down onto the ground as the walk
+    brings it: a foot the walk still holds up to gait.PLANTED_HEIGHT at its strike, which full mode
+    puts on the ground there, would otherwise drop all of that in one frame."""
+    n = len(planted)
+    f = np.arange(n)
+    strike = np.flip(np.minimum.accumulate(np.flip(np.where(planted, f, n))))  # the next stance's first frame
+    x = smoothstep(np.clip(1 - (strike - f) / (length + 1), 0.0, 1.0))
+    return np.where(~planted & (strike < n), np.maximum(height[np.minimum(strike, n - 1)], 0.0) * x, 0.0)
+
+
 def _runs(mask, s, e):
     """The longest run of True in mask[s:e + 1], as absolute (start, end), or None."""
     runs = [(a + s, b + s) for a, b in intervals(mask[s : e + 1])]

@@ -66,8 +66,9 @@ class Stance:
 @dataclass
 class Foot:
     """One foot corrected in the world: its heel and toe (F, 2, 3) and ankle (F, 3) moved, the turn
-    (F, 3, 3) about the ankle, the toe bone's bend (or None), the stance's ease-in/out weight (F,) and
-    the body offset (F,) that puts its lowest point on the ground."""
+    (F, 3, 3) about the ankle, the toe bone's bend (or None), the stance's ease-in/out weight (F,), the
+    body offset (F,) that puts its lowest point on the ground, and the height (F,) taken off its swing
+    as it comes down to a strike (lock.landing)."""
 
     points: np.ndarray
     ankle: np.ndarray
@@ -75,6 +76,7 @@ class Foot:
     bend: np.ndarray | None
     weight: np.ndarray
     lowest: np.ndarray
+    landing: np.ndarray
 
 
 def plant(posed, placement, stance, points0, ground_z, ground, uses, fps, clearance):
@@ -150,7 +152,8 @@ def _correct_foot(j, posed, placement, stance, pts, under, ground, uses, release
     below = cast[:, 2].reshape(n, -1) - sole_pts[..., 2]
     below[:, 2:] = np.nan_to_num(below[:, 2:], nan=-np.inf)  # no ground under the rest of the sole: no say
     lowest = below.max(axis=1)  # the offset putting its lowest sole point on the ground
-    return Foot(pts, ankle + t, d, bend, w, lowest)
+    landing = lock.landing(stance.planted[:, j], stance.clearance[:, j], release)
+    return Foot(pts, ankle + t, d, bend, w, lowest, landing)
 
 
 def _lock(j, posed, placement, stance, pts, ankle, under, ground, uses, release, near):
@@ -259,8 +262,9 @@ def _swing_rise(stance, feet, ground, clearance):
 
 def _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground, rise):
     """(body height, world ankle goals (F, 2, 3)): the body lowered where a planted foot is out of
-    reach (crouching by at most body.LOWEST of the leg), and a lock the leg still cannot hold slid
-    toward the hip and put down again on the ground there."""
+    reach, and where a landing foot is, by at most its landing (crouching by at most body.LOWEST of
+    the leg), and a lock the leg still cannot hold slid toward the hip and put down again on the
+    ground there."""
     mats, legs = posed.mats, posed.legs
     joints = [[placement.to_world(mats[b][:, :3, 3]) for b in (leg.thigh, leg.shin, leg.foot)] for leg in legs]
     hips = np.stack([hip for hip, _, _ in joints], axis=1)
@@ -268,9 +272,18 @@ def _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground, rise):
         [np.linalg.norm(knee - hip, axis=1) + np.linalg.norm(ankle - knee, axis=1) for hip, knee, ankle in joints],
         axis=1,
     )
-    excess = reach_excess(hips + UP * z[:, None, None], _targets(stance, feet, z, rise), lengths, stance.planted)
+    lowest = body.LOWEST * lengths.min(axis=1)
+    planted = np.where(stance.planted, np.inf, 0.0)
+    excess = reach_excess(hips + UP * z[:, None, None], _targets(stance, feet, z, rise), lengths, planted)
     if excess.any():
-        z = body.body_height(need, np.minimum(excess, body.LOWEST * lengths.min(axis=1)), sigma)
+        z = body.body_height(need, np.minimum(excess, lowest), sigma)
+    # Then each landing foot, on the body lowered for the planted ones, asks it further down by at most
+    # what its landing takes off its swing: a leg too short to bring it down would drop it on its strike.
+    landing = np.where(stance.planted, 0.0, np.stack([foot.landing for foot in feet], axis=1))
+    more = reach_excess(hips + UP * z[:, None, None], _targets(stance, feet, z, rise), lengths, landing)
+    if more.any():
+        crouched = body.body_height(need, None, sigma) - z
+        z = body.lowered(z, np.minimum(more, np.maximum(lowest - crouched, 0.0)), sigma)
     wanted = _targets(stance, feet, z, rise)
     goal, slides = within_reach(hips + UP * z[:, None, None], wanted, lengths, stance.planted)
     for j in range(2):
@@ -281,13 +294,16 @@ def _ankle_goals(posed, placement, stance, feet, need, z, sigma, ground, rise):
 
 def _targets(stance, feet, z, rise):
     """World ankle targets (F, 2, 3): planted feet onto the ground, swinging ones at least as high over
-    the terrain as the walk swings them over its own ground, and eased from the ground to where the
-    body carries them as the stance's correction eases out (never below that clearance, so a foot
-    leaving the ground does not drag along it); and no lower than `rise` (_swing_rise) puts them."""
+    the terrain as the walk swings them over its own ground, less the height it still has at the
+    coming strike, eased in before it (foot.landing: the foot comes down onto the ground as the walk
+    brings it down, never below the ground), and eased from the ground to where the body carries them
+    as the stance's correction eases out (never below that clearance, so a foot leaving the ground does
+    not drag along it); and no lower than `rise` (_swing_rise) puts them."""
     out = []
     for j, foot in enumerate(feet):
         land = foot.lowest - z  # moves the foot's lowest point onto the ground
-        gap = np.maximum(stance.clearance[:, j], (1 - foot.weight) * -land)
+        walk = stance.clearance[:, j]
+        gap = np.maximum(np.minimum(walk, np.maximum(walk - foot.landing, 0.0)), (1 - foot.weight) * -land)
         lift = land + np.where(stance.planted[:, j], 0.0, gap)
         if rise is not None:
             lift = np.maximum(lift, rise[:, j] - z)

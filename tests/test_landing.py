@@ -12,6 +12,7 @@ import pytest
 from evaluate import contact_points, gaps
 
 from walker_addon.blender import actions
+from walker_addon.core.feet import lock
 from walker_addon.core.runs import intervals
 from walker_addon.pipeline import Settings, bake
 
@@ -65,3 +66,13 @@ def test_a_foot_comes_down_onto_its_strike_as_the_walk_brings_it_down(clean_bpy,
         onto,
         walk_fall,
     )  # 52 mm on old main: the 25 mm the walk has left at its strike dropped at once
+
+
+def test_the_landing_eases_in_the_walks_height_at_its_strike():
+    planted = np.array([1, 0, 0, 0, 0, 0, 1, 1, 0, 0, 1], dtype=bool)
+    height = np.array([0.0, 0.09, 0.08, 0.06, 0.04, 0.03, 0.02, 0.0, 0.05, 0.03, -0.01])
+    got = lock.landing(planted, height, 2)
+    x = lock.smoothstep(np.array([1 / 3, 2 / 3]))
+    assert np.allclose(got[[4, 5]], 0.02 * x)  # the two frames before the strike at 6 ease in its 2 cm
+    assert np.all(got[[0, 1, 2, 3, 6, 7]] == 0)  # none while planted, nor further ahead of the strike
+    assert np.all(got[[8, 9]] == 0)  # a walk under its ground at its strike has nothing to take off

@@ -112,7 +112,7 @@ class Job:
 
     def sole_rest(self, mats):
         """(F, k, 3) the points of the soles beyond heel and toe, in the upright frame: the balls
-        (job.balls) and the heels' other corners where the rig has them."""
+        (job.balls, first, in foot order) and the heels' other corners where the rig has them."""
         corners = [bone_point(self.rig, mats, *c)[:, None] @ self.upright.T for c in self.heel_corners() if c]
         return np.concatenate([self.balls(mats), *corners], axis=1)
 

@@ -114,10 +114,10 @@ def feet(job, course, g, placed):
 
 def _figures(job, course, points, ground_z, planted, mats, offset, hyper):
     pelvis_z = (mats[_pelvis(job)][:, :3, 3] @ job.upright.T)[:, 2] + offset
-    balls = _world(job.balls(mats), course.yaw, course.pos) + UP * offset[:, None, None]
     sole = _world(job.sole_rest(mats), course.yaw, course.pos) + UP * offset[:, None, None]
     under, _, _ = job.ground.cast(sole[..., :2].reshape(-1, 2), normals=False)
     sole_gap = sole[..., 2] - under[:, 2].reshape(sole.shape[:2])  # NaN where there is no ground
+    balls = sole[:, :2]  # sole_rest's first two points are job.balls
     return quality.figures(points, ground_z, planted, job.fps, pelvis_z, hyper, balls, sole_gap)
 
 

@@ -90,7 +90,7 @@ def heel_corners(rig, contacts, up):
     """Per foot, (bone, end) of the heel's other corner, or None: the far end of the heel point's bone
     where that bone lies across the foot at rest, flat (Rigify's heel.02, its head the heel point); `up`
     is the world's up in armature space."""
-    rest = {b: rig.rest[b][None] for b in range(len(rig.names))}
+    rest = rig.rest[:, None]  # the bones' rest matrices as one frame of FK
     out = []
     for heel, toe in (("left_heel", "left_toe"), ("right_heel", "right_toe")):
         bone, end = contacts[heel]

@@ -132,6 +132,19 @@ def test_a_feet_setting_change_keeps_the_course_and_equals_its_bake(scene):
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
 
 
+def test_a_swing_clearance_change_keeps_the_course(scene):
+    """The swing clearance is read in the feet stage alone: a change re-places the feet on the course kept."""
+    ob = demo()
+    ob.walker.live = True
+    scene.frame_set(30)
+    kept = live._previews[ob.session_uid].course
+    ob.walker.swing_clearance = 0.1
+    scene.frame_set(31)
+    preview = live._previews[ob.session_uid]
+    assert preview.inputs.settings.swing_clearance == pytest.approx(0.1) and preview.course is kept
+    ob.walker.live = False
+
+
 def test_a_walk_key_edit_is_followed(scene):
     ob = demo()
     ob.walker.live = True

@@ -18,7 +18,7 @@ from .job import prepare
 from .settings import FEET, Settings
 
 UNSEEN = ("action_name", "replace", "verify")  # settings of the writing alone: the preview does not change
-KEEPS_COURSE = (*FEET, "allow_ground_error", *UNSEEN)  # settings read after the course: a change keeps it
+KEEPS_COURSE = (*FEET, "swing_clearance", "allow_ground_error", *UNSEEN)  # read after the course: a change keeps it
 _DEFAULT = Settings()
 REFRESH = {"OBJECT"}  # enough for the pose too (its geometry, "DATA", costs a quarter more), measured on 4.5-5.3
 

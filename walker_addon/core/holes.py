@@ -5,6 +5,7 @@ from mathutils import Vector
 from mathutils.kdtree import KDTree
 
 from .errors import WalkerError
+from .runs import last_true, next_true
 
 
 class HeldGround:
@@ -24,9 +25,7 @@ class HeldGround:
                 f"move the path over the terrain"
             )
         self.base = ground
-        idx = np.arange(len(hit))
-        last = np.maximum.accumulate(np.where(hit, idx, -1))
-        first = np.flip(np.minimum.accumulate(np.flip(np.where(hit, idx, len(hit)))))
+        last, first = last_true(hit), next_true(hit)
         self.held = np.where(last >= 0, last, first)  # per route sample: the ground sample it holds
         self.point, self.normal = grid.ground, grid.normal
         self._near = KDTree(len(hit))

@@ -9,6 +9,7 @@ bump or a step's edge between two frames; stance is untouched (docs/method.md eq
 
 import numpy as np
 
+from ..runs import last_true, next_true
 from .lock import smoothstep
 
 EASE = 0.2  # of a swing: the clearance eases in over its first 20 % and out over its last
@@ -24,8 +25,7 @@ def floor(planted, clearance):
     not baked), and eased at the other as the longest whole swing of the bake is (n at least its)."""
     n_frames = len(planted)
     f = np.arange(n_frames)[:, None]
-    lift = np.maximum.accumulate(np.where(planted, f, -1), axis=0)  # the last planted frame so far
-    strike = np.flip(np.minimum.accumulate(np.flip(np.where(planted, f, n_frames), 0), axis=0), 0)
+    lift, strike = last_true(planted), next_true(planted)  # the last planted frame so far, the next one
     n = strike - lift
     whole = ~planted & (lift >= 0) & (strike < n_frames)
     span = EASE * np.where(whole, n, np.maximum(n, n[whole].max(initial=0)))

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..rotations import axis_angle_matrix, rotation_axis_angle, rotation_between
-from ..runs import intervals
+from ..runs import intervals, next_true
 from . import toes
 
 SETTLE = 0.5  # of the ease-in before a strike: the last part, over which a landing foot slows to rest
@@ -33,7 +33,7 @@ def landing(planted, height, length):
     puts on the ground there, would otherwise drop all of that in one frame."""
     n = len(planted)
     f = np.arange(n)
-    strike = np.flip(np.minimum.accumulate(np.flip(np.where(planted, f, n))))  # the next stance's first frame
+    strike = next_true(planted)  # the next stance's first frame
     x = smoothstep(np.clip(1 - (strike - f) / (length + 1), 0.0, 1.0))
     return np.where(~planted & (strike < n), np.maximum(height[np.minimum(strike, n - 1)], 0.0) * x, 0.0)
 

@@ -8,7 +8,7 @@ follows the lowest planted foot, damped, and lowered where a leg would otherwise
 the IK, a swinging foot's sole is also kept a clearance over the terrain under it (feet.swing).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,7 +32,7 @@ class Posed:
     pose: np.ndarray
     mats: dict
     legs: list
-    corners: list = field(default_factory=lambda: [None, None])  # per foot soles.heel_corners' (bone, end)
+    corners: list  # per foot soles.heel_corners' (bone, end), or None
 
 
 @dataclass
@@ -315,7 +315,7 @@ def _put_down(goal, wanted, slid, j, foot, ground):
     """Foot j, slid on frames `slid`, put down again on the ground where it slid to (goal, in place)."""
     shift = np.column_stack([goal[slid, j, :2] - wanted[slid, j, :2], np.zeros(slid.sum())])
     pts = foot.points[slid] + shift[:, None]
-    cast, _, hit = ground.cast(pts[..., :2].reshape(-1, 2))
+    cast, _, hit = ground.cast(pts[..., :2].reshape(-1, 2), normals=False)
     top = (goal[slid, j, 2] - foot.ankle[slid, 2])[:, None]  # how far the foot was raised
     drop = np.where(hit, cast[:, 2], -np.inf).reshape(-1, 2) - (pts[..., 2] + top)
     goal[slid, j, 2] += np.where(np.isfinite(drop.max(axis=1)), drop.max(axis=1), 0.0)

@@ -16,6 +16,13 @@ CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of c
 CELLS_ACROSS = 8  # cells across a corridor's half width: finer hugs the route closer, with fewer triangles
 
 
+def heights(ground, xy):
+    """The terrain's height under points xy (..., 2), in their shape, -inf where there is none; `ground`
+    is a Ground or anything that casts as it does (holes.HeldGround)."""
+    cast, _, hit = ground.cast(np.reshape(xy, (-1, 2)), normals=False)
+    return np.where(hit, cast[:, 2], -np.inf).reshape(np.shape(xy)[:-1])
+
+
 class Corridor:
     """The ground a walker on a route can touch: the cells of an XY grid within `half_width` of it.
 

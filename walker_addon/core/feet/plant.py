@@ -14,6 +14,7 @@ import numpy as np
 
 from ..fk import bone_point
 from ..rotations import axis_angle_matrix, inverse3, unit, unit_columns
+from ..terrain import heights
 from . import body, lock, sole, swing, toes
 from .channels import local_rotation, write_rotation
 from .legs import hyperextended, knee_bend, reach_excess, solve_leg, within_reach
@@ -208,28 +209,22 @@ def _sole_up(d, t, bend, pts, ankle, rot, balls, corner, ground, near):
         return world(pts[:, 1] if bend is None else toes.bent(pts[:, 1], balls, rot, bend))
 
     heel, end = world(pts[:, 0]), tip()
-    level = np.fmin(heel[:, 2] - _ground_z(ground, heel), end[:, 2] - _ground_z(ground, end))
+    level = np.fmin(heel[:, 2] - heights(ground, heel[:, :2]), end[:, 2] - heights(ground, end[:, :2]))
     level = np.where(near & np.isfinite(level), level, np.nan)  # the lower contact's height over the terrain
 
     if corner is not None:
         at = world(corner)
-        turn = sole.lift_corner(heel, end, at, _ground_z(ground, at) + level)
+        turn = sole.lift_corner(heel, end, at, heights(ground, at[:, :2]) + level)
         t = np.einsum("fij,fj->fi", turn, ankle + t - heel) + heel - ankle
         d = turn @ d
     if bend is not None:
         ball, end = world(balls), tip()
-        axis, angle = toes.lift_ball(ball, end, _ground_z(ground, ball) + level)
+        axis, angle = toes.lift_ball(ball, end, heights(ground, ball[:, :2]) + level)
         toe_turn = axis_angle_matrix(axis, angle)
         t = t + end + np.einsum("fij,fj->fi", toe_turn, ball - end) - ball
         foot = d @ rot  # the foot's world rotation: the toe's turn in its own frame
         bend = np.transpose(foot, (0, 2, 1)) @ toe_turn @ foot @ bend
     return d, t, bend
-
-
-def _ground_z(ground, p):
-    """(N,) the terrain's height under world points (N, 3), -inf where there is none."""
-    cast, _, hit = ground.cast(p[:, :2], normals=False)
-    return np.where(hit, cast[:, 2], -np.inf)
 
 
 def _turn_feet(posed, placement, feet):
@@ -315,9 +310,8 @@ def _put_down(goal, wanted, slid, j, foot, ground):
     """Foot j, slid on frames `slid`, put down again on the ground where it slid to (goal, in place)."""
     shift = np.column_stack([goal[slid, j, :2] - wanted[slid, j, :2], np.zeros(slid.sum())])
     pts = foot.points[slid] + shift[:, None]
-    cast, _, hit = ground.cast(pts[..., :2].reshape(-1, 2), normals=False)
     top = (goal[slid, j, 2] - foot.ankle[slid, 2])[:, None]  # how far the foot was raised
-    drop = np.where(hit, cast[:, 2], -np.inf).reshape(-1, 2) - (pts[..., 2] + top)
+    drop = heights(ground, pts[..., :2]) - (pts[..., 2] + top)
     goal[slid, j, 2] += np.where(np.isfinite(drop.max(axis=1)), drop.max(axis=1), 0.0)
 
 

@@ -10,6 +10,7 @@ bump or a step's edge between two frames; stance is untouched (docs/method.md eq
 import numpy as np
 
 from ..runs import last_true, next_true
+from ..terrain import heights
 from .lock import smoothstep
 
 EASE = 0.2  # of a swing: the clearance eases in over its first 20 % and out over its last
@@ -43,6 +44,4 @@ def ahead(points, ground):
     the terrain under where it is on the next frame (on the last frame, under itself): the ground it
     moves onto; -inf where there is none."""
     nxt = np.concatenate([points[1:], points[-1:]])
-    cast, _, hit = ground.cast(nxt[..., :2].reshape(-1, 2), normals=False)
-    under = np.where(hit, cast[:, 2], -np.inf).reshape(points.shape[:2])
-    return (under - points[..., 2]).max(axis=1)
+    return (heights(ground, nxt[..., :2]) - points[..., 2]).max(axis=1)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..blender import read
+from ..blender import driven, read
 from ..choices import AXES, HOLES, ROOT_MOTION, VERIFY
 from ..core import gait, names, sync
 from ..core.errors import WalkerError
@@ -18,6 +18,7 @@ from ..core.fk import armature_matrices, bone_point
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import PROPS, ROLES, Layout
 from ..core.rotations import unit
+from .drive import read_walks as drive_walks
 from .settings import Settings
 
 CORRIDOR_MARGIN = 0.5  # metres of ground past the walks' reach: a foot locked on a turn, the body's lean
@@ -47,6 +48,7 @@ class Job:
     f0: int
     warnings: list
     root: int | None = None  # with --root-motion bone, the top-level bone that carries the travel
+    driven: object = None  # for a rig driven by controls, drive.Driven: `rig` is then its skeleton
     warps: list = field(default_factory=lambda: [None] * len(ROLES))  # per walk its phase map's knots, eq. 9c
     sampled: dict = field(default_factory=dict, repr=False)  # phases' bytes -> job.sample's arrays
     samplers: dict = field(default_factory=dict, repr=False)  # role -> its walk's read.CurveSampler
@@ -69,19 +71,23 @@ class Job:
         cycles.measure has brought it in step (eq. 9c), else the same phases."""
         return np.array([phase if knots is None else sync.warp(phase, knots) for knots in self.warps])
 
-    def sample(self, phase):
+    def sample(self, phase, layout=None, samplers=None):
         """(5, n, width) walk samples at the flat walk's phases, each walk at its own phase
         (walk_phases), and the (5, width) keyed masks (fresh copies: the walks are evaluated once per
         set of phases, as strides and warnings ask for the same ones). A walk left out holds the flat
-        walk's samples in its place, which its weight of 0 leaves out of every blend (Course.weights)."""
+        walk's samples in its place, which its weight of 0 leaves out of every blend (Course.weights).
+        In the job's own layout from its walks' samplers, or in `layout` from `samplers` {role: sampler}."""
+        layout = layout or self.layout
         phases = self.walk_phases(np.asarray(phase, dtype=float))
-        key = phases.tobytes()
+        key = (id(layout), phases.tobytes())
         if key not in self.sampled:
-            for r in self.walks:
-                if r not in self.samplers:
-                    self.samplers[r] = read.CurveSampler(self.curves[r])
+            if samplers is None:
+                for r in self.walks:
+                    if r not in self.samplers:
+                        self.samplers[r] = read.CurveSampler(self.curves[r])
+                samplers = self.samplers
             out = {
-                r: self.layout.assemble(self.samplers[r](fs + p * (fe - fs)), len(p))
+                r: layout.assemble(samplers[r](fs + p * (fe - fs)), len(p))
                 for r, (fs, fe), p in zip(ROLES, self.ranges, phases)
                 if r in self.walks
             }
@@ -132,20 +138,26 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
             "local (Object > Relations > Make Local)"
         )
     read.check_rig_object(armature)
-    read.check_not_generated(armature)
+    drive = driven.find_drive(armature)
+    if drive is None:
+        read.check_not_generated(armature)
     walks = names.check_roles(walks)
     _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)
-    rig = read.rig(armature)
-    root = _root_bone(armature, rig) if settings.root_motion == "bone" else None
     upright = upright_of(armature, tilt)
     curves = _walk_curves(armature, walks, warnings)
     ranges = _ranges(walks, curves)
+    if drive is None:
+        rig, samplers, keyed, drives = read.rig(armature), {}, {(b, p) for c in curves.values() for b, p, _ in c}, None
+    else:
+        rig, samplers, keyed, drives = drive_walks(armature, drive, walks, curves, ranges, scene)
+    root = _root_bone(armature, rig) if settings.root_motion == "bone" else None
     preset, points = find_contacts(armature, rig, settings.contacts, curves["flat"], ranges[0], upright)
-    read.check_chain(armature, rig, [rig.index(bone) for bone, _ in points.values()])
+    if drive is None:  # a driven rig's skeleton is plain: Blender's own posing stands in for its constraints
+        read.check_chain(armature, rig, [rig.index(bone) for bone, _ in points.values()])
     contacts = {r: (rig.index(b), end) for r, (b, end) in points.items()}
     _check_real_points(rig, contacts)
-    legs, layout = _legs_and_layout(armature, settings, rig, contacts, curves, warnings)
+    legs, layout = _legs_and_layout(armature, settings, rig, contacts, keyed, warnings)
     depsgraph = bpy.context.evaluated_depsgraph_get()
     route = read.route(path, depsgraph, warnings)
     job = Job(
@@ -168,6 +180,8 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         f0=scene.frame_start if settings.frame_start is None else settings.frame_start,
         warnings=warnings,
         root=root,
+        driven=drives,
+        samplers=samplers,
     )
     _derive_soles(job)
     job.ground = read.ground(terrain, depsgraph, route, _reach(job) + CORRIDOR_MARGIN)
@@ -359,10 +373,10 @@ def _walk_curves(armature, walks, warnings):
     return curves
 
 
-def _legs_and_layout(armature, settings, rig, contacts, curves, warnings):
-    """(per foot its Leg, or [None, None] without two; the pose's channel Layout): the channels the
-    walks key, and the leg bones' rotations the IK writes, playing their current pose elsewhere."""
-    keyed = {(b, p) for c in curves.values() for b, p, _ in c}
+def _legs_and_layout(armature, settings, rig, contacts, keyed, warnings):
+    """(per foot its Leg, or [None, None] without two; the pose's channel Layout): the `keyed` (bone,
+    prop) groups, and the leg bones' rotations the IK writes, playing their current pose elsewhere."""
+    keyed = set(keyed)
     legs, fill = [None, None], {}
     if settings.plants():
         legs = find_legs(rig, contacts)

@@ -50,19 +50,21 @@ class Placed:
         return self.planted if "full" in self.figures else None
 
 
-def blend(job, cycles, course):
+def blend(job, cycles, course, layout=None, samplers=None):
     """(F, width) the blended pose: every walk sampled once per distinct phase, blended per frame; at
     a paced --speed, whose phases fall anywhere, sampled PHASES_PER_FRAME times a frame of the cycle
-    and interpolated linearly."""
+    and interpolated linearly. In the job's own layout, the walks' drift (`cycles`) taken out, or in
+    `layout` from `samplers` (job.sample) as they are."""
     phase_u, phase_idx = np.unique(np.round(course.phase, 9), return_inverse=True)
     frac, grid = None, int(math.ceil(PHASES_PER_FRAME * job.cycle))
     if course.paced:
         phase_idx = np.minimum(np.floor(course.phase * grid).astype(int), grid - 1)
         frac, phase_u = course.phase * grid - phase_idx, np.arange(grid + 1) / grid
-    samples, has = job.sample(phase_u)
-    samples -= job.walk_phases(phase_u)[:, :, None] * cycles.drift[:, None, :]
+    samples, has = job.sample(phase_u, layout, samplers)
+    if layout is None:
+        samples -= job.walk_phases(phase_u)[:, :, None] * cycles.drift[:, None, :]
     w = course.weights
-    return blend_pose_at(samples, phase_idx, has, job.layout, w.fb, w.lr, w.uphill, w.left_high, frac=frac)
+    return blend_pose_at(samples, phase_idx, has, layout or job.layout, w.fb, w.lr, w.uphill, w.left_high, frac=frac)
 
 
 def ground(job, cycles, course, pose):

@@ -19,7 +19,7 @@ from ..core.rotations import (
     quat_to_matrix,
     unit_columns,
 )
-from . import checks
+from . import checks, drive
 from .job import channel_layout
 
 
@@ -46,6 +46,8 @@ def channels(job, course, placed):
     turned = _turned(job.tilt, course.yaw)
     place = np.column_stack([course.pos, placed.offset])
     layout = pose_layout(job)
+    if job.driven is not None:
+        return _object_channels(job.armature, turned, place) + drive.control_channels(job, course, placed)
     if job.root is None:
         out, pose = _object_channels(job.armature, turned, place), placed.pose
     else:

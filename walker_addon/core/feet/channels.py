@@ -13,10 +13,14 @@ def rotation_prop(mode):
 
 
 def write_rotation(rig, layout, pose, bone, rot):
-    """Put rotation matrices (F, 3, 3) into a bone's rotation columns, in its rotation mode, keeping
-    each frame's values next to what was there (quaternion sign, Euler turns)."""
+    """Put rotation matrices (F, 3, 3) into a bone's rotation columns, in its rotation mode (put_rotation)."""
     mode = rig.modes[bone]
-    sl = layout.slices[(rig.names[bone], rotation_prop(mode))]
+    put_rotation(pose, layout.slices[(rig.names[bone], rotation_prop(mode))], mode, rot)
+
+
+def put_rotation(pose, sl, mode, rot):
+    """Put rotation matrices (F, 3, 3) into the columns `sl` of `pose` in rotation `mode`, keeping each
+    frame's values next to what was there (quaternion sign, Euler turns)."""
     old = pose[:, sl]
     if mode == "QUATERNION":
         q = matrix_to_quat(rot)

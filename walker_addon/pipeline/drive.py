@@ -12,8 +12,7 @@ from ..core import driven
 from ..core.driven import RIGID, offset_name
 from ..core.feet.channels import put_rotation, rotation_prop
 from ..core.fk import armature_matrices
-from ..core.pose import PROPS, Layout
-from ..core.pose import ROLES
+from ..core.pose import PROPS, ROLES, Layout
 from . import motion
 
 

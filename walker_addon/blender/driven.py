@@ -3,6 +3,7 @@ mode its legs are, the skeleton that stands in for it, and the walks as Blender 
 on evenly spaced frames of their cycles."""
 
 import numpy as np
+from mathutils import Matrix
 
 from ..core import names
 from ..core.driven import Drive, sides
@@ -10,7 +11,7 @@ from ..core.errors import WalkerError
 from ..core.fk import Rig
 from ..core.pose import DEFAULTS, PROPS
 from . import actions
-from .write import _give_back
+from .write import _give_back, own_state, put_state
 
 SIDES = ("L", "R")
 
@@ -101,17 +102,20 @@ def sample_times(first, last):
     return np.linspace(first, last, max(8, int(round(SAMPLES_PER_FRAME * (last - first)))) + 1)
 
 
-def posed(ob, walks, ranges, bones, scene):
+def posed(ob, walks, ranges, bones, scene, at_rest=()):
     """{role: (n + 1, len(bones), 4, 4)} the armature-space matrices Blender gives pose bones `bones`
     with each walk of `walks` ({role: Action}) playing, on the sample_times of its range (`ranges`
-    {role: (first, last)}). The armature plays its own Action again after, the scene on its frame."""
+    {role: (first, last)}), the pose bones `at_rest` (which no walk keys) at rest. The armature plays
+    its own Action again after, in its own pose, the scene on its frame."""
     ad = ob.animation_data
-    before = (ad.action, ad.action_slot) if ad else None
+    before, state = (ad.action, ad.action_slot) if ad else None, own_state(ob)
     current = scene.frame_current, scene.frame_subframe
     at = np.array([ob.pose.bones.find(b) for b in bones])
     flat = np.empty(len(ob.pose.bones) * 16, dtype=np.float32)
     out = {}
     try:
+        for name in at_rest:
+            ob.pose.bones[name].matrix_basis = Matrix()
         for role, walk in walks.items():
             slot = actions.object_slot(walk, ob)
             actions.assign(ob, walk, slot or walk.slots[0])
@@ -124,5 +128,6 @@ def posed(ob, walks, ranges, bones, scene):
             out[role] = np.array(got, dtype=float)
     finally:
         _give_back(ob, before)
+        put_state(ob, state)
         scene.frame_set(current[0], subframe=current[1])
     return out

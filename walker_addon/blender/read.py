@@ -173,13 +173,14 @@ def check_rig_object(ob):
 
 
 def check_not_generated(ob):
-    """Refuse a rig Rigify generated: its ORG- and DEF- bones follow its controls through constraints
-    and drivers, which Walker's FK does not model, and a bake must stay on the controls animators key."""
+    """Refuse a rig Rigify generated that no rig preset drives (blender/driven.find_drive): its ORG- and
+    DEF- bones follow its controls through constraints and drivers, which Walker's FK does not model,
+    and a bake must stay on the controls animators key."""
     if "rig_id" in ob.data:  # Rigify stamps every rig it generates, and no metarig, with its rig_id
         raise WalkerError(
-            f"armature '{ob.name}' is a rig Rigify generated, whose feet follow its controls (foot_ik, "
-            f"thigh_fk, ...) through constraints that Walker does not bake onto yet; bake the walks on "
-            f"its metarig instead (Walker bakes bones keyed directly)"
+            f"armature '{ob.name}' is a rig Rigify generated, but it lacks bones the 'Rigify generated' rig "
+            f"preset drives it by (its controls foot_ik, thigh_fk, torso and its ORG- leg bones); generate "
+            f"it again with this Blender's Rigify, or write a rig preset for it (presets/rigs/README.md)"
         )
 
 

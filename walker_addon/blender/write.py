@@ -3,8 +3,10 @@
 import contextlib
 
 import bpy
+import numpy as np
 
 from ..core.errors import WalkerError
+from ..core.pose import DEFAULTS, PROPS
 from . import actions
 
 
@@ -25,7 +27,7 @@ def write_bake(ob, name, frames, channels, base_actions, check=None):
     so the file is left as it was.
     """
     ad = ob.animation_data
-    before = (ad.action, ad.action_slot) if ad else None
+    before, state = (ad.action, ad.action_slot) if ad else None, own_state(ob)
     played = before[0] if before else None
     keep = [  # a linked walk is kept by its library
         a for a in base_actions if a == played and a.users == 1 and not a.use_fake_user and a.library is None
@@ -40,6 +42,7 @@ def write_bake(ob, name, frames, channels, base_actions, check=None):
                 check()
     except BaseException:
         _give_back(ob, before)
+        put_state(ob, state)  # where the check's last frame left it, the Action it played gone
         raise
     for a in keep:  # the armature was its only user; keep it from being dropped on save
         a.use_fake_user = True
@@ -98,3 +101,28 @@ def _give_back(ob, before):
         ob.animation_data.action = action
     else:
         actions.assign(ob, action, slot)
+
+
+OBJECT_PROPS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle")
+
+
+def own_state(ob):
+    """(the object's transform, every pose bone's channels): what an Action playing on `ob` changes and
+    leaves behind once it is gone."""
+    pose = {}
+    for prop in PROPS:
+        pose[prop] = np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), dtype=np.float32)
+        ob.pose.bones.foreach_get(prop, pose[prop])
+    return {p: tuple(getattr(ob, p)) for p in OBJECT_PROPS}, pose
+
+
+def put_state(ob, state):
+    """Give `ob` back an own_state (None: leave it as it is)."""
+    if state is None:
+        return
+    transform, pose = state
+    for prop, value in transform.items():
+        setattr(ob, prop, value)
+    for prop, values in pose.items():
+        ob.pose.bones.foreach_set(prop, values)
+    ob.update_tag()

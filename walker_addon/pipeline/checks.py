@@ -10,6 +10,7 @@ from ..core import course, holes
 from ..core.errors import WalkerError, frame_ranges
 from ..core.grounding import CONTACT_ROLES
 from ..core.runs import intervals
+from .drive import deform_points
 
 CLIFF_SLOPE = math.tan(math.radians(80))  # ground rising or falling steeper than this is a cliff
 
@@ -227,8 +228,13 @@ def grounding(job, course, placed):
     planted), and how far Blender puts any contact point from where Walker's pipeline put it, which
     catches whatever the numpy pipeline does not model the way Blender plays it.
     """
-    rows, planted = checked_rows(course, placed, job.settings.verify), placed.held
+    verify = job.settings.verify
+    if job.driven is not None and job.settings.simplify is not None:
+        verify = "all"  # only Blender shows where a driven rig's simplified keys put the feet: on every frame
+    rows, planted = checked_rows(course, placed, verify), placed.held
     points = [(job.rig.names[b], end) for b, end in (job.contacts[r] for r in CONTACT_ROLES)]
+    if job.driven is not None:
+        points = deform_points(job.armature, job.rig, job.driven.drive.deform, points)
     pts = read.evaluated_points(job.armature, points, course.frames[rows])
     under, _, hit = job.ground.cast(pts[..., :2].reshape(-1, 2), normals=False)
     gap = np.where(hit, pts[..., 2].ravel() - under[:, 2], np.inf).reshape(pts.shape[:2])
@@ -237,4 +243,4 @@ def grounding(job, course, placed):
         feet = np.where(planted[rows], np.abs(gap.reshape(len(rows), 2, 2).min(axis=2)), 0.0)
         error = np.where(planted[rows].any(axis=1), feet.max(axis=1), error)
     model = np.linalg.norm(pts - placed.points[rows], axis=2).max(axis=1)
-    return Playback(job.settings.verify, course.frames[rows], error, model)
+    return Playback(verify, course.frames[rows], error, model)

@@ -11,8 +11,9 @@ from ..blender.read import CurveSampler
 from ..core import driven
 from ..core.driven import RIGID, offset_name
 from ..core.feet.channels import put_rotation, rotation_prop
-from ..core.fk import armature_matrices
+from ..core.fk import armature_matrices, bone_point
 from ..core.pose import PROPS, ROLES, Layout
+from ..core.rotations import mode_matrix
 from . import motion
 
 
@@ -36,7 +37,9 @@ def read_walks(ob, drive, walks, curves, ranges, scene):
     bones = list(dict.fromkeys([*drive.skeleton, *parents, *(p.name for p in parents.values() if p)]))
     at = {b: i for i, b in enumerate(bones)}
     ranges_by = dict(zip(ROLES, ranges))
-    posed = blender_driven.posed(ob, walks, ranges_by, bones, scene)
+    keyed = {b for c in curves.values() for b, _, _ in c}
+    at_rest = [] if drive.root in keyed else [drive.root]
+    posed = blender_driven.posed(ob, walks, ranges_by, bones, scene, at_rest)
     skel = [at[b] for b in drive.skeleton]
     frames = {c: {r: _basis_frame(ob, m, at, c, parents[c]) for r, m in posed.items()} for c in parents}
     anchors = {
@@ -86,24 +89,30 @@ def _rigid(name, mats):
 
 def _control_layout(ob, drive, curves):
     """The Layout of the controls' (bone, prop) groups any walk keys (bones of the rig's helper
-    prefixes left out: their constraints overwrite them) and of the placing controls' location and
-    rotation, in the rig's bone order; groups a walk leaves unkeyed play the rig's current pose."""
+    prefixes left out: their constraints overwrite them), of the placing controls' location and
+    rotation, and the root's, in the rig's bone order; groups a walk leaves unkeyed play the rig's
+    current pose, the root its rest (where it stands is the bake's: on it, or at rest under the
+    object carrying the travel, never where a former Action left it)."""
     groups = {(b, p) for c in curves.values() for b, p, _ in c if not b.startswith(drive.helpers)}
-    for control, _, moves in drive.placing:
+    for control, moves in [(c, moves) for c, _, moves in drive.placing] + [(drive.root, True)]:
         pb = ob.pose.bones[control]
         groups |= {(control, rotation_prop(pb.rotation_mode))} | ({(control, "location")} if moves else set())
     order = {n: i for i, n in enumerate(ob.pose.bones.keys())}
     groups = sorted(groups, key=lambda g: (order[g[0]], PROPS.index(g[1])))
-    fill = {(b, p): tuple(getattr(ob.pose.bones[b], p)) for b, p in groups}
+    fill = {(b, p): tuple(getattr(ob.pose.bones[b], p)) for b, p in groups if b != drive.root}
     return Layout(groups, fill)
 
 
-def control_channels(job, course, placed):
+def control_channels(job, course, placed, carried=None):
     """[(data path, index, group, values (F,))] of the controls: each group of job.driven.controls
     blended in control space with the course's weights (motion.blend), then each placing control set
-    from where the bake put the skeleton bone it places."""
+    from where the bake put the skeleton bone it places; with `carried` (F, 4, 4), the travel along
+    the path in the armature's standing frame, the root bone carrying it (everything of the rig
+    follows the root, so the other controls' channels are those of the object carrying it)."""
     d = job.driven
     pose = motion.blend(job, None, course, d.controls, d.curves)
+    if carried is not None:
+        _carry(job.armature.pose.bones[d.drive.root], d.controls, pose, carried)
     offsets = motion.blend(job, None, course, d.offsets, job.samplers)
     rig = job.rig
     mats = armature_matrices(rig, job.layout, placed.pose, range(len(rig.names)))
@@ -129,9 +138,41 @@ def _offset(layout, values, name):
     )
 
 
+def _carry(pb, layout, pose, carried):
+    """Put the travel `carried` (F, 4, 4) on the root bone `pb` on top of its blended basis: its pose
+    carried @ rest @ basis is rest @ (rest⁻¹ @ carried @ rest @ basis)."""
+    rest = np.array(pb.bone.matrix_local)
+    rot = layout.slices[(pb.name, rotation_prop(pb.rotation_mode))]
+    own = np.zeros((len(pose), 4, 4))
+    own[:, :3, :3] = mode_matrix(pose[:, rot], pb.rotation_mode)
+    own[:, :3, 3] = pose[:, layout.slices[(pb.name, "location")]]
+    own[:, 3, 3] = 1.0
+    _put(pb, layout, pose, np.linalg.inv(rest) @ carried @ rest @ own, True)
+
+
 def _put(pb, layout, pose, basis, moves):
     """Write basis matrices (F, 4, 4) into a control's columns of `pose`: its rotation in its mode,
     next to the blended values, and its location where the control moves."""
     put_rotation(pose, layout.slices[(pb.name, rotation_prop(pb.rotation_mode))], pb.rotation_mode, basis[:, :3, :3])
     if moves:
         pose[:, layout.slices[(pb.name, "location")]] = basis[:, :3, 3]
+
+
+def deform_points(ob, rig, deform, points):
+    """The skeleton's (bone, end) `points` as points on the deform bones the mesh follows, which the
+    playback check measures: each an offset on the deform bone of its bone's name (`deform`: the
+    prefixes swapped, ORG-toe.L -> DEF-toe.L), or of its nearest ancestor's in the skeleton where it
+    has none (ORG-heel.02.L -> DEF-foot.L)."""
+    skeleton, deforming = deform
+    out = []
+    for bone, end in points:
+        b = rig.index(bone)
+        at = np.append(bone_point(rig, {b: rig.rest[b][None]}, b, end)[0], 1.0)
+        while b >= 0 and rig.names[b].replace(skeleton, deforming, 1) not in ob.data.bones:
+            b = int(rig.parents[b])
+        if b < 0:
+            out.append((bone, end))
+            continue
+        onto = ob.data.bones[rig.names[b].replace(skeleton, deforming, 1)]
+        out.append((onto.name, tuple(float(v) for v in (np.linalg.inv(np.array(onto.matrix_local)) @ at)[:3])))
+    return out

@@ -151,7 +151,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         rig, samplers, keyed, drives = read.rig(armature), {}, {(b, p) for c in curves.values() for b, p, _ in c}, None
     else:
         rig, samplers, keyed, drives = drive_walks(armature, drive, walks, curves, ranges, scene)
-    root = _root_bone(armature, rig) if settings.root_motion == "bone" else None
+    root = _root_bone(armature, rig) if settings.root_motion == "bone" and drive is None else None
     preset, points = find_contacts(armature, rig, settings.contacts, curves["flat"], ranges[0], upright)
     if drive is None:  # a driven rig's skeleton is plain: Blender's own posing stands in for its constraints
         read.check_chain(armature, rig, [rig.index(bone) for bone, _ in points.values()])

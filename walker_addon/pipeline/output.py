@@ -26,7 +26,7 @@ from .job import channel_layout
 def write_checked(job, name, course, placed, progress):
     """(the new Action, its checks.Playback, the simplify summary or None)."""
     keyed, simplified = _simplified(job, course.frames, channels(job, course, placed))
-    if simplified:
+    if simplified and job.driven is None:  # a driven rig's keys play through constraints: checks.grounding
         moved = np.linalg.norm(_played_points(job, course.frames, keyed) - placed.points, axis=2).max(axis=1)
         checks.refuse_simplified(job, course.frames, moved)
     played = []
@@ -47,6 +47,8 @@ def channels(job, course, placed):
     place = np.column_stack([course.pos, placed.offset])
     layout = pose_layout(job)
     if job.driven is not None:
+        if job.settings.root_motion == "bone":
+            return drive.control_channels(job, course, placed, _carried(job.armature, turned, place))
         return _object_channels(job.armature, turned, place) + drive.control_channels(job, course, placed)
     if job.root is None:
         out, pose = _object_channels(job.armature, turned, place), placed.pose
@@ -61,7 +63,9 @@ def channels(job, course, placed):
 
 def pose_layout(job):
     """The Layout of the pose channels keyed: the walks', and with --root-motion bone the root bone's
-    location and rotation, which carry the travel."""
+    location and rotation, which carry the travel; a driven rig's controls'."""
+    if job.driven is not None:
+        return job.driven.controls
     if job.root is None:
         return job.layout
     name = job.rig.names[job.root]
@@ -106,6 +110,17 @@ def _root_pose(job, layout, pose, turned, place):
     out[:, layout.slices[(rig.names[b], "location")]] = (head - rest[:3, 3]) @ frame
     prop, values = _in_mode(rotation, rig.modes[b])
     out[:, layout.slices[(rig.names[b], prop)]] = values
+    return out
+
+
+def _carried(ob, turned, place):
+    """(F, 4, 4) what the object would do on the path, in the frame it stands in: armature space onto
+    armature space, for a root bone to carry instead."""
+    turn0, origin0, scale = _standing(ob)
+    out = np.zeros((len(turned), 4, 4))
+    out[:, :3, :3] = turn0.T @ quat_to_matrix(turned)
+    out[:, :3, 3] = (place - origin0) @ turn0 / scale
+    out[:, 3, 3] = 1.0
     return out
 
 

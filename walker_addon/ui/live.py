@@ -11,11 +11,10 @@ import contextlib
 import traceback
 
 import bpy
-import numpy as np
 from bpy.app.handlers import persistent
 
+from ..blender.write import own_state, put_state
 from ..core.errors import WalkerError
-from ..core.pose import DEFAULTS, PROPS
 from ..pipeline import live
 from ..pipeline.bake import baking
 
@@ -23,7 +22,6 @@ _previews = {}  # armature session_uid -> its live.Preview
 _own = {}  # armature session_uid -> its own transform and pose from before live went on, put back after
 _busy = []  # non-empty while Walker poses or plans: frame_set inside a plan re-enters the handlers
 # What live preview writes: put back as the rig had them when it goes off.
-OBJECT_PROPS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle")
 
 
 def live_rigs(scene):
@@ -40,13 +38,13 @@ def changed(ob):
     uid = ob.session_uid
     _previews.pop(uid, None)
     if not ob.walker.live:
-        _give_back(ob, _own.pop(uid, None))
+        put_state(ob, _own.pop(uid, None))
         if not _all_live():
             _disarm()
         return
     ob.walker.live_error = ""
     if uid not in _own:  # set on again while on: its own pose is still the one from before, not the preview's
-        _own[uid] = _own_pose(ob)
+        _own[uid] = own_state(ob)
     _arm()
     scene = bpy.context.scene
     if scene is not None and scene.objects.get(ob.name) == ob:
@@ -86,7 +84,7 @@ def on_load(*args):
     """A live rig of the file opened was saved in its own pose (on_save): kept as its own."""
     _own.clear()  # a rig's own pose from before went with its file
     for ob in _all_live():
-        _own[ob.session_uid] = _own_pose(ob)
+        _own[ob.session_uid] = own_state(ob)
     on_file_change()
 
 
@@ -95,7 +93,7 @@ def on_save(*args):
     """Before a save, each live rig given its own pose and place back, so that the file (and the
     command line's bake of it, or its next opening) holds the rig's own pose, not the preview's."""
     for ob in _all_live():
-        _give_back(ob, _own.get(ob.session_uid))
+        put_state(ob, _own.get(ob.session_uid))
 
 
 @persistent
@@ -145,31 +143,12 @@ def _stop(ob, exc):
     print(f"walker: live preview of armature '{ob.name}' is off: {reason}")
 
 
-def _own_pose(ob):
-    pose = {}
-    for prop in PROPS:
-        pose[prop] = np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), dtype=np.float32)
-        ob.pose.bones.foreach_get(prop, pose[prop])
-    return {p: tuple(getattr(ob, p)) for p in OBJECT_PROPS}, pose
-
-
 @contextlib.contextmanager
 def own_pose(ob):
     """`ob` in its own transform and pose from before live went on, for what reads the rig (a plan made
     anew, a bake): the preview's pose is not its own. The next frame change poses it again."""
-    _give_back(ob, _own.get(ob.session_uid))
+    put_state(ob, _own.get(ob.session_uid))
     yield
-
-
-def _give_back(ob, own):
-    if own is None:
-        return
-    transform, pose = own
-    for prop, value in transform.items():
-        setattr(ob, prop, value)
-    for prop, values in pose.items():
-        ob.pose.bones.foreach_set(prop, values)
-    ob.update_tag()
 
 
 _ARMED = (

@@ -53,8 +53,8 @@ def changed(ob):
 
 @persistent
 def on_frame_change(scene, depsgraph):
-    if not _busy:
-        _note(depsgraph.updates)  # an edit without view_layer.update() shows only here
+    if not _busy:  # an edit without view_layer.update() shows only here, among what the frame's drivers update
+        _note([u for u in depsgraph.updates if u.is_updated_geometry or u.is_updated_transform or u.is_updated_shading])
         _guarded(_pose, scene, live_rigs(scene))
 
 

@@ -110,7 +110,7 @@ def own_state(ob):
     """(the object's transform, every pose bone's channels): what an Action playing on `ob` changes and
     leaves behind once it is gone."""
     pose = {}
-    for prop in PROPS:
+    for prop in PROPS if ob.pose else ():
         pose[prop] = np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), dtype=np.float32)
         ob.pose.bones.foreach_get(prop, pose[prop])
     return {p: tuple(getattr(ob, p)) for p in OBJECT_PROPS}, pose

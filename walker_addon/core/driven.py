@@ -10,6 +10,7 @@ import numpy as np
 from .rotations import continuous, matrix_to_quat, quat_to_matrix, unit_columns
 
 RIGID = ("location", "rotation_quaternion")  # the channels a sampled transform is given as
+TIE = 1e-6  # how much more than the least a rival anchor's offset may vary and still tie (float32 poses)
 
 
 @dataclass
@@ -113,7 +114,7 @@ def anchor(frames, skeleton):
     candidates = np.concatenate([np.broadcast_to(np.eye(4), frames[:, None].shape), skeleton], axis=1)
     rel = np.linalg.inv(candidates) @ frames[:, None]
     spread = np.abs(rel - rel.mean(axis=0)).max(axis=(0, 2, 3))
-    return int(np.argmin(np.round(spread, 9))) - 1
+    return int(np.argmax(spread <= spread.min() + TIE)) - 1
 
 
 def placed_bases(target, offset, frame):

@@ -25,7 +25,7 @@ class Driven:
     controls: Layout  # the controls' channels the walks key, blended as bones' channels are
     curves: dict  # role -> the read.CurveSampler of its walk's channels (the controls')
     offsets: Layout  # each placing control's sampled offsets (offset_name), blended the same way
-    anchors: dict  # placing control -> the skeleton bone its basis frame follows (-1: the armature)
+    anchors: dict  # placing control -> the skeleton bone its basis frame moves with (None: the armature)
 
 
 def read_walks(ob, drive, walks, curves, ranges, scene):
@@ -33,46 +33,57 @@ def read_walks(ob, drive, walks, curves, ranges, scene):
     groups, Driven): every walk posed by Blender on its sample_times, the skeleton's channels and the
     placing controls' offsets worked out from the poses."""
     rig = blender_driven.skeleton_rig(ob, drive.skeleton)
+    ranges = dict(zip(ROLES, ranges))
     parents = {c: ob.data.bones[c].parent for c, _, _ in drive.placing}
     bones = list(dict.fromkeys([*drive.skeleton, *parents, *(p.name for p in parents.values() if p)]))
-    at = {b: i for i, b in enumerate(bones)}
-    ranges_by = dict(zip(ROLES, ranges))
-    keyed = {b for c in curves.values() for b, _, _ in c}
-    at_rest = [] if drive.root in keyed else [drive.root]
-    posed = blender_driven.posed(ob, walks, ranges_by, bones, scene, at_rest)
-    skel = [at[b] for b in drive.skeleton]
-    frames = {c: {r: _basis_frame(ob, m, at, c, parents[c]) for r, m in posed.items()} for c in parents}
-    anchors = {
-        c: driven.anchor(np.concatenate(list(f.values())), np.concatenate([m[:, skel] for m in posed.values()]))
-        for c, f in frames.items()
+    at_rest = [] if drive.root in {b for c in curves.values() for b, _, _ in c} else [drive.root]
+    posed = {
+        role: dict(zip(bones, driven.rigid(np.moveaxis(m, 1, 0))))  # bone -> (n, 4, 4), scale left out
+        for role, m in blender_driven.posed(ob, walks, ranges, bones, scene, at_rest).items()
     }
-    samplers = {}
-    for role, m in posed.items():
-        channels = _skeleton_channels(rig, m[:, skel])
-        for control, bone, _ in drive.placing:
-            offset = np.linalg.inv(driven.rigid(m[:, at[control]])) @ driven.rigid(m[:, at[bone]])
-            a = anchors[control]
-            base = np.eye(4) if a < 0 else driven.rigid(m[:, skel[a]])
-            channels |= _rigid(offset_name(control, "D"), offset)
-            channels |= _rigid(offset_name(control, "F"), np.linalg.inv(base) @ frames[control][role])
-        samplers[role] = driven.CycleSampler(*ranges_by[role], channels)
-    keyed = {(b, p) for b in drive.skeleton for p in RIGID}
+    frames = {c: {r: _basis_frame(ob, pose, c, parents[c]) for r, pose in posed.items()} for c in parents}
+    anchors = {c: _anchor(drive, posed, frames[c]) for c in parents}
+    samplers = {
+        r: driven.CycleSampler(*ranges[r], _skeleton_channels(rig, pose) | _offsets(drive, pose, frames, anchors, r))
+        for r, pose in posed.items()
+    }
+    skeleton = {(b, p) for b in drive.skeleton for p in RIGID}
     offsets = Layout([(offset_name(c, w), p) for c, _, _ in drive.placing for w in "DF" for p in RIGID])
     controls = {r: CurveSampler(curves[r]) for r in walks}
-    return rig, samplers, keyed, Driven(drive, _control_layout(ob, drive, curves), controls, offsets, anchors)
+    return rig, samplers, skeleton, Driven(drive, _control_layout(ob, drive, curves), controls, offsets, anchors)
 
 
-def _basis_frame(ob, mats, at, control, parent):
+def _basis_frame(ob, pose, control, parent):
     """(n, 4, 4) the frame a control's basis turns in, as posed: parent pose @ parent rest⁻¹ @ rest."""
     rest = np.array(ob.data.bones[control].matrix_local)
     if parent is None:
-        return np.broadcast_to(rest, (len(mats), 4, 4))
-    return driven.rigid(mats[:, at[parent.name]]) @ np.linalg.inv(np.array(parent.matrix_local)) @ rest
+        return np.broadcast_to(rest, (len(next(iter(pose.values()))), 4, 4))
+    return pose[parent.name] @ np.linalg.inv(np.array(parent.matrix_local)) @ rest
 
 
-def _skeleton_channels(rig, mats):
-    """{(bone, prop, index): (n,)} of the skeleton's basis channels on the posed matrices (n, B, 4, 4)."""
-    bases = driven.locals_of(rig.parents, rig.rest, mats)
+def _anchor(drive, posed, frames):
+    """The skeleton bone (None: the armature) a control's basis frame moves with, over every walk."""
+    at = driven.anchor(
+        np.concatenate([frames[r] for r in posed]),
+        np.stack([np.concatenate([posed[r][b] for r in posed]) for b in drive.skeleton], axis=1),
+    )
+    return None if at < 0 else drive.skeleton[at]
+
+
+def _offsets(drive, pose, frames, anchors, role):
+    """{(name, prop, index): (n,)} each placing control's offsets on one walk's poses: "D", from the
+    control to the skeleton bone it places, and "F", from its anchor to its basis frame."""
+    out = {}
+    for control, bone, _ in drive.placing:
+        base = np.eye(4) if anchors[control] is None else pose[anchors[control]]
+        out |= _rigid(offset_name(control, "D"), np.linalg.inv(pose[control]) @ pose[bone])
+        out |= _rigid(offset_name(control, "F"), np.linalg.inv(base) @ frames[control][role])
+    return out
+
+
+def _skeleton_channels(rig, pose):
+    """{(bone, prop, index): (n,)} of the skeleton's basis channels on one walk's poses {bone: (n, 4, 4)}."""
+    bases = driven.locals_of(rig.parents, rig.rest, np.stack([pose[b] for b in rig.names], axis=1))
     out = {}
     for b, name in enumerate(rig.names):
         out |= _rigid(name, bases[:, b])
@@ -80,9 +91,10 @@ def _skeleton_channels(rig, mats):
 
 
 def _rigid(name, mats):
+    """{(name, prop, index): (n,)} of rigid matrices (n, 4, 4) as location and quaternion channels."""
     return {
         (name, prop, i): values[:, i]
-        for prop, values in driven.rigid_channels(driven.rigid(mats)).items()
+        for prop, values in driven.rigid_channels(mats).items()
         for i in range(values.shape[1])
     }
 
@@ -118,7 +130,7 @@ def control_channels(job, course, placed, carried=None):
     mats = armature_matrices(rig, job.layout, placed.pose, range(len(rig.names)))
     for control, bone, moves in d.drive.placing:
         a = d.anchors[control]
-        base = np.eye(4) if a < 0 else mats[a]
+        base = np.eye(4) if a is None else mats[rig.index(a)]
         frame = base @ _offset(d.offsets, offsets, offset_name(control, "F"))
         basis = driven.placed_bases(
             mats[rig.index(bone)], _offset(d.offsets, offsets, offset_name(control, "D")), frame

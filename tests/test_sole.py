@@ -2,9 +2,9 @@
 measured as Blender plays every frame of the bake against the terrain as Blender evaluates it."""
 
 import bpy
+import mocap
 import numpy as np
 import pytest
-from builders import bumpy, curve
 from evaluate import ground_height
 
 from walker_addon.blender import demo, retarget
@@ -73,10 +73,10 @@ def test_the_metarigs_whole_sole_stays_on_the_demo_course(metarig):
 
 
 def test_the_metarigs_whole_sole_stays_on_a_bumpy_course(metarig):
-    """The same walks over bumps, along a curving path: slopes change under each foot."""
+    """The same walks over bumps (tests/mocap.py's course), along a curving path: slopes change under
+    each foot."""
     ob = metarig["armature"]
-    terrain = bumpy(amp=0.15)
-    path = curve("Bumpy path", [(0, 0, 0), (4, 1, 0), (8, 4, 0), (10, 8, 0)], kind="BEZIER")
+    terrain, path = mocap.course()
     result = bake(ob, terrain, path, metarig["walks"], Settings(action_name="metarig_bumps"))
     _assert_sole_on_or_over(ob, terrain, result)
 

@@ -105,14 +105,14 @@ def build_rig(scene, rig_data=None):
 
 
 # -------------------------------------------------------------------------------------- walks
-def cycle_action(ob, name, walk, channels):
-    """A cyclic walk Action for `ob` with a fake user, keyed on every frame from the preset walk's
-    frame_start with `channels` [(bone, prop, index, values)]."""
+def cycle_action(ob, name, walk, channels, steps=1):
+    """A cyclic walk Action for `ob` with a fake user, keyed `steps` times a frame from the preset
+    walk's frame_start with `channels` [(bone, prop, index, values)]."""
     action, slot = actions.new_action(name, ob)
     action.use_fake_user = True
     bag = actions.channelbag(action, slot, create=True)
     for bone, prop, index, values in channels:
-        frames = np.arange(walk["frame_start"], walk["frame_start"] + len(values), dtype=np.float64)
+        frames = walk["frame_start"] + np.arange(len(values), dtype=np.float64) / steps
         path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
         actions.write_fcurve(bag, path, index, frames, values, group=bone)
     action.frame_range = (walk["frame_start"], walk["frame_end"])

@@ -123,9 +123,11 @@ def _posed_at_rest(ob):
             actions.assign(ob, played, slot)
 
 
-def walks_on_controls(metarig, rig, walks, legs=None, suffix=""):
+def walks_on_controls(metarig, rig, walks, legs=None, suffix="", steps=1):
     """{role: Action} of `rig` (generated from `metarig`): each of the metarig's `walks` ({role:
-    Action}) keyed on the rig's controls on every frame of its range, with each leg in its mode of
+    Action}) keyed on the rig's controls `steps` times a frame over its range (between keys, an IK
+    leg interpolates its foot's location where the metarig interpolates the leg's rotations: more
+    keys a frame keep the two walks the same between frames), with each leg in its mode of
     `legs` ({"L": "IK" | "FK", "R": ...}; IK by default), set on the rig too, so that as Blender plays it
     the rig's ORG- bones stand where the metarig's bones do. Each Action is named after the rig and the
     walk, with `suffix` after. The metarig is left playing what it played, the scene on its frame."""
@@ -140,14 +142,15 @@ def walks_on_controls(metarig, rig, walks, legs=None, suffix=""):
         for role, walk in walks.items():
             actions.assign(metarig, walk, actions.object_slot(walk, metarig) or walk.slots[0])
             first, last = (int(f) for f in walk.frame_range)
-            values = [_controls_on(metarig, rig, groups, frame) for frame in range(first, last + 1)]
+            times = first + np.arange((last - first) * steps + 1) / steps
+            values = [_controls_on(metarig, rig, groups, t) for t in times]
             channels = [
                 (bone, prop, i, np.array([v[(bone, prop)][i] for v in values]))
                 for bone, prop in values[0]
                 for i in range(len(values[0][(bone, prop)]))
             ]
             name = f"{rig.name}_{walk.name.removeprefix(metarig.name + '_')}{suffix}"
-            out[role] = demo.cycle_action(rig, name, {"frame_start": first, "frame_end": last}, channels)
+            out[role] = demo.cycle_action(rig, name, {"frame_start": first, "frame_end": last}, channels, steps)
     finally:
         if played is not None:
             actions.assign(metarig, played, actions.object_slot(played, metarig) or played.slots[0])
@@ -157,10 +160,11 @@ def walks_on_controls(metarig, rig, walks, legs=None, suffix=""):
     return demo.assign_flat(rig, out)
 
 
-def _controls_on(metarig, rig, groups, frame):
+def _controls_on(metarig, rig, groups, time):
     """{(control, prop): values} of the controls in `groups` (controls()) placing the rig's ORG- bones
-    where the metarig's bones are on `frame`."""
-    bpy.context.scene.frame_set(frame)
+    where the metarig's bones are at `time` (a frame, maybe between two)."""
+    whole = int(np.floor(time))
+    bpy.context.scene.frame_set(whole, subframe=float(time - whole))
     bpy.context.view_layer.update()
     want = {bone: metarig.pose.bones[bone].matrix.copy() for group in groups for _, bone in group}
     knees = {control: KNEES[control] for group in groups for control, _ in group if control in KNEES}

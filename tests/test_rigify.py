@@ -198,7 +198,10 @@ def test_the_generated_rig_bakes_on_its_controls_with_its_feet_on_the_ground(gen
     )
     worst = np.unravel_index(int(heights.argmin()), heights.shape)
     under = f"{-heights.min() * 1000:.2f} mm under at frame {frames[worst[0]]}"
-    print(f"{mode} {course}: {len(frames)} frames, the sole {under}, {figures}")
+    print(
+        f"{mode} {course}: {len(frames)} frames, the sole {under}, "
+        + ", ".join(f"{k} {figures[k]:.3g}" for k in figures)
+    )
     assert heights.min() > -UNDER, under
     assert figures["stance_float_median_mm"] <= FLOAT, figures
     assert figures["stance_drift_median_mm"] <= DRIFT, figures

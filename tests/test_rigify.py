@@ -38,7 +38,7 @@ MODES = {
 # for 50, 80, 120 s of fixture), so they are keyed once; the mixed walk twice, to keep the steps in use.
 STEPS = {"IK": 1, "FK": 1, "mixed": 2}
 # the controls a bake places from the skeleton, besides those the walks key: the body's, each leg's
-PLACING = {"body": ("torso",), "IK": ("foot_ik", "toe_ik"), "FK": ("thigh_fk", "shin_fk", "foot_fk", "toe_fk")}
+PLACING = {"body": ("torso", "root"), "IK": ("foot_ik", "toe_ik"), "FK": ("thigh_fk", "shin_fk", "foot_fk", "toe_fk")}
 
 UNDER = 0.002  # m: a sole point may be this far under the terrain, no more
 FLOAT = DRIFT = 5.0  # mm: stance float and drift medians
@@ -208,17 +208,7 @@ def test_the_generated_rig_bakes_on_its_controls_with_its_feet_on_the_ground(gen
     assert figures["skating_ratio"] <= SKATING, figures
 
 
-# Rigify's IK shortens the leg's bones where the metarig bends its knee (ORG-thigh's Y scale 0.973 to
-# 1.001 over the flat walk, the knee 15-26 mm off the metarig's), so the skeleton's legs are up to 29 mm
-# shorter than the metarig's on some frames: on frame 17 (the left foot's lift-off) the ankle's goal is
-# 992 mm from the hip, the skeleton's leg 977 mm long, and Walker's leg IK leaves its ankle 15 mm short
-# of the goal, where Rigify's IK would reach it from foot_ik.
-SHORT_IK_LEGS = pytest.mark.xfail(
-    strict=True, reason="IK: the left foot 15.47 mm off the metarig's on frame 17, the skeleton's leg too short"
-)
-
-
-@pytest.mark.parametrize("mode", [pytest.param("IK", marks=SHORT_IK_LEGS), "FK"])
+@pytest.mark.parametrize("mode", ["IK", "FK"])
 def test_the_generated_rigs_bake_stands_where_the_metarigs_does(generated, mode):
     """The same walks baked on the metarig and on the rig generated from it, on the same course: on
     every frame, each point of the rig's sole (its ORG-heel.02 and DEF- bones) stands where the
@@ -241,8 +231,9 @@ def test_the_generated_rigs_bake_stands_where_the_metarigs_does(generated, mode)
 @pytest.mark.parametrize("mode", list(MODES))
 def test_the_bake_keys_only_the_controls(generated, mode):
     """The baked Action keys the controls the walks key and the ones the bake places (torso, and
-    foot_ik and toe_ik of an IK leg, thigh_fk to toe_fk of an FK leg): never an ORG-, MCH- or DEF-
-    bone, whose constraints and drivers the rig evaluates from the controls."""
+    foot_ik and toe_ik of an IK leg, thigh_fk to toe_fk of an FK leg) and the root (at rest, the object
+    carrying the travel: never where a former Action left it): never an ORG-, MCH- or DEF- bone, whose
+    constraints and drivers the rig evaluates from the controls."""
     result = _baked(generated, mode, "demo")
     legs, roles = MODES[mode]
     walks = set().union(*(_keyed_bones(generated["moved"][mode][role]) for role in roles))

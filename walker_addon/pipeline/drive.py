@@ -11,6 +11,7 @@ from ..blender.read import CurveSampler
 from ..core import driven
 from ..core.driven import RIGID, offset_name
 from ..core.feet.channels import put_rotation, rotation_prop
+from ..core.feet.legs import Leg, solve_leg
 from ..core.fk import armature_matrices, bone_point
 from ..core.pose import PROPS, ROLES, Layout
 from ..core.rotations import mode_matrix
@@ -41,6 +42,8 @@ def read_walks(ob, drive, walks, curves, ranges, scene):
         role: dict(zip(bones, driven.rigid(np.moveaxis(m, 1, 0))))  # bone -> (n, 4, 4), scale left out
         for role, m in blender_driven.posed(ob, walks, ranges, bones, scene, at_rest).items()
     }
+    for pose in posed.values():
+        _rest_legs(rig, drive, pose)
     frames = {c: {r: _basis_frame(ob, pose, c, parents[c]) for r, pose in posed.items()} for c in parents}
     anchors = {c: _anchor(drive, posed, frames[c]) for c in parents}
     samplers = {
@@ -51,6 +54,25 @@ def read_walks(ob, drive, walks, curves, ranges, scene):
     offsets = Layout([(offset_name(c, w), p) for c, _, _ in drive.placing for w in "DF" for p in RIGID])
     controls = {r: CurveSampler(curves[r]) for r in walks}
     return rig, samplers, skeleton, Driven(drive, _control_layout(ob, drive, curves), controls, offsets, anchors)
+
+
+def _rest_legs(rig, drive, pose):
+    """Each leg whose foot a control moves (an IK leg) of one walk's poses {bone: (n, 4, 4)} solved
+    again, in place, at its rest lengths to reach the ankle where Blender put it: a rig's IK may shorten
+    the leg's bones toward a straight leg (Rigify's ik_stretch), which Walker's leg IK, keeping the
+    lengths the walks give, takes for a leg too short to reach (15 mm at a lift-off). Blender's IK
+    puts the foot where its control does, whatever the lengths."""
+    for _, bone, moves in drive.placing:
+        foot = rig.index(bone)
+        shin = int(rig.parents[foot])
+        thigh = int(rig.parents[shin]) if shin >= 0 else -1
+        if not moves or thigh < 0:
+            continue
+        mats = {b: pose[rig.names[b]] for b in (thigh, shin, foot)}
+        heads = rig.rest[[thigh, shin, foot], :3, 3]
+        lengths = tuple(np.linalg.norm(np.diff(heads, axis=0), axis=1))
+        solved, _ = solve_leg(mats, Leg(thigh, shin, foot, None), mats[foot][:, :3, 3], mats[foot][:, :3, :3], lengths)
+        pose.update({rig.names[b]: m for b, m in solved.items()})
 
 
 def _basis_frame(ob, pose, control, parent):

@@ -46,16 +46,15 @@ def find_legs(rig, contacts):
     return legs
 
 
-def two_bone(hip, knee, ankle, target, reach=REACH):
+def two_bone(hip, knee, ankle, target, reach=REACH, lengths=None):
     """Knee positions that bring the ankle to `target` (or as near as the leg allows), all (N, 3).
 
-    The thigh and shin keep their lengths in the given pose (hip-knee, knee-ankle), the knee stays
-    in the plane the pose bends it in, and the leg never straightens past `reach` of its length.
-    Returns (knee, ankle reached, hyperextended) where the last flags the frames the target was
-    out of reach.
+    The thigh and shin keep their lengths in the given pose (hip-knee, knee-ankle), or `lengths`
+    (l1, l2), the knee stays in the plane the pose bends it in, and the leg never straightens past
+    `reach` of its length. Returns (knee, ankle reached, hyperextended) where the last flags the
+    frames the target was out of reach.
     """
-    l1 = np.linalg.norm(knee - hip, axis=-1)
-    l2 = np.linalg.norm(ankle - knee, axis=-1)
+    l1, l2 = lengths or (np.linalg.norm(knee - hip, axis=-1), np.linalg.norm(ankle - knee, axis=-1))
     direction = unit(target - hip)
     # The knee bends in the plane the pose bends it in, turned to hold the new hip-ankle line, and
     # to the same side of that line as in the pose (so it never folds backward).
@@ -113,16 +112,17 @@ def within_reach(hip, targets, lengths, planted):
     return out, slide
 
 
-def solve_leg(mats, leg, ankle_target, foot_rot):
+def solve_leg(mats, leg, ankle_target, foot_rot, lengths=None):
     """New armature-space matrices of thigh, shin and foot that put the ankle at `ankle_target` with
-    the foot turned to `foot_rot` (both armature space, (F, 3) and (F, 3, 3)).
+    the foot turned to `foot_rot` (both armature space, (F, 3) and (F, 3, 3)), the thigh and shin as
+    long as the pose has them or `lengths` (two_bone).
 
     The knee stays in the plane the blended pose bends it in. Returns the matrices and the frames
     where the target was beyond the leg's reach.
     """
     thigh, shin, foot = mats[leg.thigh], mats[leg.shin], mats[leg.foot]
     hip, knee, ankle = thigh[:, :3, 3], shin[:, :3, 3], foot[:, :3, 3]
-    new_knee, reached, beyond = two_bone(hip, knee, ankle, ankle_target, REACH)
+    new_knee, reached, beyond = two_bone(hip, knee, ankle, ankle_target, REACH, lengths)
     r1 = rotation_between(knee - hip, new_knee - hip)
     r2 = rotation_between(np.einsum("fij,fj->fi", r1, ankle - knee), reached - new_knee)
     t, s, f = thigh.copy(), shin.copy(), foot.copy()

@@ -94,7 +94,7 @@ def skeleton_rig(ob, skeleton):
     )
 
 
-SAMPLES_PER_FRAME = 4  # poses a frame of a walk: between them the skeleton's channels are interpolated
+SAMPLES_PER_FRAME = 2  # poses a frame of a walk (a frame_set of the rig each): interpolated between
 
 
 def sample_times(first, last):

@@ -70,9 +70,10 @@ def rigid_matrices(location, quaternion):
 
 class CycleSampler:
     """Channels sampled at n + 1 evenly spaced frames from a walk's first frame to its last, given at
-    any frames as read.CurveSampler gives F-curves: Catmull-Rom through the samples (exact on them),
-    around the cycle, with the channel's drift over the cycle (last minus first, a walk's travel)
-    taken out first and put back after. Quaternions come back unit length."""
+    any frames as read.CurveSampler gives F-curves: linear between the samples (exact on them; a
+    cubic overshoots where a walk's keys turn sharply, as a foot leaving the ground does), around the
+    cycle, with the channel's drift over the cycle (last minus first, a walk's travel) taken out
+    first and put back after. Quaternions come back unit length."""
 
     def __init__(self, first, last, channels):
         """`channels`: {(bone, prop, index): (n + 1,) values}."""
@@ -90,14 +91,22 @@ class CycleSampler:
     def __call__(self, times):
         u = (np.asarray(times, dtype=float) - self.first) / (self.last - self.first) * self.n
         i = np.floor(u).astype(int)
-        f = u - i
-        p0, p1, p2, p3 = (self.residual[:, (i + k) % self.n] for k in (-1, 0, 1, 2))
-        got = 0.5 * (2 * p1 + (p2 - p0) * f + (2 * p0 - 5 * p1 + 4 * p2 - p3) * f**2 + (3 * (p1 - p2) + p3 - p0) * f**3)
-        got += self.drift[:, None] * u / self.n
+        a, b = self.residual[:, i % self.n], self.residual[:, (i + 1) % self.n]
+        got = a + (b - a) * (u - i) + self.drift[:, None] * u / self.n
         if self.quats.size:
             q = got[self.quats]
             got[self.quats] = q / np.linalg.norm(q, axis=1, keepdims=True)
         return dict(zip(self.keys, got))
+
+
+def rigid_inverse(m):
+    """(..., 4, 4) inverses of rigid matrices: the rotation transposed, the translation turned back."""
+    out = np.zeros_like(m)
+    rt = np.swapaxes(m[..., :3, :3], -1, -2)
+    out[..., :3, :3] = rt
+    out[..., :3, 3] = -(rt @ m[..., :3, 3:])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def offset_name(control, which):
@@ -122,4 +131,4 @@ def placed_bases(target, offset, frame):
     `target` (F, 4, 4): its pose is target @ offset⁻¹ (`offset` from the control to the bone), and
     its basis that pose in the `frame` (F, 4, 4) its parent gives it (parent pose @ parent rest⁻¹ @
     rest)."""
-    return np.linalg.inv(frame) @ target @ np.linalg.inv(offset)
+    return rigid_inverse(frame) @ target @ rigid_inverse(offset)

@@ -24,6 +24,7 @@ from types import SimpleNamespace
 
 import bpy
 import builders as B
+import evaluate
 import numpy as np
 import pytest
 from evaluate import gaps
@@ -297,6 +298,28 @@ def test_add_demo_leaves_its_armature_active_and_ready_to_bake(scene, rig):
     assert bpy.ops.walker.bake.poll()
     assert bpy.ops.walker.bake() == {"FINISHED"}
     assert ob.animation_data.action.name == f"{ob.name}_walk"
+
+
+def test_add_demo_on_a_generated_rigify_rig_bakes_only_its_controls(scene, capfd):
+    """Rig = Rigify: the rig Rigify generates from the metarig is added active, the only one selected, in
+    IK, its Walker settings pointing at the terrain, the path and the five walks keyed on its controls, the
+    metarig hidden beside it; Bake Walk then keys the controls alone (no ORG-, MCH- or DEF- bone)."""
+    assert bpy.ops.walker.add_demo(rig="rigify") == {"FINISHED"}
+    ob, metarig = bpy.context.active_object, bpy.data.objects["metarig"]
+    assert ob.name == "rig" and [o.name for o in bpy.context.selected_objects] == ["rig"]
+    assert "Added the Walker demo: armature 'rig', terrain 'Terrain', path 'Path'" in capfd.readouterr().out
+    assert metarig.hide_get() and not ob.hide_get()
+    assert [ob.pose.bones[f"thigh_parent.{side}"]["IK_FK"] for side in "LR"] == [0.0, 0.0]
+    st = ob.walker
+    assert (st.terrain.name, st.path.name) == ("Terrain", "Path")
+    assert [getattr(st, role).name for role in ROLES] == [f"rig_walk_{role}" for role in ROLES]
+    assert (st.left_heel.bone, st.left_toe.bone) == ("ORG-heel.02.L", "ORG-toe.L")
+    assert bpy.ops.walker.bake() == {"FINISHED"}
+    action = ob.animation_data.action
+    assert action.name == "rig_walk" and st.baked_action == action
+    keyed = {path.split('"')[1] for path, _ in evaluate.keys(action) if path.startswith("pose.bones")}
+    assert {"torso", "foot_ik.L", "foot_ik.R", "toe_ik.L", "toe_ik.R"} <= keyed
+    assert not [b for b in keyed if b.startswith(("ORG-", "MCH-", "DEF-"))]
 
 
 def test_add_demo_poll_needs_object_mode(scene):

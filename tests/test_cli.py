@@ -124,6 +124,36 @@ def test_demo(tmp_path):
     assert (ob.matrix_world.translation - a).length > 3.0  # it walks when played
 
 
+def test_demo_on_a_generated_rigify_rig(tmp_path):
+    """--rig rigify: the rig Rigify generates from the metarig plays the bake, keyed on its controls only,
+    the metarig hidden beside it; played on every frame, its deform feet (DEF-foot's heel corner, the
+    heel.02 head carried on it, and DEF-toe's tip) stand on the terrain within 1 mm and never below it."""
+    out, report = str(tmp_path / "demo.blend"), str(tmp_path / "demo.json")
+    p = run("--demo", "--rig", "rigify", "--out", out, "--report", report)
+    assert p.returncode == 0, p.stderr
+    s = json.load(open(report))["summary"]
+    assert s["contacts"] == "Rigify generated" and s["action"] == "rig_walk" and s["frames"] >= 250
+    assert "walker: heel and toe points: the Rigify generated bone names" in p.stdout
+    bpy.ops.wm.open_mainfile(filepath=out)
+    rig, metarig, terrain = (bpy.data.objects[n] for n in ("rig", "metarig", "Terrain"))
+    action = rig.animation_data.action
+    assert action.name == "rig_walk" and rig.animation_data.action_slot == actions.object_slot(action, rig)
+    assert metarig.hide_get() and metarig.animation_data.action.name == "metarig_walk_flat"
+    keyed = {path.split('"')[1] for path, _ in evaluate.keys(action) if path.startswith("pose.bones")}
+    assert {"torso", "foot_ik.L", "foot_ik.R", "toe_ik.L"} <= keyed
+    assert not [b for b in keyed if b.startswith(("ORG-", "MCH-", "DEF-"))]
+    contacts = {"left_toe": "DEF-toe.L:tail", "right_toe": "DEF-toe.R:tail"}
+    for role, side in (("left_heel", "L"), ("right_heel", "R")):
+        bones = rig.data.bones
+        at = bones[f"DEF-foot.{side}"].matrix_local.inverted() @ bones[f"ORG-heel.02.{side}"].head_local
+        contacts[role] = f"DEF-foot.{side}:" + "/".join(repr(v) for v in at)
+    frames = np.arange(s["frame_range"][0], s["frame_range"][1] + 1)
+    heights = evaluate.gaps(rig, terrain, contacts, frames)
+    lowest = heights.min(axis=1)
+    assert np.abs(lowest).max() < 1e-3, f"frame {frames[np.abs(lowest).argmax()]}: {lowest[np.abs(lowest).argmax()]} m"
+    assert heights.min() > -1e-3
+
+
 def test_blender_noise_is_dropped_and_every_other_line_passed_on(clean_bpy, tmp_path, capfd):
     """quiet.filtered: Blender's "Saved copy as" and "Read blend" lines (a real save's and open's, printed
     from C), a later Blender's dropped editor regions and EGL errors are dropped; any other line written to

@@ -5,7 +5,7 @@ AXES = {"-Y": (0, -1, 0), "Y": (0, 1, 0), "-X": (-1, 0, 0), "X": (1, 0, 0), "-Z"
 
 HOLES = ("error", "hold")  # what a bake does over a hole in the terrain under the path
 
-DEMO_RIGS = ("walker", "rigify-metarig")  # the rigs the embedded demo walks on
+DEMO_RIGS = ("walker", "rigify-metarig", "rigify")  # the rigs the embedded demo walks on
 
 
 def default_action_name(armature):

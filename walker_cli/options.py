@@ -94,7 +94,8 @@ OPTIONS = (
     ),
     Option(
         "--rig",
-        "with --demo: the demo rig, or Rigify's human metarig with the walks retargeted",
+        "with --demo: the demo rig, Rigify's human metarig with the walks retargeted, or the rig Rigify "
+        "generates from it with the walks keyed on its controls",
         choices=DEMO_RIGS,
         default="walker",
     ),

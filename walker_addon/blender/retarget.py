@@ -30,8 +30,7 @@ from ..core.fk import armature_matrices, parent_transform
 from ..core.gait import DEMO_WALK_NORMALS
 from ..core.pose import ROLES, Layout
 from ..core.rotations import continuous, matrix_to_quat, quat_to_matrix, rotation_between, unit
-from . import demo, read
-from .rigify import rigify_enabled
+from . import demo, read, rigify
 
 # The demo walks' ground planes (through the origin), by upward unit normal in the demo rig's armature
 # space (core/gait.py; scripts/make_demo_walks.py made the walks on them).
@@ -46,7 +45,7 @@ def add_rigify_metarig(scene, name="metarig"):
     for other in bpy.context.view_layer.objects:
         if other is not None:
             other.select_set(False)
-    with rigify_enabled(), bpy.context.temp_override(scene=scene):
+    with rigify.rigify_enabled(), bpy.context.temp_override(scene=scene):
         bpy.ops.object.armature_human_metarig_add()
     ob = bpy.context.view_layer.objects.active
     ob.name = name
@@ -308,15 +307,24 @@ def apply_demo_walks(target, scene, walks_data=None):
 
 
 def build_demo(scene=None, rig="walker"):
-    """demo.build_demo with the chosen rig: 'walker' (the demo rig) or 'rigify-metarig'; the armature is
-    left the active object, and the only one selected, so Bake Walk can follow at once."""
+    """demo.build_demo with the chosen rig: 'walker' (the demo rig), 'rigify-metarig', or 'rigify' (the rig
+    Rigify generates from the metarig, the walks keyed on its controls, legs in IK, the metarig hidden
+    beside it); the armature Walker bakes is left the active object, and the only one selected, so Bake
+    Walk can follow at once."""
     if rig not in DEMO_RIGS:
         raise ValueError(f"rig {rig!r} must be one of {', '.join(DEMO_RIGS)}")
     scene = scene or bpy.context.scene
     built = demo.build_demo(scene)
-    if rig == "walker":
-        demo.make_active(built["armature"])
-        return built
+    if rig != "walker":
+        _on_metarig(scene, built)
+    if rig == "rigify":
+        _on_generated_rig(built)
+    demo.make_active(built["armature"])
+    return built
+
+
+def _on_metarig(scene, built):
+    """The demo's walks moved from the demo rig, which is removed, onto Rigify's human metarig."""
     old = built["armature"]
     for act in built["walks"].values():
         bpy.data.actions.remove(act)
@@ -324,8 +332,14 @@ def build_demo(scene=None, rig="walker"):
     bpy.data.objects.remove(old)
     bpy.data.armatures.remove(arm)
     bpy.context.view_layer.update()
-    ob = add_rigify_metarig(scene)
-    built["armature"] = ob
+    built["armature"] = ob = add_rigify_metarig(scene)
     built["walks"] = apply_demo_walks(ob, scene)  # builds and removes the demo rig: no active object left
-    demo.make_active(ob)
-    return built
+
+
+def _on_generated_rig(built):
+    """The metarig demo's walks moved onto the controls of the rig Rigify generates from the metarig, which
+    is hidden, kept (with its own walks) to generate from again."""
+    metarig = built["metarig"] = built["armature"]
+    built["armature"] = rig = rigify.generate(metarig)
+    built["walks"] = rigify.walks_on_controls(metarig, rig, built["walks"])
+    metarig.hide_set(True)

@@ -115,6 +115,11 @@ class WALKER_OT_add_demo(bpy.types.Operator):
         items=[
             ("walker", "Walker Demo Rig", "The demo rig the five walks were made on"),
             ("rigify-metarig", "Rigify Metarig", "Rigify's human metarig, with the five walks retargeted"),
+            (
+                "rigify",
+                "Rigify Rig",
+                "The rig Rigify generates from its human metarig, the five walks keyed on its controls (legs in IK)",
+            ),
         ],
         default="walker",
         description="The armature the demo walks on",

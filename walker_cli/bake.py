@@ -179,10 +179,31 @@ def demo(args):
     if args.walkers:
         raise InputError("--walkers needs a --blend file, not --demo")
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    built = retarget.build_demo(bpy.context.scene, args.rig)
+    built = demo_scene(bpy, retarget, args.rig)
     armature, terrain, path, walks = built["armature"], built["terrain"], built["path"], built["walks"]
     fill(armature, walks, terrain, path)  # so the baked file is ready for the panel
     return [Bake(args, armature, terrain, path, walks, Settings())]
+
+
+UI_TYPES = ("Panel", "Menu", "UIList", "Operator", "PropertyGroup")  # unregistered in this order
+
+
+def demo_scene(bpy, retarget, rig):
+    """retarget.build_demo with `rig`, Rigify's progress kept out of the output and no class left registered:
+    a generated rig's own UI script (Rigify's rig_ui.py) registers its panels and operators, which the
+    command line shows nowhere, and pip bpy 4.5 hangs on exit with a panel's poll registered."""
+    before = registered_ui(bpy)
+    with quiet.filtered():
+        built = retarget.build_demo(bpy.context.scene, rig)
+    for cls in registered_ui(bpy):
+        if cls not in before:
+            bpy.utils.unregister_class(cls)
+    return built
+
+
+def registered_ui(bpy):
+    """The Python classes registered as panels, menus, lists, operators and property groups, in UI_TYPES' order."""
+    return [cls for name in UI_TYPES for cls in getattr(bpy.types, name).__subclasses__() if cls.is_registered]
 
 
 def from_file(args):

@@ -6,7 +6,8 @@ file, a line for each editor region it drops, which the command line never shows
 Saved copy as ".OUT.blend.k3j9x2.blend"` (the temporary file's name, on every save), and a headless
 Workbench render prints `EGL Error (0x3009): EGL_BAD_MATCH: ...` lines (and, on Blender 5.1+,
 `gpu.vulkan | WARNING Unable to initialize a Vulkan 1.1 instance.`) that look like failures but are not
-(the render comes out right); each --export exporter prints its progress, naming the temporary file.
+(the render comes out right); each --export exporter prints its progress, naming the temporary file;
+enabling Rigify and generating a rig (--demo --rig rigify) print Rigify's progress.
 `filtered` points both descriptors (and sys.stdout and sys.stderr, through
 which bpy writes an operator's reports) at temporary files for the duration of such a call, then writes
 back, each to its own stream, every line that is not one of those (an error of Blender's included).
@@ -36,6 +37,11 @@ NOISE = (
     re.compile(rb"^FBX export starting\.\.\. '[^']*'\s*$"),
     re.compile(rb"^export finished in [\d.]+ sec\.\s*$"),
     re.compile(rb"^USD export of '[^']*' took [\d.]+ ms\s*$"),
+    # --demo on Rigify's rigs: Rigify enabled, and Generate Rig's steps, each with its time in seconds
+    re.compile(rb"^Reloading external (rigs|metarigs)\.\.\.\s*$"),
+    re.compile(rb"^(Fetch rig|Clear rig animation data)\.\s*$"),
+    re.compile(rb"^[A-Z][a-z]+( [a-z]+)*: \d+\.\d{3}\s*$"),
+    re.compile(rb'^Info: Successfully generated: "[^"]*"\s*$'),
     re.compile(rb"^\s*$"),
 )
 

@@ -118,7 +118,7 @@ class WALKER_OT_add_demo(bpy.types.Operator):
             (
                 "rigify",
                 "Rigify Rig",
-                "The rig Rigify generates from its metarig (a few seconds), the walks keyed on its controls (legs IK)",
+                "The rig Rigify generates from its metarig (a few seconds), the walks on its controls, legs in IK",
             ),
         ],
         default="walker",

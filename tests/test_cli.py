@@ -134,7 +134,8 @@ def test_demo_on_a_generated_rigify_rig(tmp_path):
     s = json.load(open(report))["summary"]
     assert s["contacts"] == "Rigify generated" and s["action"] == "rig_walk" and s["frames"] >= 250
     assert "walker: heel and toe points: the Rigify generated bone names" in p.stdout
-    assert p.stdout.startswith("walker: heel and toe points") and "Generate bones" not in p.stdout  # Rigify's noise
+    for noise in ("Reloading external rigs", "Fetch rig", "Generate bones:", "Successfully generated"):
+        assert noise not in p.stdout + p.stderr  # Rigify's progress
     bpy.ops.wm.open_mainfile(filepath=out)
     rig, metarig, terrain = (bpy.data.objects[n] for n in ("rig", "metarig", "Terrain"))
     action = rig.animation_data.action

@@ -115,6 +115,11 @@ class WALKER_OT_add_demo(bpy.types.Operator):
         items=[
             ("walker", "Walker Demo Rig", "The demo rig the five walks were made on"),
             ("rigify-metarig", "Rigify Metarig", "Rigify's human metarig, with the five walks retargeted"),
+            (
+                "rigify",
+                "Rigify Rig",
+                "The rig Rigify generates from its metarig (a few seconds), the walks on its controls, legs in IK",
+            ),
         ],
         default="walker",
         description="The armature the demo walks on",

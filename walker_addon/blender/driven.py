@@ -2,6 +2,9 @@
 mode its legs are, the skeleton that stands in for it, and the walks as Blender itself poses the rig
 on evenly spaced frames of their cycles."""
 
+import re
+
+import bpy
 import numpy as np
 from mathutils import Matrix
 
@@ -11,7 +14,6 @@ from ..core.errors import WalkerError
 from ..core.fk import Rig
 from ..core.pose import DEFAULTS, PROPS
 from . import actions
-from .write import _give_back, own_state, put_state
 
 SIDES = ("L", "R")
 
@@ -102,32 +104,107 @@ def sample_times(first, last):
     return np.linspace(first, last, max(8, int(round(SAMPLES_PER_FRAME * (last - first)))) + 1)
 
 
-def posed(ob, walks, ranges, bones, scene, at_rest=()):
+def posed(ob, walks, ranges, bones, at_rest=()):
     """{role: (n + 1, len(bones), 4, 4)} the armature-space matrices Blender gives pose bones `bones`
     with each walk of `walks` ({role: Action}) playing, on the sample_times of its range (`ranges`
-    {role: (first, last)}), the pose bones `at_rest` (which no walk keys) at rest. The armature plays
-    its own Action again after, in its own pose, the scene on its frame."""
-    ad = ob.animation_data
-    before, state = (ad.action, ad.action_slot) if ad else None, own_state(ob)
-    current = scene.frame_current, scene.frame_subframe
-    at = np.array([ob.pose.bones.find(b) for b in bones])
-    flat = np.empty(len(ob.pose.bones) * 16, dtype=np.float32)
-    out = {}
+    {role: (first, last)}), the pose bones `at_rest` (which no walk keys) at rest: posed on a copy of
+    the rig that holds only the bones those depend on, in a scene of its own (a frame of Rigify's
+    706-bone rig costs 4-5 ms, of the 88 the feet and body depend on 0.7 ms), which is removed after;
+    the rig itself, its Action and pose, and the scene's frame are never touched."""
+    own, dup = _posing_copy(ob, bones)
     try:
         for name in at_rest:
-            ob.pose.bones[name].matrix_basis = Matrix()
+            dup.pose.bones[name].matrix_basis = Matrix()
+        at = np.array([dup.pose.bones.find(b) for b in bones])
+        flat = np.empty(len(dup.pose.bones) * 16, dtype=np.float32)
+        out = {}
         for role, walk in walks.items():
-            slot = actions.object_slot(walk, ob)
-            actions.assign(ob, walk, slot or walk.slots[0])
+            actions.assign(dup, walk, actions.object_slot(walk, ob) or walk.slots[0])
             got = []
             for t in sample_times(*ranges[role]):
                 whole = int(np.floor(t))
-                scene.frame_set(whole, subframe=float(t - whole))
-                ob.pose.bones.foreach_get("matrix", flat)
+                own.frame_set(whole, subframe=float(t - whole))
+                dup.pose.bones.foreach_get("matrix", flat)
                 got.append(flat.reshape(-1, 4, 4)[at].transpose(0, 2, 1))  # Blender's are column-major
             out[role] = np.array(got, dtype=float)
     finally:
-        _give_back(ob, before)
-        put_state(ob, state)
-        scene.frame_set(current[0], subframe=current[1])
+        arm = dup.data
+        bpy.data.objects.remove(dup)
+        bpy.data.armatures.remove(arm)
+        bpy.data.scenes.remove(own)
     return out
+
+
+_BONE = re.compile(r'pose\.bones\["((?:[^"\\]|\\.)*)"\]')
+_DATA_BONE = re.compile(r'bones\["((?:[^"\\]|\\.)*)"\]')
+
+
+def _targets(c):
+    """(object, bone name) pairs a constraint reads."""
+    out = [
+        (getattr(c, "target", None), getattr(c, "subtarget", "")),
+        (getattr(c, "pole_target", None), getattr(c, "pole_subtarget", "")),
+    ]
+    out += [(t.target, t.subtarget) for t in getattr(c, "targets", ())]
+    return [(o, b) for o, b in out if o is not None]
+
+
+def _needed(ob, bones):
+    """The names of the bones `bones` depend on as Blender poses them: themselves, their parents and
+    B-Bone handles, the bones their constraints target, and what the drivers on their channels and
+    constraints read (bones, and bones' custom properties such as IK_FK), to closure."""
+    drivers = {}
+    for fc in ob.animation_data.drivers if ob.animation_data else ():
+        m = _BONE.match(fc.data_path)
+        if m:
+            drivers.setdefault(m[1], []).append(fc.driver)
+    pbs, out, todo = ob.pose.bones, set(), list(bones)
+    while todo:
+        name = todo.pop()
+        if name in out:
+            continue
+        out.add(name)
+        pb = pbs[name]
+        deps = {pb.parent.name} if pb.parent else set()
+        deps |= {b.name for b in (pb.bbone_custom_handle_start, pb.bbone_custom_handle_end) if b}
+        deps |= {b for c in pb.constraints for o, b in _targets(c) if o == ob and b}
+        for d in drivers.get(name, ()):
+            for t in (t for v in d.variables for t in v.targets if t.id == ob):
+                deps |= {t.bone_target} - {""} | set(_BONE.findall(t.data_path or ""))
+        todo += [d for d in deps if d in pbs and d not in out]
+    return out
+
+
+def _posing_copy(ob, bones):
+    """(scene, copy): a copy of `ob` and its armature in a scene of its own, reading itself where `ob`
+    reads itself, with every bone but those `bones` depend on deleted, and their drivers."""
+    keep = _needed(ob, bones)
+    scene = bpy.data.scenes.new("Walker posing")
+    dup = ob.copy()
+    dup.data = ob.data.copy()
+    scene.collection.objects.link(dup)
+    for c in (c for pb in dup.pose.bones for c in pb.constraints):
+        for attr in ("target", "pole_target"):
+            if getattr(c, attr, None) == ob:
+                setattr(c, attr, dup)
+        for t in getattr(c, "targets", ()):
+            if t.target == ob:
+                t.target = dup
+    for owner, pattern in ((dup, _BONE), (dup.data, _DATA_BONE)):  # the object's drivers, the armature's
+        ad = owner.animation_data
+        for fc in list(ad.drivers) if ad else ():
+            m = pattern.match(fc.data_path)
+            if m and m[1] not in keep:
+                ad.drivers.remove(fc)
+                continue
+            for t in (t for v in fc.driver.variables for t in v.targets):
+                t.id = {ob: dup, ob.data: dup.data}.get(t.id, t.id)
+    layer = scene.view_layers[0]
+    layer.objects.active = dup
+    with bpy.context.temp_override(scene=scene, view_layer=layer, active_object=dup, object=dup):
+        bpy.ops.object.mode_set(mode="EDIT")
+        edit = dup.data.edit_bones
+        for e in [e for e in edit if e.name not in keep]:
+            edit.remove(e)
+        bpy.ops.object.mode_set(mode="OBJECT")
+    return scene, dup

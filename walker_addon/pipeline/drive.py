@@ -29,7 +29,7 @@ class Driven:
     anchors: dict  # placing control -> the skeleton bone its basis frame moves with (None: the armature)
 
 
-def read_walks(ob, drive, walks, curves, ranges, scene):
+def read_walks(ob, drive, walks, curves, ranges):
     """(the skeleton's fk.Rig, {role: its walk's CycleSampler}, the skeleton's keyed (bone, prop)
     groups, Driven): every walk posed by Blender on its sample_times, the skeleton's channels and the
     placing controls' offsets worked out from the poses."""
@@ -40,7 +40,7 @@ def read_walks(ob, drive, walks, curves, ranges, scene):
     at_rest = [] if drive.root in {b for c in curves.values() for b, _, _ in c} else [drive.root]
     posed = {
         role: dict(zip(bones, driven.rigid(np.moveaxis(m, 1, 0))))  # bone -> (n, 4, 4), scale left out
-        for role, m in blender_driven.posed(ob, walks, ranges, bones, scene, at_rest).items()
+        for role, m in blender_driven.posed(ob, walks, ranges, bones, at_rest).items()
     }
     for pose in posed.values():
         _rest_legs(rig, drive, pose)

@@ -150,7 +150,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     if drive is None:
         rig, samplers, keyed, drives = read.rig(armature), {}, {(b, p) for c in curves.values() for b, p, _ in c}, None
     else:
-        rig, samplers, keyed, drives = drive_walks(armature, drive, walks, curves, ranges, scene)
+        rig, samplers, keyed, drives = drive_walks(armature, drive, walks, curves, ranges)
     root = _root_bone(armature, rig) if settings.root_motion == "bone" and drive is None else None
     preset, points = find_contacts(armature, rig, settings.contacts, curves["flat"], ranges[0], upright)
     if drive is None:  # a driven rig's skeleton is plain: Blender's own posing stands in for its constraints

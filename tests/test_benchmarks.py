@@ -195,3 +195,76 @@ def test_the_live_benchmark_runs_and_its_ratios_are_its_own_times(clean_bpy, cap
     assert r["settings_replan"] == s["settings_replan"] / s["path_replan"]
     assert set(figures["holds"]) == set(r) and "| live frame change |" in out
     assert not hasattr(bpy.types.Object, "walker")  # it unregistered what it registered
+
+
+def test_the_rigify_benchmark_bakes_each_rig_side_by_side_and_its_ratios_are_its_times(clean_bpy, monkeypatch):
+    """benchmarks/bench_rigify.py at a small size (200 frames, the flat walk, once): the metarig and the
+    rig generated from it (its walks keyed in IK, and in FK, its IK_FK set to match) each baked warm in
+    this process, with the other rig playing nothing, and cold in fresh processes; the table's seconds
+    and ratios are the figures', each stage's seconds are within its bake's, only the generated rig's
+    walks are posed by Blender, and the profile is of a bake. What each warm bake baked is seen by
+    wrapping the benchmark's `bake`, which still runs."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    try:
+        import bench_rigify
+    finally:
+        sys.path.pop(0)
+    baked, real_bake = [], bench_rigify.bake
+
+    def bake(ob, terrain, path, walks, settings):
+        other = bpy.data.objects["metarig" if ob.name != "metarig" else "rig"]
+        modes = {s: ob.pose.bones[f"thigh_parent.{s}"]["IK_FK"] for s in "LR"} if ob.name != "metarig" else None
+        walk = walks["flat"].name
+        result = real_bake(ob, terrain, path, walks, settings)
+        s = result.report["summary"]
+        baked.append((ob.name, walk, modes, other.animation_data.action, s["mode"], tuple(s["frame_range"])))
+        return result
+
+    monkeypatch.setattr(bench_rigify, "bake", bake)
+    lines = []
+    code = bench_rigify.main(["--frames", "200", "--repeat", "1", "--roles", "flat", "--tris", "20000"], lines.append)
+    figures = json.loads(lines[-1])
+    assert figures["frames"] == 200 and figures["bones"] == 706
+
+    # The warm bakes, then the profiled one: each rig with its own walks, its legs in their mode.
+    ik, fk = {"L": 0.0, "R": 0.0}, {"L": 1.0, "R": 1.0}
+    assert baked == [
+        ("metarig", "metarig_walk_flat", None, None, "full", (1, 200)),
+        ("rig", "rig_walk_flat_IK", ik, None, "full", (1, 200)),
+        ("rig", "rig_walk_flat_FK", fk, None, "full", (1, 200)),
+        ("rig", "rig_walk_flat_IK", ik, None, "full", (1, 200)),
+    ]
+    # The cold bakes: each in a process of its own.
+    assert len(set(figures["cold_pids"])) == 3 and os.getpid() not in figures["cold_pids"]
+
+    ratios = figures["ratios"]
+    for when in ("cold", "warm"):
+        runs = figures[when]
+        for which, run in runs.items():
+            st = run["stages"]
+            assert 0 < st["check"] and sum(st.values()) < run["seconds"], (when, which, run)
+            assert (st["posed"] > 0) == (which != "metarig") and (st["controls"] > 0) == (which != "metarig")
+        for legs in ("IK", "FK"):
+            assert ratios[when][legs] == runs[legs]["seconds"] / runs["metarig"]["seconds"]
+    assert figures["holds"] == all(r <= 3 for when in ratios.values() for r in when.values())
+    assert code == (0 if figures["holds"] else 1)
+
+    # The table says the same seconds and ratios, a row a leg mode.
+    table = next(line for line in lines if line.startswith("| legs |")).splitlines()
+    assert len(table) == 4
+    for row, legs in zip(table[2:], ("IK", "FK")):
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[:2] == [legs, "200"] and cells[-1] == "≤ 3×"
+        c, w = figures["cold"], figures["warm"]
+        want = [c["metarig"]["seconds"], c[legs]["seconds"], ratios["cold"][legs]]
+        want += [w["metarig"]["seconds"], w[legs]["seconds"], ratios["warm"][legs]]
+        np.testing.assert_allclose([_number(x) for x in cells[2:8]], want, atol=5e-3)
+    stages = next(line for line in lines if line.startswith("| bake |")).splitlines()
+    assert [row.split("|")[1].strip() for row in stages[2:]] == [
+        f"{which} {when}" for when in ("cold", "warm") for which in ("metarig", "IK", "FK")
+    ]
+    # The profile: 15 functions of the bake, Blender's posing of the walks among them.
+    profile = figures["profile"].splitlines()
+    assert "due to restriction <15>" in figures["profile"]
+    assert sum(1 for line in profile if re.search(r"\.py:\d+\(", line)) == 15
+    assert any("driven.py" in line and "(posed)" in line for line in profile)

@@ -179,7 +179,8 @@ def fastest(runs):
 
 
 def profile(built, which, frames):
-    """cProfile's top PROFILED functions by cumulative time over one bake, as pstats prints them."""
+    """cProfile's top PROFILED functions by cumulative time over one bake, as pstats prints them (the
+    benchmark's own wrappers left out)."""
     profiler = cProfile.Profile()
     profiler.enable()
     try:
@@ -187,7 +188,8 @@ def profile(built, which, frames):
     finally:
         profiler.disable()
     text = io.StringIO()
-    pstats.Stats(profiler, stream=text).strip_dirs().sort_stats("cumulative").print_stats(PROFILED)
+    stats = pstats.Stats(profiler, stream=text).strip_dirs().sort_stats("cumulative")
+    stats.print_stats(r"^(?!bench_rigify\.py)", PROFILED)
     return text.getvalue().strip()
 
 

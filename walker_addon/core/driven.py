@@ -48,8 +48,8 @@ def locals_of(parents, rest, mats):
     mats = rigid(mats)
     out = np.empty_like(mats)
     for b, p in enumerate(parents):
-        frame = rest[b] if p < 0 else mats[:, p] @ np.linalg.inv(rest[p]) @ rest[b]
-        out[:, b] = np.linalg.inv(frame) @ mats[:, b]
+        frame = rest[b] if p < 0 else mats[:, p] @ rigid_inverse(rest[p]) @ rest[b]
+        out[:, b] = rigid_inverse(frame) @ mats[:, b]
     return out
 
 
@@ -121,7 +121,7 @@ def anchor(frames, skeleton):
     whose offset to that frame varies least (a control's parent follows some bone of the rig's through
     its constraints; the first bone, or the armature, where several tie)."""
     candidates = np.concatenate([np.broadcast_to(np.eye(4), frames[:, None].shape), skeleton], axis=1)
-    rel = np.linalg.inv(candidates) @ frames[:, None]
+    rel = rigid_inverse(candidates) @ frames[:, None]
     spread = np.abs(rel - rel.mean(axis=0)).max(axis=(0, 2, 3))
     return int(np.argmax(spread <= spread.min() + TIE)) - 1
 

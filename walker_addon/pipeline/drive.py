@@ -9,7 +9,7 @@ import numpy as np
 from ..blender import driven as blender_driven
 from ..blender.read import CurveSampler
 from ..core import driven
-from ..core.driven import RIGID, offset_name
+from ..core.driven import RIGID, offset_name, rigid_inverse
 from ..core.feet.channels import put_rotation, rotation_prop
 from ..core.feet.legs import Leg, solve_leg
 from ..core.fk import armature_matrices, bone_point
@@ -80,7 +80,7 @@ def _basis_frame(ob, pose, control, parent):
     rest = np.array(ob.data.bones[control].matrix_local)
     if parent is None:
         return np.broadcast_to(rest, (len(next(iter(pose.values()))), 4, 4))
-    return pose[parent.name] @ np.linalg.inv(np.array(parent.matrix_local)) @ rest
+    return pose[parent.name] @ rigid_inverse(np.array(parent.matrix_local)) @ rest
 
 
 def _anchor(drive, posed, frames):
@@ -98,8 +98,8 @@ def _offsets(drive, pose, frames, anchors, role):
     out = {}
     for control, bone, _ in drive.placing:
         base = np.eye(4) if anchors[control] is None else pose[anchors[control]]
-        out |= _rigid(offset_name(control, "D"), np.linalg.inv(pose[control]) @ pose[bone])
-        out |= _rigid(offset_name(control, "F"), np.linalg.inv(base) @ frames[control][role])
+        out |= _rigid(offset_name(control, "D"), rigid_inverse(pose[control]) @ pose[bone])
+        out |= _rigid(offset_name(control, "F"), rigid_inverse(base) @ frames[control][role])
     return out
 
 
@@ -181,7 +181,7 @@ def _carry(pb, layout, pose, carried):
     own[:, :3, :3] = mode_matrix(pose[:, rot], pb.rotation_mode)
     own[:, :3, 3] = pose[:, layout.slices[(pb.name, "location")]]
     own[:, 3, 3] = 1.0
-    _put(pb, layout, pose, np.linalg.inv(rest) @ carried @ rest @ own, True)
+    _put(pb, layout, pose, rigid_inverse(rest) @ carried @ rest @ own, True)
 
 
 def _put(pb, layout, pose, basis, moves):
@@ -208,5 +208,5 @@ def deform_points(ob, rig, deform, points):
             out.append((bone, end))
             continue
         onto = ob.data.bones[rig.names[b].replace(skeleton, deforming, 1)]
-        out.append((onto.name, tuple(float(v) for v in (np.linalg.inv(np.array(onto.matrix_local)) @ at)[:3])))
+        out.append((onto.name, tuple(float(v) for v in (rigid_inverse(np.array(onto.matrix_local)) @ at)[:3])))
     return out

@@ -176,3 +176,23 @@ def test_a_generated_rig_no_preset_drives_is_refused(generated):
         "Blender's Rigify, or write a rig preset for it (presets/rigs/README.md)"
     )
     assert written() == before
+
+
+def test_keys_on_helper_bones_are_ignored_and_the_bake_keys_only_controls(generated):
+    """What a walk keys on ORG-, MCH- and DEF- bones (the preset's helpers: their constraints place them)
+    is left out: the bake keys the controls the walks key, the placing controls and the root, no helper."""
+    rig, flat = generated["rig"], generated["rig_walks"]["flat"]
+    bag = actions.channelbag(flat, actions.object_slot(flat, rig))
+    added = [bag.fcurves.new(f'pose.bones["{bone}"].location', index=0) for bone in ("ORG-spine", "DEF-foot.L")]
+    for fc in added:
+        fc.keyframe_points.insert(1, 0.05)
+        fc.keyframe_points.insert(26, 0.05)
+    try:
+        result = bake(rig, generated["terrain"], generated["path"], generated["rig_walks"], Settings(replace=True))
+    finally:
+        for fc in added:
+            bag.fcurves.remove(fc)
+    keyed = _keyed_bones(result.action)
+    walks = set().union(*(_keyed_bones(w) for w in generated["rig_walks"].values()))
+    assert not [b for b in keyed if b.startswith(("ORG-", "MCH-", "DEF-"))]
+    assert keyed == walks | {"root"}

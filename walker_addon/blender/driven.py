@@ -30,7 +30,7 @@ def find_drive(ob):
         wanted += [spec["switch"][0], spec["root"]]
         if all(sides(n, s) in bones for n in wanted for s in SIDES):
             modes = {s: _mode(ob, spec, s) for s in SIDES}
-            placing = [(c, b, m) for c, b, m in _placing(spec, "body", "")]
+            placing = _placing(spec, "body", "")
             for s in SIDES:
                 placing += _placing(spec, modes[s], s)
             skeleton = list(dict.fromkeys(sides(n, s) for n in spec["skeleton"] for s in SIDES))

@@ -97,8 +97,9 @@ def _root_pose(job, layout, pose, turned, place):
     out = np.empty((len(pose), layout.width))
     for group, sl in job.layout.slices.items():
         out[:, layout.slices[group]] = pose[:, sl]
-    turn0, origin0, scale = _standing(job.armature)
+    turn0, _, _ = _standing(job.armature)
     moved = quat_multiply(matrix_to_quat(turn0.T), turned)  # the object on the path, in its standing frame
+    carried = _carried(job.armature, turned, place)
     rest = rig.rest[b]
     to_rest = matrix_to_quat(rest[:3, :3])
     basis = basis_matrices(rig, job.layout, pose, b)
@@ -106,7 +107,7 @@ def _root_pose(job, layout, pose, turned, place):
     rotation = continuous(quat_multiply(quat_multiply(quat_multiply(to_rest * [1, -1, -1, -1], moved), to_rest), own))
     frame = rest[:3, :3] if rig.local_location[b] else np.eye(3)  # the axes the root's location moves along
     head = basis[:, :3, 3] @ frame.T + rest[:3, 3]
-    head = np.einsum("fij,fj->fi", quat_to_matrix(moved), head) + (place - origin0) @ turn0 / scale
+    head = np.einsum("fij,fj->fi", carried[:, :3, :3], head) + carried[:, :3, 3]
     out[:, layout.slices[(rig.names[b], "location")]] = (head - rest[:3, 3]) @ frame
     prop, values = _in_mode(rotation, rig.modes[b])
     out[:, layout.slices[(rig.names[b], prop)]] = values

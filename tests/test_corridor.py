@@ -112,7 +112,10 @@ def test_triangles_far_larger_than_the_corridor(clean_bpy):
     gap = gaps(ob, terrain, B.CONTACTS, frames)
     assert gap.min() > -5e-3 and np.abs(gap.min(axis=1)).max() < 5e-3
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    assert len(read.ground(terrain, depsgraph, read.route(path, depsgraph, []), 1.0).tris) == 2
+    route = read.route(path, depsgraph, [])
+    ground = read.ground(terrain, depsgraph, route, 1.0)
+    ground.cast(route.points[:, :2])
+    assert len(ground.tris) == 2
 
 
 def test_a_point_outside_the_corridor_is_cast_on_the_whole_terrain(clean_bpy):
@@ -228,6 +231,19 @@ def _blenders_normals(ob):
     return dict(zip(map(tuple, corner_verts[loops]), normals @ np.array(ob.matrix_world.to_3x3()).T))
 
 
+def _loaded(ob, depsgraph, path):
+    """The Ground of `ob` on a corridor a metre wide around `path`, its triangles loaded by casts every
+    5 cm over the corridor's cells."""
+    ground = read.ground(ob, depsgraph, read.route(path, depsgraph, []), 1.0)
+    corridor = ground.corridor
+    x, y = np.meshgrid(*(np.arange(n) * corridor.cell + o for n, o in zip(corridor.marked.shape, corridor.origin)))
+    corners = np.column_stack([x.ravel(), y.ravel()])
+    xy = (corners[:, None] + np.mgrid[0:1:0.25, 0:1:0.25].reshape(2, -1).T * corridor.cell).reshape(-1, 2)
+    ground.cast(xy[corridor.covers(xy)])
+    assert ground.corridor is corridor  # it never had to widen
+    return ground
+
+
 @pytest.mark.parametrize("shading", ["smooth", "flat"])
 def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
     """A connected, uneven, jittered grid of quads with every third one split in two (so vertices
@@ -257,8 +273,8 @@ def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     path = B.line(start=(18.0, 28.0, 0.0), length=12.0)
     blenders = _blenders_normals(ob)
-    for ground in (read.ground(ob, depsgraph), read.ground(ob, depsgraph, read.route(path, depsgraph, []), 1.0)):
-        mine = dict(zip(map(tuple, ground.tris), ground.corner_normals))
+    for ground in (read.ground(ob, depsgraph), _loaded(ob, depsgraph, path)):
+        mine = dict(zip(map(tuple, ground.ids[ground.tris]), ground.corner_normals))
         assert set(mine) <= set(blenders)
         np.testing.assert_allclose([mine[t] for t in mine], [blenders[t] for t in mine], atol=1e-6)
     assert len(mine) < len(blenders)  # the corridor's triangles, their normals from their faces alone
@@ -298,7 +314,8 @@ def test_custom_normals_on_points_or_faces_are_blenders_own(clean_bpy, domain):
     terrain.matrix_world = Matrix.Rotation(0.3, 4, "Z")
     depsgraph = bpy.context.evaluated_depsgraph_get()
     blenders = _blenders_normals(terrain)
-    route = read.route(B.line(start=(-8.0, 0.0, 0.0), length=16.0), depsgraph, [])
-    for ground in (read.ground(terrain, depsgraph), read.ground(terrain, depsgraph, route, 1.0)):
-        mine = dict(zip(map(tuple, ground.tris), ground.corner_normals))
+    path = B.line(start=(-8.0, 0.0, 0.0), length=16.0)
+    for ground in (read.ground(terrain, depsgraph), _loaded(terrain, depsgraph, path)):
+        mine = dict(zip(map(tuple, ground.ids[ground.tris]), ground.corner_normals))
+        assert len(mine) > 50
         np.testing.assert_allclose([mine[t] for t in mine], [blenders[t] for t in mine], atol=1e-6)

@@ -192,7 +192,7 @@ def test_terrain_tree_is_reused_only_for_the_same_triangles(clean_bpy):
     ob = builders.bumpy(n=20)
     depsgraph = bpy.context.evaluated_depsgraph_get()
     first = read.ground(ob, depsgraph)
-    assert read.ground(ob, depsgraph).tree is first.tree
+    assert read.ground(ob, depsgraph).trees is first.trees
     me = ob.data
     pos = np.empty(3 * len(me.vertices), dtype=np.float32)
     me.vertices.foreach_get("co", pos)
@@ -200,7 +200,7 @@ def test_terrain_tree_is_reused_only_for_the_same_triangles(clean_bpy):
     me.vertices.foreach_set("co", pos)
     me.update()
     moved = read.ground(ob, bpy.context.evaluated_depsgraph_get())
-    assert moved.tree is not first.tree
+    assert moved.trees is not first.trees
     x, y = me.vertices[200].co.x, me.vertices[200].co.y
     assert moved.cast(np.array([[x, y]]))[0][0, 2] == pytest.approx(me.vertices[200].co.z, abs=1e-5)
     # Triangulate every quad along one diagonal, then along the other: only the triangles differ.
@@ -221,7 +221,7 @@ def test_terrain_tree_is_reused_only_for_the_same_triangles(clean_bpy):
     other = read.ground(ob, bpy.context.evaluated_depsgraph_get())
     assert len(other.verts) == len(one.verts) and np.array_equal(other.verts, one.verts)
     assert not np.array_equal(np.sort(np.sort(other.tris, axis=1), axis=0), np.sort(np.sort(one.tris, axis=1), axis=0))
-    assert other.tree is not one.tree
+    assert other.trees is not one.trees
 
 
 def test_route_follows_an_edited_bezier(clean_bpy):

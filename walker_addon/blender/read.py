@@ -10,12 +10,13 @@ from ..core.errors import WalkerError
 from ..core.fk import INHERIT_SCALE, Rig
 from ..core.path import Route
 from ..core.pose import DEFAULTS, PROPS
-from ..core.terrain import Corridor, Ground
+from ..core.terrain import Corridor, Ground, Loader, check_finite
 from . import actions
 
 _POSE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)$')
 MAX_TRANSFORM = 1e8  # metres (or a scale): larger world matrix entries are refused
 BEZIER_RESOLUTION = 64  # points per Bezier segment: keeps the route within a millimetre of the curve
+HAIR = 1e-5  # of a coordinate's size: far past float32's rounding of it and of a ray's hit on it
 
 
 def check_object(ob, kind, role):
@@ -384,11 +385,12 @@ def ground(ob, depsgraph, route=None, half_width=None):
     """The terrain as a BVH tree of its evaluated (modifiers applied) world-space triangles, with the
     normals its face corners shade with (flat faces and sharp edges keep their face's normal).
 
-    With a `route`, the tree holds only the triangles within the core.terrain.Corridor of
-    `half_width` around it: the same answers under the walker, at a fraction of the cost on a large
-    terrain. The tree of the last terrain read is kept: when the evaluated mesh has the very same
-    vertex positions, face corners, face starts and normals (its triangles and their shading follow
-    from those), the same world matrix and the same corridor, it is reused. Those are read as whole
+    With a `route`, only the faces near the core.terrain.Corridor of `half_width` around it are taken
+    (_corridor_ground), and of those only the triangles under the points a bake casts are built into
+    trees: the same answers under the walker, at a fraction of the cost on a large terrain. The last
+    terrain read is kept: when the evaluated mesh has the very same vertex positions, face corners,
+    face starts and normals (its triangles and their shading follow from those), the same world matrix
+    and the same corridor, it is reused, with the triangles loaded so far. Those are read as whole
     arrays, far faster than the triangles.
     """
     check_object(ob, "MESH", "terrain")
@@ -406,24 +408,83 @@ def ground(ob, depsgraph, route=None, half_width=None):
             and len(cached[0]) == len(key)
             and all(a == b if isinstance(a, str) else np.array_equal(a, b) for a, b in zip(cached[0], key))
         ):
-            return cached[1].fresh()  # the very same triangles: the tree is reused, nothing counted
+            return cached[1].fresh()  # the very same triangles: the trees are reused, nothing counted
         _GROUND.clear()  # the last terrain's arrays go before this one's are built
         ngons = _ngon_triangles(me, faces)
     finally:
         ob_eval.to_mesh_clear()
     m = key[1]
-    verts = faces[0].reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
-
-    def triangles(kept=None):
-        return _triangles(faces, ngons, verts, np.linalg.inv(m[:3, :3]), kept)
-
+    pos = faces[0].reshape(-1, 3)
+    span = _span(ob.name, pos, m)
     if corridor is None:
-        result = Ground(verts, *triangles(), name=ob.name)
+        verts = _world(pos, m)
+        result = Ground(verts, *_triangles(faces, ngons, verts, np.linalg.inv(m[:3, :3])), name=ob.name, span=span)
     else:
-        kept = corridor.faces(verts[:, :2], faces[1], faces[2])
-        result = Ground(verts, *triangles(kept), name=ob.name, corridor=corridor, whole=triangles)
+        result = _corridor_ground(ob.name, faces, ngons, m, corridor, span)
     _GROUND["last"] = (key, result)
     return result.fresh()
+
+
+def _world(pos, m):
+    """(N, 3) world positions of float32 local positions `pos` under float32 matrix `m` (as mathutils
+    gives it), worked out in float32 and given in float64."""
+    return (pos @ m[:3, :3].T + m[:3, 3]).astype(float)
+
+
+def _span(name, pos, m):
+    """The terrain's lowest and highest world height, from its float32 positions."""
+    z = pos @ m[2, :3] + m[2, 3]
+    check_finite(name, z)
+    return float(z.min()), float(z.max())
+
+
+def _corridor_ground(name, faces, ngons, m, corridor, span):
+    """A Ground on `corridor` whose triangles load as rays reach its cells (core.terrain.Trees).
+
+    Only the faces within the corridor widened by the largest face and a cell are kept, as a mesh of
+    their own (_submesh): a load takes faces in the corridor, and every vertex of those has all its
+    faces, so its smooth normal, among the kept. A load takes the faces whose bounds, widened by
+    HAIR of the coordinates' size, overlap its cells: a ray's float32 hit lies within that of them.
+    """
+    pos, corners, starts = faces[:3]
+    xy = pos.reshape(-1, 3) @ m[:2, :3].T + m[:2, 3]
+    check_finite(name, xy)
+    lo, hi = corridor.ranges(xy, corners, starts)
+    near = corridor.overlapping(corridor.marked, lo, hi, int((hi - lo).max(initial=0)) + 1)
+    sub, sub_ngons, ids = _submesh(faces, ngons, near)
+    eps = HAIR * (1.0 + float(np.abs(xy[ids]).max(initial=0.0)))
+    lo, hi = corridor.ranges(xy[ids], sub[1], sub[2], eps)
+    verts, inverse = _world(sub[0].reshape(-1, 3), m), np.linalg.inv(m[:3, :3])
+
+    def load(cells):
+        return _triangles(sub, sub_ngons, verts, inverse, corridor.overlapping(cells, lo, hi))
+
+    def whole():
+        everything = _world(pos.reshape(-1, 3), m)
+        return (everything, *_triangles(faces, ngons, everything, inverse))
+
+    return Ground(verts, (), name=name, loader=Loader(corridor, load, whole), span=span, ids=ids)
+
+
+def _submesh(faces, ngons, chosen):
+    """The faces `chosen` (a mask) as a mesh of their own: its faces (as _mesh_fingerprint gives them),
+    its ngons' triangles (as _ngon_triangles) and the index in the mesh of each of its vertices."""
+    pos, corners, starts, domain, normals = faces
+    which = np.flatnonzero(chosen)
+    sizes = _sizes(starts, len(corners), which)
+    begin = (np.cumsum(sizes) - sizes).astype(np.int32)
+    taken = np.repeat(starts[which] - begin, sizes) + np.arange(int(sizes.sum()))  # their corners in the mesh
+    used = np.zeros(len(pos) // 3, dtype=bool)
+    used[corners[taken]] = True
+    ids, local = np.flatnonzero(used), np.cumsum(used, dtype=np.int32) - 1
+    shading = normals.reshape(-1, 3)[taken].ravel() if domain == "CORNER" else normals
+    sub = (pos.reshape(-1, 3)[ids].ravel(), local[corners[taken]], begin, domain, shading)
+    if ngons is None:
+        return sub, None, ids
+    loops, face = ngons
+    keep = chosen[face]
+    at = np.searchsorted(which, face[keep])
+    return sub, (loops[keep] - (starts[face[keep]] - begin[at])[:, None], at), ids
 
 
 _GROUND = {}  # the last terrain read: (its fingerprint, its Ground); re-bakes of the same triangles skip the tree
@@ -457,8 +518,7 @@ def _mesh_fingerprint(me):
         (me.loops, "vertex_index"),
         np.empty(len(me.loops), dtype=np.int32),
     )
-    starts = np.empty(len(me.polygons), dtype=np.int32)
-    me.polygons.foreach_get("loop_start", starts)
+    starts = _face_starts(me)
     ngons = (np.diff(np.r_[starts, len(corners)]) > 4).any()  # Newell's normal of an ngon is Blender's to give
     custom = "custom_normal" in me.attributes  # normals set, not worked out from the positions
     domain = "CORNER" if ngons or custom else me.normals_domain
@@ -466,6 +526,22 @@ def _mesh_fingerprint(me):
     if domain == "CORNER":  # flat faces beside smooth ones, sharp edges, custom normals: Blender's own
         me.corner_normals.foreach_get("vector", normals)
     return pos, corners, starts, domain, normals
+
+
+def _face_starts(me):
+    """(F,) int32 index of each face's first corner, from the face of each of Blender's loop triangles
+    (a face of n corners has n - 2): read whole, where face starts are handed over one by one (0.13 s
+    on 2,000,000 faces)."""
+    face = np.empty(len(me.loop_triangle_polygons), dtype=np.int32)
+    me.loop_triangle_polygons.foreach_get("value", face)
+    order = np.arange(len(me.polygons), dtype=np.int32)
+    if len(face) == len(order):  # every face has a triangle: all are triangles
+        return order * 3
+    if len(face) == 2 * len(order) and np.array_equal(face[::2], order) and np.array_equal(face[1::2], order):
+        return order * 4  # two triangles a face: all are quads
+    starts = np.zeros(len(order), dtype=np.int32)
+    np.cumsum(np.bincount(face, minlength=len(starts))[:-1] + 2, out=starts[1:])
+    return starts
 
 
 def _ngon_triangles(me, faces):

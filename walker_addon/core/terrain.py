@@ -2,6 +2,8 @@
 
 import copy
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from mathutils import Vector
@@ -13,6 +15,7 @@ REUSE = 0.01  # metres: the cell within which a point already cast answers for o
 RAYS = 8192  # rays cast per batch
 POINTS = 65536  # points answered per batch
 CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of counts)
+GRID_SIDE = 32_000  # the most cells along a side of a corridor's grid: a cell index is an int16
 CELLS_ACROSS = 8  # cells across a corridor's half width: finer hugs the route closer, with fewer triangles
 
 
@@ -28,15 +31,16 @@ class Corridor:
 
     The route is sampled a cell apart, so every point within half_width of it is within
     reach = half_width + cell / 2 of a sample; the cells marked around each sample's are those whose
-    nearest point is within reach of that cell's. A vertical ray at a point in a marked cell meets
-    only triangles whose XY bounds overlap that cell, so a tree of the triangles overlapping marked
-    cells answers it as the whole terrain's tree would.
+    nearest point is within reach of that cell's. A vertical ray at a point in a cell meets only
+    triangles whose XY bounds overlap that cell, so a tree of the triangles overlapping the cells of
+    the points cast answers them as the whole terrain's tree would.
     """
 
     def __init__(self, route, half_width):
         lo, hi = route.points.min(axis=0), route.points.max(axis=0)
         area = float(np.prod(hi - lo + 2 * half_width))
-        self.cell = max(half_width / CELLS_ACROSS, math.sqrt(area / CORRIDOR_CELLS))
+        side = float((hi - lo).max()) + 2 * half_width
+        self.cell = max(half_width / CELLS_ACROSS, math.sqrt(area / CORRIDOR_CELLS), side / (GRID_SIDE - 64))
         samples, _ = route.sample(np.linspace(0.0, route.length, int(route.length / self.cell) + 2))
         reach = half_width + self.cell / 2
         r = int(reach // self.cell) + 1
@@ -44,97 +48,209 @@ class Corridor:
         gap = np.maximum(np.abs(offsets) - 1, 0) * self.cell  # from a cell to the nearest point of another
         offsets = offsets[(gap**2).sum(axis=1) <= reach**2]
         self.origin = samples.min(axis=0) - (r + 1) * self.cell
-        at = self._index(samples)
+        at = self.index(samples)
         self.marked = np.zeros(tuple(at.max(axis=0) + r + 2), dtype=bool)
         for dx, dy in offsets:
             self.marked[at[:, 0] + dx, at[:, 1] + dy] = True
-        self._counts = np.pad(self.marked.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0)))
 
-    def _index(self, xy):
+    def index(self, xy):
+        """(N, 2) the grid cell each point lies in."""
         return np.floor((np.asarray(xy, dtype=float) - self.origin) / self.cell).astype(np.int64)
 
     def covers(self, xy):
         """(N,) whether each point lies in a marked cell."""
-        at = self._index(xy)
+        at = self.index(xy)
         inside = ((at >= 0) & (at < self.marked.shape)).all(axis=1)
         covered = np.zeros(len(at), dtype=bool)
         covered[inside] = self.marked[at[inside, 0], at[inside, 1]]
         return covered
 
-    def faces(self, xy, corners, starts):
-        """(F,) whether each face (its corners' vertex indices `corners`, face f's from starts[f]) of
-        vertices `xy` overlaps a marked cell: a summed-area count over the cells of its XY bounds."""
-        top = np.array(self.marked.shape) - 1
-        size = len(corners) // len(starts)
-        same = len(corners) == size * len(starts) and np.array_equal(starts, np.arange(0, len(corners), size))
-        ok = np.ones(len(starts), dtype=bool)
-        lo, hi = [], []
-        for k in range(2):  # one axis at a time: a temporary of one cell a corner
-            cells = np.floor((xy[:, k] - self.origin[k]) / self.cell).astype(np.int32)[corners]
-            if same:  # faces of one size (a grid's quads, a scan's triangles): corner by corner, far faster
-                cells = cells.reshape(-1, size)
-                a, b = cells[:, 0].copy(), cells[:, 0].copy()
-                for j in range(1, size):
-                    np.minimum(a, cells[:, j], out=a)
-                    np.maximum(b, cells[:, j], out=b)
+    def ranges(self, xy, corners, starts, eps=0.0):
+        """(lo, hi), each (2, F) int32: the first and last cell along each axis of the XY bounds, widened
+        by `eps`, of each face (its corners' vertex indices `corners`, face f's from starts[f]) of
+        vertices `xy`; cells off the grid count as the row just past its edge."""
+        size = len(corners) // max(len(starts), 1)
+        same = (
+            len(starts)
+            and len(corners) == size * len(starts)
+            and np.array_equal(starts, np.arange(0, len(corners), size))
+        )
+        if same:  # faces of one size (a grid's quads, a scan's triangles): a row per corner, far faster
+            corners = corners.reshape(-1, size).T.copy()
+        bounds = []
+        for shift, least in ((-eps, True), (eps, False)):
+            cells = bounds[0][1] if shift == 0 and not least else self._cells_of(xy, shift)[corners]
+            if same:
+                got = cells.view(np.int16).reshape(size, -1, 2)
+                got = got.min(axis=0) if least else got.max(axis=0)
             else:
-                a, b = np.minimum.reduceat(cells, starts), np.maximum.reduceat(cells, starts)
-            np.maximum(a, 0, out=a)
-            np.minimum(b, top[k], out=b)
-            ok &= a <= b
-            lo.append(np.minimum(a, top[k]))  # faces off the grid still index it, and are not ok
-            hi.append(np.maximum(b, 0) + 1)
-        c, w = self._counts.ravel(), self._counts.shape[1]  # flat indices: far faster than 2-D ones
-        a0, b0 = lo[0] * w, hi[0] * w
-        return ok & (c[b0 + hi[1]] - c[a0 + hi[1]] - c[b0 + lo[1]] + c[a0 + lo[1]] > 0)
+                got = (np.minimum if least else np.maximum).reduceat(cells.view(np.int16).reshape(-1, 2), starts)
+            bounds.append((got.T.astype(np.int32), cells))
+        return bounds[0][0], bounds[1][0]
+
+    def _cells_of(self, xy, shift):
+        """(N,) int32: each point's cell as two int16 (x, y), clipped to one row past the grid's edges:
+        one gather takes both axes."""
+        cells = np.empty((len(xy), 2), dtype=np.int16)
+        for k in range(2):
+            at = np.floor((xy[:, k] + shift - self.origin[k]) / self.cell)
+            cells[:, k] = np.minimum(np.maximum(at, -1), self.marked.shape[k])
+        return cells.view(np.int32).ravel()
+
+    def overlapping(self, cells, lo, hi, margin=0):
+        """(F,) whether each face's cell ranges (`ranges`), widened by `margin` cells, hold a True cell
+        of `cells` (a grid the shape of `marked`). Faces off the grid are taken as on its edge rows,
+        which hold no marked cell (so at most a few more faces are taken, never fewer)."""
+        if margin:
+            cells = _dilated(cells, margin)
+        (a0, a1), (b0, b1) = (
+            [np.minimum(np.maximum(r[k], 0), n - 1) for k, n in enumerate(cells.shape)] for r in (lo, hi)
+        )
+        flat, w = cells.ravel(), cells.shape[1]  # flat indices: far faster than 2-D ones
+        hit = flat[a0 * w + a1] | flat[a0 * w + b1] | flat[b0 * w + a1] | flat[b0 * w + b1]  # ranges of 2 cells at most
+        wide = np.flatnonzero((b0 - a0 > 1) | (b1 - a1 > 1))
+        if len(wide):  # the rest: a summed-area count over their cells
+            counts, w = np.pad(cells.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0))).ravel(), w + 1
+            a0, b0, a1, b1 = a0[wide] * w, (b0[wide] + 1) * w, a1[wide], b1[wide] + 1
+            hit[wide] = counts[b0 + b1] - counts[a0 + b1] - counts[b0 + a1] + counts[a0 + a1] > 0
+        return hit
+
+
+def _clipped(cells, shape):
+    """Rows of cell indices (2, F) clipped to a grid of `shape` (np.clip is far slower)."""
+    return [np.minimum(np.maximum(cells[k], 0), n - 1) for k, n in enumerate(shape)]
+
+
+def _dilated(cells, margin):
+    """A bool grid: whether any True cell of `cells` lies within `margin` cells along both axes."""
+    n, m, k = *cells.shape, 2 * margin + 1
+    table = np.zeros((n + k, m + k), dtype=np.int32)  # a summed-area table of cells padded by margin
+    table[margin + 1 : margin + 1 + n, margin + 1 : margin + 1 + m] = cells
+    table = table.cumsum(0).cumsum(1)
+    return (table[k:, k:] - table[:n, k:] - table[k:, :m] + table[:n, :m]) > 0
+
+
+@dataclass
+class Loader:
+    """Where a Ground on a corridor gets its triangles: `load(cells)` gives (tris, corner normals) of
+    those whose XY bounds, widened by a hair (a ray's float32 hit may lie that far past them), overlap
+    the True cells of a grid of the corridor's; `whole()` (verts, tris, corner normals) those of the
+    whole terrain."""
+
+    corridor: Corridor
+    load: Callable
+    whole: Callable
+
+
+class Trees:
+    """A Ground's triangles (indices of `verts`) and their BVH trees, shared by its fresh() copies.
+
+    With a Loader, the triangles a cast needs are loaded a corridor's cells at a time, as the points
+    cast reach them, each load a tree of its own (loads only add, so triangle indices stay); `owner`
+    says which tree answers a point in each cell. Without, one tree holds them all.
+    """
+
+    def __init__(self, verts, ids=None, loader=None):
+        self.verts = verts
+        self.ids = np.arange(len(verts)) if ids is None else ids  # each vertex's index in the terrain's mesh
+        self.loader = loader
+        self.tris = np.zeros((0, 3), dtype=np.int32)
+        self.corner_normals = None
+        self.trees = []  # (BVHTree or None for no triangles, the index of its first triangle)
+        self.owner = None if loader is None else np.full(loader.corridor.marked.shape, -1, dtype=np.int32)
+
+    def add(self, tris, corner_normals):
+        """Another tree, of triangles `tris` built from the vertices they use."""
+        tris = np.asarray(tris).reshape(-1, 3)
+        first = len(self.tris)
+        self.tris = np.concatenate([self.tris, tris]) if first else tris
+        if corner_normals is not None:
+            normals = np.asarray(corner_normals, dtype=float)
+            if self.corner_normals is not None:
+                normals = np.concatenate([self.corner_normals, normals])
+            self.corner_normals = normals
+        tree = None
+        if len(tris):
+            used = np.zeros(len(self.verts), dtype=bool)
+            used[tris] = True
+            local = np.cumsum(used, dtype=np.int32) - 1  # each used vertex's index among them
+            tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[tris].tolist())
+        self.trees.append((tree, first))
+
+    def load(self, xy):
+        """Load the triangles of the cells of points `xy` (all in the corridor) not loaded yet."""
+        at = self.loader.corridor.index(xy)
+        new = self.owner[at[:, 0], at[:, 1]] < 0
+        if new.any():
+            cells = np.zeros(self.owner.shape, dtype=bool)
+            cells[at[new, 0], at[new, 1]] = True
+            self.owner[cells] = len(self.trees)
+            self.add(*self.loader.load(cells))
+
+    def which(self, xy):
+        """(N,) the tree that answers a ray at each of points `xy` (loaded)."""
+        if self.owner is None:
+            return np.zeros(len(xy), dtype=np.int64)
+        at = self.loader.corridor.index(xy)
+        return self.owner[at[:, 0], at[:, 1]]
+
+
+def check_finite(name, values):
+    """Refuse a terrain whose coordinates `values` are not all finite."""
+    if not np.isfinite(values).all():
+        raise WalkerError(f"terrain '{name}' has NaN or infinite coordinates; fix its transform")
 
 
 class Ground:
-    """World-space triangles; `cast` drops rays from above the terrain's bounds.
+    """World-space triangles; `cast` drops rays from above the terrain's bounds (`span`, its lowest
+    and highest height: those of `verts` unless given).
 
     With corner normals ((T, 3, 3): the normal each triangle's corners shade with), the normal at a
     hit is interpolated across its triangle from them: as the mesh is shaded, smooth faces change
     slope smoothly from one triangle to the next, flat faces and sharp edges keep their face's own
     normal. Without them it is the triangle's own normal.
 
-    With a `corridor`, `tris` (and their corner normals) are those of the terrain that overlap it, and
-    `whole()` gives all of them (tris, corner normals): a point outside the corridor, which no bake
-    Walker plans should reach, is cast against the whole terrain rather than answered wrongly.
-    `verts` are the whole terrain's either way, so the rays start from the same height.
+    With a `loader`, `verts` (and `ids`, their indices in the terrain's mesh) are those of the faces
+    near its corridor, and the triangles are loaded as rays reach them (Trees): a point outside the
+    corridor, which no bake Walker plans should reach, is cast against the whole terrain rather than
+    answered wrongly.
     """
 
-    def __init__(self, verts, tris, corner_normals=None, name="terrain", corridor=None, whole=None):
+    def __init__(self, verts, tris, corner_normals=None, name="terrain", loader=None, span=None, ids=None):
         verts = np.asarray(verts, dtype=float)
-        if len(tris) == 0 and corridor is None:
+        if len(tris) == 0 and loader is None:
             raise WalkerError(f"terrain '{name}' has no faces; give it a mesh with faces")
-        if not np.isfinite(verts).all():
-            raise WalkerError(f"terrain '{name}' has NaN or infinite coordinates; fix its transform")
+        check_finite(name, verts)
         self.name = name
-        self.verts, self.corridor, self._whole = verts, corridor, whole
-        self._use(tris, corner_normals)
-        self.top = float(verts[:, 2].max()) + 1.0
-        self.depth = self.top - float(verts[:, 2].min()) + 1.0
+        low, high = (verts[:, 2].min(), verts[:, 2].max()) if span is None else span
+        self.top = float(high) + 1.0
+        self.depth = self.top - float(low) + 1.0
+        self.trees = Trees(verts, ids, loader)
+        if loader is None:
+            self.trees.add(tris, corner_normals)
         self.casts = 0
         self.reused = 0
         self._keys = np.zeros(0, dtype=np.int64)  # sorted cells of points cast, and the triangle hit there
         self._tris = np.zeros(0, dtype=np.int64)
         self._pending, self._waiting = [], 0
 
-    def _use(self, tris, corner_normals):
-        """Cast against triangles `tris` of self.verts: their tree built from the vertices they use."""
-        self.tris = np.asarray(tris)
-        self.corner_normals = None if corner_normals is None else np.asarray(corner_normals, dtype=float)
-        used = np.zeros(len(self.verts), dtype=bool)
-        used[self.tris] = True
-        local = np.cumsum(used, dtype=np.int32) - 1  # each used vertex's index among them
-        self.tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[self.tris].tolist())
+    verts = property(lambda self: self.trees.verts)
+    ids = property(lambda self: self.trees.ids)
+    tris = property(lambda self: self.trees.tris)
+    corner_normals = property(lambda self: self.trees.corner_normals)
+    corridor = property(lambda self: None if self.trees.loader is None else self.trees.loader.corridor)
 
-    def _widen(self, xy):
-        """Cast against the whole terrain from now on if a point of `xy` lies outside the corridor."""
-        if self.corridor is None or self.corridor.covers(xy).all():
+    def _reach(self, xy):
+        """Load the triangles rays under `xy` meet; cast against the whole terrain from now on if a
+        point lies outside the corridor (its own Trees: other copies keep theirs)."""
+        if self.corridor is None:
             return
-        self._use(*self._whole())
-        self.corridor, self._whole = None, None
+        if self.corridor.covers(xy).all():
+            self.trees.load(xy)
+            return
+        verts, tris, normals = self.trees.loader.whole()
+        self.trees = Trees(verts)
+        self.trees.add(tris, normals)
         self._keys, self._tris, self._pending, self._waiting = self._keys[:0], self._tris[:0], [], 0
 
     def cast(self, xy, normals=True):
@@ -149,7 +265,7 @@ class Ground:
         points answered so.
         """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        self._widen(xy)
+        self._reach(xy)
         pts = np.full((len(xy), 3), np.nan)
         nrm = np.full((len(xy), 3), np.nan)
         tri = np.zeros(len(xy), dtype=int)
@@ -198,13 +314,20 @@ class Ground:
 
     def _rays(self, xy, rows, pts, nrm, tri):
         """Cast the rays under xy[rows] into pts, nrm and tri (rows with no hit are left as they are)."""
-        down, top, depth, ray = Vector((0.0, 0.0, -1.0)), self.top, self.depth, self.tree.ray_cast
-        found = [ray((x, y, top), down, depth) for x, y in xy[rows].tolist()]
-        got = [i for i, r in enumerate(found) if r[0] is not None]  # (location, normal, index, distance)
-        if got:
+        down, top, depth = Vector((0.0, 0.0, -1.0)), self.top, self.depth
+        which = self.trees.which(xy[rows])
+        for k in np.unique(which):
+            tree, first = self.trees.trees[k]
+            these = rows[which == k]
+            if tree is None:  # cells with no triangles: no ground
+                continue
+            found = [tree.ray_cast((x, y, top), down, depth) for x, y in xy[these].tolist()]
+            got = [i for i, r in enumerate(found) if r[0] is not None]  # (location, normal, index, distance)
+            if not got:
+                continue
             # The point from the hit triangle's plane in float64, as a cached cell answers it, not the
             # tree's float32 location: where triangles meet, whichever of them a tree finds, the same point.
-            at, hit = rows[got], np.array([found[i][2] for i in got])
+            at, hit = these[got], first + np.array([found[i][2] for i in got])
             pts[at], nrm[at] = self._on_planes(xy[at], hit)
             for i in np.flatnonzero(~np.isfinite(pts[at, 2])):  # a triangle seen edge-on: the tree's point
                 pts[at[i]] = found[got[i]][0]

@@ -476,7 +476,8 @@ def _submesh(faces, ngons, chosen):
     taken = np.repeat(starts[which] - begin, sizes) + np.arange(int(sizes.sum()))  # their corners in the mesh
     used = np.zeros(len(pos) // 3, dtype=bool)
     used[corners[taken]] = True
-    ids, local = np.flatnonzero(used), np.cumsum(used, dtype=np.int32) - 1
+    ids, local = np.flatnonzero(used), np.empty(len(used), dtype=np.int32)
+    local[ids] = np.arange(len(ids), dtype=np.int32)  # each kept vertex's index among them
     shading = normals.reshape(-1, 3)[taken].ravel() if domain == "CORNER" else normals
     sub = (pos.reshape(-1, 3)[ids].ravel(), local[corners[taken]], begin, domain, shading)
     if ngons is None:

@@ -89,11 +89,11 @@ class Corridor:
         return bounds[0][0], bounds[1][0]
 
     def _cells_of(self, xy, shift):
-        """(N,) int32: each point's cell as two int16 (x, y), clipped to one row past the grid's edges:
-        one gather takes both axes."""
+        """(N,) int32: the cell of each point + `shift` as two int16 (x, y), clipped to one row past the
+        grid's edges: one gather takes both axes."""
         cells = np.empty((len(xy), 2), dtype=np.int16)
         for k in range(2):
-            at = np.floor((xy[:, k] + shift - self.origin[k]) / self.cell)
+            at = np.floor((xy[:, k] - (self.origin[k] - shift)) / self.cell)
             cells[:, k] = np.minimum(np.maximum(at, -1), self.marked.shape[k])
         return cells.view(np.int32).ravel()
 
@@ -173,7 +173,9 @@ class Trees:
         if len(tris):
             used = np.zeros(len(self.verts), dtype=bool)
             used[tris] = True
-            local = np.cumsum(used, dtype=np.int32) - 1  # each used vertex's index among them
+            used = np.flatnonzero(used)
+            local = np.empty(len(self.verts), dtype=np.int32)
+            local[used] = np.arange(len(used), dtype=np.int32)  # each used vertex's index among them
             tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[tris].tolist())
         self.trees.append((tree, first))
 

@@ -447,13 +447,13 @@ def _corridor_ground(name, faces, ngons, m, corridor, span):
     HAIR of the coordinates' size, overlap its cells: a ray's float32 hit lies within that of them.
     """
     pos, corners, starts = faces[:3]
-    xy = pos.reshape(-1, 3) @ m[:2, :3].T + m[:2, 3]
+    xy = m[:2, :3] @ pos.reshape(-1, 3).T + m[:2, 3:]  # a row per axis: far faster to make and to read
     check_finite(name, xy)
     lo, hi = corridor.ranges(xy, corners, starts)
     near = corridor.overlapping(corridor.marked, lo, hi, int((hi - lo).max(initial=0)) + 1)
     sub, sub_ngons, ids = _submesh(faces, ngons, near)
-    eps = HAIR * (1.0 + float(np.abs(xy[ids]).max(initial=0.0)))
-    lo, hi = corridor.ranges(xy[ids], sub[1], sub[2], eps)
+    xy = xy[:, ids]
+    lo, hi = corridor.ranges(xy, sub[1], sub[2], HAIR * (1.0 + float(np.abs(xy).max(initial=0.0))))
     verts, inverse = _world(sub[0].reshape(-1, 3), m), np.linalg.inv(m[:3, :3])
 
     def load(cells):

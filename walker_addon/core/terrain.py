@@ -68,7 +68,7 @@ class Corridor:
     def ranges(self, xy, corners, starts, eps=0.0):
         """(lo, hi), each (2, F) int32: the first and last cell along each axis of the XY bounds, widened
         by `eps`, of each face (its corners' vertex indices `corners`, face f's from starts[f]) of
-        vertices `xy`; cells off the grid count as the row just past its edge."""
+        vertices `xy` ((2, N): a row per axis); cells off the grid count as the row just past its edge."""
         size = len(corners) // max(len(starts), 1)
         same = (
             len(starts)
@@ -91,34 +91,28 @@ class Corridor:
     def _cells_of(self, xy, shift):
         """(N,) int32: the cell of each point + `shift` as two int16 (x, y), clipped to one row past the
         grid's edges: one gather takes both axes."""
-        cells = np.empty((len(xy), 2), dtype=np.int16)
+        cells = np.empty((xy.shape[1], 2), dtype=np.int16)
         for k in range(2):
-            at = np.floor((xy[:, k] - (self.origin[k] - shift)) / self.cell)
+            at = np.floor((xy[k] - (self.origin[k] - shift)) / self.cell)
             cells[:, k] = np.minimum(np.maximum(at, -1), self.marked.shape[k])
         return cells.view(np.int32).ravel()
 
     def overlapping(self, cells, lo, hi, margin=0):
-        """(F,) whether each face's cell ranges (`ranges`), widened by `margin` cells, hold a True cell
-        of `cells` (a grid the shape of `marked`). Faces off the grid are taken as on its edge rows,
-        which hold no marked cell (so at most a few more faces are taken, never fewer)."""
+        """(F,) whether each face's cell ranges (`ranges`: within a row past the grid's edges), widened
+        by `margin` cells, hold a True cell of `cells` (a grid the shape of `marked`)."""
+        grid = np.pad(cells, 1)  # the rows past the edges, which faces off the grid stand on
         if margin:
-            cells = _dilated(cells, margin)
-        (a0, a1), (b0, b1) = (
-            [np.minimum(np.maximum(r[k], 0), n - 1) for k, n in enumerate(cells.shape)] for r in (lo, hi)
-        )
-        flat, w = cells.ravel(), cells.shape[1]  # flat indices: far faster than 2-D ones
-        hit = flat[a0 * w + a1] | flat[a0 * w + b1] | flat[b0 * w + a1] | flat[b0 * w + b1]  # ranges of 2 cells at most
-        wide = np.flatnonzero((b0 - a0 > 1) | (b1 - a1 > 1))
+            grid = _dilated(grid, margin)
+        flat, w = grid.ravel(), grid.shape[1]  # flat indices: far faster than 2-D ones
+        a1, b1 = lo[1] + 1, hi[1] + 1
+        wide = np.flatnonzero((hi[0] - lo[0] > 1) | (b1 - a1 > 1))
+        ra, rb = (lo[0] + 1) * w, (hi[0] + 1) * w
+        hit = flat[ra + a1] | flat[ra + b1] | flat[rb + a1] | flat[rb + b1]  # ranges of 2 cells at most
         if len(wide):  # the rest: a summed-area count over their cells
-            counts, w = np.pad(cells.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0))).ravel(), w + 1
-            a0, b0, a1, b1 = a0[wide] * w, (b0[wide] + 1) * w, a1[wide], b1[wide] + 1
-            hit[wide] = counts[b0 + b1] - counts[a0 + b1] - counts[b0 + a1] + counts[a0 + a1] > 0
+            counts, w = np.pad(grid.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0))).ravel(), w + 1
+            ra, rb, a1, b1 = (lo[0, wide] + 1) * w, (hi[0, wide] + 2) * w, a1[wide], b1[wide] + 1
+            hit[wide] = counts[rb + b1] - counts[ra + b1] - counts[rb + a1] + counts[ra + a1] > 0
         return hit
-
-
-def _clipped(cells, shape):
-    """Rows of cell indices (2, F) clipped to a grid of `shape` (np.clip is far slower)."""
-    return [np.minimum(np.maximum(cells[k], 0), n - 1) for k, n in enumerate(shape)]
 
 
 def _dilated(cells, margin):

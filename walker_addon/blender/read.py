@@ -616,9 +616,10 @@ def _face_normals(pos, corners, starts, which):
     for size in (3, 4):
         these = sizes == size
         ring = [p[corners[starts[which[these]] + k]] for k in range(size)]
+        yzx, zxy = [r[:, [1, 2, 0]] for r in ring], [r[:, [2, 0, 1]] for r in ring]
         total = np.zeros((len(ring[0]), 3), dtype=np.float32)
-        for prev, cur in zip(ring[-1:] + ring[:-1], ring):
-            total += (prev[:, [1, 2, 0]] - cur[:, [1, 2, 0]]) * (prev[:, [2, 0, 1]] + cur[:, [2, 0, 1]])
+        for k in range(size):  # from the last corner round, as Blender sums them
+            total += (yzx[k - 1] - yzx[k]) * (zxy[k - 1] + zxy[k])
         normal[these] = total
     normal = _unit(normal.astype(float))
     normal[~normal.any(axis=1), 2] = 1.0  # a face of no area: Blender gives it +Z

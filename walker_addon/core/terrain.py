@@ -170,7 +170,7 @@ class Trees:
             used = np.flatnonzero(used)
             local = np.empty(len(self.verts), dtype=np.int32)
             local[used] = np.arange(len(used), dtype=np.int32)  # each used vertex's index among them
-            tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[tris].tolist())
+            tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[tris].tolist(), all_triangles=True)
         self.trees.append((tree, first))
 
     def load(self, xy):

@@ -418,7 +418,7 @@ def ground(ob, depsgraph, route=None, half_width=None):
     span = _span(ob.name, pos, m)
     if corridor is None:
         verts = _world(pos, m)
-        result = Ground(verts, *_triangles(faces, ngons, verts, np.linalg.inv(m[:3, :3])), name=ob.name, span=span)
+        result = Ground(verts, *_triangles(faces, ngons, np.linalg.inv(m[:3, :3])), name=ob.name, span=span)
     else:
         result = _corridor_ground(ob.name, faces, ngons, m, corridor, span)
     _GROUND["last"] = (key, result)
@@ -457,13 +457,14 @@ def _corridor_ground(name, faces, ngons, m, corridor, span):
     verts, inverse = _world(sub[0].reshape(-1, 3), m), np.linalg.inv(m[:3, :3])
 
     def load(cells):
-        return _triangles(sub, sub_ngons, verts, inverse, corridor.overlapping(cells, lo, hi))
+        split = _split(sub, sub_ngons, corridor.overlapping(cells, lo, hi))
+        return split[:, :3], split
 
     def whole():
-        everything = _world(pos.reshape(-1, 3), m)
-        return (everything, *_triangles(faces, ngons, everything, inverse))
+        return (_world(pos.reshape(-1, 3), m), *_triangles(faces, ngons, inverse))
 
-    return Ground(verts, (), name=name, loader=Loader(corridor, load, whole), span=span, ids=ids)
+    loader = Loader(corridor, load, lambda split: _shaded(sub, split, inverse), whole)
+    return Ground(verts, (), name=name, loader=loader, span=span, ids=ids)
 
 
 def _submesh(faces, ngons, chosen):
@@ -560,11 +561,17 @@ def _ngon_triangles(me, faces):
     return loops.reshape(-1, 3)[big], face[big]
 
 
-def _triangles(faces, ngons, verts, inverse, kept=None):
-    """(vertex indices (T, 3), world corner normals (T, 3, 3)) of the faces `kept` (a mask; all when
-    None), split as Blender's loop_triangles split them: a quad along its 0-2 diagonal unless that
-    folds it (then along 1-3, Blender's is_quad_flip_v3_first_third_fast), a larger face as read. The
-    triangles come first, then the quads' first and second halves, then the larger faces'."""
+def _triangles(faces, ngons, inverse, kept=None):
+    """(vertex indices (T, 3), world corner normals (T, 3, 3)) of the faces `kept` (_split)."""
+    split = _split(faces, ngons, kept)
+    return split[:, :3], _shaded(faces, split, inverse)
+
+
+def _split(faces, ngons, kept=None):
+    """(T, 7) int: per triangle of the faces `kept` (a mask; all when None), its vertex indices, its
+    face and its corners, split as Blender's loop_triangles split them: a quad along its 0-2 diagonal
+    unless that folds it (then along 1-3, Blender's is_quad_flip_v3_first_third_fast), a larger face as
+    read. The triangles come first, then the quads' first and second halves, then the larger faces'."""
     pos, corners, starts, domain, normals = faces
     chosen = np.arange(len(starts)) if kept is None else np.flatnonzero(kept)
     sizes = _sizes(starts, len(corners), chosen)
@@ -582,10 +589,15 @@ def _triangles(faces, ngons, verts, inverse, kept=None):
         loops.append(ngons[0][big])
         face.append(ngons[1][big])
     loops, face = np.concatenate(loops), np.concatenate(face)
-    vert = corners[loops]
-    shading = _shading(faces, vert, face, loops) @ inverse  # by the inverse transpose
+    return np.column_stack([corners[loops], face, loops])
+
+
+def _shaded(faces, split, inverse):
+    """(T, 3, 3) world corner normals of triangles `split` (rows of _split), by the inverse
+    transpose of the world matrix (`inverse`, its 3x3's inverse)."""
+    shading = _shading(faces, split[:, :3], split[:, 3], split[:, 4:]) @ inverse
     shading /= np.maximum(np.linalg.norm(shading, axis=1, keepdims=True), 1e-12)
-    return vert, shading.reshape(-1, 3, 3)
+    return shading.reshape(-1, 3, 3)
 
 
 def _sizes(starts, corners, chosen):

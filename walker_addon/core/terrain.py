@@ -126,22 +126,26 @@ def _dilated(cells, margin):
 
 @dataclass
 class Loader:
-    """Where a Ground on a corridor gets its triangles: `load(cells)` gives (tris, corner normals) of
-    those whose XY bounds, widened by a hair (a ray's float32 hit may lie that far past them), overlap
-    the True cells of a grid of the corridor's; `whole()` (verts, tris, corner normals) those of the
-    whole terrain."""
+    """Where a Ground on a corridor gets its triangles: `load(cells)` gives (tris, split) of those whose
+    XY bounds, widened by a hair (a ray's float32 hit may lie that far past them), overlap the True
+    cells of a grid of the corridor's, `split` a row per triangle that `shade(split rows)` gives their
+    corner normals from; `whole()` (verts, tris, corner normals) those of the whole terrain."""
 
     corridor: Corridor
     load: Callable
+    shade: Callable
     whole: Callable
 
 
 class Trees:
-    """A Ground's triangles (indices of `verts`) and their BVH trees, shared by its fresh() copies.
+    """A Ground's triangles (indices of `verts`), their corner normals and their BVH trees, shared by
+    its fresh() copies.
 
     With a Loader, the triangles a cast needs are loaded a corridor's cells at a time, as the points
     cast reach them, each load a tree of its own (loads only add, so triangle indices stay); `owner`
-    says which tree answers a point in each cell. Without, one tree holds them all.
+    says which tree answers a point in each cell. Their corner normals are worked out for the
+    triangles rays hit, when first hit (most loaded triangles are never hit). Without a Loader, one
+    tree holds them all, with their normals.
     """
 
     def __init__(self, verts, ids=None, loader=None):
@@ -149,20 +153,24 @@ class Trees:
         self.ids = np.arange(len(verts)) if ids is None else ids  # each vertex's index in the terrain's mesh
         self.loader = loader
         self.tris = np.zeros((0, 3), dtype=np.int32)
-        self.corner_normals = None
+        self.shaded = loader is not None  # whether the triangles have corner normals
+        self._normals = np.zeros((0, 3, 3))  # NaN where not worked out yet
+        self._split = None  # the loader's row of each triangle
         self.trees = []  # (BVHTree or None for no triangles, the index of its first triangle)
         self.owner = None if loader is None else np.full(loader.corridor.marked.shape, -1, dtype=np.int32)
 
-    def add(self, tris, corner_normals):
-        """Another tree, of triangles `tris` built from the vertices they use."""
+    def add(self, tris, corner_normals=None, split=None):
+        """Another tree, of triangles `tris` built from the vertices they use, with their corner normals
+        or the loader's rows (`split`) to work them out from."""
         tris = np.asarray(tris).reshape(-1, 3)
         first = len(self.tris)
         self.tris = np.concatenate([self.tris, tris]) if first else tris
         if corner_normals is not None:
-            normals = np.asarray(corner_normals, dtype=float)
-            if self.corner_normals is not None:
-                normals = np.concatenate([self.corner_normals, normals])
-            self.corner_normals = normals
+            self.shaded = True
+        normals = np.full((len(tris), 3, 3), np.nan) if corner_normals is None else corner_normals
+        self._normals = np.concatenate([self._normals, np.asarray(normals, dtype=float)])
+        if split is not None:
+            self._split = split if self._split is None else np.concatenate([self._split, split])
         tree = None
         if len(tris):
             used = np.zeros(len(self.verts), dtype=bool)
@@ -173,6 +181,13 @@ class Trees:
             tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[tris].tolist(), all_triangles=True)
         self.trees.append((tree, first))
 
+    def normals(self, tri):
+        """(N, 3, 3) corner normals of triangles `tri`, worked out for those not yet."""
+        missing = np.unique(tri[np.isnan(self._normals[tri, 0, 0])])
+        if len(missing):
+            self._normals[missing] = self.loader.shade(self._split[missing])
+        return self._normals[tri]
+
     def load(self, xy):
         """Load the triangles of the cells of points `xy` (all in the corridor) not loaded yet."""
         at = self.loader.corridor.index(xy)
@@ -181,7 +196,8 @@ class Trees:
             cells = np.zeros(self.owner.shape, dtype=bool)
             cells[at[new, 0], at[new, 1]] = True
             self.owner[cells] = len(self.trees)
-            self.add(*self.loader.load(cells))
+            tris, split = self.loader.load(cells)
+            self.add(tris, split=split)
 
     def which(self, xy):
         """(N,) the tree that answers a ray at each of points `xy` (loaded)."""
@@ -233,7 +249,7 @@ class Ground:
     verts = property(lambda self: self.trees.verts)
     ids = property(lambda self: self.trees.ids)
     tris = property(lambda self: self.trees.tris)
-    corner_normals = property(lambda self: self.trees.corner_normals)
+    corner_normals = property(lambda self: self.trees.normals(np.arange(len(self.tris))) if self.trees.shaded else None)
     corridor = property(lambda self: None if self.trees.loader is None else self.trees.loader.corridor)
 
     def _reach(self, xy):
@@ -299,7 +315,7 @@ class Ground:
             return pts, None, hit
         for b in batches:
             h, n = hit[b], nrm[b]
-            if self.corner_normals is not None and h.any():
+            if self.trees.shaded and h.any():
                 n[h] = self._interpolated(pts[b][h], tri[b][h], np.sign(n[h, 2:3]))
             n[h] *= np.where(n[h, 2:3] < 0, -1.0, 1.0)
         return pts, nrm, hit
@@ -405,7 +421,7 @@ class Ground:
         den = d00 * d11 - d01 * d01
         w1 = (d11 * d20 - d01 * d21) / den
         w2 = (d00 * d21 - d01 * d20) / den
-        vn = self.corner_normals[tri]  # (n, 3 corners, 3)
+        vn = self.trees.normals(tri)  # (n, 3 corners, 3)
         vn = vn * np.where((vn @ np.array([0.0, 0.0, 1.0])) * face_up < 0, -1.0, 1.0)[..., None]  # one side
         n = vn[:, 0] * (1 - w1 - w2)[:, None] + vn[:, 1] * w1[:, None] + vn[:, 2] * w2[:, None]
         return n / np.linalg.norm(n, axis=1, keepdims=True)

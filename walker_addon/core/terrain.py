@@ -75,26 +75,30 @@ class Corridor:
             and len(corners) == size * len(starts)
             and np.array_equal(starts, np.arange(0, len(corners), size))
         )
-        if same:  # faces of one size (a grid's quads, a scan's triangles): a row per corner, far faster
-            corners = corners.reshape(-1, size).T.copy()
-        bounds = []
-        for shift, least in ((-eps, True), (eps, False)):
-            cells = bounds[0][1] if shift == 0 and not least else self._cells_of(xy, shift)[corners]
-            if same:
-                got = cells.view(np.int16).reshape(size, -1, 2)
-                got = got.min(axis=0) if least else got.max(axis=0)
-            else:
-                got = (np.minimum if least else np.maximum).reduceat(cells.view(np.int16).reshape(-1, 2), starts)
-            bounds.append((got.T.astype(np.int32), cells))
-        return bounds[0][0], bounds[1][0]
+
+        def cells(shift):  # (size, F) per corner of faces of one size (a grid's quads, a scan's
+            got = self._cells_of(xy, shift)[corners]  # triangles): reduced row by row, far faster
+            return got.reshape(-1, size).T.copy().view(np.int16).reshape(size, -1, 2) if same else got.view(np.int16)
+
+        low = cells(-eps)
+        high = low if eps == 0 else cells(eps)
+        if same:
+            low, high = low.min(axis=0), high.max(axis=0)
+        else:
+            low, high = (
+                np.minimum.reduceat(low.reshape(-1, 2), starts),
+                np.maximum.reduceat(high.reshape(-1, 2), starts),
+            )
+        return low.T.astype(np.int32), high.T.astype(np.int32)
 
     def _cells_of(self, xy, shift):
         """(N,) int32: the cell of each point + `shift` as two int16 (x, y), clipped to one row past the
         grid's edges: one gather takes both axes."""
         cells = np.empty((xy.shape[1], 2), dtype=np.int16)
         for k in range(2):
-            at = np.floor((xy[k] - (self.origin[k] - shift)) / self.cell)
-            cells[:, k] = np.minimum(np.maximum(at, -1), self.marked.shape[k])
+            at = np.subtract(xy[k], self.origin[k] - shift)  # in place from here: no temporaries
+            np.floor(np.divide(at, self.cell, out=at), out=at)
+            cells[:, k] = np.clip(at, -1, self.marked.shape[k], out=at)
         return cells.view(np.int32).ravel()
 
     def overlapping(self, cells, lo, hi, margin=0):

@@ -1,5 +1,5 @@
 """Only the ground the walker can touch: the terrain's tree holds the triangles of a corridor around
-the path (core.terrain.Corridor), and a bake over it is the bake over the whole terrain."""
+the path (core.corridor.Corridor), and a bake over it is the bake over the whole terrain."""
 
 import math
 
@@ -184,8 +184,8 @@ def _cut(ob, where):
 def test_the_corridor_covers_every_point_within_its_width():
     """Points up to the half width from a winding route lie in marked cells; the corridor stays near
     it (nothing 2.5 half widths away is marked)."""
+    from walker_addon.core.corridor import Corridor
     from walker_addon.core.path import Route
-    from walker_addon.core.terrain import Corridor
 
     t = np.linspace(0, 4 * math.pi, 200)
     route = Route(np.column_stack([t * 3, 5 * np.sin(t)]), smooth=True)

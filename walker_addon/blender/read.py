@@ -6,11 +6,12 @@ import bpy
 import numpy as np
 from mathutils import Vector, geometry
 
+from ..core.corridor import Corridor
 from ..core.errors import WalkerError
 from ..core.fk import INHERIT_SCALE, Rig
 from ..core.path import Route
 from ..core.pose import DEFAULTS, PROPS
-from ..core.terrain import Corridor, Ground, Loader, check_finite
+from ..core.terrain import Ground, Loader, check_finite
 from . import actions
 
 _POSE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)$')
@@ -385,7 +386,7 @@ def ground(ob, depsgraph, route=None, half_width=None):
     """The terrain as a BVH tree of its evaluated (modifiers applied) world-space triangles, with the
     normals its face corners shade with (flat faces and sharp edges keep their face's normal).
 
-    With a `route`, only the faces near the core.terrain.Corridor of `half_width` around it are taken
+    With a `route`, only the faces near the core.corridor.Corridor of `half_width` around it are taken
     (_corridor_ground), and of those only the triangles under the points a bake casts are built into
     trees: the same answers under the walker, at a fraction of the cost on a large terrain. The last
     terrain read is kept: when the evaluated mesh has the very same vertex positions, face corners,

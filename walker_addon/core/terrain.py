@@ -1,7 +1,6 @@
 """Vertical ray casts against the terrain, built as a BVH tree in world space."""
 
 import copy
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -9,14 +8,12 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
+from .corridor import Corridor
 from .errors import WalkerError
 
 REUSE = 0.01  # metres: the cell within which a point already cast answers for others in its triangle
 RAYS = 8192  # rays cast per batch
 POINTS = 65536  # points answered per batch
-CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of counts)
-GRID_SIDE = 32_000  # the most cells along a side of a corridor's grid: a cell index is an int16
-CELLS_ACROSS = 8  # cells across a corridor's half width: finer hugs the route closer, with fewer triangles
 
 
 def heights(ground, xy):
@@ -24,108 +21,6 @@ def heights(ground, xy):
     is a Ground or anything that casts as it does (holes.HeldGround)."""
     cast, _, hit = ground.cast(np.reshape(xy, (-1, 2)), normals=False)
     return np.where(hit, cast[:, 2], -np.inf).reshape(np.shape(xy)[:-1])
-
-
-class Corridor:
-    """The ground a walker on a route can touch: the cells of an XY grid within `half_width` of it.
-
-    The route is sampled a cell apart, so every point within half_width of it is within
-    reach = half_width + cell / 2 of a sample; the cells marked around each sample's are those whose
-    nearest point is within reach of that cell's. A vertical ray at a point in a cell meets only
-    triangles whose XY bounds overlap that cell, so a tree of the triangles overlapping the cells of
-    the points cast answers them as the whole terrain's tree would.
-    """
-
-    def __init__(self, route, half_width):
-        lo, hi = route.points.min(axis=0), route.points.max(axis=0)
-        area = float(np.prod(hi - lo + 2 * half_width))
-        side = float((hi - lo).max()) + 2 * half_width
-        self.cell = max(half_width / CELLS_ACROSS, math.sqrt(area / CORRIDOR_CELLS), side / (GRID_SIDE - 64))
-        samples, _ = route.sample(np.linspace(0.0, route.length, int(route.length / self.cell) + 2))
-        reach = half_width + self.cell / 2
-        r = int(reach // self.cell) + 1
-        offsets = np.stack(np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1)), axis=-1).reshape(-1, 2)
-        gap = np.maximum(np.abs(offsets) - 1, 0) * self.cell  # from a cell to the nearest point of another
-        offsets = offsets[(gap**2).sum(axis=1) <= reach**2]
-        self.origin = samples.min(axis=0) - (r + 1) * self.cell
-        at = self.index(samples)
-        self.marked = np.zeros(tuple(at.max(axis=0) + r + 2), dtype=bool)
-        for dx, dy in offsets:
-            self.marked[at[:, 0] + dx, at[:, 1] + dy] = True
-
-    def index(self, xy):
-        """(N, 2) the grid cell each point lies in."""
-        return np.floor((np.asarray(xy, dtype=float) - self.origin) / self.cell).astype(np.int64)
-
-    def covers(self, xy):
-        """(N,) whether each point lies in a marked cell."""
-        at = self.index(xy)
-        inside = ((at >= 0) & (at < self.marked.shape)).all(axis=1)
-        covered = np.zeros(len(at), dtype=bool)
-        covered[inside] = self.marked[at[inside, 0], at[inside, 1]]
-        return covered
-
-    def ranges(self, xy, corners, starts, eps=0.0):
-        """(lo, hi), each (2, F) int32: the first and last cell along each axis of the XY bounds, widened
-        by `eps`, of each face (its corners' vertex indices `corners`, face f's from starts[f]) of
-        vertices `xy` ((2, N): a row per axis); cells off the grid count as the row just past its edge."""
-        size = len(corners) // max(len(starts), 1)
-        same = (
-            len(starts)
-            and len(corners) == size * len(starts)
-            and np.array_equal(starts, np.arange(0, len(corners), size))
-        )
-
-        def cells(shift):  # (size, F) per corner of faces of one size (a grid's quads, a scan's
-            got = self._cells_of(xy, shift)[corners]  # triangles): reduced row by row, far faster
-            return got.reshape(-1, size).T.copy().view(np.int16).reshape(size, -1, 2) if same else got.view(np.int16)
-
-        low = cells(-eps)
-        high = low if eps == 0 else cells(eps)
-        if same:
-            low, high = low.min(axis=0), high.max(axis=0)
-        else:
-            low, high = (
-                np.minimum.reduceat(low.reshape(-1, 2), starts),
-                np.maximum.reduceat(high.reshape(-1, 2), starts),
-            )
-        return low.T.astype(np.int32), high.T.astype(np.int32)
-
-    def _cells_of(self, xy, shift):
-        """(N,) int32: the cell of each point + `shift` as two int16 (x, y), clipped to one row past the
-        grid's edges: one gather takes both axes."""
-        cells = np.empty((xy.shape[1], 2), dtype=np.int16)
-        for k in range(2):
-            at = np.subtract(xy[k], self.origin[k] - shift)  # in place from here: no temporaries
-            np.floor(np.divide(at, self.cell, out=at), out=at)
-            cells[:, k] = np.clip(at, -1, self.marked.shape[k], out=at)
-        return cells.view(np.int32).ravel()
-
-    def overlapping(self, cells, lo, hi, margin=0):
-        """(F,) whether each face's cell ranges (`ranges`: within a row past the grid's edges), widened
-        by `margin` cells, hold a True cell of `cells` (a grid the shape of `marked`)."""
-        grid = np.pad(cells, 1)  # the rows past the edges, which faces off the grid stand on
-        if margin:
-            grid = _dilated(grid, margin)
-        flat, w = grid.ravel(), grid.shape[1]  # flat indices: far faster than 2-D ones
-        a1, b1 = lo[1] + 1, hi[1] + 1
-        wide = np.flatnonzero((hi[0] - lo[0] > 1) | (b1 - a1 > 1))
-        ra, rb = (lo[0] + 1) * w, (hi[0] + 1) * w
-        hit = flat[ra + a1] | flat[ra + b1] | flat[rb + a1] | flat[rb + b1]  # ranges of 2 cells at most
-        if len(wide):  # the rest: a summed-area count over their cells
-            counts, w = np.pad(grid.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0))).ravel(), w + 1
-            ra, rb, a1, b1 = (lo[0, wide] + 1) * w, (hi[0, wide] + 2) * w, a1[wide], b1[wide] + 1
-            hit[wide] = counts[rb + b1] - counts[ra + b1] - counts[rb + a1] + counts[ra + a1] > 0
-        return hit
-
-
-def _dilated(cells, margin):
-    """A bool grid: whether any True cell of `cells` lies within `margin` cells along both axes."""
-    n, m, k = *cells.shape, 2 * margin + 1
-    table = np.zeros((n + k, m + k), dtype=np.int32)  # a summed-area table of cells padded by margin
-    table[margin + 1 : margin + 1 + n, margin + 1 : margin + 1 + m] = cells
-    table = table.cumsum(0).cumsum(1)
-    return (table[k:, k:] - table[:n, k:] - table[k:, :m] + table[:n, :m]) > 0
 
 
 @dataclass

@@ -319,3 +319,35 @@ def test_custom_normals_on_points_or_faces_are_blenders_own(clean_bpy, domain):
         mine = dict(zip(map(tuple, ground.ids[ground.tris]), ground.corner_normals))
         assert len(mine) > 50
         np.testing.assert_allclose([mine[t] for t in mine], [blenders[t] for t in mine], atol=1e-6)
+
+
+def test_triangles_load_as_casts_reach_them_and_answer_as_the_whole_terrain(clean_bpy):
+    """Three casts along a curving path over a bumpy grid of 10 cm quads, as two feet 20 cm apart would
+    be, each partly where the one before cast: each loads a tree of the triangles under its new cells
+    alone, and answers as the whole terrain's tree; all of them load a small share of the corridor's
+    triangles. A fresh copy of the ground (another bake of the same course) loads nothing more and
+    answers the same."""
+    terrain = B.bumpy(size=20.0, n=200)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    route = read.route(_s_curve(), depsgraph, [])
+    whole, narrow = read.ground(terrain, depsgraph), read.ground(terrain, depsgraph, route, 1.0)
+    on, heading = route.sample(np.linspace(0.0, route.length, 900))
+    side = np.column_stack([-heading[:, 1], heading[:, 0]]) * 0.1 * (-1.0) ** np.arange(900)[:, None]
+    casts = [(on + side)[:400], (on + side)[300:700], (on - side)[600:]]
+    for k, xy in enumerate(casts):
+        (points, normals, hit), (points_whole, normals_whole, hit_whole) = narrow.cast(xy), whole.cast(xy)
+        assert hit.all() and hit_whole.all()
+        np.testing.assert_array_equal(points, points_whole)
+        np.testing.assert_allclose(normals, normals_whole, rtol=0, atol=1e-15)
+        assert len(narrow.trees.trees) == k + 1
+    assert narrow.corridor is not None  # it never had to widen
+    corners = np.array([[terrain.data.vertices[v].co[:2] for v in f.vertices] for f in terrain.data.polygons])
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    samples, _ = route.sample(np.arange(0.0, route.length, 0.05))
+    gap = np.maximum(np.maximum(lo[:, None] - samples, samples - hi[:, None]), 0.0)  # each face to each sample
+    within = (np.linalg.norm(gap, axis=2).min(axis=1) <= 1.0).sum()  # quads within the corridor's width
+    assert len(narrow.tris) < 0.35 * 2 * within  # two triangles a quad
+    again = read.ground(terrain, depsgraph, route, 1.0)
+    assert again.trees is narrow.trees
+    np.testing.assert_array_equal(again.cast(casts[1])[0], whole.cast(casts[1])[0])
+    assert len(again.trees.trees) == 3

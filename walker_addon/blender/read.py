@@ -451,7 +451,7 @@ def _corridor_ground(name, faces, ngons, m, corridor, span):
     xy = m[:2, :3] @ pos.reshape(-1, 3).T + m[:2, 3:]  # a row per axis: far faster to make and to read
     check_finite(name, xy)
     lo, hi = corridor.ranges(xy, corners, starts)
-    near = corridor.overlapping(corridor.marked, lo, hi, int((hi - lo).max(initial=0)) + 1)
+    near = corridor.near(lo, hi, int((hi - lo).max(initial=0)) + 1)
     sub, sub_ngons, ids = _submesh(faces, ngons, near)
     xy = xy[:, ids]
     lo, hi = corridor.ranges(xy, sub[1], sub[2], HAIR * (1.0 + float(np.abs(xy).max(initial=0.0))))
@@ -476,12 +476,13 @@ def _submesh(faces, ngons, chosen):
     sizes = _sizes(starts, len(corners), which)
     begin = (np.cumsum(sizes) - sizes).astype(np.int32)
     taken = np.repeat(starts[which] - begin, sizes) + np.arange(int(sizes.sum()))  # their corners in the mesh
+    verts = corners[taken]
     used = np.zeros(len(pos) // 3, dtype=bool)
-    used[corners[taken]] = True
+    used[verts] = True
     ids, local = np.flatnonzero(used), np.empty(len(used), dtype=np.int32)
     local[ids] = np.arange(len(ids), dtype=np.int32)  # each kept vertex's index among them
     shading = normals.reshape(-1, 3)[taken].ravel() if domain == "CORNER" else normals
-    sub = (pos.reshape(-1, 3)[ids].ravel(), local[corners[taken]], begin, domain, shading)
+    sub = (pos.reshape(-1, 3)[ids].ravel(), local[verts], begin, domain, shading)
     if ngons is None:
         return sub, None, ids
     loops, face = ngons

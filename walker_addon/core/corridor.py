@@ -85,6 +85,13 @@ class Corridor:
             cells[:, k] = np.clip(at, -1, self.marked.shape[k], out=at)
         return cells.view(np.int32).ravel()
 
+    def near(self, lo, hi, margin):
+        """(F,) a mask of the faces whose cell ranges (`ranges`), widened by `margin` cells, meet a
+        marked cell, and of some a little farther: those whose first cell lies within `margin` and the
+        largest range's size of one (a lookup a face, where testing its whole range takes four)."""
+        grid = _dilated(np.pad(self.marked, 1), margin + int((hi - lo).max(initial=0)))
+        return grid.ravel()[(lo[0] + 1) * grid.shape[1] + lo[1] + 1]
+
     def overlapping(self, cells, lo, hi, margin=0):
         """(F,) whether each face's cell ranges (`ranges`: within a row past the grid's edges), widened
         by `margin` cells, hold a True cell of `cells` (a grid the shape of `marked`)."""

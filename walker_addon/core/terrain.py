@@ -1,4 +1,4 @@
-"""Vertical ray casts against the terrain, built as a BVH tree in world space."""
+"""Vertical ray casts against the terrain, into BVH trees of its world-space triangles."""
 
 import copy
 from collections.abc import Callable

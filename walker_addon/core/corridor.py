@@ -61,8 +61,10 @@ class Corridor:
         )
 
         def cells(shift):  # (size, F) per corner of faces of one size (a grid's quads, a scan's
-            got = self._cells_of(xy, shift)[corners]  # triangles): reduced row by row, far faster
-            return got.reshape(-1, size).T.copy().view(np.int16).reshape(size, -1, 2) if same else got.view(np.int16)
+            cells = self._cells_of(xy, shift)  # triangles): reduced row by row, far faster
+            if not same:
+                return cells[corners].view(np.int16)
+            return np.take(cells, corners.reshape(-1, size).T).view(np.int16).reshape(size, -1, 2)
 
         low = cells(-eps)
         high = low if eps == 0 else cells(eps)

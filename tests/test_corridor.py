@@ -1,5 +1,5 @@
 """Only the ground the walker can touch: the terrain's tree holds the triangles of a corridor around
-the path (core.terrain.Corridor), and a bake over it is the bake over the whole terrain."""
+the path (core.corridor.Corridor), and a bake over it is the bake over the whole terrain."""
 
 import math
 
@@ -112,7 +112,10 @@ def test_triangles_far_larger_than_the_corridor(clean_bpy):
     gap = gaps(ob, terrain, B.CONTACTS, frames)
     assert gap.min() > -5e-3 and np.abs(gap.min(axis=1)).max() < 5e-3
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    assert len(read.ground(terrain, depsgraph, read.route(path, depsgraph, []), 1.0).tris) == 2
+    route = read.route(path, depsgraph, [])
+    ground = read.ground(terrain, depsgraph, route, 1.0)
+    ground.cast(route.points[:, :2])
+    assert len(ground.tris) == 2
 
 
 def test_a_point_outside_the_corridor_is_cast_on_the_whole_terrain(clean_bpy):
@@ -181,8 +184,8 @@ def _cut(ob, where):
 def test_the_corridor_covers_every_point_within_its_width():
     """Points up to the half width from a winding route lie in marked cells; the corridor stays near
     it (nothing 2.5 half widths away is marked)."""
+    from walker_addon.core.corridor import Corridor
     from walker_addon.core.path import Route
-    from walker_addon.core.terrain import Corridor
 
     t = np.linspace(0, 4 * math.pi, 200)
     route = Route(np.column_stack([t * 3, 5 * np.sin(t)]), smooth=True)
@@ -228,6 +231,19 @@ def _blenders_normals(ob):
     return dict(zip(map(tuple, corner_verts[loops]), normals @ np.array(ob.matrix_world.to_3x3()).T))
 
 
+def _loaded(ob, depsgraph, path):
+    """The Ground of `ob` on a corridor a metre wide around `path`, its triangles loaded by casts every
+    5 cm over the corridor's cells."""
+    ground = read.ground(ob, depsgraph, read.route(path, depsgraph, []), 1.0)
+    corridor = ground.corridor
+    x, y = np.meshgrid(*(np.arange(n) * corridor.cell + o for n, o in zip(corridor.marked.shape, corridor.origin)))
+    corners = np.column_stack([x.ravel(), y.ravel()])
+    xy = (corners[:, None] + np.mgrid[0:1:0.25, 0:1:0.25].reshape(2, -1).T * corridor.cell).reshape(-1, 2)
+    ground.cast(xy[corridor.covers(xy)])
+    assert ground.corridor is corridor  # it never had to widen
+    return ground
+
+
 @pytest.mark.parametrize("shading", ["smooth", "flat"])
 def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
     """A connected, uneven, jittered grid of quads with every third one split in two (so vertices
@@ -257,8 +273,8 @@ def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     path = B.line(start=(18.0, 28.0, 0.0), length=12.0)
     blenders = _blenders_normals(ob)
-    for ground in (read.ground(ob, depsgraph), read.ground(ob, depsgraph, read.route(path, depsgraph, []), 1.0)):
-        mine = dict(zip(map(tuple, ground.tris), ground.corner_normals))
+    for ground in (read.ground(ob, depsgraph), _loaded(ob, depsgraph, path)):
+        mine = dict(zip(map(tuple, ground.ids[ground.tris]), ground.corner_normals))
         assert set(mine) <= set(blenders)
         np.testing.assert_allclose([mine[t] for t in mine], [blenders[t] for t in mine], atol=1e-6)
     assert len(mine) < len(blenders)  # the corridor's triangles, their normals from their faces alone
@@ -298,7 +314,40 @@ def test_custom_normals_on_points_or_faces_are_blenders_own(clean_bpy, domain):
     terrain.matrix_world = Matrix.Rotation(0.3, 4, "Z")
     depsgraph = bpy.context.evaluated_depsgraph_get()
     blenders = _blenders_normals(terrain)
-    route = read.route(B.line(start=(-8.0, 0.0, 0.0), length=16.0), depsgraph, [])
-    for ground in (read.ground(terrain, depsgraph), read.ground(terrain, depsgraph, route, 1.0)):
-        mine = dict(zip(map(tuple, ground.tris), ground.corner_normals))
+    path = B.line(start=(-8.0, 0.0, 0.0), length=16.0)
+    for ground in (read.ground(terrain, depsgraph), _loaded(terrain, depsgraph, path)):
+        mine = dict(zip(map(tuple, ground.ids[ground.tris]), ground.corner_normals))
+        assert len(mine) > 50
         np.testing.assert_allclose([mine[t] for t in mine], [blenders[t] for t in mine], atol=1e-6)
+
+
+def test_triangles_load_as_casts_reach_them_and_answer_as_the_whole_terrain(clean_bpy):
+    """Three casts along a curving path over a bumpy grid of 10 cm quads, as two feet 20 cm apart would
+    be, each partly where the one before cast: each loads a tree of the triangles under its new cells
+    alone, and answers as the whole terrain's tree; all of them load a small share of the corridor's
+    triangles. A fresh copy of the ground (another bake of the same course) loads nothing more and
+    answers the same."""
+    terrain = B.bumpy(size=20.0, n=200)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    route = read.route(_s_curve(), depsgraph, [])
+    whole, narrow = read.ground(terrain, depsgraph), read.ground(terrain, depsgraph, route, 1.0)
+    on, heading = route.sample(np.linspace(0.0, route.length, 900))
+    side = np.column_stack([-heading[:, 1], heading[:, 0]]) * 0.1 * (-1.0) ** np.arange(900)[:, None]
+    casts = [(on + side)[:400], (on + side)[300:700], (on - side)[600:]]
+    for k, xy in enumerate(casts):
+        (points, normals, hit), (points_whole, normals_whole, hit_whole) = narrow.cast(xy), whole.cast(xy)
+        assert hit.all() and hit_whole.all()
+        np.testing.assert_array_equal(points, points_whole)
+        np.testing.assert_allclose(normals, normals_whole, rtol=0, atol=1e-15)
+        assert len(narrow.trees.trees) == k + 1
+    assert narrow.corridor is not None  # it never had to widen
+    corners = np.array([[terrain.data.vertices[v].co[:2] for v in f.vertices] for f in terrain.data.polygons])
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    samples, _ = route.sample(np.arange(0.0, route.length, 0.05))
+    gap = np.maximum(np.maximum(lo[:, None] - samples, samples - hi[:, None]), 0.0)  # each face to each sample
+    within = (np.linalg.norm(gap, axis=2).min(axis=1) <= 1.0).sum()  # quads within the corridor's width
+    assert len(narrow.tris) < 0.35 * 2 * within  # two triangles a quad
+    again = read.ground(terrain, depsgraph, route, 1.0)
+    assert again.trees is narrow.trees
+    np.testing.assert_array_equal(again.cast(casts[1])[0], whole.cast(casts[1])[0])
+    assert len(again.trees.trees) == 3

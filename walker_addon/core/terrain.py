@@ -1,19 +1,19 @@
-"""Vertical ray casts against the terrain, built as a BVH tree in world space."""
+"""Vertical ray casts against the terrain, into BVH trees of its world-space triangles."""
 
 import copy
-import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
+from .corridor import Corridor
 from .errors import WalkerError
 
 REUSE = 0.01  # metres: the cell within which a point already cast answers for others in its triangle
 RAYS = 8192  # rays cast per batch
 POINTS = 65536  # points answered per batch
-CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of counts)
-CELLS_ACROSS = 8  # cells across a corridor's half width: finer hugs the route closer, with fewer triangles
 
 
 def heights(ground, xy):
@@ -23,118 +23,145 @@ def heights(ground, xy):
     return np.where(hit, cast[:, 2], -np.inf).reshape(np.shape(xy)[:-1])
 
 
-class Corridor:
-    """The ground a walker on a route can touch: the cells of an XY grid within `half_width` of it.
+@dataclass
+class Loader:
+    """Where a Ground on a corridor gets its triangles: `load(cells)` gives (tris, split) of those whose
+    XY bounds, widened by a hair (a ray's float32 hit may lie that far past them), overlap the True
+    cells of a grid of the corridor's, `split` a row per triangle that `shade(split rows)` gives their
+    corner normals from; `whole()` (verts, tris, corner normals) those of the whole terrain."""
 
-    The route is sampled a cell apart, so every point within half_width of it is within
-    reach = half_width + cell / 2 of a sample; the cells marked around each sample's are those whose
-    nearest point is within reach of that cell's. A vertical ray at a point in a marked cell meets
-    only triangles whose XY bounds overlap that cell, so a tree of the triangles overlapping marked
-    cells answers it as the whole terrain's tree would.
+    corridor: Corridor
+    load: Callable
+    shade: Callable
+    whole: Callable
+
+
+class Trees:
+    """A Ground's triangles (indices of `verts`), their corner normals and their BVH trees, shared by
+    its fresh() copies.
+
+    With a Loader, the triangles a cast needs are loaded a corridor's cells at a time, as the points
+    cast reach them, each load a tree of its own (loads only add, so triangle indices stay); `owner`
+    says which tree answers a point in each cell. Their corner normals are worked out for the
+    triangles rays hit, when first hit (most loaded triangles are never hit). Without a Loader, one
+    tree holds them all, with their normals.
     """
 
-    def __init__(self, route, half_width):
-        lo, hi = route.points.min(axis=0), route.points.max(axis=0)
-        area = float(np.prod(hi - lo + 2 * half_width))
-        self.cell = max(half_width / CELLS_ACROSS, math.sqrt(area / CORRIDOR_CELLS))
-        samples, _ = route.sample(np.linspace(0.0, route.length, int(route.length / self.cell) + 2))
-        reach = half_width + self.cell / 2
-        r = int(reach // self.cell) + 1
-        offsets = np.stack(np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1)), axis=-1).reshape(-1, 2)
-        gap = np.maximum(np.abs(offsets) - 1, 0) * self.cell  # from a cell to the nearest point of another
-        offsets = offsets[(gap**2).sum(axis=1) <= reach**2]
-        self.origin = samples.min(axis=0) - (r + 1) * self.cell
-        at = self._index(samples)
-        self.marked = np.zeros(tuple(at.max(axis=0) + r + 2), dtype=bool)
-        for dx, dy in offsets:
-            self.marked[at[:, 0] + dx, at[:, 1] + dy] = True
-        self._counts = np.pad(self.marked.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0)))
+    def __init__(self, verts, ids=None, loader=None):
+        self.verts = verts
+        self.ids = np.arange(len(verts)) if ids is None else ids  # each vertex's index in the terrain's mesh
+        self.loader = loader
+        self.tris = np.zeros((0, 3), dtype=np.int32)
+        self.shaded = loader is not None  # whether the triangles have corner normals
+        self._normals = np.zeros((0, 3, 3))  # NaN where not worked out yet
+        self._split = None  # the loader's row of each triangle
+        self.trees = []  # (BVHTree or None for no triangles, the index of its first triangle)
+        self.owner = None if loader is None else np.full(loader.corridor.marked.shape, -1, dtype=np.int32)
 
-    def _index(self, xy):
-        return np.floor((np.asarray(xy, dtype=float) - self.origin) / self.cell).astype(np.int64)
+    def add(self, tris, corner_normals=None, split=None):
+        """Another tree, of triangles `tris` built from the vertices they use, with their corner normals
+        or the loader's rows (`split`) to work them out from."""
+        tris = np.asarray(tris).reshape(-1, 3)
+        first = len(self.tris)
+        self.tris = np.concatenate([self.tris, tris]) if first else tris
+        if corner_normals is not None:
+            self.shaded = True
+        normals = np.full((len(tris), 3, 3), np.nan) if corner_normals is None else corner_normals
+        self._normals = np.concatenate([self._normals, np.asarray(normals, dtype=float)])
+        if split is not None:
+            self._split = split if self._split is None else np.concatenate([self._split, split])
+        tree = None
+        if len(tris):
+            used = np.zeros(len(self.verts), dtype=bool)
+            used[tris] = True
+            used = np.flatnonzero(used)
+            local = np.empty(len(self.verts), dtype=np.int32)
+            local[used] = np.arange(len(used), dtype=np.int32)  # each used vertex's index among them
+            tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[tris].tolist(), all_triangles=True)
+        self.trees.append((tree, first))
 
-    def covers(self, xy):
-        """(N,) whether each point lies in a marked cell."""
-        at = self._index(xy)
-        inside = ((at >= 0) & (at < self.marked.shape)).all(axis=1)
-        covered = np.zeros(len(at), dtype=bool)
-        covered[inside] = self.marked[at[inside, 0], at[inside, 1]]
-        return covered
+    def normals(self, tri):
+        """(N, 3, 3) corner normals of triangles `tri`, worked out for those not yet."""
+        missing = np.unique(tri[np.isnan(self._normals[tri, 0, 0])])
+        if len(missing):
+            self._normals[missing] = self.loader.shade(self._split[missing])
+        return self._normals[tri]
 
-    def faces(self, xy, corners, starts):
-        """(F,) whether each face (its corners' vertex indices `corners`, face f's from starts[f]) of
-        vertices `xy` overlaps a marked cell: a summed-area count over the cells of its XY bounds."""
-        top = np.array(self.marked.shape) - 1
-        size = len(corners) // len(starts)
-        same = len(corners) == size * len(starts) and np.array_equal(starts, np.arange(0, len(corners), size))
-        ok = np.ones(len(starts), dtype=bool)
-        lo, hi = [], []
-        for k in range(2):  # one axis at a time: a temporary of one cell a corner
-            cells = np.floor((xy[:, k] - self.origin[k]) / self.cell).astype(np.int32)[corners]
-            if same:  # faces of one size (a grid's quads, a scan's triangles): corner by corner, far faster
-                cells = cells.reshape(-1, size)
-                a, b = cells[:, 0].copy(), cells[:, 0].copy()
-                for j in range(1, size):
-                    np.minimum(a, cells[:, j], out=a)
-                    np.maximum(b, cells[:, j], out=b)
-            else:
-                a, b = np.minimum.reduceat(cells, starts), np.maximum.reduceat(cells, starts)
-            np.maximum(a, 0, out=a)
-            np.minimum(b, top[k], out=b)
-            ok &= a <= b
-            lo.append(np.minimum(a, top[k]))  # faces off the grid still index it, and are not ok
-            hi.append(np.maximum(b, 0) + 1)
-        c, w = self._counts.ravel(), self._counts.shape[1]  # flat indices: far faster than 2-D ones
-        a0, b0 = lo[0] * w, hi[0] * w
-        return ok & (c[b0 + hi[1]] - c[a0 + hi[1]] - c[b0 + lo[1]] + c[a0 + lo[1]] > 0)
+    def load(self, xy):
+        """Load the triangles of the cells of points `xy` (all in the corridor) not loaded yet."""
+        at = self.loader.corridor.index(xy)
+        new = self.owner[at[:, 0], at[:, 1]] < 0
+        if new.any():
+            cells = np.zeros(self.owner.shape, dtype=bool)
+            cells[at[new, 0], at[new, 1]] = True
+            self.owner[cells] = len(self.trees)
+            tris, split = self.loader.load(cells)
+            self.add(tris, split=split)
+
+    def which(self, xy):
+        """(N,) the tree that answers a ray at each of points `xy` (loaded)."""
+        if self.owner is None:
+            return np.zeros(len(xy), dtype=np.int64)
+        at = self.loader.corridor.index(xy)
+        return self.owner[at[:, 0], at[:, 1]]
+
+
+def check_finite(name, values):
+    """Refuse a terrain whose coordinates `values` are not all finite."""
+    if not np.isfinite(values).all():
+        raise WalkerError(f"terrain '{name}' has NaN or infinite coordinates; fix its transform")
 
 
 class Ground:
-    """World-space triangles; `cast` drops rays from above the terrain's bounds.
+    """World-space triangles; `cast` drops rays from above the terrain's bounds (`span`, its lowest
+    and highest height: those of `verts` unless given).
 
     With corner normals ((T, 3, 3): the normal each triangle's corners shade with), the normal at a
     hit is interpolated across its triangle from them: as the mesh is shaded, smooth faces change
     slope smoothly from one triangle to the next, flat faces and sharp edges keep their face's own
     normal. Without them it is the triangle's own normal.
 
-    With a `corridor`, `tris` (and their corner normals) are those of the terrain that overlap it, and
-    `whole()` gives all of them (tris, corner normals): a point outside the corridor, which no bake
-    Walker plans should reach, is cast against the whole terrain rather than answered wrongly.
-    `verts` are the whole terrain's either way, so the rays start from the same height.
+    With a `loader`, `verts` (and `ids`, their indices in the terrain's mesh) are those of the faces
+    near its corridor, and the triangles are loaded as rays reach them (Trees): a point outside the
+    corridor, which no bake Walker plans should reach, is cast against the whole terrain rather than
+    answered wrongly.
     """
 
-    def __init__(self, verts, tris, corner_normals=None, name="terrain", corridor=None, whole=None):
+    def __init__(self, verts, tris, corner_normals=None, name="terrain", loader=None, span=None, ids=None):
         verts = np.asarray(verts, dtype=float)
-        if len(tris) == 0 and corridor is None:
+        if len(tris) == 0 and loader is None:
             raise WalkerError(f"terrain '{name}' has no faces; give it a mesh with faces")
-        if not np.isfinite(verts).all():
-            raise WalkerError(f"terrain '{name}' has NaN or infinite coordinates; fix its transform")
+        check_finite(name, verts)
         self.name = name
-        self.verts, self.corridor, self._whole = verts, corridor, whole
-        self._use(tris, corner_normals)
-        self.top = float(verts[:, 2].max()) + 1.0
-        self.depth = self.top - float(verts[:, 2].min()) + 1.0
+        low, high = (verts[:, 2].min(), verts[:, 2].max()) if span is None else span
+        self.top = float(high) + 1.0
+        self.depth = self.top - float(low) + 1.0
+        self.trees = Trees(verts, ids, loader)
+        if loader is None:
+            self.trees.add(tris, corner_normals)
         self.casts = 0
         self.reused = 0
         self._keys = np.zeros(0, dtype=np.int64)  # sorted cells of points cast, and the triangle hit there
         self._tris = np.zeros(0, dtype=np.int64)
         self._pending, self._waiting = [], 0
 
-    def _use(self, tris, corner_normals):
-        """Cast against triangles `tris` of self.verts: their tree built from the vertices they use."""
-        self.tris = np.asarray(tris)
-        self.corner_normals = None if corner_normals is None else np.asarray(corner_normals, dtype=float)
-        used = np.zeros(len(self.verts), dtype=bool)
-        used[self.tris] = True
-        local = np.cumsum(used, dtype=np.int32) - 1  # each used vertex's index among them
-        self.tree = BVHTree.FromPolygons(self.verts[used].tolist(), local[self.tris].tolist())
+    verts = property(lambda self: self.trees.verts)
+    ids = property(lambda self: self.trees.ids)
+    tris = property(lambda self: self.trees.tris)
+    corner_normals = property(lambda self: self.trees.normals(np.arange(len(self.tris))) if self.trees.shaded else None)
+    corridor = property(lambda self: None if self.trees.loader is None else self.trees.loader.corridor)
 
-    def _widen(self, xy):
-        """Cast against the whole terrain from now on if a point of `xy` lies outside the corridor."""
-        if self.corridor is None or self.corridor.covers(xy).all():
+    def _reach(self, xy):
+        """Load the triangles rays under `xy` meet; cast against the whole terrain from now on if a
+        point lies outside the corridor (its own Trees: other copies keep theirs)."""
+        if self.corridor is None:
             return
-        self._use(*self._whole())
-        self.corridor, self._whole = None, None
+        if self.corridor.covers(xy).all():
+            self.trees.load(xy)
+            return
+        verts, tris, normals = self.trees.loader.whole()
+        self.trees = Trees(verts)
+        self.trees.add(tris, normals)
         self._keys, self._tris, self._pending, self._waiting = self._keys[:0], self._tris[:0], [], 0
 
     def cast(self, xy, normals=True):
@@ -149,7 +176,7 @@ class Ground:
         points answered so.
         """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        self._widen(xy)
+        self._reach(xy)
         pts = np.full((len(xy), 3), np.nan)
         nrm = np.full((len(xy), 3), np.nan)
         tri = np.zeros(len(xy), dtype=int)
@@ -187,7 +214,7 @@ class Ground:
             return pts, None, hit
         for b in batches:
             h, n = hit[b], nrm[b]
-            if self.corner_normals is not None and h.any():
+            if self.trees.shaded and h.any():
                 n[h] = self._interpolated(pts[b][h], tri[b][h], np.sign(n[h, 2:3]))
             n[h] *= np.where(n[h, 2:3] < 0, -1.0, 1.0)
         return pts, nrm, hit
@@ -198,13 +225,20 @@ class Ground:
 
     def _rays(self, xy, rows, pts, nrm, tri):
         """Cast the rays under xy[rows] into pts, nrm and tri (rows with no hit are left as they are)."""
-        down, top, depth, ray = Vector((0.0, 0.0, -1.0)), self.top, self.depth, self.tree.ray_cast
-        found = [ray((x, y, top), down, depth) for x, y in xy[rows].tolist()]
-        got = [i for i, r in enumerate(found) if r[0] is not None]  # (location, normal, index, distance)
-        if got:
+        down, top, depth = Vector((0.0, 0.0, -1.0)), self.top, self.depth
+        which = self.trees.which(xy[rows])
+        for k in np.unique(which):
+            tree, first = self.trees.trees[k]
+            these = rows[which == k]
+            if tree is None:  # cells with no triangles: no ground
+                continue
+            found = [tree.ray_cast((x, y, top), down, depth) for x, y in xy[these].tolist()]
+            got = [i for i, r in enumerate(found) if r[0] is not None]  # (location, normal, index, distance)
+            if not got:
+                continue
             # The point from the hit triangle's plane in float64, as a cached cell answers it, not the
             # tree's float32 location: where triangles meet, whichever of them a tree finds, the same point.
-            at, hit = rows[got], np.array([found[i][2] for i in got])
+            at, hit = these[got], first + np.array([found[i][2] for i in got])
             pts[at], nrm[at] = self._on_planes(xy[at], hit)
             for i in np.flatnonzero(~np.isfinite(pts[at, 2])):  # a triangle seen edge-on: the tree's point
                 pts[at[i]] = found[got[i]][0]
@@ -286,7 +320,7 @@ class Ground:
         den = d00 * d11 - d01 * d01
         w1 = (d11 * d20 - d01 * d21) / den
         w2 = (d00 * d21 - d01 * d20) / den
-        vn = self.corner_normals[tri]  # (n, 3 corners, 3)
+        vn = self.trees.normals(tri)  # (n, 3 corners, 3)
         vn = vn * np.where((vn @ np.array([0.0, 0.0, 1.0])) * face_up < 0, -1.0, 1.0)[..., None]  # one side
         n = vn[:, 0] * (1 - w1 - w2)[:, None] + vn[:, 1] * w1[:, None] + vn[:, 2] * w2[:, None]
         return n / np.linalg.norm(n, axis=1, keepdims=True)

@@ -1,9 +1,12 @@
-"""Live preview's cost (issue 17), as ratios measured in one run on the demo rig (or the Rigify metarig):
+"""Live preview's cost (issue 17), as ratios measured in one run on the demo rig (or the Rigify metarig,
+or the rig Rigify generates from it):
 
-    .venv/bpy-5.0.1/bin/python -u benchmarks/bench_live.py [--rig rigify-metarig] [--repeat 5]
+    .venv/bpy-5.0.1/bin/python -u benchmarks/bench_live.py [--rig rigify-metarig | rigify] [--repeat 5]
 
-- frame: a frame change (`scene.frame_set`) with live on, against one playing the baked Action of the
-  same rig: at most 3x.
+- frame: a frame change (`scene.frame_set`) with live on, the rig playing its own Action (the demo's
+  flat walk) as the preview poses it, against one playing the baked Action of the same rig: at most 3x.
+  Also measured, not judged: the same with the rig playing no Action of its own (`figures`), which
+  the preview poses before the frame is evaluated.
 - path re-plan: the first frame change after a path point moves (the re-plan), against one bake of the
   same course (`Bake Walk`, written and checked): at most 1x.
 - settings re-plan: the first frame change after a setting that keeps the course (Lock Stance) changes,
@@ -58,7 +61,13 @@ def measure(rig, n_frames, repeat):
     st.live = True
     first = scene.frame_start
     frames = range(first + 1, first + 1 + n_frames)
-    live_frame = statistics.median(frame_changes(scene, frames) for _ in range(repeat))
+
+    def live_frames():
+        scene.frame_set(first)  # a plan made stale (by an Action assigned or not) is made again here, untimed
+        return statistics.median(frame_changes(scene, frames) for _ in range(repeat))
+
+    live_frame = live_frames()
+    live_still = own_action_off(ob, live_frames)
     path_replan, settings_replan = [], []
     for k in range(repeat):
         move_path_point(st.path, 0.05 if k % 2 == 0 else -0.05)
@@ -80,7 +89,30 @@ def measure(rig, n_frames, repeat):
         "path_replan": seconds["path_replan"] / bake_seconds,
         "settings_replan": seconds["settings_replan"] / seconds["path_replan"],
     }
-    return {"rig": rig, "bones": len(ob.pose.bones), "frames": n_frames, "seconds": seconds, "ratios": ratios}
+    figures = {"frame_no_own_action": live_still / baked_frame}
+    return {
+        "rig": rig,
+        "bones": len(ob.pose.bones),
+        "frames": n_frames,
+        "seconds": seconds | {"live_frame_no_own_action": live_still},
+        "ratios": ratios,
+        "figures": figures,
+    }
+
+
+def own_action_off(ob, call):
+    """call() with the rig's own Action unassigned (none of its own animation plays), then assigned again;
+    the view layer updated after each, as the panel would (a re-plan inside a frame change that follows
+    an unflushed Action assignment crashes Blender 5.0 on a generated rig)."""
+    ad = ob.animation_data
+    own, slot = ad.action, ad.action_slot
+    ad.action = None
+    bpy.context.view_layer.update()
+    try:
+        return call()
+    finally:
+        ad.action, ad.action_slot = own, slot
+        bpy.context.view_layer.update()
 
 
 def holds(ratios):
@@ -93,7 +125,7 @@ def holds(ratios):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rig", default="walker", choices=["walker", "rigify-metarig"])
+    parser.add_argument("--rig", default="walker", choices=["walker", "rigify-metarig", "rigify"])
     parser.add_argument("--frames", type=int, default=100, help="frame changes timed each run")
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args(argv)
@@ -109,6 +141,10 @@ def main(argv=None):
     print(
         f"| live frame change | {s['live_frame']:.5f} | baked frame change {s['baked_frame']:.5f} "
         f"| {r['frame']:.2f} | ≤ 3 |"
+    )
+    print(
+        f"| live frame change, no Action of its own | {s['live_frame_no_own_action']:.5f} | baked frame change "
+        f"{s['baked_frame']:.5f} | {out['figures']['frame_no_own_action']:.2f} | (not judged) |"
     )
     print(f"| path re-plan | {s['path_replan']:.3f} | one bake {s['bake']:.3f} | {r['path_replan']:.2f} | ≤ 1 |")
     print(

@@ -398,3 +398,25 @@ def test_bake_walk_while_live_on_a_root_bone_the_walks_do_not_key(scene):
     bake(ob)  # ... and baked while live
     ob.walker.live = False
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def test_a_rig_playing_nothing_of_its_own_is_posed_before_the_frame_is_evaluated(scene):
+    """A live rig that plays no Action of its own is posed before Blender evaluates the frame, so the
+    frame's one evaluation poses it (a pose written after it costs Blender a second evaluation): a
+    frame_change_post handler that runs before Walker's already sees the preview's pose, on every frame,
+    a subframe and the frames before and after the bake, and that pose is its bake's."""
+    ob = demo()
+    ob.animation_data.action = None
+    seen = []
+    bpy.app.handlers.frame_change_post.append(look := lambda scene, depsgraph: seen.append(bone_points(ob)))
+    try:
+        ob.walker.live = True  # Walker's handlers come after `look`
+        frames = np.r_[bake_frames(ob)[0] - 1, bake_frames(ob)[::3], bake_frames(ob)[-1] + 1, bake_frames(ob)[0] + 10.5]
+        shown = play([ob], frames)[ob.name]
+    finally:
+        bpy.app.handlers.frame_change_post.remove(look)
+    assert ob.walker.live, ob.walker.live_error
+    assert np.abs(np.array(seen) - shown).max() < 1e-6
+    ob.walker.live = False
+    bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE

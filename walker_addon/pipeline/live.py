@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..blender import actions
+from ..blender.write import own_state
 from ..core.errors import WalkerError
 from ..core.pose import DEFAULTS
 from . import output
@@ -84,8 +85,9 @@ class Preview:
     course: object
     table: np.ndarray  # (F, channels) float32: output.channels' order, the object's channels (if any) first
     transform: list  # [(object property, its columns in the table)]: none with --root-motion bone
-    bones: list  # [(pose bone property, the bones' indices in pose.bones, their columns in the table, a
-    # buffer for the property of every pose bone)]
+    bones: list  # [(pose bone property, the bones' indices in pose.bones, their columns in the table, the
+    # rig's own values of every pose bone, a buffer for them)]
+    pose: dict  # {pose bone property: every pose bone's own values}, read with the rig in its own pose
     inputs: Inputs
     watched: frozenset  # session_uid of the IDs whose edits make the plan stale
     walk_keys: int
@@ -102,11 +104,23 @@ class Preview:
             row = row + np.float32(t - i) * (self.table[i + 1] - row)
         for prop, columns in self.transform:
             setattr(ob, prop, row[columns])
-        for prop, bones, columns, values in self.bones:
-            ob.pose.bones.foreach_get(prop, values)  # the bones Walker does not key keep their own
+        for prop, bones, columns, own, values in self.bones:
+            np.copyto(values, own)  # the bones Walker does not key hold their own pose, as under the bake
             values[bones] = row[columns]
             ob.pose.bones.foreach_set(prop, values)
         ob.update_tag(refresh=REFRESH)  # foreach_set tags nothing: the depsgraph must pose the rig again
+
+
+def kept(old, ob, scene):
+    """Whether `old` still shows the rig as a plan made now would (nothing it was made from changed,
+    or only settings it does not show); it then holds the inputs read now."""
+    if old is None or old.stale:
+        return False
+    now = inputs(ob, scene)
+    if old.inputs == now or old.inputs.shows_as(now):
+        old.inputs = now
+        return True
+    return False
 
 
 def plan(ob, scene, old=None, own=contextlib.nullcontext):
@@ -114,11 +128,9 @@ def plan(ob, scene, old=None, own=contextlib.nullcontext):
     and course stages of `old` kept when only settings read after them changed; else planned anew, the
     rig read within `own(ob)`, which gives it its own pose and place back (a preview's pose is not the
     rig's: a bone the walks do not key, such as the root bone with --root-motion bone, plays its own)."""
-    now = inputs(ob, scene)
-    fresh = old is not None and not old.stale
-    if fresh and (old.inputs == now or old.inputs.shows_as(now)):
-        old.inputs = now
+    if kept(old, ob, scene):
         return old
+    now = inputs(ob, scene)
     gaps = missing(ob)
     if gaps:
         them = "it" if len(gaps) == 1 else "them"
@@ -126,12 +138,13 @@ def plan(ob, scene, old=None, own=contextlib.nullcontext):
             f"armature '{ob.name}' needs {', '.join(gaps)} for its live preview; set {them} in the Walker panel"
         )
     st, settings = ob.walker, bake_settings(ob.walker)
-    if fresh and old.inputs.keeps_course(now):
-        job, measured, course = old.job, old.measured, old.course
+    if old is not None and not old.stale and old.inputs.keeps_course(now):
+        job, measured, course, pose = old.job, old.measured, old.course, old.pose
         job.settings = settings
     else:
         with own(ob):
             job = prepare(ob, st.terrain, st.path, st.walks(), settings, scene)
+            pose = own_state(ob)[1]
         measured, course = survey(job)
     placed = place(job, measured, course)
     keyed = output.channels(job, course, placed)
@@ -140,8 +153,8 @@ def plan(ob, scene, old=None, own=contextlib.nullcontext):
     layout = output.pose_layout(job)  # with --root-motion bone, the root's travel too
     first = table.shape[1] - layout.width  # the object's channels, before the pose's
     transform = [(path, slice(c[0], c[-1] + 1)) for path, c in _columns(keyed[:first]).items()]
-    bones = _bone_columns(ob, layout, first)
-    return Preview(job, measured, course, table, transform, bones, now, watched, walk_keys(ob))
+    bones = _bone_columns(ob, layout, first, pose)
+    return Preview(job, measured, course, table, transform, bones, pose, now, watched, walk_keys(ob))
 
 
 def _columns(keyed):
@@ -152,10 +165,10 @@ def _columns(keyed):
     return out
 
 
-def _bone_columns(ob, layout, first):
+def _bone_columns(ob, layout, first, pose):
     """Preview.bones: per pose bone property, the flat indices of the components `layout` keys in a
     buffer of every pose bone's, their columns in the table (the pose channels from column `first` on, in
-    the layout's order), and the buffer."""
+    the layout's order), the rig's own values of every pose bone (`pose`) and the buffer."""
     by_prop = {}
     for bone, prop in layout.groups:
         sl, width = layout.slices[(bone, prop)], len(DEFAULTS[prop])
@@ -163,6 +176,6 @@ def _bone_columns(ob, layout, first):
         flat += range(width * ob.pose.bones.find(bone), width * ob.pose.bones.find(bone) + width)
         columns += range(first + sl.start, first + sl.stop)
     return [
-        (prop, np.array(flat), np.array(columns), np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), np.float32))
+        (prop, np.array(flat), np.array(columns), pose[prop], np.empty_like(pose[prop]))
         for prop, (flat, columns) in by_prop.items()
     ]

@@ -21,6 +21,7 @@ from ..pipeline.bake import baking
 _previews = {}  # armature session_uid -> its live.Preview
 _own = {}  # armature session_uid -> its own transform and pose from before live went on, put back after
 _busy = []  # non-empty while Walker poses or plans: frame_set inside a plan re-enters the handlers
+_early = set()  # session_uid of the rigs on_frame_pre posed for the frame being evaluated
 # What live preview writes: put back as the rig had them when it goes off.
 
 
@@ -52,10 +53,46 @@ def changed(ob):
 
 
 @persistent
+def on_frame_pre(scene, depsgraph):
+    """Before Blender evaluates the frame, each live rig that plays no animation of its own posed from
+    the plan it has, so that the frame's evaluation poses it: a pose written after it (on_frame_change)
+    makes Blender copy and evaluate the rig once more, twice the cost of playing a baked Action. A rig
+    playing an Action or NLA track of its own waits for on_frame_change: that animation would overwrite
+    a pose written now. A plan is never made here: making one plays frames."""
+    if _busy:
+        return
+    frame = scene.frame_current + scene.frame_subframe
+    for ob in live_rigs(scene):
+        preview = _previews.get(ob.session_uid)
+        if preview is None or plays_own(ob) or baking(ob):
+            continue
+        try:
+            if live.kept(preview, ob, scene):
+                preview.show(ob, frame)
+                _early.add(ob.session_uid)
+        except Exception as exc:  # never out of a handler: the rig's live preview goes off, saying why
+            _stop(ob, exc)
+
+
+@persistent
 def on_frame_change(scene, depsgraph):
     if not _busy:  # an edit without view_layer.update() shows only here, among what the frame's drivers update
         _note([u for u in depsgraph.updates if u.is_updated_geometry or u.is_updated_transform or u.is_updated_shading])
-        _guarded(_pose, scene, live_rigs(scene))
+        rigs = [ob for ob in live_rigs(scene) if not _posed_early(ob)]
+        _early.clear()
+        _guarded(_pose, scene, rigs)
+
+
+def plays_own(ob):
+    """Whether the rig's own animation (an Action or an NLA track) plays on it as Blender changes frame."""
+    ad = ob.animation_data
+    return ad is not None and (ad.action is not None or len(ad.nla_tracks) > 0)
+
+
+def _posed_early(ob):
+    """Whether on_frame_pre posed the rig for this frame from a plan that nothing made stale since."""
+    preview = _previews.get(ob.session_uid)
+    return ob.session_uid in _early and preview is not None and not preview.stale
 
 
 @persistent
@@ -152,6 +189,7 @@ def own_pose(ob):
 
 
 _ARMED = (
+    ("frame_change_pre", on_frame_pre),
     ("frame_change_post", on_frame_change),
     ("depsgraph_update_post", on_depsgraph_update),
     ("save_pre", on_save),
@@ -183,3 +221,4 @@ def unregister():
     _disarm(_ARMED + _ALWAYS)
     _previews.clear()
     _own.clear()
+    _early.clear()

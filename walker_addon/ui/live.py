@@ -55,10 +55,11 @@ def changed(ob):
 @persistent
 def on_frame_pre(scene, depsgraph):
     """Before Blender evaluates the frame, each live rig that plays no animation of its own posed from
-    the plan it has, so that the frame's evaluation poses it: a pose written after it (on_frame_change)
-    makes Blender copy and evaluate the rig once more, twice the cost of playing a baked Action. A rig
-    playing an Action or NLA track of its own waits for on_frame_change: that animation would overwrite
-    a pose written now. A plan is never made here: making one plays frames."""
+    the plan it has, so that the frame's one evaluation poses it: a pose written after it
+    (on_frame_change) makes Blender copy the rig and evaluate it a second time. A rig playing an Action
+    or NLA track of its own waits for on_frame_change: that animation would overwrite a pose written
+    now. A plan is never made here: making one plays frames."""
+    _early.clear()
     if _busy:
         return
     frame = scene.frame_current + scene.frame_subframe

@@ -89,9 +89,10 @@ class Corridor:
 
     def near(self, lo, hi, margin):
         """(F,) a mask of the faces whose cell ranges (`ranges`), widened by `margin` cells, meet a
-        marked cell, and of some a little farther: those whose first cell lies within `margin` and the
-        largest range's size of one (a lookup a face, where testing its whole range takes four)."""
-        grid = _dilated(np.pad(self.marked, 1), margin + int((hi - lo).max(initial=0)))
+        marked cell, and of some a little farther: those whose first cell lies from `margin` cells past
+        a marked one to `margin` and the largest range's size before it (a lookup a face, where testing
+        its whole range takes four)."""
+        grid = _dilated(np.pad(self.marked, 1), margin, margin + int((hi - lo).max(initial=0)))
         return grid.ravel()[(lo[0] + 1) * grid.shape[1] + lo[1] + 1]
 
     def overlapping(self, cells, lo, hi, margin=0):
@@ -112,10 +113,12 @@ class Corridor:
         return hit
 
 
-def _dilated(cells, margin):
-    """A bool grid: whether any True cell of `cells` lies within `margin` cells along both axes."""
-    n, m, k = *cells.shape, 2 * margin + 1
-    table = np.zeros((n + k, m + k), dtype=np.int32)  # a summed-area table of cells padded by margin
-    table[margin + 1 : margin + 1 + n, margin + 1 : margin + 1 + m] = cells
+def _dilated(cells, below, above=None):
+    """A bool grid: whether any True cell of `cells` lies from `below` cells before each cell to `above`
+    after it (`below` when not given), along both axes."""
+    above = below if above is None else above
+    n, m, k = *cells.shape, below + above + 1
+    table = np.zeros((n + k, m + k), dtype=np.int32)  # a summed-area table of cells padded by the window
+    table[below + 1 : below + 1 + n, below + 1 : below + 1 + m] = cells
     table = table.cumsum(0).cumsum(1)
     return (table[k:, k:] - table[:n, k:] - table[k:, :m] + table[:n, :m]) > 0

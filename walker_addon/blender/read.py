@@ -570,7 +570,7 @@ def _triangles(faces, ngons, inverse, kept=None):
 
 
 def _split(faces, ngons, kept=None):
-    """(T, 7) int: per triangle of the faces `kept` (a mask; all when None), its vertex indices, its
+    """(T, 7) int32: per triangle of the faces `kept` (a mask; all when None), its vertex indices, its
     face and its corners, split as Blender's loop_triangles split them: a quad along its 0-2 diagonal
     unless that folds it (then along 1-3, Blender's is_quad_flip_v3_first_third_fast), a larger face as
     read. The triangles come first, then the quads' first and second halves, then the larger faces'."""
@@ -591,7 +591,7 @@ def _split(faces, ngons, kept=None):
         loops.append(ngons[0][big])
         face.append(ngons[1][big])
     loops, face = np.concatenate(loops), np.concatenate(face)
-    return np.column_stack([corners[loops], face, loops])
+    return np.column_stack([corners[loops], face, loops]).astype(np.int32)
 
 
 def _shaded(faces, split, inverse):

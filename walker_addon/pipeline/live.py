@@ -111,16 +111,13 @@ class Preview:
         ob.update_tag(refresh=REFRESH)  # foreach_set tags nothing: the depsgraph must pose the rig again
 
 
-def kept(old, ob, scene):
-    """Whether `old` still shows the rig as a plan made now would (nothing it was made from changed,
-    or only settings it does not show); it then holds the inputs read now."""
-    if old is None or old.stale:
+def kept(old, now):
+    """Whether `old` still shows the rig as a plan made from the inputs `now` would (nothing it was made
+    from changed, or only settings it does not show); it then holds `now`."""
+    if old is None or old.stale or not (old.inputs == now or old.inputs.shows_as(now)):
         return False
-    now = inputs(ob, scene)
-    if old.inputs == now or old.inputs.shows_as(now):
-        old.inputs = now
-        return True
-    return False
+    old.inputs = now
+    return True
 
 
 def plan(ob, scene, old=None, own=contextlib.nullcontext):
@@ -128,9 +125,9 @@ def plan(ob, scene, old=None, own=contextlib.nullcontext):
     and course stages of `old` kept when only settings read after them changed; else planned anew, the
     rig read within `own(ob)`, which gives it its own pose and place back (a preview's pose is not the
     rig's: a bone the walks do not key, such as the root bone with --root-motion bone, plays its own)."""
-    if kept(old, ob, scene):
-        return old
     now = inputs(ob, scene)
+    if kept(old, now):
+        return old
     gaps = missing(ob)
     if gaps:
         them = "it" if len(gaps) == 1 else "them"

@@ -68,7 +68,7 @@ def on_frame_pre(scene, depsgraph):
         if preview is None or plays_own(ob) or baking(ob):
             continue
         try:
-            if live.kept(preview, ob, scene):
+            if live.kept(preview, live.inputs(ob, scene)):
                 preview.show(ob, frame)
                 _early.add(ob.session_uid)
         except Exception as exc:  # never out of a handler: the rig's live preview goes off, saying why

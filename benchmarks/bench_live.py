@@ -102,8 +102,7 @@ def measure(rig, n_frames, repeat):
 
 def own_action_off(ob, call):
     """call() with the rig's own Action unassigned (none of its own animation plays), then assigned again;
-    the view layer updated after each, as the panel would (a re-plan inside a frame change that follows
-    an unflushed Action assignment crashes Blender 5.0 on a generated rig)."""
+    the view layer updated after each, as the panel would."""
     ad = ob.animation_data
     own, slot = ad.action, ad.action_slot
     ad.action = None

@@ -420,3 +420,21 @@ def test_a_rig_playing_nothing_of_its_own_is_posed_before_the_frame_is_evaluated
     ob.walker.live = False
     bake(ob)
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+@pytest.mark.parametrize("own", ["none", "uphill"])
+def test_an_action_a_script_assigns_while_live_is_followed_on_the_next_frame(scene, own):
+    """A script that unassigns the rig's Action, or assigns another, and changes frame straight after
+    (no view layer update between them): the next frame change re-plans inside Blender's frame
+    change, on the depsgraph it was given (asking Blender for one there crashed 4.5 and 5.0), and the
+    rig is posed as its bake."""
+    ob = demo()
+    ob.walker.live = True
+    frames = bake_frames(ob)[::7]
+    play([ob], frames[:1])
+    ob.animation_data.action = None if own == "none" else ob.walker.uphill
+    shown = play([ob], frames)[ob.name]
+    assert ob.walker.live, ob.walker.live_error
+    ob.walker.live = False
+    bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE

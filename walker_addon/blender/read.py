@@ -20,6 +20,16 @@ BEZIER_RESOLUTION = 64  # points per Bezier segment: keeps the route within a mi
 HAIR = 1e-5  # of a coordinate's size: far past float32's rounding of it and of a ray's hit on it
 
 
+HANDLING = []  # the depsgraph a frame-change handler was given, while it runs
+
+
+def depsgraph():
+    """The evaluated depsgraph: inside a frame-change handler, the one it was given (asking Blender
+    there updates the depsgraph during its own update, which crashes Blender 4.5 and 5.0 when an
+    Action was assigned or unassigned before the frame change)."""
+    return HANDLING[-1] if HANDLING else bpy.context.evaluated_depsgraph_get()
+
+
 def check_object(ob, kind, role):
     """`ob` must exist and be of Blender type `kind` ('ARMATURE', 'MESH', 'CURVE')."""
     if ob is None:
@@ -28,7 +38,7 @@ def check_object(ob, kind, role):
         raise WalkerError(
             f"{role} '{ob.name}' is {_a(ob.type.lower())}, not {_a(kind.lower())}; pick {_a(kind.lower())} object"
         )
-    m = np.array(ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world)
+    m = np.array(ob.evaluated_get(depsgraph()).matrix_world)
     if not np.isfinite(m).all():
         raise WalkerError(
             f"{role} '{ob.name}' has NaN or infinite values in its transform; fix its location, rotation and scale"
@@ -836,7 +846,7 @@ def check_still_terrain(ob, frames):
 def _world_positions(ob, scene, frame):
     """(n, 3) world positions of the terrain's evaluated vertices on `frame`."""
     scene.frame_set(int(frame))
-    ob_eval = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    ob_eval = ob.evaluated_get(depsgraph())
     me = ob_eval.to_mesh()
     try:
         pos = np.empty(len(me.vertices) * 3, dtype=np.float32)

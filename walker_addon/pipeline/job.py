@@ -158,7 +158,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     contacts = {r: (rig.index(b), end) for r, (b, end) in points.items()}
     _check_real_points(rig, contacts)
     legs, layout = _legs_and_layout(armature, settings, rig, contacts, keyed, warnings)
-    depsgraph = bpy.context.evaluated_depsgraph_get()
+    depsgraph = read.depsgraph()
     route = read.route(path, depsgraph, warnings)
     job = Job(
         armature=armature,

@@ -13,6 +13,7 @@ import traceback
 import bpy
 from bpy.app.handlers import persistent
 
+from ..blender import read
 from ..blender.write import own_state, put_state
 from ..core.errors import WalkerError
 from ..pipeline import live
@@ -81,7 +82,11 @@ def on_frame_change(scene, depsgraph):
         _note([u for u in depsgraph.updates if u.is_updated_geometry or u.is_updated_transform or u.is_updated_shading])
         rigs = [ob for ob in live_rigs(scene) if not _posed_early(ob)]
         _early.clear()
-        _guarded(_pose, scene, rigs)
+        read.HANDLING.append(depsgraph)
+        try:
+            _guarded(_pose, scene, rigs)
+        finally:
+            read.HANDLING.pop()
 
 
 def plays_own(ob):

@@ -8,6 +8,7 @@ every frame of the bake, and a frame before and after it), never against Walker'
 import bpy
 import numpy as np
 import pytest
+from mathutils import Quaternion, Vector
 
 import walker_addon
 from walker_addon.ui import live
@@ -438,3 +439,35 @@ def test_an_action_a_script_assigns_while_live_is_followed_on_the_next_frame(sce
     ob.walker.live = False
     bake(ob)
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def _unkeyed_leaf(ob):
+    """A bone 'prop' hung from the hips, which no walk keys."""
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    leaf = ob.data.edit_bones.new("prop")
+    leaf.head, leaf.tail = ob.data.edit_bones["hips"].head, ob.data.edit_bones["hips"].head + Vector((0.0, 0.0, 0.2))
+    leaf.parent = ob.data.edit_bones["hips"]
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return ob.pose.bones["prop"]
+
+
+def test_a_pose_given_while_live_to_a_bone_the_walks_do_not_key_is_kept(scene):
+    """An animator posing a bone no walk keys while live (the view layer updated, as the UI does after an
+    edit): the preview shows it on every frame after, the bake while live holds it, and it stays the
+    rig's own when live goes off."""
+    ob = demo()
+    leaf = _unkeyed_leaf(ob)
+    ob.walker.live = True
+    frames = bake_frames(ob)[::5]
+    play([ob], frames[:1])
+    turned = Quaternion((0.0, 0.0, 1.0), 0.5)
+    leaf.rotation_quaternion = turned
+    bpy.context.view_layer.update()
+    shown = play([ob], frames)[ob.name]
+    assert ob.walker.live, ob.walker.live_error
+    assert np.abs(np.array(leaf.rotation_quaternion) - turned).max() < 1e-6
+    bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+    ob.walker.live = False
+    assert np.abs(np.array(leaf.rotation_quaternion) - turned).max() < 1e-6

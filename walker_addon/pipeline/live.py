@@ -111,6 +111,21 @@ class Preview:
         ob.update_tag(refresh=REFRESH)  # foreach_set tags nothing: the depsgraph must pose the rig again
 
 
+def keep_own(preview, ob, own):
+    """The rig's pose as it stands taken as its own, in `own` (an own_state) and in `preview`, for the
+    pose channels Walker does not key: a pose an animator gives them while live is shown, baked and
+    kept when live goes off."""
+    keyed = {prop: bones for prop, bones, *_ in preview.bones}
+    for prop, values in own[1].items():
+        now = np.empty_like(values)
+        ob.pose.bones.foreach_get(prop, now)
+        theirs = np.ones(len(now), dtype=bool)
+        theirs[keyed.get(prop, [])] = False
+        values[theirs] = now[theirs]
+        if prop in preview.pose:
+            preview.pose[prop][theirs] = now[theirs]
+
+
 def kept(old, now):
     """Whether `old` still shows the rig as a plan made from the inputs `now` would (nothing it was made
     from changed, or only settings it does not show); it then holds `now`."""

@@ -105,9 +105,14 @@ def _posed_early(ob):
 def on_depsgraph_update(scene, depsgraph):
     if not _busy:
         _note(depsgraph.updates)
+        edited = {u.id.original.session_uid for u in depsgraph.updates}
         for ob in live_rigs(scene):
             preview = _previews.get(ob.session_uid)
-            if preview is not None and not preview.stale and live.walk_keys(ob) != preview.walk_keys:
+            if preview is None:
+                continue
+            if ob.session_uid in edited and ob.session_uid in _own:  # a pose given to bones Walker does not key
+                live.keep_own(preview, ob, _own[ob.session_uid])
+            if not preview.stale and live.walk_keys(ob) != preview.walk_keys:
                 preview.stale = True
 
 

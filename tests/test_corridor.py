@@ -351,3 +351,27 @@ def test_triangles_load_as_casts_reach_them_and_answer_as_the_whole_terrain(clea
     assert again.trees is narrow.trees
     np.testing.assert_array_equal(again.cast(casts[1])[0], whole.cast(casts[1])[0])
     assert len(again.trees.trees) == 3
+
+
+@pytest.mark.parametrize("made", ["turned and stretched", "mirrored, subdivided and displaced"])
+def test_a_transformed_or_modified_terrain_bakes_as_over_the_whole_terrain(clean_bpy, monkeypatch, made):
+    """A terrain moved, turned and scaled unevenly; or mirrored (negative scale) under a Subdivision
+    and a Displace by a Clouds texture, as users shape ground: the corridor's bake is the whole
+    terrain's, report and keys, from a small share of its triangles."""
+
+    def build():
+        if made == "turned and stretched":
+            terrain = B.bumpy(n=120)
+            turn = Matrix.Rotation(0.5, 4, "Z") @ Matrix.Diagonal((1.3, 0.8, 1.5, 1.0))
+            terrain.matrix_world = Matrix.Translation((0.7, -0.4, 0.3)) @ turn
+        else:
+            terrain = B.bumpy(n=40)
+            terrain.matrix_world = Matrix.Diagonal((-1.0, 1.0, 1.0, 1.0))
+            terrain.modifiers.new("Subdivision", "SUBSURF").levels = 2
+            shape = terrain.modifiers.new("Displace", "DISPLACE")
+            shape.texture, shape.strength, shape.direction = bpy.data.textures.new("Clouds", "CLOUDS"), 0.15, "Z"
+        return B.demo_course() | dict(terrain=terrain, path=_s_curve())
+
+    narrow, whole = _bakes(monkeypatch, build, {})
+    assert len(narrow[3].tris) < 0.1 * len(whole[3].tris)
+    _same(narrow, whole)

@@ -59,6 +59,12 @@ def basis_matrices(rig, layout, pose, bone):
 INHERIT_SCALE = ("FULL", "NONE", "NONE_LEGACY", "AVERAGE")  # the modes parent_transform() reproduces
 
 
+def times(stack, m):
+    """stack @ m for a stack of matrices (..., n, k) and one matrix m (k, j), as one product: numpy
+    multiplies a stack by a matrix a matrix at a time, six times slower for 4,000 frames."""
+    return (stack.reshape(-1, stack.shape[-1]) @ m).reshape(*stack.shape[:-1], m.shape[-1])
+
+
 def _unit_columns(m):
     """The matrix with its rotation-scale columns normalised (its scale taken out), translation kept."""
     out = m.copy()
@@ -79,7 +85,7 @@ def parent_transform(rig, b, parent_pose):
     mode = rig.inherit_scale[b]
     full = rig.inherit_rotation[b] and mode == "FULL"
     if full:
-        rotscale = parent_pose @ offs
+        rotscale = times(parent_pose, offs)
     else:
         if rig.inherit_rotation[b]:
             tmat = _unit_columns(parent_pose)  # the parent's rotation without its scale
@@ -89,12 +95,12 @@ def parent_transform(rig, b, parent_pose):
                 tmat[..., :3, :3] *= np.linalg.norm(parent_pose[..., :3, :3], axis=-2)[..., None, :]
         if mode == "AVERAGE":
             tmat[..., :3, :3] *= np.cbrt(np.abs(np.linalg.det(parent_pose[..., :3, :3])))[..., None, None]
-        rotscale = tmat @ offs
+        rotscale = times(tmat, offs)
     if not rig.local_location[b]:
         loc = parent_pose.copy()  # the parent's orientation, at this bone's head
         loc[..., :, 3] = parent_pose @ offs[:, 3]
     elif not full:
-        loc = parent_pose @ offs
+        loc = times(parent_pose, offs)
     else:
         loc = rotscale
     return rotscale, loc

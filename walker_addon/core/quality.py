@@ -3,8 +3,6 @@ penetration, every point of the sole), in millimetres."""
 
 import numpy as np
 
-from .runs import intervals
-
 CONTACT_HEIGHT = 0.05  # GMD: a foot is in contact within 5 cm of the ground on two consecutive frames
 SKATE_SPEED = 0.5  # GMD: m/s of horizontal speed above which a foot in contact skates
 SKATE_WINDOW = 5  # frames
@@ -29,6 +27,27 @@ def _height_over(balls, points, ground_z):
     return balls[..., 2] - (ground_z[:, 0::2] + u * (ground_z[:, 1::2] - ground_z[:, 0::2]))
 
 
+def _drifts(gap, points, planted):
+    """(stances,) how far one foot's contact points (gap (F, 2), points (F, 2, 3)) drift over each of its
+    stances (`planted` (F,)), the farther of the two: from where a point first rests to where it rests
+    after, while it rests (within TOUCHING of its lowest in the stance, that lowest within RESTING of
+    the ground). All stances at once, by their runs of frames."""
+    frames = np.flatnonzero(planted)
+    if not len(frames):
+        return np.zeros(0)
+    begins = np.diff(frames, prepend=-2) > 1  # a stance's first frame
+    starts, stance = np.flatnonzero(begins), np.cumsum(begins) - 1
+    g, xy = gap[frames], points[frames, :, :2]
+    lowest = np.maximum(np.minimum.reduceat(g, starts), 0.0)
+    resting = (g - lowest[stance] < TOUCHING) & (lowest[stance] <= RESTING)
+    at = np.arange(len(frames))[:, None]
+    first = np.minimum.reduceat(np.where(resting, at, len(frames)), starts)  # each point's first rest
+    d = xy - xy[np.minimum(first, len(frames) - 1)[stance], [0, 1]]
+    far = np.where(resting, np.sqrt(np.add.reduce(d * d, axis=-1)), 0.0)
+    worst = np.where(np.add.reduceat(resting, starts, dtype=int) > 1, np.maximum.reduceat(far, starts), 0.0)
+    return worst.max(axis=1)
+
+
 def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls, sole_gap=None):
     """The report's quality figures.
 
@@ -44,17 +63,9 @@ def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls, sole
     foot_gap = gap.reshape(n, 2, 2).min(axis=2)
     stance_gap = np.maximum(foot_gap[planted], 0.0)
 
-    drifts = []
-    for j in range(2):
-        for s, e in intervals(planted[:, j]):
-            worst = 0.0
-            for c in (2 * j, 2 * j + 1):
-                lowest = max(gap[s : e + 1, c].min(), 0.0)
-                touching = np.flatnonzero(gap[s : e + 1, c] - lowest < TOUCHING) + s if lowest <= RESTING else []
-                if len(touching) > 1:
-                    xy = points[touching, c, :2]
-                    worst = max(worst, float(np.linalg.norm(xy - xy[0], axis=1).max()))
-            drifts.append(worst)
+    drifts = np.concatenate(
+        [_drifts(gap[:, 2 * j : 2 * j + 2], points[:, 2 * j : 2 * j + 2], planted[:, j]) for j in range(2)]
+    )
 
     speed = np.zeros((n, 2))
     speed[1:] = np.linalg.norm(np.diff(balls[..., :2], axis=0), axis=2) * fps
@@ -73,8 +84,8 @@ def figures(points, ground_z, planted, fps, pelvis_z, hyperextended, balls, sole
         "penetration_max_mm": _mm(max(0.0, -deepest)),
         "stance_float_max_mm": _mm(stance_gap.max()) if stance_gap.size else 0.0,
         "stance_float_median_mm": _mm(np.median(stance_gap)) if stance_gap.size else 0.0,
-        "stance_drift_max_mm": _mm(max(drifts)) if drifts else 0.0,
-        "stance_drift_median_mm": _mm(np.median(drifts)) if drifts else 0.0,
+        "stance_drift_max_mm": _mm(drifts.max()) if len(drifts) else 0.0,
+        "stance_drift_median_mm": _mm(np.median(drifts)) if len(drifts) else 0.0,
         "stances": len(drifts),
         "hover_median_mm": _mm(np.median(gap.min(axis=1))),  # the lowest contact point, over every frame
         "skating_ratio": round(float(skating.mean()), 4),

@@ -14,7 +14,7 @@ from ..core.feet.channels import rotation_prop
 from ..core.feet.hierarchy import chain_text, find_chains
 from ..core.feet.legs import feet_and_toes, find_legs
 from ..core.feet.soles import heel_corners, invented_tail, soles
-from ..core.fk import armature_matrices, bone_point
+from ..core.fk import armature_matrices, bone_point, times
 from ..core.grounding import CONTACT_ROLES
 from ..core.pose import PROPS, ROLES, Layout
 from ..core.rotations import unit
@@ -101,7 +101,7 @@ class Job:
         frame (armature origin at 0)."""
         mats = armature_matrices(self.rig, layout or self.layout, pose, [b for b, _ in self.contacts.values()])
         pts = np.stack([bone_point(self.rig, mats, *self.contacts[r]) for r in CONTACT_ROLES], 1)
-        return pts @ self.upright.T, mats
+        return times(pts, self.upright.T), mats
 
     def balls(self, mats):
         """(F, 2, 3) each foot's ball, in the upright frame, the joint where GMD measures a foot's
@@ -110,7 +110,7 @@ class Job:
         out = []
         for role, (_, toe) in zip(("left_toe", "right_toe"), feet_and_toes(self.rig, self.contacts)):
             out.append(bone_point(self.rig, mats, *((toe, "head") if toe is not None else self.contacts[role])))
-        return np.stack(out, 1) @ self.upright.T
+        return times(np.stack(out, 1), self.upright.T)
 
     def heel_corners(self):
         """Per foot, (bone, end) of its heel's other corner where it has one (soles.heel_corners), else None."""
@@ -119,7 +119,7 @@ class Job:
     def sole_rest(self, mats):
         """(F, k, 3) the points of the soles beyond heel and toe, in the upright frame: the balls
         (job.balls, first, in foot order) and the heels' other corners where the rig has them."""
-        corners = [bone_point(self.rig, mats, *c)[:, None] @ self.upright.T for c in self.heel_corners() if c]
+        corners = [times(bone_point(self.rig, mats, *c)[:, None], self.upright.T) for c in self.heel_corners() if c]
         return np.concatenate([self.balls(mats), *corners], axis=1)
 
 

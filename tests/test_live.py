@@ -423,17 +423,21 @@ def test_a_rig_playing_nothing_of_its_own_is_posed_before_the_frame_is_evaluated
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
 
 
-@pytest.mark.parametrize("own", ["none", "uphill"])
+@pytest.mark.parametrize("own", ["none", "uphill", "none, over a keyed terrain"])
 def test_an_action_a_script_assigns_while_live_is_followed_on_the_next_frame(scene, own):
     """A script that unassigns the rig's Action, or assigns another, and changes frame straight after
     (no view layer update between them): the next frame change re-plans inside Blender's frame
     change, on the depsgraph it was given (asking Blender for one there crashed 4.5 and 5.0), and the
-    rig is posed as its bake."""
+    rig is posed as its bake. A terrain keyed in place keeps the verdict of the check that it is still
+    (playing frames there to check it again crashed them too)."""
     ob = demo()
+    if own.endswith("keyed terrain"):
+        for f in (1, 50):
+            ob.walker.terrain.keyframe_insert("location", frame=f)
     ob.walker.live = True
     frames = bake_frames(ob)[::7]
     play([ob], frames[:1])
-    ob.animation_data.action = None if own == "none" else ob.walker.uphill
+    ob.animation_data.action = ob.walker.uphill if own == "uphill" else None
     shown = play([ob], frames)[ob.name]
     assert ob.walker.live, ob.walker.live_error
     ob.walker.live = False
@@ -458,6 +462,7 @@ def test_a_pose_given_while_live_to_a_bone_the_walks_do_not_key_is_kept(scene):
     rig's own when live goes off."""
     ob = demo()
     leaf = _unkeyed_leaf(ob)
+    hips = np.array(ob.pose.bones["hips"].rotation_quaternion)  # keyed by the walks: the preview's, not its own
     ob.walker.live = True
     frames = bake_frames(ob)[::5]
     play([ob], frames[:1])
@@ -471,3 +476,44 @@ def test_a_pose_given_while_live_to_a_bone_the_walks_do_not_key_is_kept(scene):
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
     ob.walker.live = False
     assert np.abs(np.array(leaf.rotation_quaternion) - turned).max() < 1e-6
+    assert np.abs(np.array(ob.pose.bones["hips"].rotation_quaternion) - hips).max() < 1e-6
+
+
+def test_a_bone_added_while_live_is_planned_anew(scene):
+    """A bone added to the rig while live (Edit Mode, as a rigger adds one): the next frame change plans
+    anew, the rig posed as its bake, and live going off gives every bone that was there its own pose
+    back (the rig's own pose is kept by bone)."""
+    ob = demo()
+    hips = np.array(ob.pose.bones["hips"].rotation_quaternion)
+    ob.walker.live = True
+    frames = bake_frames(ob)[::9]
+    play([ob], frames[:1])
+    _unkeyed_leaf(ob)
+    shown = play([ob], frames)[ob.name]
+    assert ob.walker.live, ob.walker.live_error
+    ob.walker.live = False
+    assert np.abs(np.array(ob.pose.bones["hips"].rotation_quaternion) - hips).max() < 1e-6
+    bake(ob)
+    assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
+
+
+def test_a_keyed_terrain_edited_while_live_turns_live_off_saying_to_check_it_again(scene):
+    """Whether a keyed terrain stays still over the bake is checked by playing frames, which cannot be
+    done inside a frame change: when its keys change while live, live goes off saying so, and on again
+    it checks (and here refuses) the terrain."""
+    ob = demo()
+    terrain = ob.walker.terrain
+    for f in (1, 50):
+        terrain.keyframe_insert("location", frame=f)
+    ob.walker.live = True
+    play([ob], bake_frames(ob)[:2])
+    assert ob.walker.live, ob.walker.live_error
+    fc = next(c for c in terrain.animation_data.action.layers[0].strips[0].channelbags[0].fcurves if c.array_index == 2)
+    fc.keyframe_points[1].co.y += 0.3  # it now rises over the bake
+    fc.update()
+    bpy.context.view_layer.update()
+    play([ob], bake_frames(ob)[2:4])
+    assert not ob.walker.live
+    assert "turn Live Preview off and on again" in ob.walker.live_error
+    ob.walker.live = True
+    assert not ob.walker.live and "moves over the bake" in ob.walker.live_error

@@ -825,10 +825,18 @@ def check_still_terrain(ob, frames):
     causes = _motion_causes(ob)
     if not causes:
         return
+    keys = _keys(ob)
+    checked = (ob.session_uid, tuple(causes), keys.tobytes(), _settings(ob), float(frames[0]), float(frames[-1]))
+    if HANDLING:  # playing frames inside Blender's own frame change crashes it: the last check's verdict
+        if checked in _STILL:
+            return
+        raise WalkerError(
+            f"terrain '{ob.name}' may move over the bake ({causes[0]}), and Walker can only check that "
+            f"between frame changes: turn Live Preview off and on again"
+        )
     scene = bpy.context.scene
     current = scene.frame_current, scene.frame_subframe
-    keys = _key_frames(ob)
-    keys = keys[(keys >= frames[0]) & (keys <= frames[-1])]
+    keys = keys[(keys[:, 0] >= frames[0]) & (keys[:, 0] <= frames[-1]), 0]
     spread = np.linspace(frames[0], frames[-1], MOTION_SAMPLES)
     check = np.unique(np.r_[current[0], spread, keys].round()).astype(int)
     try:
@@ -841,6 +849,25 @@ def check_still_terrain(ob, frames):
             f"terrain '{ob.name}' moves over the bake ({causes[0]}); Walker casts against the terrain of "
             f"one frame: bake its animation out or apply it"
         )
+    if len(_STILL) > 64:
+        _STILL.clear()
+    _STILL[checked] = True
+
+
+_STILL = {}  # the terrains found still, with what could move them as it was then: for frame-change handlers
+
+
+def _settings(ob):
+    """The settings of the terrain's modifiers and the expressions of the drivers of it and its mesh,
+    as text: what changes how the causes that check_still_terrain names move it, besides their keys."""
+    said = [
+        (m.name, [(p.identifier, str(getattr(m, p.identifier, None))) for p in m.bl_rna.properties])
+        for m in ob.modifiers
+    ]
+    for block in (ob, ob.data):
+        ad = block.animation_data
+        said += [(d.data_path, d.driver.expression) for d in (ad.drivers if ad else ())]
+    return repr(said)
 
 
 def _world_positions(ob, scene, frame):
@@ -877,10 +904,10 @@ def _motion_causes(ob):
     return causes
 
 
-def _key_frames(ob):
-    """The frames the keys of the terrain's Actions (its own, its parents', its mesh's and shape keys')
-    stand on: where keyed motion turns, which spread frames alone could step over (a bump keyed up and
-    down between two of them)."""
+def _keys(ob):
+    """(N, 2) the frames and values of the keys of the terrain's Actions (its own, its parents', its
+    mesh's and shape keys'): their frames are where keyed motion turns, which spread frames alone could
+    step over (a bump keyed up and down between two of them)."""
     blocks = [ob.data, ob.data.shape_keys]
     owner = ob
     while owner is not None:
@@ -893,8 +920,8 @@ def _key_frames(ob):
         for fc in bag.fcurves if bag else ():
             co = np.empty(2 * len(fc.keyframe_points))
             fc.keyframe_points.foreach_get("co", co)
-            frames.append(co[0::2])
-    return np.concatenate(frames) if frames else np.empty(0)
+            frames.append(co.reshape(-1, 2))
+    return np.concatenate(frames) if frames else np.empty((0, 2))
 
 
 def _followed(mod):

@@ -107,22 +107,40 @@ OBJECT_PROPS = ("location", "rotation_quaternion", "rotation_euler", "rotation_a
 
 
 def own_state(ob):
-    """(the object's transform, every pose bone's channels): what an Action playing on `ob` changes and
-    leaves behind once it is gone."""
+    """(the object's transform, every pose bone's channels, the bones' names): what an Action playing
+    on `ob` changes and leaves behind once it is gone."""
     pose = {}
     for prop in PROPS if ob.pose else ():
         pose[prop] = np.empty(len(ob.pose.bones) * len(DEFAULTS[prop]), dtype=np.float32)
         ob.pose.bones.foreach_get(prop, pose[prop])
-    return {p: tuple(getattr(ob, p)) for p in OBJECT_PROPS}, pose
+    names = [b.name for b in ob.pose.bones] if ob.pose else []
+    return {p: tuple(getattr(ob, p)) for p in OBJECT_PROPS}, pose, names
 
 
 def put_state(ob, state):
-    """Give `ob` back an own_state (None: leave it as it is)."""
+    """Give `ob` back an own_state (None: leave it as it is); bones added since keep their pose, and
+    bones renamed since are new ones."""
     if state is None:
         return
-    transform, pose = state
+    transform, pose, names = state
     for prop, value in transform.items():
         setattr(ob, prop, value)
+    now = [b.name for b in ob.pose.bones] if ob.pose else []
     for prop, values in pose.items():
+        if names != now:
+            values = _by_name(ob, prop, values, names, now)
         ob.pose.bones.foreach_set(prop, values)
     ob.update_tag()
+
+
+def _by_name(ob, prop, values, names, now):
+    """The channels `prop` of the pose bones `now`: their own `values` (of the bones `names`) for the
+    bones in both, their current ones for the others."""
+    width = len(DEFAULTS[prop])
+    current = np.empty(len(now) * width, dtype=np.float32)
+    ob.pose.bones.foreach_get(prop, current)
+    mine, old, where = current.reshape(-1, width), values.reshape(-1, width), {n: i for i, n in enumerate(names)}
+    for j, name in enumerate(now):
+        if name in where:
+            mine[j] = old[where[name]]
+    return current

@@ -39,7 +39,8 @@ def _drifts(gap, points, planted):
     starts, stance = np.flatnonzero(begins), np.cumsum(begins) - 1
     g, xy = gap[frames], points[frames, :, :2]
     lowest = np.maximum(np.minimum.reduceat(g, starts), 0.0)
-    resting = (g - lowest[stance] < TOUCHING) & (lowest[stance] <= RESTING)
+    with np.errstate(invalid="ignore"):  # a stance over no ground at all: inf - inf, not resting
+        resting = (g - lowest[stance] < TOUCHING) & (lowest[stance] <= RESTING)
     at = np.arange(len(frames))[:, None]
     first = np.minimum.reduceat(np.where(resting, at, len(frames)), starts)  # each point's first rest
     d = xy - xy[np.minimum(first, len(frames) - 1)[stance], [0, 1]]

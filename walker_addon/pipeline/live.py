@@ -117,6 +117,8 @@ def keep_own(preview, ob, own):
     kept when live goes off."""
     keyed = {prop: bones for prop, bones, *_ in preview.bones}
     for prop, values in own[1].items():
+        if len(values) != len(ob.pose.bones) * len(DEFAULTS[prop]):  # bones added or removed: planned anew
+            return
         now = np.empty_like(values)
         ob.pose.bones.foreach_get(prop, now)
         theirs = np.ones(len(now), dtype=bool)

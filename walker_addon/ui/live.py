@@ -196,6 +196,8 @@ def own_pose(ob):
     """`ob` in its own transform and pose from before live went on, for what reads the rig (a plan made
     anew, a bake): the preview's pose is not its own. The next frame change poses it again."""
     put_state(ob, _own.get(ob.session_uid))
+    if ob.session_uid in _own:  # as its bones are now (some may have been added or removed)
+        _own[ob.session_uid] = own_state(ob)
     yield
 
 

@@ -112,9 +112,9 @@ class Preview:
 
 
 def keep_own(preview, ob, own):
-    """The rig's pose as it stands taken as its own, in `own` (an own_state) and in `preview`, for the
-    pose channels Walker does not key: a pose an animator gives them while live is shown, baked and
-    kept when live goes off."""
+    """The rig's pose as it stands taken as its own, in `own` (the own_state whose pose `preview` shows),
+    for the pose channels Walker does not key: a pose an animator gives them while live is shown, baked
+    and kept when live goes off."""
     keyed = {prop: bones for prop, bones, *_ in preview.bones}
     for prop, values in own[1].items():
         if len(values) != len(ob.pose.bones) * len(DEFAULTS[prop]):  # bones added or removed: planned anew
@@ -124,8 +124,6 @@ def keep_own(preview, ob, own):
         theirs = np.ones(len(now), dtype=bool)
         theirs[keyed.get(prop, [])] = False
         values[theirs] = now[theirs]
-        if prop in preview.pose:
-            preview.pose[prop][theirs] = now[theirs]
 
 
 def kept(old, now):
@@ -140,8 +138,9 @@ def kept(old, now):
 def plan(ob, scene, old=None, own=contextlib.nullcontext):
     """The rig's Preview on `scene`: `old` itself while nothing it was made from changed; with the read
     and course stages of `old` kept when only settings read after them changed; else planned anew, the
-    rig read within `own(ob)`, which gives it its own pose and place back (a preview's pose is not the
-    rig's: a bone the walks do not key, such as the root bone with --root-motion bone, plays its own)."""
+    rig read within `own(ob)`, which gives it its own pose and place back and yields that own_state, if
+    it keeps one (a preview's pose is not the rig's: a bone the walks do not key, such as the root bone
+    with --root-motion bone, plays its own)."""
     now = inputs(ob, scene)
     if kept(old, now):
         return old
@@ -156,9 +155,9 @@ def plan(ob, scene, old=None, own=contextlib.nullcontext):
         job, measured, course, pose = old.job, old.measured, old.course, old.pose
         job.settings = settings
     else:
-        with own(ob):
+        with own(ob) as state:
             job = prepare(ob, st.terrain, st.path, st.walks(), settings, scene)
-            pose = own_state(ob)[1]
+            pose = (state or own_state(ob))[1]
         measured, course = survey(job)
     placed = place(job, measured, course)
     keyed = output.channels(job, course, placed)

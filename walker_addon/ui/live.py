@@ -104,8 +104,7 @@ def _posed_early(ob):
 @persistent
 def on_depsgraph_update(scene, depsgraph):
     if not _busy:
-        _note(depsgraph.updates)
-        edited = {u.id.original.session_uid for u in depsgraph.updates}
+        edited = _note(depsgraph.updates)
         for ob in live_rigs(scene):
             preview = _previews.get(ob.session_uid)
             if preview is None:
@@ -153,11 +152,12 @@ def on_saved(*args):
 
 
 def _note(updates):
-    """Mark stale each plan that watches an ID the depsgraph updated."""
+    """Mark stale each plan that watches an ID the depsgraph updated; the session_uid of those IDs."""
     ids = {u.id.original.session_uid for u in updates}
     for preview in _previews.values():
         if preview.watched & ids:
             preview.stale = True
+    return ids
 
 
 def _pose(scene, rigs):
@@ -194,11 +194,13 @@ def _stop(ob, exc):
 @contextlib.contextmanager
 def own_pose(ob):
     """`ob` in its own transform and pose from before live went on, for what reads the rig (a plan made
-    anew, a bake): the preview's pose is not its own. The next frame change poses it again."""
-    put_state(ob, _own.get(ob.session_uid))
-    if ob.session_uid in _own:  # as its bones are now (some may have been added or removed)
-        _own[ob.session_uid] = own_state(ob)
-    yield
+    anew, a bake): the preview's pose is not its own. The next frame change poses it again. Yields that
+    own_state, whose pose a plan shows for the bones Walker does not key (one copy: keep_own edits it)."""
+    uid = ob.session_uid
+    put_state(ob, _own.get(uid))
+    if uid in _own and _own[uid][2] != [b.name for b in ob.pose.bones]:  # bones added or removed since
+        _own[uid] = own_state(ob)
+    yield _own.get(uid)
 
 
 _ARMED = (

@@ -3,17 +3,18 @@ or the rig Rigify generates from it):
 
     .venv/bpy-5.0.1/bin/python -u benchmarks/bench_live.py [--rig rigify-metarig | rigify] [--repeat 5]
 
-- frame: a frame change (`scene.frame_set`) with live on, the rig playing its own Action (the demo's
-  flat walk) as the preview poses it, against one playing the baked Action of the same rig: at most 3x.
-  Also measured, not judged: the same with the rig playing no Action of its own (`figures`), which
-  the preview poses before the frame is evaluated.
+- frame: a frame change (`scene.frame_set`) with live on, the rig given its own Action (the demo's
+  flat walk; live holds its slot, so the preview poses the rig before the frame is evaluated), against
+  one playing the baked Action of the same rig: at most 3x. Also measured, not judged: the same with
+  no Action of its own assigned (`figures`).
 - path re-plan: the first frame change after a path point moves (the re-plan), against one bake of the
   same course (`Bake Walk`, written and checked): at most 1x.
 - settings re-plan: the first frame change after a setting that keeps the course (Lock Stance) changes,
   against the path re-plan: below 1x.
 
 Each figure is the median of --repeat runs (the frames: --frames consecutive ones from the first
-baked frame, each run). Prints a table and the figures as JSON; exits 1 when a ratio does not hold.
+baked frame, each run); a frame ratio is the median of the runs' ratios, each run timing the live
+frames and the baked ones one after the other. Prints a table and the figures as JSON; exits 1 when a ratio does not hold.
 """
 
 import argparse
@@ -41,7 +42,9 @@ def timed(call):
 
 
 def frame_changes(scene, frames):
-    """Seconds a frame change, the median over `frames`."""
+    """Seconds a frame change, the median over `frames`, after an untimed one to the frame before them
+    (where a plan made stale, by an Action assigned or not, is made again)."""
+    scene.frame_set(frames[0] - 1)
     return statistics.median(timed(lambda f=f: scene.frame_set(int(f))) for f in frames)
 
 
@@ -58,16 +61,24 @@ def measure(rig, n_frames, repeat):
     bpy.ops.walker.add_demo(rig=rig)
     ob = bpy.context.active_object
     st = ob.walker
-    st.live = True
     first = scene.frame_start
     frames = range(first + 1, first + 1 + n_frames)
-
-    def live_frames():
-        scene.frame_set(first)  # a plan made stale (by an Action assigned or not) is made again here, untimed
-        return statistics.median(frame_changes(scene, frames) for _ in range(repeat))
-
-    live_frame = live_frames()
-    live_still = own_action_off(ob, live_frames)
+    own = assigned(ob)
+    assert bpy.ops.walker.bake() == {"FINISHED"}
+    baked = assigned(ob)
+    live_frame, live_still, baked_frame = [], [], []
+    for _ in range(repeat):  # side by side: each run times the live frames, then the baked ones
+        play(ob, own)
+        st.live = True
+        live_frame.append(frame_changes(scene, frames))
+        play(ob, (None, None))
+        live_still.append(frame_changes(scene, frames))
+        st.live = False
+        play(ob, baked)
+        baked_frame.append(frame_changes(scene, frames))
+    play(ob, own)
+    st.live = True
+    scene.frame_set(first)
     path_replan, settings_replan = [], []
     for k in range(repeat):
         move_path_point(st.path, 0.05 if k % 2 == 0 else -0.05)
@@ -76,42 +87,41 @@ def measure(rig, n_frames, repeat):
         settings_replan.append(timed(lambda f=first + 1 - k % 2: scene.frame_set(f)))
     st.live, st.foot_lock = False, True
     bake_seconds = statistics.median(timed(bpy.ops.walker.bake) for _ in range(repeat))
-    baked_frame = statistics.median(frame_changes(scene, frames) for _ in range(repeat))
     seconds = {
-        "live_frame": live_frame,
-        "baked_frame": baked_frame,
+        "live_frame": statistics.median(live_frame),
+        "baked_frame": statistics.median(baked_frame),
         "path_replan": statistics.median(path_replan),
         "bake": bake_seconds,
         "settings_replan": statistics.median(settings_replan),
     }
     ratios = {
-        "frame": live_frame / baked_frame,
+        "frame": statistics.median(a / b for a, b in zip(live_frame, baked_frame)),
         "path_replan": seconds["path_replan"] / bake_seconds,
         "settings_replan": seconds["settings_replan"] / seconds["path_replan"],
     }
-    figures = {"frame_no_own_action": live_still / baked_frame}
+    figures = {"frame_no_own_action": statistics.median(a / b for a, b in zip(live_still, baked_frame))}
     return {
         "rig": rig,
         "bones": len(ob.pose.bones),
         "frames": n_frames,
-        "seconds": seconds | {"live_frame_no_own_action": live_still},
+        "seconds": seconds | {"live_frame_no_own_action": statistics.median(live_still)},
         "ratios": ratios,
         "figures": figures,
     }
 
 
-def own_action_off(ob, call):
-    """call() with the rig's own Action unassigned (none of its own animation plays), then assigned again;
-    the view layer updated after each, as the panel would."""
+def assigned(ob):
     ad = ob.animation_data
-    own, slot = ad.action, ad.action_slot
-    ad.action = None
+    return ad.action, ad.action_slot
+
+
+def play(ob, action_slot):
+    """Assign the rig an Action and slot (or none), the view layer updated after, as the panel would."""
+    ad = ob.animation_data
+    ad.action = action_slot[0]
+    if action_slot[1] is not None:
+        ad.action_slot = action_slot[1]
     bpy.context.view_layer.update()
-    try:
-        return call()
-    finally:
-        ad.action, ad.action_slot = own, slot
-        bpy.context.view_layer.update()
 
 
 def holds(ratios):

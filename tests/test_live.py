@@ -68,14 +68,18 @@ def bake_frames(ob):
 
 
 def test_the_demo_live_poses_every_frame_as_its_bake_and_writes_nothing(scene):
+    """The rig's own Action (the flat walk) stays assigned while live, with its users, through no slot
+    (hold_slot); live off gives the slot back."""
     ob = demo()
-    before = sorted(a.name for a in bpy.data.actions), _assigned(ob)
+    own, slot = _assigned(ob)
+    before, users = sorted(a.name for a in bpy.data.actions), own.users
     ob.walker.live = True
     frames = np.r_[bake_frames(ob)[0] - 1, bake_frames(ob), bake_frames(ob)[-1] + 1, bake_frames(ob)[0] + 10.5]
     shown = play([ob], frames)[ob.name]
-    assert (sorted(a.name for a in bpy.data.actions), _assigned(ob)) == before
+    assert (sorted(a.name for a in bpy.data.actions), _assigned(ob), own.users) == (before, (own, None), users)
     assert ob.walker.live and not ob.walker.live_error
     ob.walker.live = False
+    assert _assigned(ob) == (own, slot) and not ob.walker.live_slot
     assert np.array_equal(bake(ob), frames)
     played = play([ob], frames)[ob.name]
     assert np.abs(shown - played).max() < TOLERANCE

@@ -40,6 +40,7 @@ def changed(ob):
     uid = ob.session_uid
     _previews.pop(uid, None)
     if not ob.walker.live:
+        give_slot_back(ob)
         put_state(ob, _own.pop(uid, None))
         if not _all_live():
             _disarm()
@@ -47,6 +48,7 @@ def changed(ob):
     ob.walker.live_error = ""
     if uid not in _own:  # set on again while on: its own pose is still the one from before, not the preview's
         _own[uid] = own_state(ob)
+    hold_slot(ob)
     _arm()
     scene = bpy.context.scene
     if scene is not None and scene.objects.get(ob.name) == ob:
@@ -57,16 +59,20 @@ def changed(ob):
 def on_frame_pre(scene, depsgraph):
     """Before Blender evaluates the frame, each live rig that plays no animation of its own posed from
     the plan it has, so that the frame's one evaluation poses it: a pose written after it
-    (on_frame_change) makes Blender copy the rig and evaluate it a second time. A rig playing an Action
-    or NLA track of its own waits for on_frame_change: that animation would overwrite a pose written
-    now. A plan is never made here: making one plays frames."""
+    (on_frame_change) makes Blender copy the rig and evaluate it a second time. An Action assigned to
+    the rig since has its slot held first (hold_slot). A rig playing NLA tracks of its own waits for
+    on_frame_change: they would overwrite a pose written now. A plan is never made here: making one
+    plays frames."""
     _early.clear()
     if _busy:
         return
     frame = scene.frame_current + scene.frame_subframe
     for ob in live_rigs(scene):
+        if baking(ob):  # the bake plays its own Action to check it
+            continue
+        hold_slot(ob)
         preview = _previews.get(ob.session_uid)
-        if preview is None or plays_own(ob) or baking(ob):
+        if preview is None or plays_own(ob):
             continue
         try:
             if live.kept(preview, live.inputs(ob, scene)):
@@ -90,9 +96,34 @@ def on_frame_change(scene, depsgraph):
 
 
 def plays_own(ob):
-    """Whether the rig's own animation (an Action or an NLA track) plays on it as Blender changes frame."""
+    """Whether the rig's own animation (an Action through a slot, or an NLA track) plays on it as Blender
+    changes frame."""
     ad = ob.animation_data
-    return ad is not None and (ad.action is not None or len(ad.nla_tracks) > 0)
+    return ad is not None and ((ad.action is not None and ad.action_slot is not None) or len(ad.nla_tracks) > 0)
+
+
+def hold_slot(ob):
+    """While live, the rig's own Action stays assigned (with its users) but plays through no slot, its
+    slot's identifier kept in `Object.walker.live_slot`, saved with the file: the preview's pose then
+    needs no second evaluation of the rig after the Action's (for a Rigify metarig, a copy of all its
+    bones' settings), and the bones the preview leaves hold their own pose, as under its bake. NLA
+    tracks play on (they overwrite the preview's pose, which is then written after them)."""
+    ad = ob.animation_data
+    if ad is None or ad.action_slot is None or ad.action is None or len(ad.nla_tracks):
+        return
+    ob.walker.live_slot = ad.action_slot.identifier
+    ad.action_slot = None
+
+
+def give_slot_back(ob):
+    """The slot hold_slot set aside, given back to the Action the rig has, if it has that slot and
+    plays through none."""
+    held, ob.walker.live_slot = ob.walker.live_slot, ""
+    ad = ob.animation_data
+    if held and ad is not None and ad.action is not None and ad.action_slot is None:
+        slot = ad.action.slots.get(held)
+        if slot is not None:
+            ad.action_slot = slot
 
 
 def _posed_early(ob):
@@ -132,20 +163,24 @@ def on_load(*args):
     _own.clear()  # a rig's own pose from before went with its file
     for ob in _all_live():
         _own[ob.session_uid] = own_state(ob)
+        hold_slot(ob)
     on_file_change()
 
 
 @persistent
 def on_save(*args):
-    """Before a save, each live rig given its own pose and place back, so that the file (and the
-    command line's bake of it, or its next opening) holds the rig's own pose, not the preview's."""
+    """Before a save, each live rig given its own pose, place and Action slot back, so that the file (and
+    the command line's bake of it, or its next opening) holds the rig's own animation, not the preview's."""
     for ob in _all_live():
+        give_slot_back(ob)
         put_state(ob, _own.get(ob.session_uid))
 
 
 @persistent
 def on_saved(*args):
-    """After a save, the live rigs posed again."""
+    """After a save, the live rigs' slots held and the rigs posed again."""
+    for ob in _all_live():
+        hold_slot(ob)
     scene = bpy.context.scene
     if scene is not None and not _busy:
         _guarded(_pose, scene, live_rigs(scene))
@@ -233,6 +268,9 @@ def register():
 
 
 def unregister():
+    for ob in _all_live():  # Walker disabled: its live rigs play their own animation again
+        give_slot_back(ob)
+        put_state(ob, _own.get(ob.session_uid))
     _disarm(_ARMED + _ALWAYS)
     _previews.clear()
     _own.clear()

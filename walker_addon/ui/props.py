@@ -231,6 +231,11 @@ class WalkerSettings(bpy.types.PropertyGroup):
     live_error: StringProperty(
         override=OVERRIDE, name="Live Preview Error", description="Why live preview last turned itself off"
     )
+    live_slot: StringProperty(
+        override=OVERRIDE,
+        name="Live Preview's Held Slot",
+        description="The slot through which the rig plays its own Action, set aside while live and given back after",
+    )
     baked_action: PointerProperty(
         override=OVERRIDE, type=bpy.types.Action, name="Baked Action", description="The last bake"
     )

@@ -14,7 +14,8 @@ or the rig Rigify generates from it):
 
 Each figure is the median of --repeat runs (the frames: --frames consecutive ones from the first
 baked frame, each run); a frame ratio is the median of the runs' ratios, each run timing the live
-frames and the baked ones one after the other. Prints a table and the figures as JSON; exits 1 when a ratio does not hold.
+frames and the baked ones one after the other. Prints a table and the figures as JSON; exits 1 when a
+ratio does not hold.
 """
 
 import argparse

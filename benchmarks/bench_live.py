@@ -5,8 +5,9 @@ or the rig Rigify generates from it):
 
 - frame: a frame change (`scene.frame_set`) with live on, the rig given its own Action (the demo's
   flat walk; live holds its slot, so the preview poses the rig before the frame is evaluated), against
-  one playing the baked Action of the same rig: at most 3x. Also measured, not judged: the same with
-  no Action of its own assigned (`figures`).
+  one playing the baked Action of the same rig: at most 3x. Also measured, not judged (`figures`): the
+  same with no Action of its own assigned; and a frame change that only has Blender evaluate the rig
+  again (a handler tags it before each frame, nothing written, no Walker code), Blender's own share.
 - path re-plan: the first frame change after a path point moves (the re-plan), against one bake of the
   same course (`Bake Walk`, written and checked): at most 1x.
 - settings re-plan: the first frame change after a setting that keeps the course (Lock Stance) changes,
@@ -67,7 +68,7 @@ def measure(rig, n_frames, repeat):
     own = assigned(ob)
     assert bpy.ops.walker.bake() == {"FINISHED"}
     baked = assigned(ob)
-    live_frame, live_still, baked_frame = [], [], []
+    live_frame, live_still, baked_frame, retagged = [], [], [], []
     for _ in range(repeat):  # side by side: each run times the live frames, then the baked ones
         play(ob, own)
         st.live = True
@@ -77,6 +78,8 @@ def measure(rig, n_frames, repeat):
         st.live = False
         play(ob, baked)
         baked_frame.append(frame_changes(scene, frames))
+        play(ob, (own[0], None))
+        retagged.append(retagged_frames(ob, scene, frames))
     play(ob, own)
     st.live = True
     scene.frame_set(first)
@@ -100,15 +103,33 @@ def measure(rig, n_frames, repeat):
         "path_replan": seconds["path_replan"] / bake_seconds,
         "settings_replan": seconds["settings_replan"] / seconds["path_replan"],
     }
-    figures = {"frame_no_own_action": statistics.median(a / b for a, b in zip(live_still, baked_frame))}
+    figures = {
+        "frame_no_own_action": statistics.median(a / b for a, b in zip(live_still, baked_frame)),
+        "blender_reevaluation": statistics.median(a / b for a, b in zip(retagged, baked_frame)),
+    }
     return {
         "rig": rig,
         "bones": len(ob.pose.bones),
         "frames": n_frames,
-        "seconds": seconds | {"live_frame_no_own_action": statistics.median(live_still)},
+        "seconds": seconds
+        | {"live_frame_no_own_action": statistics.median(live_still), "retagged_frame": statistics.median(retagged)},
         "ratios": ratios,
         "figures": figures,
     }
+
+
+def retagged_frames(ob, scene, frames):
+    """frame_changes with the rig playing nothing and only tagged for update before each frame, nothing
+    written: what Blender's own evaluation of a rig edited on every frame costs, with no Walker code."""
+
+    def tag(scene, depsgraph):
+        ob.update_tag(refresh={"OBJECT"})
+
+    bpy.app.handlers.frame_change_pre.append(tag)
+    try:
+        return frame_changes(scene, frames)
+    finally:
+        bpy.app.handlers.frame_change_pre.remove(tag)
 
 
 def assigned(ob):
@@ -117,10 +138,11 @@ def assigned(ob):
 
 
 def play(ob, action_slot):
-    """Assign the rig an Action and slot (or none), the view layer updated after, as the panel would."""
+    """Assign the rig an Action and slot (or none: an Action assigned picks one itself, unassigned here),
+    the view layer updated after, as the panel would."""
     ad = ob.animation_data
     ad.action = action_slot[0]
-    if action_slot[1] is not None:
+    if ad.action is not None:
         ad.action_slot = action_slot[1]
     bpy.context.view_layer.update()
 
@@ -155,6 +177,10 @@ def main(argv=None):
     print(
         f"| live frame change, no Action of its own | {s['live_frame_no_own_action']:.5f} | baked frame change "
         f"{s['baked_frame']:.5f} | {out['figures']['frame_no_own_action']:.2f} | (not judged) |"
+    )
+    print(
+        f"| Blender re-evaluating the rig on every frame, no Walker code | {s['retagged_frame']:.5f} | baked frame "
+        f"change {s['baked_frame']:.5f} | {out['figures']['blender_reevaluation']:.2f} | (not judged) |"
     )
     print(f"| path re-plan | {s['path_replan']:.3f} | one bake {s['bake']:.3f} | {r['path_replan']:.2f} | ≤ 1 |")
     print(

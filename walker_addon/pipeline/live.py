@@ -92,18 +92,22 @@ class Preview:
     watched: frozenset  # session_uid of the IDs whose edits make the plan stale
     walk_keys: int
     stale: bool = False
+    span: tuple = dataclasses.field(init=False)  # the first frame and the last row, as Python floats
+
+    def __post_init__(self):
+        self.span = float(self.course.frames[0]), len(self.table) - 1.0
 
     def show(self, ob, frame):
         """Pose `ob` as the baked Action plays on `frame` (a float: subframes interpolate linearly, as its
         LINEAR keys do; before and after the bake its first and last pose hold, as its F-curves do)."""
-        frames = self.course.frames
-        t = min(max(frame - frames[0], 0.0), len(frames) - 1.0)
+        first, last = self.span
+        t = min(max(frame - first, 0.0), last)
         i = int(t)
         row = self.table[i]
         if t > i:
             row = row + np.float32(t - i) * (self.table[i + 1] - row)
         for prop, columns in self.transform:
-            setattr(ob, prop, row[columns])
+            setattr(ob, prop, row[columns].tolist())  # a list sets faster than an array
         for prop, bones, columns, own, values in self.bones:
             np.copyto(values, own)  # the bones Walker does not key hold their own pose, as under the bake
             values[bones] = row[columns]

@@ -23,6 +23,7 @@ _previews = {}  # armature session_uid -> its live.Preview
 _own = {}  # armature session_uid -> its own transform and pose from before live went on, put back after
 _busy = []  # non-empty while Walker poses or plans: frame_set inside a plan re-enters the handlers
 _early = set()  # session_uid of the rigs on_frame_pre posed for the frame being evaluated
+_framed = []  # the live rigs on_frame_pre found for that frame, which on_frame_change takes over
 # What live preview writes: put back as the rig had them when it goes off.
 
 
@@ -64,10 +65,9 @@ def on_frame_pre(scene, depsgraph):
     on_frame_change: they would overwrite a pose written now. A plan is never made here: making one
     plays frames."""
     _early.clear()
-    if _busy:
-        return
+    _framed[:] = [] if _busy else live_rigs(scene)
     frame = scene.frame_current + scene.frame_subframe
-    for ob in live_rigs(scene):
+    for ob in _framed:
         if baking(ob):  # the bake plays its own Action to check it
             continue
         hold_slot(ob)
@@ -86,8 +86,11 @@ def on_frame_pre(scene, depsgraph):
 def on_frame_change(scene, depsgraph):
     if not _busy:  # an edit without view_layer.update() shows only here, among what the frame's drivers update
         _note([u for u in depsgraph.updates if u.is_updated_geometry or u.is_updated_transform or u.is_updated_shading])
-        rigs = [ob for ob in live_rigs(scene) if not _posed_early(ob)]
+        rigs = [ob for ob in _framed or live_rigs(scene) if ob.walker.live and not _posed_early(ob)]
         _early.clear()
+        _framed.clear()
+        if not rigs:
+            return
         read.HANDLING.append(depsgraph)
         try:
             _guarded(_pose, scene, rigs)
@@ -275,3 +278,4 @@ def unregister():
     _previews.clear()
     _own.clear()
     _early.clear()
+    _framed.clear()

@@ -309,18 +309,25 @@ def test_a_live_rig_is_saved_in_its_own_pose_and_gets_it_back_after_opening(scen
     them): opened again and live turned off, the rig is as it was before live went on."""
     ob = demo()
     scene.frame_set(3)
-    mine, place = bone_points(ob), tuple(ob.location)
+    mine, place, slot = bone_points(ob), tuple(ob.location), ob.animation_data.action_slot.identifier
     ob.walker.live = True
     scene.frame_set(60)
     shown = tuple(ob.location)
     path = str(tmp_path / "live.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    assert tuple(ob.location) == shown != place  # posed again after the save
+    saved = []
+    bpy.app.handlers.save_post.insert(0, look := lambda *args: saved.append(ob.animation_data.action_slot.identifier))
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=path)
+    finally:
+        bpy.app.handlers.save_post.remove(look)
+    assert saved == [slot]  # the file holds the rig's own slot
+    assert tuple(ob.location) == shown != place and ob.animation_data.action_slot is None  # live again after
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
     ob = bpy.data.objects["Walker"]
-    assert ob.walker.live
+    assert ob.walker.live and ob.animation_data.action_slot is None and ob.walker.live_slot == slot
     ob.walker.live = False
+    assert ob.animation_data.action_slot.identifier == slot
     bpy.context.scene.frame_set(3)
     assert tuple(ob.location) == place
     assert np.abs(bone_points(ob) - mine).max() < 1e-6
@@ -405,13 +412,16 @@ def test_bake_walk_while_live_on_a_root_bone_the_walks_do_not_key(scene):
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
 
 
-def test_a_rig_playing_nothing_of_its_own_is_posed_before_the_frame_is_evaluated(scene):
-    """A live rig that plays no Action of its own is posed before Blender evaluates the frame, so the
-    frame's one evaluation poses it (a pose written after it costs Blender a second evaluation): a
-    frame_change_post handler that runs before Walker's already sees the preview's pose, on every frame,
-    a subframe and the frames before and after the bake, and that pose is its bake's."""
+@pytest.mark.parametrize("own", ["no Action", "its own Action"])
+def test_a_live_rig_is_posed_before_the_frame_is_evaluated(scene, own):
+    """A live rig is posed before Blender evaluates the frame, so the frame's one evaluation poses it (a
+    pose written after it costs Blender a second evaluation): a frame_change_post handler that runs
+    before Walker's already sees the preview's pose, on every frame, a subframe and the frames before
+    and after the bake, and that pose is its bake's. An Action of its own (the demo's flat walk) stays
+    assigned through no slot, which would otherwise play over that pose."""
     ob = demo()
-    ob.animation_data.action = None
+    if own == "no Action":
+        ob.animation_data.action = None
     seen = []
     bpy.app.handlers.frame_change_post.append(look := lambda scene, depsgraph: seen.append(bone_points(ob)))
     try:

@@ -192,6 +192,7 @@ def test_settings_survive_save_and_reload(scene, tmp_path):
         "previous_action": extra[1],
         "last_summary": '{"action": "old_bake"}',
         "live_error": "path 'Path' has no splines; draw a curve",
+        "live_slot": "OBRig",
         "foot_ik": False,
         "foot_align": False,
         "foot_lock": False,

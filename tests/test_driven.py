@@ -120,8 +120,12 @@ def test_simplified_keys_are_checked_on_every_frame_and_refused_leaving_the_rig_
 def test_the_live_preview_of_a_generated_rig_poses_it_as_its_bake(generated):
     """Live preview on the generated rig: its controls posed on each frame change as the bake keys them,
     the deform feet where the bake puts them, and a frame change does not plan anew (its armature's
-    drivers update it on every frame)."""
+    drivers update it on every frame). Live goes on and the bake is made on frame 1, the rig playing
+    the Action it has there (a bake before, whose place the test before set aside by hand): live holds
+    that Action's slot and gives it back, and a bake reads the rig where it stands, at float32's
+    precision (its place moves the bake's by up to 0.07 mm)."""
     rig, scene = generated["rig"], bpy.context.scene
+    scene.frame_set(1)
     rig.walker.live = True
     try:
         scene.frame_set(3)
@@ -135,6 +139,7 @@ def test_the_live_preview_of_a_generated_rig_poses_it_as_its_bake(generated):
         assert live._previews[rig.session_uid] is preview
     finally:
         rig.walker.live = False
+    scene.frame_set(1)
     bake(rig, generated["terrain"], generated["path"], generated["rig_walks"], Settings(replace=True))
     played = []
     for f in frames:

@@ -95,12 +95,10 @@ class Corridor:
         grid = _dilated(np.pad(self.marked, 1), margin, margin + int((hi - lo).max(initial=0)))
         return grid.ravel()[(lo[0] + 1) * grid.shape[1] + lo[1] + 1]
 
-    def overlapping(self, cells, lo, hi, margin=0):
-        """(F,) whether each face's cell ranges (`ranges`: within a row past the grid's edges), widened
-        by `margin` cells, hold a True cell of `cells` (a grid the shape of `marked`)."""
+    def overlapping(self, cells, lo, hi):
+        """(F,) whether each face's cell ranges (`ranges`: within a row past the grid's edges) hold a True
+        cell of `cells` (a grid the shape of `marked`)."""
         grid = np.pad(cells, 1)  # the rows past the edges, which faces off the grid stand on
-        if margin:
-            grid = _dilated(grid, margin)
         flat, w = grid.ravel(), grid.shape[1]  # flat indices: far faster than 2-D ones
         a1, b1 = lo[1] + 1, hi[1] + 1
         wide = np.flatnonzero((hi[0] - lo[0] > 1) | (b1 - a1 > 1))
@@ -113,10 +111,9 @@ class Corridor:
         return hit
 
 
-def _dilated(cells, below, above=None):
+def _dilated(cells, below, above):
     """A bool grid: whether any True cell of `cells` lies from `below` cells before each cell to `above`
-    after it (`below` when not given), along both axes."""
-    above = below if above is None else above
+    after it, along both axes."""
     n, m, k = *cells.shape, below + above + 1
     table = np.zeros((n + k, m + k), dtype=np.int32)  # a summed-area table of cells padded by the window
     table[below + 1 : below + 1 + n, below + 1 : below + 1 + m] = cells

@@ -33,6 +33,7 @@ if ROOT not in sys.path:
 import bpy  # noqa: E402
 
 import walker_addon  # noqa: E402
+from walker_addon.pipeline import live  # noqa: E402
 
 LIMITS = {"frame": 3.0, "path_replan": 1.0, "settings_replan": 1.0}  # each ratio at most (the last: below)
 
@@ -123,7 +124,7 @@ def retagged_frames(ob, scene, frames):
     written: what Blender's own evaluation of a rig edited on every frame costs, with no Walker code."""
 
     def tag(scene, depsgraph):
-        ob.update_tag(refresh={"OBJECT"})
+        ob.update_tag(refresh=live.REFRESH)
 
     bpy.app.handlers.frame_change_pre.append(tag)
     try:

@@ -171,6 +171,27 @@ def test_a_walk_key_edit_is_followed(scene):
     assert np.abs(shown - play([ob], frames)[ob.name]).max() < TOLERANCE
 
 
+def test_a_new_rig_not_evaluated_yet_goes_live(scene):
+    """A rig object a script makes for an armature and gives an Action, then sets live on before Blender
+    has evaluated it (so it has no pose yet): its pose is built, its Action's slot held and given back
+    (unassigning the slot of a rig with no pose crashes Blender 4.5 and 5.0)."""
+    ob = demo()
+    twin = bpy.data.objects.new("Twin", ob.data)
+    scene.collection.objects.link(twin)
+    twin.animation_data_create().action = ob.walker.flat
+    twin.animation_data.action_slot = ob.walker.flat.slots[0]
+    for name in ("flat", "uphill", "downhill", "cross_left_high", "cross_right_high", "terrain", "path"):
+        setattr(twin.walker, name, getattr(ob.walker, name))
+    slot = twin.animation_data.action_slot
+    assert twin.pose is None and slot is not None
+    twin.walker.live = True
+    scene.frame_set(10)
+    assert twin.walker.live, twin.walker.live_error
+    assert twin.animation_data.action_slot is None
+    twin.walker.live = False
+    assert twin.animation_data.action_slot == slot
+
+
 def test_live_off_gives_the_rig_its_own_animation_back(scene):
     ob = demo()
     own = ob.walker.uphill  # the rig plays an Action of its own

@@ -101,9 +101,12 @@ def _new_fcurve(bag, data_path, index, group):
 
 
 def assign(ob, action, slot):
-    """Make `ob` play `action` through `slot`."""
+    """Make `ob` play `action` through `slot`, or through none (a live rig's held Action, ui/live.py)."""
     ad = ob.animation_data or ob.animation_data_create()
     ad.action = action
     # Blender may pick the slot itself on assignment; re-setting the same slot crashes bpy 5.0.1.
-    if ad.action_slot is None or ad.action_slot.handle != slot.handle:
+    if slot is None:
+        if ad.action_slot is not None:
+            ad.action_slot = None
+    elif ad.action_slot is None or ad.action_slot.handle != slot.handle:
         ad.action_slot = slot

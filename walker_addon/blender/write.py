@@ -97,8 +97,6 @@ def _give_back(ob, before):
     action, slot = before
     if action is None:
         ob.animation_data.action = None
-    elif slot is None:
-        ob.animation_data.action = action
     else:
         actions.assign(ob, action, slot)
 

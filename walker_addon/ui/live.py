@@ -3,9 +3,10 @@ every frame as its bake would (pipeline/live.py), and its depsgraph handler mark
 an object or Action the rig uses is edited; the next frame change plans again. Bad input turns live off
 for that rig with the reason on it (`Object.walker.live_error`): nothing is raised inside a handler.
 
-The frame-change, depsgraph and save handlers (a live rig is saved in its own pose) are in Blender's
-lists only while some rig is live; the load, undo and redo handlers, always there, re-arm them for the
-file as it is then."""
+While live, the rig's own Action plays through no slot (hold_slot). The frame-change, depsgraph and
+save handlers (a live rig is saved in its own pose, with its slot) are in Blender's lists only while
+some rig is live; the load, undo and redo handlers, always there, hold the live rigs' slots and re-arm
+them for the file as it is then."""
 
 import contextlib
 import traceback
@@ -47,6 +48,8 @@ def changed(ob):
             _disarm()
         return
     ob.walker.live_error = ""
+    if ob.pose is None:  # a rig Blender has not evaluated yet (a new object): evaluating it builds its pose
+        read.depsgraph()
     if uid not in _own:  # set on again while on: its own pose is still the one from before, not the preview's
         _own[uid] = own_state(ob)
     hold_slot(ob)
@@ -108,11 +111,13 @@ def plays_own(ob):
 def hold_slot(ob):
     """While live, the rig's own Action stays assigned (with its users) but plays through no slot, its
     slot's identifier kept in `Object.walker.live_slot`, saved with the file: the preview's pose then
-    needs no second evaluation of the rig after the Action's (for a Rigify metarig, a copy of all its
-    bones' settings), and the bones the preview leaves hold their own pose, as under its bake. NLA
-    tracks play on (they overwrite the preview's pose, which is then written after them)."""
+    needs no second evaluation of the rig after the Action's (from a copy of the rig), and the bones the
+    preview leaves hold their own pose, as under its bake. NLA tracks (muted ones: a plan refuses
+    tracks that play) keep their slot; the preview's pose is then written after the evaluation. A rig
+    Blender has not evaluated yet has no pose, and unassigning its slot then crashes Blender (4.5 and
+    5.0): it is held on a frame change after."""
     ad = ob.animation_data
-    if ad is None or ad.action_slot is None or ad.action is None or len(ad.nla_tracks):
+    if ad is None or ad.action_slot is None or ad.action is None or len(ad.nla_tracks) or ob.pose is None:
         return
     ob.walker.live_slot = ad.action_slot.identifier
     ad.action_slot = None
@@ -154,7 +159,11 @@ def on_file_change(*args):
     """After a file is opened, or undo or redo, the handlers armed for the rigs live in it, planned anew
     (the plans held the objects as they were)."""
     _previews.clear()
-    if _all_live():
+    _framed.clear()
+    rigs = _all_live()
+    for ob in rigs:  # a step undone or redone may have a slot assigned (Bake Walk's own)
+        hold_slot(ob)
+    if rigs:
         _arm()
     else:
         _disarm()
@@ -166,7 +175,6 @@ def on_load(*args):
     _own.clear()  # a rig's own pose from before went with its file
     for ob in _all_live():
         _own[ob.session_uid] = own_state(ob)
-        hold_slot(ob)
     on_file_change()
 
 
@@ -271,10 +279,10 @@ def register():
 
 
 def unregister():
+    _disarm(_ARMED + _ALWAYS)
     for ob in _all_live():  # Walker disabled: its live rigs play their own animation again
         give_slot_back(ob)
         put_state(ob, _own.get(ob.session_uid))
-    _disarm(_ARMED + _ALWAYS)
     _previews.clear()
     _own.clear()
     _early.clear()

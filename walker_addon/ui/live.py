@@ -156,8 +156,8 @@ def on_depsgraph_update(scene, depsgraph):
 
 @persistent
 def on_file_change(*args):
-    """After a file is opened, or undo or redo, the handlers armed for the rigs live in it, planned anew
-    (the plans held the objects as they were)."""
+    """After a file is opened, or undo or redo, the handlers armed for the rigs live in it, their slots
+    held, planned anew (the plans held the objects as they were)."""
     _previews.clear()
     _framed.clear()
     rigs = _all_live()

@@ -33,6 +33,7 @@ if ROOT not in sys.path:
 import bpy  # noqa: E402
 
 import walker_addon  # noqa: E402
+from walker_addon.blender import actions  # noqa: E402
 from walker_addon.pipeline import live  # noqa: E402
 
 LIMITS = {"frame": 3.0, "path_replan": 1.0, "settings_replan": 1.0}  # each ratio at most (the last: below)
@@ -141,10 +142,7 @@ def assigned(ob):
 def play(ob, action_slot):
     """Assign the rig an Action and slot (or none: an Action assigned picks one itself, unassigned here),
     the view layer updated after, as the panel would."""
-    ad = ob.animation_data
-    ad.action = action_slot[0]
-    if ad.action is not None:
-        ad.action_slot = action_slot[1]
+    actions.assign(ob, *action_slot)
     bpy.context.view_layer.update()
 
 

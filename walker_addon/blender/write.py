@@ -94,11 +94,7 @@ def _give_back(ob, before):
     if before is None:
         ob.animation_data_clear()
         return
-    action, slot = before
-    if action is None:
-        ob.animation_data.action = None
-    else:
-        actions.assign(ob, action, slot)
+    actions.assign(ob, *before)
 
 
 OBJECT_PROPS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle")

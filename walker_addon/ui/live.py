@@ -42,8 +42,7 @@ def changed(ob):
     uid = ob.session_uid
     _previews.pop(uid, None)
     if not ob.walker.live:
-        give_slot_back(ob)
-        put_state(ob, _own.pop(uid, None))
+        _own_back(ob, _own.pop(uid, None))
         if not _all_live():
             _disarm()
         return
@@ -134,6 +133,13 @@ def give_slot_back(ob):
             ad.action_slot = slot
 
 
+def _own_back(ob, own):
+    """The rig given back its own Action slot and its own state `own` (from before live), as live goes
+    off, before a save and as Walker is disabled."""
+    give_slot_back(ob)
+    put_state(ob, own)
+
+
 def _posed_early(ob):
     """Whether on_frame_pre posed the rig for this frame from a plan that nothing made stale since."""
     preview = _previews.get(ob.session_uid)
@@ -183,8 +189,7 @@ def on_save(*args):
     """Before a save, each live rig given its own pose, place and Action slot back, so that the file (and
     the command line's bake of it, or its next opening) holds the rig's own animation, not the preview's."""
     for ob in _all_live():
-        give_slot_back(ob)
-        put_state(ob, _own.get(ob.session_uid))
+        _own_back(ob, _own.get(ob.session_uid))
 
 
 @persistent
@@ -281,8 +286,7 @@ def register():
 def unregister():
     _disarm(_ARMED + _ALWAYS)
     for ob in _all_live():  # Walker disabled: its live rigs play their own animation again
-        give_slot_back(ob)
-        put_state(ob, _own.get(ob.session_uid))
+        _own_back(ob, _own.get(ob.session_uid))
     _previews.clear()
     _own.clear()
     _early.clear()

@@ -66,11 +66,15 @@ class CurveWriter:
         self.bag = bag
         self.copy = getattr(bag.fcurves, "new_from_fcurve", None)
         self.written = {}  # (keys, array index) -> an F-curve written here: the next one's template
+        self.frames = None, None, False  # the last frames written, their keys' co, whether they increase
 
     def write(self, data_path, index, frames, values, group=""):
         n = len(frames)
-        co = np.empty(2 * n, dtype=np.float32)
-        co[0::2] = frames
+        if frames is not self.frames[0]:  # the channels of a bake share one frames array: worked out once
+            co = np.empty(2 * n, dtype=np.float32)
+            co[0::2] = frames
+            self.frames = frames, co, bool((co[2::2] > co[0:-2:2]).all())
+        _, co, increasing = self.frames
         co[1::2] = values
         like = self.written.get((n, index)) if self.copy else None
         if like is not None:
@@ -82,7 +86,7 @@ class CurveWriter:
             fc.keyframe_points.add(n)
             fc.keyframe_points.foreach_set("interpolation", np.full(n, _LINEAR, dtype=np.int32))
         fc.keyframe_points.foreach_set("co", co)
-        if (co[2::2] > co[0:-2:2]).all():
+        if increasing:
             fc.id_data.update_tag()  # what fc.update() would tag: the Action's animation changed
             self.written.setdefault((n, index), fc)
         else:

@@ -10,9 +10,10 @@ _AXIS = {"X": 0, "Y": 1, "Z": 2}
 
 
 def quat_to_matrix(q):
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    m = np.empty(q.shape[:-1] + (3, 3))
+    q = np.moveaxis(np.asarray(q, dtype=float), -1, 0).copy()  # w, x, y, z each contiguous: twice as fast
+    q /= np.sqrt((q * q).sum(axis=0))  # as a column of a pose array, or a row of quaternions, they are not
+    w, x, y, z = q
+    m = np.empty(q.shape[1:] + (3, 3))
     m[..., 0, 0] = 1 - 2 * (y * y + z * z)
     m[..., 0, 1] = 2 * (x * y - w * z)
     m[..., 0, 2] = 2 * (x * z + w * y)

@@ -101,9 +101,15 @@ class Corridor:
         grid = np.pad(cells, 1)  # the rows past the edges, which faces off the grid stand on
         flat, w = grid.ravel(), grid.shape[1]  # flat indices: far faster than 2-D ones
         a1, b1 = lo[1] + 1, hi[1] + 1
-        wide = np.flatnonzero((hi[0] - lo[0] > 1) | (b1 - a1 > 1))
+        across, along = hi[0] - lo[0], b1 - a1
         ra, rb = (lo[0] + 1) * w, (hi[0] + 1) * w
         hit = flat[ra + a1] | flat[ra + b1] | flat[rb + a1] | flat[rb + b1]  # ranges of 2 cells at most
+        three = np.flatnonzero(np.maximum(across, along) == 2)
+        if len(three):  # ranges of 3 cells at most (a grid's quads): their middle row and column too
+            ra3, rb3, a3, b3 = ra[three], rb[three], a1[three], b1[three]
+            rm, am = ((lo[0, three] + hi[0, three]) // 2 + 1) * w, (a3 + b3) // 2
+            hit[three] |= flat[rm + a3] | flat[rm + am] | flat[rm + b3] | flat[ra3 + am] | flat[rb3 + am]
+        wide = np.flatnonzero(np.maximum(across, along) > 2)
         if len(wide):  # the rest: a summed-area count over their cells
             counts, w = np.pad(grid.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0))).ravel(), w + 1
             ra, rb, a1, b1 = (lo[0, wide] + 1) * w, (hi[0, wide] + 2) * w, a1[wide], b1[wide] + 1

@@ -67,6 +67,7 @@ class CurveWriter:
         self.copy = getattr(bag.fcurves, "new_from_fcurve", None)
         self.written = {}  # (keys, array index) -> an F-curve written here: the next one's template
         self.frames = None, None, False  # the last frames written, their keys' co, whether they increase
+        self.groups = {}  # name -> the channel group: a look-up by name costs more than writing a curve's keys
 
     def write(self, data_path, index, frames, values, group=""):
         n = len(frames)
@@ -80,7 +81,7 @@ class CurveWriter:
         if like is not None:
             fc = self.copy(like, data_path=data_path)
             if group:
-                fc.group = self.bag.groups.get(group) or self.bag.groups.new(group)
+                fc.group = self._group(group)
         else:
             fc = _new_fcurve(self.bag, data_path, index, group)
             fc.keyframe_points.add(n)
@@ -92,6 +93,11 @@ class CurveWriter:
         else:
             fc.update()
         return fc
+
+    def _group(self, name):
+        if name not in self.groups:
+            self.groups[name] = self.bag.groups.get(name) or self.bag.groups.new(name)
+        return self.groups[name]
 
 
 def _new_fcurve(bag, data_path, index, group):

@@ -277,7 +277,8 @@ def check_keys(action, role, curves):
     """Refuse a key or handle of a walk's channels that is NaN, infinite or past MAX_TRANSFORM (Blender
     evaluates such a channel to NaN or infinity), naming the Action, the channel and the key's frame:
     the first channel with one, and in it its keys before its handles. Checked over all the channels
-    at once (a check for each of a rig's hundreds of channels cost more than reading them)."""
+    at once (a check for each of a rig's hundreds of channels cost more than reading them). Returns
+    {key: its keys' (frame, value) pairs, flat float32}, for key_span and CurveSampler to read no more."""
     fcurves = list(curves.values())
     sizes = np.array([2 * len(fc.keyframe_points) for fc in fcurves])
     starts = np.cumsum(sizes) - sizes
@@ -289,7 +290,7 @@ def check_keys(action, role, curves):
         bad[prop] = ~(np.abs(got[prop]) <= MAX_TRANSFORM)  # NaN compares false
     anywhere = np.logical_or.reduce(list(bad.values()))
     if not anywhere.any():
-        return
+        return {k: got["co"][at : at + n] for k, at, n in zip(curves, starts, sizes)}
     c = int(np.searchsorted(starts, np.argmax(anywhere), side="right")) - 1  # the first channel with one
     span = slice(starts[c], starts[c] + sizes[c])
     prop = next(p for p in KEY_PARTS if bad[p][span].any())  # in it, its keys before its handles
@@ -305,13 +306,17 @@ def check_keys(action, role, curves):
 KEY_PARTS = {"co": "key", "handle_left": "key's left handle", "handle_right": "key's right handle"}
 
 
-def key_span(curves):
+def key_span(curves, keys=None):
     """(first, last) frame the walk's channels are keyed over, leaving out channels a Cycles modifier
-    repeats (they hold nowhere); None when every channel repeats."""
-    held = [fc for fc in curves.values() if not any(m.type == "CYCLES" and not m.mute for m in fc.modifiers)]
+    repeats (they hold nowhere); None when every channel repeats. `keys`: check_keys's, if at hand."""
+    held = [k for k, fc in curves.items() if not any(m.type == "CYCLES" and not m.mute for m in fc.modifiers)]
     if not held:
         return None
-    return min(fc.keyframe_points[0].co.x for fc in held), max(fc.keyframe_points[-1].co.x for fc in held)
+    if keys is None:
+        return min(curves[k].keyframe_points[0].co.x for k in held), max(
+            curves[k].keyframe_points[-1].co.x for k in held
+        )
+    return float(min(keys[k][0] for k in held)), float(max(keys[k][-2] for k in held))
 
 
 def playable_frames():
@@ -353,14 +358,18 @@ class CurveSampler:
     own key frames (the flat walk, whose cycle the bake plays) needs no evaluation at all.
     """
 
-    def __init__(self, curves):
+    def __init__(self, curves, keys=None):
+        """`keys`: check_keys's, if at hand."""
         self.curves, by_frames = curves, {}
         for k, fc in curves.items():
-            n = len(fc.keyframe_points)
-            if n == 0 or len(fc.modifiers):
+            if len(fc.modifiers):
                 continue
-            co = np.empty(2 * n, dtype=np.float32)
-            fc.keyframe_points.foreach_get("co", co)
+            co = None if keys is None else keys[k]
+            if co is None:
+                co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+                fc.keyframe_points.foreach_get("co", co)
+            if len(co) == 0:
+                continue
             group = by_frames.setdefault(co[0::2].tobytes(), (co[0::2], [], []))
             group[1].append(k)
             group[2].append(co[1::2])

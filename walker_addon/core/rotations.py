@@ -10,7 +10,8 @@ _AXIS = {"X": 0, "Y": 1, "Z": 2}
 
 
 def quat_to_matrix(q):
-    q = np.moveaxis(np.asarray(q, dtype=float), -1, 0).copy()  # w, x, y, z each contiguous: twice as fast
+    q = np.asarray(q)  # in its own precision (a float32 rig's current pose is worked out in float32)
+    q = np.moveaxis(q, -1, 0).astype(np.result_type(q, 1.0), order="C")  # w, x, y, z each contiguous: 2x faster
     q /= np.sqrt((q * q).sum(axis=0))  # as a column of a pose array, or a row of quaternions, they are not
     w, x, y, z = q
     m = np.empty(q.shape[1:] + (3, 3))

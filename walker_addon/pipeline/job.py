@@ -36,6 +36,7 @@ class Job:
     preset: str
     contacts: dict  # role -> (bone index, "head" | "tail" | (x, y, z) offset along the bone's axes)
     curves: dict  # role -> {(bone, prop, index): F-curve}, of the walks given
+    keys: dict  # role -> {(bone, prop, index): its keys' (frame, value) pairs}, as read.check_keys read them
     layout: Layout
     ranges: list  # each walk's (frame_start, frame_end), in ROLES order (a walk left out: the flat one's)
     tilt: np.ndarray  # the object's rotation without its heading
@@ -84,7 +85,7 @@ class Job:
             if samplers is None:
                 for r in self.walks:
                     if r not in self.samplers:
-                        self.samplers[r] = read.CurveSampler(self.curves[r])
+                        self.samplers[r] = read.CurveSampler(self.curves[r], self.keys[r])
                 samplers = self.samplers
             out = {
                 r: layout.assemble(samplers[r](fs + p * (fe - fs)), len(p))
@@ -145,8 +146,8 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
     _check_settings(settings)
     tilt = _tilt(armature, settings.forward_axis)
     upright = upright_of(armature, tilt)
-    curves = _walk_curves(armature, walks, warnings)
-    ranges = _ranges(walks, curves)
+    curves, keys = _walk_curves(armature, walks, warnings)
+    ranges = _ranges(walks, curves, keys)
     if drive is None:
         rig, samplers, keyed, drives = read.rig(armature), {}, {(b, p) for c in curves.values() for b, p, _ in c}, None
     else:
@@ -168,6 +169,7 @@ def prepare(armature, terrain, path, walks, settings=None, scene=None):
         preset=preset,
         contacts=contacts,
         curves=curves,
+        keys=keys,
         layout=layout,
         legs=legs,
         ranges=ranges,
@@ -360,17 +362,18 @@ def _check_settings(settings):
 
 
 def _walk_curves(armature, walks, warnings):
-    """role -> the walk's {(bone, prop, index): F-curve}, warning of bones the armature lacks."""
-    curves = {}
+    """(role -> the walk's {(bone, prop, index): F-curve}, role -> their keys as read.check_keys read
+    them), warning of bones the armature lacks."""
+    curves, keys = {}, {}
     for role in walks:
         curves[role], foreign = read.walk_curves(walks[role], armature, role)
-        read.check_keys(walks[role], role, curves[role])
+        keys[role] = read.check_keys(walks[role], role, curves[role])
         if foreign:
             warnings.append(
                 f"Action '{walks[role].name}' keys bones armature '{armature.name}' lacks, "
                 f"ignored: {', '.join(foreign)}"
             )
-    return curves
+    return curves, keys
 
 
 def _legs_and_layout(armature, settings, rig, contacts, keyed, warnings):
@@ -411,7 +414,7 @@ def channel_layout(rig, groups, fill=None):
     return Layout(sorted(groups, key=lambda g: (rig.index(g[0]), PROPS.index(g[1]))), fill)
 
 
-def _ranges(walks, curves):
+def _ranges(walks, curves, keys):
     """Each walk's (frame_start, frame_end), in ROLES order, a walk left out taking the flat walk's: the
     cycle Blender's NLA plays (a Manual Frame Range picks it out of a longer take). Refused: one of one
     frame or less or of more than MAX_CYCLE, and one reaching past the walk's keys, where it would hold
@@ -426,7 +429,7 @@ def _ranges(walks, curves):
                 f"{walk} spans {fe - fs:,g} frames, and Walker takes a walk cycle of at most {MAX_CYCLE:,} "
                 f"frames; set its Manual Frame Range to one cycle or pick another Action"
             )
-        span = read.key_span(curves[role])
+        span = read.key_span(curves[role], keys[role])
         if span is not None and (fs < span[0] - read.KEY_GAP or fe > span[1] + read.KEY_GAP):
             raise WalkerError(
                 f"{walk} plays frames {fs:g}-{fe:g} but its channels are keyed over {span[0]:g}-{span[1]:g}, "

@@ -1,5 +1,7 @@
 """Pose channels as one (frames x columns) array, and the five-walk blend of docs/method.md."""
 
+import functools
+
 import numpy as np
 
 from .rotations import axis_angle_to_quat, quat_to_axis_angle
@@ -51,12 +53,22 @@ class Layout:
         """
         out = np.tile(self.defaults(), (n, 1))
         has = np.zeros(self.width, dtype=bool)
-        for (bone, prop, index), values in channels.items():
-            sl = self.slices.get((bone, prop))
-            if sl is not None and index < sl.stop - sl.start:
-                out[:, sl.start + index] = values
-                has[sl if prop in ("rotation_quaternion", "rotation_axis_angle") else sl.start + index] = True
+        keyed = [(*self._columns[k], values) for k, values in channels.items() if k in self._columns]
+        if keyed:
+            columns, whole, values = zip(*keyed)
+            out[:, columns] = np.transpose(values)  # one write: column by column costs more than the rest
+            has[np.concatenate(whole)] = True
         return out, has
+
+    @functools.cached_property
+    def _columns(self):
+        """{(bone, prop, index): (its column, the columns it counts as keyed)} for every component."""
+        out = {}
+        for (bone, prop), sl in self.slices.items():
+            for i in range(sl.stop - sl.start):
+                whole = prop in ("rotation_quaternion", "rotation_axis_angle")
+                out[(bone, prop, i)] = sl.start + i, np.arange(sl.start, sl.stop) if whole else [sl.start + i]
+        return out
 
 
 def align_hemispheres(samples, quat_cols):

@@ -4,6 +4,7 @@ import copy
 from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import repeat
+from operator import itemgetter
 
 import numpy as np
 from mathutils import Vector
@@ -235,17 +236,19 @@ class Ground:
                 continue
             # map over zipped tuples: a third less time a ray than a comprehension unpacking each point
             found = list(map(tree.ray_cast, zip(*xy[these].T.tolist(), repeat(top)), repeat(down), repeat(depth)))
-            index = [r[2] for r in found]  # (location, normal, index, distance), or all None: no hit
-            got = [i for i, t in enumerate(index) if t is not None]
-            if not got:
+            index = list(map(itemgetter(2), found))  # (location, normal, index, distance), or all None: no hit
+            if None in index:  # the misses are left as they are
+                got = [i for i, t in enumerate(index) if t is not None]
+                these, found, index = these[got], [found[i] for i in got], [index[i] for i in got]
+            if not index:
                 continue
             # The point from the hit triangle's plane in float64, as a cached cell answers it, not the
             # tree's float32 location: where triangles meet, whichever of them a tree finds, the same point.
-            at, hit = these[got], first + np.array([index[i] for i in got])
-            pts[at], nrm[at] = self._on_planes(xy[at], hit)
-            for i in np.flatnonzero(~np.isfinite(pts[at, 2])):  # a triangle seen edge-on: the tree's point
-                pts[at[i]] = found[got[i]][0]
-            tri[at] = hit
+            hit = first + np.array(index)
+            pts[these], nrm[these] = self._on_planes(xy[these], hit)
+            for i in np.flatnonzero(~np.isfinite(pts[these, 2])):  # a triangle seen edge-on: the tree's point
+                pts[these[i]] = found[i][0]
+            tri[these] = hit
 
     def fresh(self):
         """The same terrain and tree with no casts counted or remembered: for another bake."""

@@ -34,8 +34,10 @@ class Corridor:
         self.origin = samples.min(axis=0) - (r + 1) * self.cell
         at = self.index(samples)
         self.marked = np.zeros(tuple(at.max(axis=0) + r + 2), dtype=bool)
-        for dx, dy in offsets:
-            self.marked[at[:, 0] + dx, at[:, 1] + dy] = True
+        flat, w = self.marked.ravel(), self.marked.shape[1]  # flat indices: far faster than 2-D ones
+        at = at[:, 0] * w + at[:, 1]
+        for shift in offsets[:, 0] * w + offsets[:, 1]:
+            flat[at + shift] = True
 
     def index(self, xy):
         """(N, 2) the grid cell each point lies in."""

@@ -1,5 +1,6 @@
 """Blender data into arrays: the rig, the base walks' channels, the terrain and the path."""
 
+import functools
 import re
 
 import bpy
@@ -252,12 +253,12 @@ def walk_curves(action, ob, role):
             f"assigned to or named after armature '{ob.name}'; rename the slot meant for this rig"
         )
     bag = actions.channelbag(action, slot) if slot else None
-    found, foreign = {}, set()
+    found, foreign, bones = {}, set(), set(ob.pose.bones.keys())
     for fc in bag.fcurves if bag else ():
         bone, prop = _pose_channel(fc)
         if prop not in PROPS or len(fc.keyframe_points) == 0:
             continue
-        if bone in ob.pose.bones:
+        if bone in bones:
             found[(bone, prop, fc.array_index)] = fc
         else:
             foreign.add(bone)
@@ -338,7 +339,12 @@ def keys_rig(action, ob):
 
 def _pose_channel(fc):
     """(bone name, property) of a pose-bone F-curve, or (None, None)."""
-    m = _POSE_PATH.match(fc.data_path)
+    return _pose_path(fc.data_path)
+
+
+@functools.lru_cache(maxsize=4096)  # the five walks of a rig key the same paths
+def _pose_path(data_path):
+    m = _POSE_PATH.match(data_path)
     if not m:
         return None, None
     return m.group(1).replace('\\"', '"').replace("\\\\", "\\"), m.group(2)

@@ -150,5 +150,17 @@ def rest_height(lowest, still):
     out = lowest.min(axis=0)
     for j in range(lowest.shape[1]):
         if still[:, j].any():
-            out[j] = np.percentile(lowest[still[:, j], j], REST_QUANTILE)
+            out[j] = _percentile(lowest[still[:, j], j], REST_QUANTILE)
     return out
+
+
+def _percentile(values, q):
+    """np.percentile(values, q) of a 1-D array, worked out as numpy's default (linear) method does, to the
+    bit, without its overhead (a hundred times this sort of a walk's few dozen phases)."""
+    v = np.sort(values)
+    if np.isnan(v[-1]):
+        return np.nan
+    at = (len(v) - 1) * (q / 100)
+    i = int(at)
+    a, b, t = v[i], v[min(i + 1, len(v) - 1)], at - i
+    return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t

@@ -476,7 +476,8 @@ def _corridor_ground(name, faces, ngons, m, corridor, span):
     xy = m[:2, :3] @ pos.reshape(-1, 3).T + m[:2, 3:]  # a row per axis: far faster to make and to read
     check_finite(name, xy)
     lo, hi = corridor.ranges(xy, corners, starts)
-    near = corridor.near(lo, hi, int((hi - lo).max(initial=0)) + 1)
+    largest = int((hi - lo).max(initial=0))  # the largest face's range, in cells
+    near = corridor.near(lo, largest, largest + 1)
     sub, sub_ngons, ids = _submesh(faces, ngons, near)
     xy = xy[:, ids]
     lo, hi = corridor.ranges(xy, sub[1], sub[2], HAIR * (1.0 + float(np.abs(xy).max(initial=0.0))))

@@ -7,6 +7,7 @@ import numpy as np
 
 CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of counts)
 GRID_SIDE = 32_000  # the most cells along a side of a corridor's grid: a cell index is an int16
+FACES = 65536  # faces Corridor.ranges bounds at a time
 CELLS_ACROSS = 8  # cells across a corridor's half width: finer hugs the route closer, with fewer triangles
 
 
@@ -62,21 +63,26 @@ class Corridor:
             and np.array_equal(starts, np.arange(0, len(corners), size))
         )
 
-        def cells(shift):  # (size, F) per corner of faces of one size (a grid's quads, a scan's
-            cells = self._cells_of(xy, shift)  # triangles): reduced row by row, far faster
-            if not same:
-                return cells[corners].view(np.int16)
-            return np.take(cells, corners.reshape(-1, size).T).view(np.int16).reshape(size, -1, 2)
-
-        low = cells(-eps)
-        high = low if eps == 0 else cells(eps)
-        if same:
-            low, high = low.min(axis=0), high.max(axis=0)
-        else:
-            low, high = (
-                np.minimum.reduceat(low.reshape(-1, 2), starts),
-                np.maximum.reduceat(high.reshape(-1, 2), starts),
-            )
+        low_cells = self._cells_of(xy, -eps)
+        high_cells = low_cells if eps == 0 else self._cells_of(xy, eps)
+        if not same:
+            low = np.minimum.reduceat(_pairs(low_cells[corners]), starts)
+            high = np.maximum.reduceat(_pairs(high_cells[corners]), starts)
+            return low.T.astype(np.int32), high.T.astype(np.int32)
+        # Faces of one size (a grid's quads, a scan's triangles): a corner at a time, FACES faces at a
+        # time, whose gathers stay in the processor's cache: a third faster on a large terrain.
+        by_corner = corners.reshape(-1, size)
+        low, high = np.empty((len(by_corner), 2), dtype=np.int16), np.empty((len(by_corner), 2), dtype=np.int16)
+        for start in range(0, len(by_corner), FACES):
+            part, lo, hi = (x[start : start + FACES] for x in (by_corner, low, high))
+            for k in range(size):
+                below = _pairs(low_cells.take(part[:, k]))
+                above = below if eps == 0 else _pairs(high_cells.take(part[:, k]))
+                if k == 0:
+                    lo[:], hi[:] = below, above
+                else:
+                    np.minimum(lo, below, out=lo)
+                    np.maximum(hi, above, out=hi)
         return low.T.astype(np.int32), high.T.astype(np.int32)
 
     def _cells_of(self, xy, shift):
@@ -89,13 +95,17 @@ class Corridor:
             cells[:, k] = np.clip(at, -1, self.marked.shape[k], out=at)
         return cells.view(np.int32).ravel()
 
-    def near(self, lo, hi, margin):
-        """(F,) a mask of the faces whose cell ranges (`ranges`), widened by `margin` cells, meet a
-        marked cell, and of some a little farther: those whose first cell lies from `margin` cells past
-        a marked one to `margin` and the largest range's size before it (a lookup a face, where testing
-        its whole range takes four)."""
-        grid = _dilated(np.pad(self.marked, 1), margin, margin + int((hi - lo).max(initial=0)))
-        return grid.ravel()[(lo[0] + 1) * grid.shape[1] + lo[1] + 1]
+    def near(self, lo, span, margin):
+        """(F,) a mask of the faces whose cell ranges (`ranges`: from their first cells `lo`, of at most
+        `span` cells), widened by `margin` cells, meet a marked cell, and of some a little farther: those
+        whose first cell lies from `margin` cells past a marked one to `margin` and `span` before it (a
+        lookup a face, where testing its whole range takes four)."""
+        grid = _dilated(np.pad(self.marked, 1), margin, margin + span)
+        at = lo[0] + 1  # the flat index of each face's first cell, worked out in place: a large terrain's
+        at *= grid.shape[1]  # faces are millions
+        at += lo[1]
+        at += 1
+        return grid.ravel()[at]
 
     def overlapping(self, cells, lo, hi):
         """(F,) whether each face's cell ranges (`ranges`: within a row past the grid's edges) hold a True
@@ -117,6 +127,11 @@ class Corridor:
             ra, rb, a1, b1 = (lo[0, wide] + 1) * w, (hi[0, wide] + 2) * w, a1[wide], b1[wide] + 1
             hit[wide] = counts[rb + b1] - counts[ra + b1] - counts[rb + a1] + counts[ra + a1] > 0
         return hit
+
+
+def _pairs(cells):
+    """(N, 2) int16 (x, y) cells of _cells_of's int32 ones."""
+    return cells.view(np.int16).reshape(-1, 2)
 
 
 def _dilated(cells, below, above):

@@ -483,8 +483,10 @@ def _corridor_ground(name, faces, ngons, m, corridor, span):
     lo, hi = corridor.ranges(xy, sub[1], sub[2], HAIR * (1.0 + float(np.abs(xy).max(initial=0.0))))
     verts, inverse = _world(sub[0].reshape(-1, 3), m), np.linalg.inv(m[:3, :3])
 
+    overlapping = corridor.overlapping(lo, hi)
+
     def load(cells):
-        split = _split(sub, sub_ngons, corridor.overlapping(cells, lo, hi))
+        split = _split(sub, sub_ngons, overlapping(cells))
         return split[:, :3], split
 
     def whole():

@@ -107,26 +107,43 @@ class Corridor:
         at += 1
         return grid.ravel()[at]
 
-    def overlapping(self, cells, lo, hi):
-        """(F,) whether each face's cell ranges (`ranges`: within a row past the grid's edges) hold a True
-        cell of `cells` (a grid the shape of `marked`)."""
-        grid = np.pad(cells, 1)  # the rows past the edges, which faces off the grid stand on
-        flat, w = grid.ravel(), grid.shape[1]  # flat indices: far faster than 2-D ones
+    def overlapping(self, lo, hi):
+        """A test of faces by their cell ranges (`ranges`: within a row past the grid's edges): given a
+        grid the shape of `marked`, (F,) whether each face's range holds a True cell of it. The faces'
+        cells are worked out here once, for every load that tests them against its cells."""
+        w = self.marked.shape[1] + 2  # the grid padded by the rows past its edges, which faces off it stand on
         a1, b1 = lo[1] + 1, hi[1] + 1
-        across, along = hi[0] - lo[0], b1 - a1
+        widest = np.maximum(hi[0] - lo[0], b1 - a1)
         ra, rb = (lo[0] + 1) * w, (hi[0] + 1) * w
-        hit = flat[ra + a1] | flat[ra + b1] | flat[rb + a1] | flat[rb + b1]  # ranges of 2 cells at most
-        three = np.flatnonzero(np.maximum(across, along) == 2)
-        if len(three):  # ranges of 3 cells at most (a grid's quads): their middle row and column too
-            ra3, rb3, a3, b3 = ra[three], rb[three], a1[three], b1[three]
-            rm, am = ((lo[0, three] + hi[0, three]) // 2 + 1) * w, (a3 + b3) // 2
-            hit[three] |= flat[rm + a3] | flat[rm + am] | flat[rm + b3] | flat[ra3 + am] | flat[rb3 + am]
-        wide = np.flatnonzero(np.maximum(across, along) > 2)
-        if len(wide):  # the rest: a summed-area count over their cells
-            counts, w = np.pad(grid.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0))).ravel(), w + 1
-            ra, rb, a1, b1 = (lo[0, wide] + 1) * w, (hi[0, wide] + 2) * w, a1[wide], b1[wide] + 1
-            hit[wide] = counts[rb + b1] - counts[ra + b1] - counts[rb + a1] + counts[ra + a1] > 0
-        return hit
+        ends = (ra + a1, ra + b1, rb + a1, rb + b1)  # flat indices: far faster than 2-D ones
+        three = np.flatnonzero(widest == 2)  # ranges of 3 cells at most (a grid's quads): their middles too
+        rm, am = ((lo[0, three] + hi[0, three]) // 2 + 1) * w, (a1[three] + b1[three]) // 2
+        ra3, rb3, a3, b3 = ra[three], rb[three], a1[three], b1[three]
+        middles = (rm + a3, rm + am, rm + b3, ra3 + am, rb3 + am)
+        wide = np.flatnonzero(widest > 2)  # the rest: a summed-area count over their cells
+        ra, rb, a1, b1 = (lo[0, wide] + 1) * (w + 1), (hi[0, wide] + 2) * (w + 1), a1[wide], b1[wide] + 1
+        corners = (rb + b1, ra + b1, rb + a1, ra + a1)
+
+        def test(cells):
+            grid = np.pad(cells, 1)
+            flat = grid.ravel()
+            hit = _any_of(flat, ends)  # ranges of 2 cells at most
+            if len(three):
+                hit[three] |= _any_of(flat, middles)
+            if len(wide):
+                counts = np.pad(grid.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0))).ravel()
+                hit[wide] = counts[corners[0]] - counts[corners[1]] - counts[corners[2]] + counts[corners[3]] > 0
+            return hit
+
+        return test
+
+
+def _any_of(flat, indices):
+    """Whether any of flat[i] holds, for each of the index arrays `indices` alike."""
+    out = flat[indices[0]]
+    for at in indices[1:]:
+        out |= flat[at]
+    return out
 
 
 def _pairs(cells):

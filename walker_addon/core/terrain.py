@@ -288,7 +288,7 @@ class Ground:
         known = np.zeros(len(xy), dtype=bool)
         if not len(cand):
             return known
-        a, b, c = (self.verts[self.tris[t, i]] for i in range(3))
+        a, b, c = (self.verts.take(self.tris[t, i], axis=0) for i in range(3))  # rows by take: thrice a[i]'s speed
         p = xy[cand]
         e1, e2, d = b[:, :2] - a[:, :2], c[:, :2] - a[:, :2], p - a[:, :2]
         den = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
@@ -304,7 +304,7 @@ class Ground:
 
     def _on_planes(self, xy, t):
         """Points (N, 3) above `xy` on the planes of triangles `t`, and those planes' unit normals."""
-        a, b, c = (self.verts[self.tris[t, i]] for i in range(3))
+        a, b, c = (self.verts.take(self.tris[t, i], axis=0) for i in range(3))
         u, v = b - a, c - a  # their cross product, as np.cross works it out, without its overhead
         n = np.column_stack(
             [
@@ -319,7 +319,7 @@ class Ground:
 
     def _interpolated(self, pts, tri, face_up):
         """Corner normals blended by the barycentric weights of each point in its triangle."""
-        a, b, c = (self.verts[self.tris[tri, i]] for i in range(3))
+        a, b, c = (self.verts.take(self.tris[tri, i], axis=0) for i in range(3))
         v0, v1, v2 = b - a, c - a, pts - a
         d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)
         d20, d21 = (v2 * v0).sum(1), (v2 * v1).sum(1)

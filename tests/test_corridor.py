@@ -375,3 +375,50 @@ def test_a_transformed_or_modified_terrain_bakes_as_over_the_whole_terrain(clean
     narrow, whole = _bakes(monkeypatch, build, {})
     assert len(narrow[3].tris) < 0.1 * len(whole[3].tris)
     _same(narrow, whole)
+
+
+def _winding_corridor():
+    from walker_addon.core.corridor import Corridor
+    from walker_addon.core.path import Route
+
+    t = np.linspace(0, 4 * math.pi, 200)
+    return Corridor(Route(np.column_stack([t * 3, 5 * np.sin(t)]), smooth=True), 1.5)
+
+
+@pytest.mark.parametrize("size", [3, 4, 5, None])
+def test_face_cell_ranges_are_their_corners_least_and_greatest_cells(size):
+    """Corridor.ranges (a corner and a block of faces at a time for faces of one size, reduceat for mixed
+    ones) against each face's own corners, cell by cell: faces across the grid's edges and far off it,
+    widened by eps or not, more faces than a block holds."""
+    from walker_addon.core import corridor as C
+
+    corridor, rng = _winding_corridor(), np.random.default_rng(5)
+    lo, hi = corridor.origin - 5.0, corridor.origin + np.array(corridor.marked.shape) * corridor.cell + 5.0
+    xy = rng.uniform(lo, hi, (3000, 2)).T.astype(np.float32)
+    sizes = rng.integers(3, 6, C.FACES + 999) if size is None else np.full(C.FACES + 999, size)
+    corners = rng.integers(0, xy.shape[1], int(sizes.sum())).astype(np.int32)
+    starts = (np.cumsum(sizes) - sizes).astype(np.int32)
+    for eps in (0.0, 0.3 * corridor.cell):
+        got_lo, got_hi = corridor.ranges(xy, corners, starts, eps)
+        low, high = (corridor._cells_of(xy, s).view(np.int16).reshape(-1, 2) for s in (-eps, eps))  # a vertex's
+        assert low.min() == -1 and high.max() == max(corridor.marked.shape)  # some off the grid's edges
+        for f in rng.choice(len(starts), 300, replace=False):
+            own = corners[starts[f] : starts[f] + sizes[f]]
+            assert (got_lo[:, f] == low[own].min(axis=0)).all()
+            assert (got_hi[:, f] == high[own].max(axis=0)).all()
+
+
+def test_faces_overlap_the_cells_their_ranges_hold():
+    """Corridor.overlapping's test (four corner cells, the middles of ranges of three cells, a
+    summed-area count for wider ones) against every cell of each face's range, ranges from one cell to
+    seven, off the grid's edges too."""
+    corridor, rng = _winding_corridor(), np.random.default_rng(6)
+    shape = np.array(corridor.marked.shape)
+    lo = np.stack([rng.integers(-1, n + 1, 40000) for n in shape]).astype(np.int32)
+    hi = np.minimum(lo + rng.integers(0, 7, lo.shape), shape[:, None]).astype(np.int32)
+    test = corridor.overlapping(lo, hi)
+    for share in (0.001, 0.02, 0.3):
+        cells = rng.random(corridor.marked.shape) < share
+        padded = np.pad(cells, 1)  # the rows past the edges hold nothing
+        want = [padded[a + 1 : c + 2, b + 1 : d + 2].any() for a, b, c, d in zip(*lo, *hi)]
+        assert np.array_equal(test(cells), want)

@@ -149,3 +149,18 @@ def test_speed_override(clean_bpy):
     step = np.diff([r["position"][0] for r in rows])
     assert np.allclose(step, 1.5 / 24.0, atol=2e-5)  # 24 fps in the factory scene; positions rounded to 10 µm
     assert result.report["summary"]["frames"] == math.floor(5.0 / (1.5 / 24.0)) + 1
+
+
+def test_the_rest_height_quantile_is_numpys_to_the_bit():
+    """gait._percentile (the lower quartile a foot rests at, without np.percentile's overhead) gives
+    np.percentile's very number: sizes from one to a few hundred, repeats, NaN."""
+    from walker_addon.core import gait
+
+    rng = np.random.default_rng(7)
+    for n in list(range(1, 40)) + [57, 131, 400]:
+        for scale in (1e-5, 1.0, 300.0):
+            values = rng.normal(size=n) * scale
+            values[rng.random(n) < 0.2] = values[0]  # repeated values
+            for q in (0, 5, 25, 50, 75, 100, 33.3):
+                assert gait._percentile(values, q) == np.percentile(values, q)
+    assert np.isnan(gait._percentile(np.array([1.0, np.nan, 2.0]), 25))

@@ -402,10 +402,10 @@ def test_face_cell_ranges_are_their_corners_least_and_greatest_cells(size):
         got_lo, got_hi = corridor.ranges(xy, corners, starts, eps)
         low, high = (corridor._cells_of(xy, s).view(np.int16).reshape(-1, 2) for s in (-eps, eps))  # a vertex's
         assert low.min() == -1 and high.max() == max(corridor.marked.shape)  # some off the grid's edges
-        for f in rng.choice(len(starts), 300, replace=False):
-            own = corners[starts[f] : starts[f] + sizes[f]]
-            assert (got_lo[:, f] == low[own].min(axis=0)).all()
-            assert (got_hi[:, f] == high[own].max(axis=0)).all()
+        want_lo, want_hi = zip(
+            *((low[own].min(axis=0), high[own].max(axis=0)) for own in np.split(corners, starts[1:]))
+        )
+        assert np.array_equal(got_lo, np.transpose(want_lo)) and np.array_equal(got_hi, np.transpose(want_hi))
 
 
 def test_faces_overlap_the_cells_their_ranges_hold():
@@ -422,3 +422,18 @@ def test_faces_overlap_the_cells_their_ranges_hold():
         padded = np.pad(cells, 1)  # the rows past the edges hold nothing
         want = [padded[a + 1 : c + 2, b + 1 : d + 2].any() for a, b, c, d in zip(*lo, *hi)]
         assert np.array_equal(test(cells), want)
+
+
+def test_faces_near_the_corridor_are_those_a_marked_cell_lies_by():
+    """Corridor.near (one lookup a face, in a grid dilated by the margin and the largest range) against
+    every cell of each face's window: from `margin` cells before its first cell to `margin` and `span`
+    past it, off the grid's edges too."""
+    corridor, rng = _winding_corridor(), np.random.default_rng(8)
+    shape = np.array(corridor.marked.shape)
+    lo = np.stack([rng.integers(-1, n + 1, 20000) for n in shape]).astype(np.int32)
+    padded = np.pad(corridor.marked, 1)  # the rows past the edges hold nothing
+    for span, margin in ((0, 1), (2, 3), (5, 1)):
+        got = corridor.near(lo, span, margin)
+        window = [(np.maximum(a + 1 - margin, 0), a + 2 + margin + span) for a in (lo[0], lo[1])]
+        want = [padded[a0:a1, b0:b1].any() for a0, a1, b0, b1 in zip(*window[0], *window[1])]
+        assert np.array_equal(got, want)

@@ -153,7 +153,8 @@ def test_speed_override(clean_bpy):
 
 def test_the_rest_height_quantile_is_numpys_to_the_bit():
     """gait._percentile (the lower quartile a foot rests at, without np.percentile's overhead) gives
-    np.percentile's very number: sizes from one to a few hundred, repeats, NaN."""
+    np.percentile's very number: sizes from one to a few hundred, repeats, float32, NaN, a lone -0. (Of
+    zeros of both signs, sorting and numpy's partition may pick either: equal numbers.)"""
     from walker_addon.core import gait
 
     rng = np.random.default_rng(7)
@@ -161,6 +162,8 @@ def test_the_rest_height_quantile_is_numpys_to_the_bit():
         for scale in (1e-5, 1.0, 300.0):
             values = rng.normal(size=n) * scale
             values[rng.random(n) < 0.2] = values[0]  # repeated values
-            for q in (0, 5, 25, 50, 75, 100, 33.3):
-                assert gait._percentile(values, q) == np.percentile(values, q)
+            for v in (values, values.astype(np.float32)):
+                for q in (0, 5, 25, 50, 75, 100, 33.3):
+                    assert gait._percentile(v, q) == np.percentile(v, q)
     assert np.isnan(gait._percentile(np.array([1.0, np.nan, 2.0]), 25))
+    assert np.signbit(gait._percentile(np.array([-0.0]), 25))

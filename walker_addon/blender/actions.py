@@ -60,6 +60,8 @@ class CurveWriter:
     `fc.update()`, which would only sort and de-duplicate keys that need neither and compute Bezier
     handles that a LINEAR key never reads (evaluation, drawing and playback go by the keys alone; an
     edit that makes a key Bezier computes its handles then). Other keys get the whole `fc.update()`.
+    The frames array a call is given is kept, with its keys' frames, for the next calls that give the
+    very same array (a bake's channels share one): it must not change in between.
     """
 
     def __init__(self, bag):

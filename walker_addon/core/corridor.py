@@ -96,10 +96,10 @@ class Corridor:
         return cells.view(np.int32).ravel()
 
     def near(self, lo, span, margin):
-        """(F,) a mask of the faces whose cell ranges (`ranges`: from their first cells `lo`, of at most
-        `span` cells), widened by `margin` cells, meet a marked cell, and of some a little farther: those
-        whose first cell lies from `margin` cells past a marked one to `margin` and `span` before it (a
-        lookup a face, where testing its whole range takes four)."""
+        """(F,) a mask of the faces whose cell ranges (`ranges`: from their first cells `lo`, reaching at
+        most `span` cells past them), widened by `margin` cells, meet a marked cell, and of some a little
+        farther: those whose first cell lies from `margin` cells past a marked one to `margin` and `span`
+        before it (a lookup a face, where testing its whole range takes four)."""
         grid = _dilated(np.pad(self.marked, 1), margin, margin + span)
         at = lo[0] + 1  # the flat index of each face's first cell, worked out in place: a large terrain's
         at *= grid.shape[1]  # faces are millions

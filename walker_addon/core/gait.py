@@ -161,6 +161,9 @@ def _percentile(values, q):
     if np.isnan(v[-1]):
         return np.nan
     at = (len(v) - 1) * (q / 100)
-    i = int(at)
-    a, b, t = v[i], v[min(i + 1, len(v) - 1)], at - i
+    if at >= len(v) - 1:  # at the last value numpy takes index -1, an interpolation weight past 1
+        a = b = v[-1]
+        t = at + 1
+    else:
+        a, b, t = v[int(at)], v[int(at) + 1], at - int(at)
     return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t

@@ -280,31 +280,36 @@ def check_keys(action, role, curves):
     the first channel with one, and in it its keys before its handles. Checked over all the channels
     at once (a check for each of a rig's hundreds of channels cost more than reading them). Returns
     {key: its keys' (frame, value) pairs, flat float32}, for key_span and CurveSampler to read no more."""
-    fcurves = list(curves.values())
-    sizes = np.array([2 * len(fc.keyframe_points) for fc in fcurves])
+    fcurves, got = list(curves.values()), {prop: key_values(curves, prop) for prop in KEY_PARTS}
+    sizes = np.array([len(co) for co in got["co"].values()])
     starts = np.cumsum(sizes) - sizes
-    got, bad = {}, {}
-    for prop in KEY_PARTS:
-        got[prop] = np.empty(sizes.sum(), dtype=np.float32)
-        for fc, at, n in zip(fcurves, starts, sizes):
-            fc.keyframe_points.foreach_get(prop, got[prop][at : at + n])
-        bad[prop] = ~(np.abs(got[prop]) <= MAX_TRANSFORM)  # NaN compares false
+    flat = {prop: np.concatenate([np.zeros(0, dtype=np.float32), *got[prop].values()]) for prop in KEY_PARTS}
+    bad = {prop: ~(np.abs(flat[prop]) <= MAX_TRANSFORM) for prop in KEY_PARTS}  # NaN compares false
     anywhere = np.logical_or.reduce(list(bad.values()))
     if not anywhere.any():
-        return {k: got["co"][at : at + n] for k, at, n in zip(curves, starts, sizes)}
+        return got["co"]
     c = int(np.searchsorted(starts, np.argmax(anywhere), side="right")) - 1  # the first channel with one
     span = slice(starts[c], starts[c] + sizes[c])
     prop = next(p for p in KEY_PARTS if bad[p][span].any())  # in it, its keys before its handles
     at = starts[c] + int(np.argmax(bad[prop][span]))
     fc = fcurves[c]
     raise WalkerError(
-        f"Action '{action.name}' ({role} walk) has a {KEY_PARTS[prop]} of {got[prop][at]:g} at frame "
-        f"{got['co'][at // 2 * 2]:g} in {fc.data_path}[{fc.array_index}]; Walker takes "  # (x, y) pairs
+        f"Action '{action.name}' ({role} walk) has a {KEY_PARTS[prop]} of {flat[prop][at]:g} at frame "
+        f"{flat['co'][at // 2 * 2]:g} in {fc.data_path}[{fc.array_index}]; Walker takes "  # (x, y) pairs
         f"keys and handles within ±{MAX_TRANSFORM:g}: fix or delete that key"
     )
 
 
 KEY_PARTS = {"co": "key", "handle_left": "key's left handle", "handle_right": "key's right handle"}
+
+
+def key_values(curves, prop="co"):
+    """{key: its F-curve's keys' `prop` (KEY_PARTS), (x, y) pairs flat, float32}, each read in bulk."""
+    out = {}
+    for k, fc in curves.items():
+        out[k] = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+        fc.keyframe_points.foreach_get(prop, out[k])
+    return out
 
 
 def key_span(curves, keys=None):
@@ -313,10 +318,7 @@ def key_span(curves, keys=None):
     held = [k for k, fc in curves.items() if not any(m.type == "CYCLES" and not m.mute for m in fc.modifiers)]
     if not held:
         return None
-    if keys is None:
-        return min(curves[k].keyframe_points[0].co.x for k in held), max(
-            curves[k].keyframe_points[-1].co.x for k in held
-        )
+    keys = key_values(curves) if keys is None else keys
     return float(min(keys[k][0] for k in held)), float(max(keys[k][-2] for k in held))
 
 
@@ -367,14 +369,10 @@ class CurveSampler:
     def __init__(self, curves, keys=None):
         """`keys`: check_keys's, if at hand."""
         self.curves, by_frames = curves, {}
+        keys = key_values(curves) if keys is None else keys
         for k, fc in curves.items():
-            if len(fc.modifiers):
-                continue
-            co = None if keys is None else keys[k]
-            if co is None:
-                co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
-                fc.keyframe_points.foreach_get("co", co)
-            if len(co) == 0:
+            co = keys[k]
+            if len(co) == 0 or len(fc.modifiers):
                 continue
             group = by_frames.setdefault(co[0::2].tobytes(), (co[0::2], [], []))
             group[1].append(k)
@@ -510,13 +508,7 @@ def _submesh(faces, ngons, chosen):
     ids, local = np.flatnonzero(used), np.empty(len(used), dtype=np.int32)
     local[ids] = np.arange(len(ids), dtype=np.int32)  # each kept vertex's index among them
     shading = normals.reshape(-1, 3)[taken].ravel() if domain == "CORNER" else normals
-    sub = (
-        pos.reshape(-1, 3).take(ids, axis=0).ravel(),
-        local[verts],
-        begin,
-        domain,
-        shading,
-    )  # rows by take: thrice [ids]'s speed
+    sub = (pos.reshape(-1, 3).take(ids, axis=0).ravel(), local[verts], begin, domain, shading)
     if ngons is None:
         return sub, None, ids
     loops, face = ngons

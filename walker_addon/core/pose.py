@@ -65,8 +65,8 @@ class Layout:
         """{(bone, prop, index): (its column, the columns it counts as keyed)} for every component."""
         out = {}
         for (bone, prop), sl in self.slices.items():
+            whole = prop in ("rotation_quaternion", "rotation_axis_angle")
             for i in range(sl.stop - sl.start):
-                whole = prop in ("rotation_quaternion", "rotation_axis_angle")
                 out[(bone, prop, i)] = sl.start + i, np.arange(sl.start, sl.stop) if whole else [sl.start + i]
         return out
 

@@ -25,7 +25,6 @@ _own = {}  # armature session_uid -> its own transform and pose from before live
 _busy = []  # non-empty while Walker poses or plans: frame_set inside a plan re-enters the handlers
 _early = set()  # session_uid of the rigs on_frame_pre posed for the frame being evaluated
 _framed = []  # the live rigs on_frame_pre found for that frame, which on_frame_change takes over
-# What live preview writes: put back as the rig had them when it goes off.
 
 
 def live_rigs(scene):

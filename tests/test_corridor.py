@@ -424,16 +424,30 @@ def test_faces_overlap_the_cells_their_ranges_hold():
         assert np.array_equal(test(cells), want)
 
 
-def test_faces_near_the_corridor_are_those_a_marked_cell_lies_by():
-    """Corridor.near (one lookup a face, in a grid dilated by the margin and the largest range) against
-    every cell of each face's window: from `margin` cells before its first cell to `margin` and `span`
-    past it, off the grid's edges too."""
+@pytest.mark.parametrize("size", [3, 4, None])
+def test_faces_near_the_corridor_are_those_a_marked_cell_lies_by(size):
+    """Corridor.near (one lookup a face, in a grid dilated by the largest face's range and a cell, a
+    block of faces at a time) against every cell of each face's window: from that margin before its
+    first cell to the margin and the largest range past it. Faces off the grid's edges too, more than
+    a block holds, the largest of them in the last block."""
+    from walker_addon.core import corridor as C
+
     corridor, rng = _winding_corridor(), np.random.default_rng(8)
-    shape = np.array(corridor.marked.shape)
-    lo = np.stack([rng.integers(-1, n + 1, 20000) for n in shape]).astype(np.int32)
+    sizes = rng.integers(3, 6, C.FACES + 999) if size is None else np.full(C.FACES + 999, size)
+    grid_lo = corridor.origin - 3 * corridor.cell
+    grid_hi = corridor.origin + (np.array(corridor.marked.shape) + 3) * corridor.cell
+    centres = np.repeat(rng.uniform(grid_lo, grid_hi, (len(sizes), 2)), sizes, axis=0)
+    xy = centres + rng.uniform(-1.2, 1.2, centres.shape) * corridor.cell
+    xy[-2:] = centres[-2:] + np.array([[3.2], [-3.2]]) * corridor.cell  # the last face the largest
+    xy = xy.T.astype(np.float32)
+    corners = np.arange(xy.shape[1], dtype=np.int32)  # each face its own vertices
+    starts = (np.cumsum(sizes) - sizes).astype(np.int32)
+    got = corridor.near(xy, corners, starts)
+    lo, hi = corridor.ranges(xy, corners, starts)
+    span = int((hi - lo).max())
+    margin = span + 1
+    assert span == int((hi - lo)[:, -1].max()) >= 6  # the last face's range is the largest
     padded = np.pad(corridor.marked, 1)  # the rows past the edges hold nothing
-    for span, margin in ((0, 1), (2, 3), (5, 1)):
-        got = corridor.near(lo, span, margin)
-        window = [(np.maximum(a + 1 - margin, 0), a + 2 + margin + span) for a in (lo[0], lo[1])]
-        want = [padded[a0:a1, b0:b1].any() for a0, a1, b0, b1 in zip(*window[0], *window[1])]
-        assert np.array_equal(got, want)
+    window = [(np.maximum(a + 1 - margin, 0), a + 2 + margin + span) for a in (lo[0], lo[1])]
+    want = [padded[a0:a1, b0:b1].any() for a0, a1, b0, b1 in zip(*window[0], *window[1])]
+    assert np.array_equal(got, want) and 0.05 < got.mean() < 0.95

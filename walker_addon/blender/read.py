@@ -473,10 +473,7 @@ def _corridor_ground(name, faces, ngons, m, corridor, span):
     pos, corners, starts = faces[:3]
     xy = m[:2, :3] @ pos.reshape(-1, 3).T + m[:2, 3:]  # a row per axis: far faster to make and to read
     check_finite(name, xy)
-    lo, hi = corridor.ranges(xy, corners, starts)
-    largest = int((hi - lo).max(initial=0))  # the largest face's range, in cells
-    near = corridor.near(lo, largest, largest + 1)
-    sub, sub_ngons, ids = _submesh(faces, ngons, near)
+    sub, sub_ngons, ids = _submesh(faces, ngons, corridor.near(xy, corners, starts))
     xy = xy[:, ids]
     lo, hi = corridor.ranges(xy, sub[1], sub[2], HAIR * (1.0 + float(np.abs(xy).max(initial=0.0))))
     verts, inverse = _world(sub[0].reshape(-1, 3), m), np.linalg.inv(m[:3, :3])
@@ -548,8 +545,8 @@ def _mesh_fingerprint(me):
         (me.loops, "vertex_index"),
         np.empty(len(me.loops), dtype=np.int32),
     )
-    starts = _face_starts(me)
-    ngons = (np.diff(np.r_[starts, len(corners)]) > 4).any()  # Newell's normal of an ngon is Blender's to give
+    starts, most = _face_starts(me)
+    ngons = most > 4  # Newell's normal of an ngon is Blender's to give
     custom = "custom_normal" in me.attributes  # normals set, not worked out from the positions
     domain = "CORNER" if ngons or custom else me.normals_domain
     normals = np.empty(len(me.corner_normals) * 3 if domain == "CORNER" else 0, dtype=np.float32)
@@ -559,26 +556,27 @@ def _mesh_fingerprint(me):
 
 
 def _face_starts(me):
-    """(F,) int32 index of each face's first corner, from the face of each of Blender's loop triangles
-    (a face of n corners has n - 2): read whole, where face starts are handed over one by one (0.13 s
-    on 2,000,000 faces)."""
+    """((F,) int32 index of each face's first corner, the most corners a face has), from the face of
+    each of Blender's loop triangles (a face of n corners has n - 2): read whole, where face starts
+    are handed over one by one (0.13 s on 2,000,000 faces)."""
     face = np.empty(len(me.loop_triangle_polygons), dtype=np.int32)
     me.loop_triangle_polygons.foreach_get("value", face)
     order = np.arange(len(me.polygons), dtype=np.int32)
     if len(face) == len(order):  # every face has a triangle: all are triangles
-        return order * 3
+        return order * 3, 3
     if len(face) == 2 * len(order) and np.array_equal(face[::2], order) and np.array_equal(face[1::2], order):
-        return order * 4  # two triangles a face: all are quads
+        return order * 4, 4  # two triangles a face: all are quads
+    sizes = np.bincount(face, minlength=len(order)) + 2
     starts = np.zeros(len(order), dtype=np.int32)
-    np.cumsum(np.bincount(face, minlength=len(starts))[:-1] + 2, out=starts[1:])
-    return starts
+    np.cumsum(sizes[:-1], out=starts[1:])
+    return starts, int(sizes.max())
 
 
 def _ngon_triangles(me, faces):
     """(loops (T, 3), face (T,)) of the triangles Blender splits faces of five corners or more into;
     None when the mesh has none (its triangles and quads are split in numpy, _triangles)."""
-    _, corners, starts, _, _ = faces
-    if not (np.diff(np.r_[starts, len(corners)]) > 4).any():
+    _, corners, starts, domain, _ = faces
+    if domain != "CORNER" or not (np.diff(np.r_[starts, len(corners)]) > 4).any():  # ngons shade by corner
         return None
     me.calc_loop_triangles()
     loops = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)

@@ -56,34 +56,59 @@ class Corridor:
         """(lo, hi), each (2, F) int32: the first and last cell along each axis of the XY bounds, widened
         by `eps`, of each face (its corners' vertex indices `corners`, face f's from starts[f]) of
         vertices `xy` ((2, N): a row per axis); cells off the grid count as the row just past its edge."""
+        lo, hi = (np.empty((2, len(starts)), dtype=np.int32) for _ in range(2))
+        for at, low, high in self._blocks(xy, corners, starts, eps):
+            lo[:, at], hi[:, at] = low.T, high.T
+        return lo, hi
+
+    def near(self, xy, corners, starts):
+        """(F,) a mask of the faces (as `ranges` takes them) whose cell ranges, widened by the largest
+        face's range and a cell, meet a marked cell, and of some a little farther: those whose first
+        cell lies from that margin past a marked one to the margin and the largest range before it (a
+        lookup a face, where testing its whole range takes four). The faces' first cells are kept as
+        flat indices a block at a time, without `ranges`'s (2, F) arrays: a large terrain's faces are
+        millions."""
+        w = self.marked.shape[1] + 2  # the grid padded by a row past its edges, which faces off it stand on
+        first, largest = np.empty(len(starts), dtype=np.int32), 0
+        for at, low, high in self._blocks(xy, corners, starts):
+            largest = max(largest, int(np.subtract(high, low, out=high).max(initial=0)))
+            flat = first[at]  # in place: no temporaries the size of the faces
+            flat[:] = low[:, 0]
+            flat *= w
+            flat += low[:, 1]
+            flat += w + 1
+        return _dilated(np.pad(self.marked, 1), largest + 1, 2 * largest + 1).ravel().take(first)
+
+    def _blocks(self, xy, corners, starts, eps=0.0):
+        """(faces, lo, hi) a block of faces at a time: `ranges`'s first and last cells of the faces of
+        slice `faces`, each (n, 2) int16."""
         size = len(corners) // max(len(starts), 1)
         same = (
             len(starts)
             and len(corners) == size * len(starts)
-            and np.array_equal(starts, np.arange(0, len(corners), size))
+            and np.array_equal(starts, np.arange(0, len(corners), size, dtype=starts.dtype))
         )
-
         low_cells = self._cells_of(xy, -eps)
         high_cells = low_cells if eps == 0 else self._cells_of(xy, eps)
         if not same:
             low = np.minimum.reduceat(_pairs(low_cells[corners]), starts)
             high = np.maximum.reduceat(_pairs(high_cells[corners]), starts)
-            return low.T.astype(np.int32), high.T.astype(np.int32)
+            yield slice(None), low, high
+            return
         # Faces of one size (a grid's quads, a scan's triangles): a corner at a time, FACES faces at a
         # time, whose gathers stay in the processor's cache: a third faster on a large terrain.
         by_corner = corners.reshape(-1, size)
-        low, high = np.empty((len(by_corner), 2), dtype=np.int16), np.empty((len(by_corner), 2), dtype=np.int16)
         for start in range(0, len(by_corner), FACES):
-            part, lo, hi = (x[start : start + FACES] for x in (by_corner, low, high))
+            part = by_corner[start : start + FACES]
             for k in range(size):
                 below = _pairs(low_cells.take(part[:, k]))
                 above = below if eps == 0 else _pairs(high_cells.take(part[:, k]))
                 if k == 0:
-                    lo[:], hi[:] = below, above
+                    lo, hi = below, above.copy() if eps == 0 else above
                 else:
                     np.minimum(lo, below, out=lo)
                     np.maximum(hi, above, out=hi)
-        return low.T.astype(np.int32), high.T.astype(np.int32)
+            yield slice(start, start + FACES), lo, hi
 
     def _cells_of(self, xy, shift):
         """(N,) int32: the cell of each point + `shift` as two int16 (x, y), clipped to one row past the
@@ -94,18 +119,6 @@ class Corridor:
             np.floor(np.divide(at, self.cell, out=at), out=at)
             cells[:, k] = np.clip(at, -1, self.marked.shape[k], out=at)
         return cells.view(np.int32).ravel()
-
-    def near(self, lo, span, margin):
-        """(F,) a mask of the faces whose cell ranges (`ranges`: from their first cells `lo`, reaching at
-        most `span` cells past them), widened by `margin` cells, meet a marked cell, and of some a little
-        farther: those whose first cell lies from `margin` cells past a marked one to `margin` and `span`
-        before it (a lookup a face, where testing its whole range takes four)."""
-        grid = _dilated(np.pad(self.marked, 1), margin, margin + span)
-        at = lo[0] + 1  # the flat index of each face's first cell, worked out in place: a large terrain's
-        at *= grid.shape[1]  # faces are millions
-        at += lo[1]
-        at += 1
-        return grid.ravel()[at]
 
     def overlapping(self, lo, hi):
         """A test of faces by their cell ranges (`ranges`: within a row past the grid's edges): given a

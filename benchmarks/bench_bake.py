@@ -362,20 +362,20 @@ def _cold_process(mode, frames, bones, tris, rows_file):
     return tuple(json.loads(done.stdout.strip().splitlines()[-1]))
 
 
-def cold_rows(frames, bones, sizes, repeat, rows_file):
+def cold_rows(frames, bones, sizes, repeat, rows_dir):
     """Per terrain size, the fastest of `repeat` fresh processes for each of Walker paper, Walker full and
-    nla.bake (the paper bake's rows first: nla.bake keys them): {triangles, frames, paper, full, nla
-    seconds, paper_mb, full_mb, nla_mb}."""
-    out = []
-    for tris in sizes:
-        row = {}
-        for mode in ("paper", "full", "nla"):
-            for _ in range(repeat):
+    nla.bake (the paper bake's rows first, in a file of `rows_dir`'s: nla.bake keys them): {triangles,
+    frames, paper, full, nla seconds, paper_mb, full_mb, nla_mb}. Each round bakes every size in every
+    mode once, so the sizes compared meet the shared machine alike, whatever its load does meanwhile."""
+    rows = {tris: {} for tris in sizes}
+    for _ in range(repeat):
+        for tris, row in rows.items():
+            rows_file = os.path.join(rows_dir, f"rows_{tris}.json")
+            for mode in ("paper", "full", "nla"):
                 _, row["triangles"], row["frames"], seconds, rise = _cold_process(mode, frames, bones, tris, rows_file)
                 if seconds < row.get(mode, math.inf):
                     row[mode], row[mode + "_mb"] = seconds, rise
-        out.append(row)
-    return out
+    return list(rows.values())
 
 
 def main(
@@ -441,7 +441,7 @@ def main(
     cold = None
     if not quick and cold_tris:
         with tempfile.TemporaryDirectory() as tmp:
-            cold = cold_rows(cold_frames, bones, cold_tris, repeat, os.path.join(tmp, "rows.json"))
+            cold = cold_rows(cold_frames, bones, cold_tris, repeat, tmp)
     out("")
     out(table(rows, memory))
     if cold:

@@ -155,7 +155,7 @@ def test_benchmark_memory_run_counts_the_keys_it_made(bench_bake):
 def test_benchmark_cold_rows_are_first_bakes_in_fresh_processes(bench_bake, tmp_path):
     """The cold rows: Walker paper, Walker full and nla.bake, each in a process of its own over the
     frames asked (nla.bake over the paper bake's frames); the table's ratios are their times'."""
-    rows = bench_bake.cold_rows(300, 60, [20000, 30000], 1, str(tmp_path / "rows.json"))
+    rows = bench_bake.cold_rows(300, 60, [20000, 30000], 1, str(tmp_path))
     assert [r["triangles"] for r in rows] == [20000, 2 * 122 * 122] and {r["frames"] for r in rows} == {300}
     for r in rows:
         assert all(r[m] > 0 and r[m + "_mb"] >= 0 for m in ("paper", "full", "nla")), r

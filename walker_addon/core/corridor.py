@@ -2,12 +2,15 @@
 faces of a mesh overlap."""
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of counts)
 GRID_SIDE = 32_000  # the most cells along a side of a corridor's grid: a cell index is an int16
 FACES = 65536  # faces Corridor.ranges bounds at a time
+THREADS = min(4, os.cpu_count() or 1)  # threads a terrain's faces are bounded on
 CELLS_ACROSS = 8  # cells across a corridor's half width: finer hugs the route closer, with fewer triangles
 
 
@@ -57,8 +60,11 @@ class Corridor:
         by `eps`, of each face (its corners' vertex indices `corners`, face f's from starts[f]) of
         vertices `xy` ((2, N): a row per axis); cells off the grid count as the row just past its edge."""
         lo, hi = (np.empty((2, len(starts)), dtype=np.int32) for _ in range(2))
-        for at, low, high in self._blocks(xy, corners, starts, eps):
+
+        def keep(at, low, high):
             lo[:, at], hi[:, at] = low.T, high.T
+
+        self._blocks(xy, corners, starts, eps, keep)
         return lo, hi
 
     def near(self, xy, corners, starts):
@@ -69,55 +75,65 @@ class Corridor:
         flat indices a block at a time, without `ranges`'s (2, F) arrays: a large terrain's faces are
         millions."""
         w = self.marked.shape[1] + 2  # the grid padded by a row past its edges, which faces off it stand on
-        first, largest = np.empty(len(starts), dtype=np.int32), 0
-        for at, low, high in self._blocks(xy, corners, starts):
-            largest = max(largest, int(np.subtract(high, low, out=high).max(initial=0)))
-            flat = first[at]  # in place: no temporaries the size of the faces
+        first = np.empty(len(starts), dtype=np.int32)
+
+        def keep(at, low, high):  # the block's first cells, in place; its largest range
+            flat = first[at]
             flat[:] = low[:, 0]
             flat *= w
             flat += low[:, 1]
             flat += w + 1
+            return int(np.subtract(high, low, out=high).max(initial=0))
+
+        largest = max(self._blocks(xy, corners, starts, 0.0, keep), default=0)
         return _dilated(np.pad(self.marked, 1), largest + 1, 2 * largest + 1).ravel().take(first)
 
-    def _blocks(self, xy, corners, starts, eps=0.0):
-        """(faces, lo, hi) a block of faces at a time: `ranges`'s first and last cells of the faces of
-        slice `faces`, each (n, 2) int16."""
+    def _blocks(self, xy, corners, starts, eps, keep):
+        """[keep(faces, lo, hi)] for each block of faces: `ranges`'s first and last cells of the faces of
+        slice `faces`, each (n, 2) int16. The blocks go on threads, two or more at once: numpy lets go
+        of Python's lock as it works through an array."""
         size = len(corners) // max(len(starts), 1)
         same = (
             len(starts)
             and len(corners) == size * len(starts)
             and np.array_equal(starts, np.arange(0, len(corners), size, dtype=starts.dtype))
         )
-        low_cells = self._cells_of(xy, -eps)
-        high_cells = low_cells if eps == 0 else self._cells_of(xy, eps)
-        if not same:
-            low = np.minimum.reduceat(_pairs(low_cells[corners]), starts)
-            high = np.maximum.reduceat(_pairs(high_cells[corners]), starts)
-            yield slice(None), low, high
-            return
-        # Faces of one size (a grid's quads, a scan's triangles): a corner at a time, FACES faces at a
-        # time, whose gathers stay in the processor's cache: a third faster on a large terrain.
-        by_corner = corners.reshape(-1, size)
-        for start in range(0, len(by_corner), FACES):
-            part = by_corner[start : start + FACES]
-            for k in range(size):
-                below = _pairs(low_cells.take(part[:, k]))
-                above = below if eps == 0 else _pairs(high_cells.take(part[:, k]))
-                if k == 0:
-                    lo, hi = below, above.copy() if eps == 0 else above
-                else:
-                    np.minimum(lo, below, out=lo)
-                    np.maximum(hi, above, out=hi)
-            yield slice(start, start + FACES), lo, hi
+        with ThreadPoolExecutor(THREADS) as pool:
+            low_cells = self._cells_of(xy, -eps, pool.map)
+            high_cells = low_cells if eps == 0 else self._cells_of(xy, eps, pool.map)
+            if not same:
+                low = np.minimum.reduceat(_pairs(low_cells[corners]), starts)
+                high = np.maximum.reduceat(_pairs(high_cells[corners]), starts)
+                return [keep(slice(None), low, high)]
+            # Faces of one size (a grid's quads, a scan's triangles): a corner at a time, FACES faces at
+            # a time, whose gathers stay in the processor's cache: a third faster on a large terrain.
+            by_corner = corners.reshape(-1, size)
 
-    def _cells_of(self, xy, shift):
+            def block(start):
+                part = by_corner[start : start + FACES]
+                for k in range(size):
+                    below = _pairs(low_cells.take(part[:, k]))
+                    above = below if eps == 0 else _pairs(high_cells.take(part[:, k]))
+                    if k == 0:
+                        lo, hi = below, above.copy() if eps == 0 else above
+                    else:
+                        np.minimum(lo, below, out=lo)
+                        np.maximum(hi, above, out=hi)
+                return keep(slice(start, start + FACES), lo, hi)
+
+            return list(pool.map(block, range(0, len(by_corner), FACES)))
+
+    def _cells_of(self, xy, shift, each=map):
         """(N,) int32: the cell of each point + `shift` as two int16 (x, y), clipped to one row past the
-        grid's edges: one gather takes both axes."""
+        grid's edges: one gather takes both axes. `each`: a map to work the axes out with."""
         cells = np.empty((xy.shape[1], 2), dtype=np.int16)
-        for k in range(2):
+
+        def axis(k):
             at = np.subtract(xy[k], self.origin[k] - shift)  # in place from here: no temporaries
             np.floor(np.divide(at, self.cell, out=at), out=at)
             cells[:, k] = np.clip(at, -1, self.marked.shape[k], out=at)
+
+        list(each(axis, range(2)))
         return cells.view(np.int32).ravel()
 
     def overlapping(self, lo, hi):

@@ -424,12 +424,13 @@ def test_faces_overlap_the_cells_their_ranges_hold():
         assert np.array_equal(test(cells), want)
 
 
+@pytest.mark.parametrize("axis", [0, 1])
 @pytest.mark.parametrize("size", [3, 4, None])
-def test_faces_near_the_corridor_are_those_a_marked_cell_lies_by(size):
+def test_faces_near_the_corridor_are_those_a_marked_cell_lies_by(size, axis):
     """Corridor.near (one lookup a face, in a grid dilated by the largest face's range and a cell, a
     block of faces at a time) against every cell of each face's window: from that margin before its
     first cell to the margin and the largest range past it. Faces off the grid's edges too, more than
-    a block holds, the largest of them in the last block."""
+    a block holds, the largest of them in the last block and along one axis."""
     from walker_addon.core import corridor as C
 
     corridor, rng = _winding_corridor(), np.random.default_rng(8)
@@ -438,7 +439,9 @@ def test_faces_near_the_corridor_are_those_a_marked_cell_lies_by(size):
     grid_hi = corridor.origin + (np.array(corridor.marked.shape) + 3) * corridor.cell
     centres = np.repeat(rng.uniform(grid_lo, grid_hi, (len(sizes), 2)), sizes, axis=0)
     xy = centres + rng.uniform(-1.2, 1.2, centres.shape) * corridor.cell
-    xy[-2:] = centres[-2:] + np.array([[3.2], [-3.2]]) * corridor.cell  # the last face the largest
+    stretch = np.zeros((2, 2))
+    stretch[:, axis] = 3.2, -3.2
+    xy[-2:] = centres[-2:] + stretch * corridor.cell  # the last face the largest, along `axis`
     xy = xy.T.astype(np.float32)
     corners = np.arange(xy.shape[1], dtype=np.int32)  # each face its own vertices
     starts = (np.cumsum(sizes) - sizes).astype(np.int32)
@@ -446,8 +449,27 @@ def test_faces_near_the_corridor_are_those_a_marked_cell_lies_by(size):
     lo, hi = corridor.ranges(xy, corners, starts)
     span = int((hi - lo).max())
     margin = span + 1
-    assert span == int((hi - lo)[:, -1].max()) >= 6  # the last face's range is the largest
+    assert span == int((hi - lo)[axis, -1]) >= 6  # the last face's range is the largest
     padded = np.pad(corridor.marked, 1)  # the rows past the edges hold nothing
     window = [(np.maximum(a + 1 - margin, 0), a + 2 + margin + span) for a in (lo[0], lo[1])]
     want = [padded[a0:a1, b0:b1].any() for a0, a1, b0, b1 in zip(*window[0], *window[1])]
     assert np.array_equal(got, want) and 0.05 < got.mean() < 0.95
+
+
+def test_a_face_larger_than_a_long_corridor_is_near_it_in_little_memory():
+    """One quad under a 2 km path: near's dilation by the largest face's range, some 11,000 cells, reaches
+    no farther than the grid's sides (its summed-area table took 5 GB)."""
+    import tracemalloc
+
+    from walker_addon.core.corridor import Corridor
+    from walker_addon.core.path import Route
+
+    corridor = Corridor(Route(np.array([[0.0, 0.0], [2000.0, 0.0]]), smooth=False), 1.5)
+    xy = np.array([[-10, 2010, 2010, -10], [-10, -10, 10, 10]], dtype=np.float32)
+    tracemalloc.start()
+    try:
+        near = corridor.near(xy, np.arange(4, dtype=np.int32), np.zeros(1, dtype=np.int32))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert max(corridor.marked.shape) > 10000 and near.tolist() == [True] and peak < 50e6

@@ -9,8 +9,8 @@ import numpy as np
 
 CORRIDOR_CELLS = 4_000_000  # the most cells a corridor's grid takes (16 MB of counts)
 GRID_SIDE = 32_000  # the most cells along a side of a corridor's grid: a cell index is an int16
-FACES = 65536  # faces Corridor.ranges bounds at a time
-THREADS = min(4, os.cpu_count() or 1)  # threads a terrain's faces are bounded on
+FACES = 65536  # faces Corridor._blocks bounds at a time
+THREADS = min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 CELLS_ACROSS = 8  # cells across a corridor's half width: finer hugs the route closer, with fewer triangles
 
 
@@ -85,13 +85,13 @@ class Corridor:
             flat += w + 1
             return int(np.subtract(high, low, out=high).max(initial=0))
 
-        largest = max(self._blocks(xy, corners, starts, 0.0, keep), default=0)
+        largest = max(self._blocks(xy, corners, starts, 0.0, keep))
         return _dilated(np.pad(self.marked, 1), largest + 1, 2 * largest + 1).ravel().take(first)
 
     def _blocks(self, xy, corners, starts, eps, keep):
         """[keep(faces, lo, hi)] for each block of faces: `ranges`'s first and last cells of the faces of
-        slice `faces`, each (n, 2) int16. The blocks go on threads, two or more at once: numpy lets go
-        of Python's lock as it works through an array."""
+        slice `faces`, each (n, 2) int16. Faces of one size go FACES at a time, on up to THREADS threads
+        (numpy lets go of Python's lock as it works through an array); faces of mixed sizes in one block."""
         size = len(corners) // max(len(starts), 1)
         same = (
             len(starts)
@@ -183,8 +183,10 @@ def _pairs(cells):
 def _dilated(cells, below, above):
     """A bool grid: whether any True cell of `cells` lies from `below` cells before each cell to `above`
     after it, along both axes."""
-    n, m, k = *cells.shape, below + above + 1
-    table = np.zeros((n + k, m + k), dtype=np.int32)  # a summed-area table of cells padded by the window
-    table[below + 1 : below + 1 + n, below + 1 : below + 1 + m] = cells
+    n, m = cells.shape
+    b0, b1 = min(below, n), min(below, m)  # a window reaching past the grid's side reaches no farther
+    k0, k1 = b0 + min(above, n) + 1, b1 + min(above, m) + 1
+    table = np.zeros((n + k0, m + k1), dtype=np.int32)  # a summed-area table of cells padded by the window
+    table[b0 + 1 : b0 + 1 + n, b1 + 1 : b1 + 1 + m] = cells
     table = table.cumsum(0).cumsum(1)
-    return (table[k:, k:] - table[:n, k:] - table[k:, :m] + table[:n, :m]) > 0
+    return (table[k0:, k1:] - table[:n, k1:] - table[k0:, :m] + table[:n, :m]) > 0

@@ -12,7 +12,8 @@ three times (--repeat) and the fastest kept, Walker's and Blender's alike. Then 
 bake and a 100k-frame full bake measure peak memory above the loaded scene. Then the cold rows: over
 terrains of 50,000, 500,000 and 4,000,000 triangles (--cold-tris) at 4,000 frames, each bake the first in
 a fresh process (Walker paper and full as their reports' bake_seconds, and nla.bake), with the rise of
-the peak resident size over it.
+the peak resident size over it. --triangles splits every quad of the terrain in two: a terrain of
+triangles alone, as a scan is, with the same triangles' count.
 
 Memory: `tracemalloc` for Python allocations (numpy's included: Walker's own working memory) and the
 rise of the process's peak resident size over the bake (on Linux the peak is reset to the loaded scene
@@ -53,6 +54,7 @@ CONTACTS = {
 }
 FPS = 25
 SPEED = 1.4  # m/s, about the flat walk's: the path length needed for a number of frames
+TRIANGLES = "WALKER_BENCH_TRIANGLES"  # set: the terrain is of triangles alone (--triangles), in every process
 
 
 # ------------------------------------------------------------------------------------------ scene
@@ -117,12 +119,13 @@ def build_rig(scene, bones):
 
 
 def build_terrain(scene, quads, size):
-    """A `quads` x `quads` grid of `size` metres, smooth hills up to about 20 degrees."""
+    """A `quads` x `quads` grid of `size` metres, smooth hills up to about 20 degrees; each quad two
+    triangles where the TRIANGLES variable is set (--triangles)."""
     c = np.linspace(-size / 2, size / 2, quads + 1)
     x, y = np.meshgrid(c, c)
     k = 2 * math.pi / 60.0
     z = 3.0 * np.sin(k * x) * np.cos(0.8 * k * y) + 1.5 * np.sin(0.45 * k * (x + y) + 1.0)
-    return demo.height_field(scene, "Terrain", c, z)
+    return demo.height_field(scene, "Terrain", c, z, triangles=bool(os.environ.get(TRIANGLES)))
 
 
 def build_path(scene, length, size):
@@ -512,10 +515,13 @@ if __name__ == "__main__":
     ap.add_argument("--repeat", type=int, default=3, help="times each bake is timed; the fastest is kept")
     ap.add_argument("--cold-frames", type=int, default=4000, help="frames of the cold bakes")
     ap.add_argument("--cold-tris", type=int, nargs="*", default=[50_000, 500_000, 4_000_000], help="none: no cold rows")
+    ap.add_argument("--triangles", action="store_true", help="a terrain of triangles alone, as a scan's")
     ap.add_argument("--memory-run", choices=("paper", "full"), help=argparse.SUPPRESS)  # one memory run, as JSON
     ap.add_argument("--cold-run", choices=("paper", "full", "nla"), help=argparse.SUPPRESS)  # one cold run, as JSON
     ap.add_argument("--rows-file", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.triangles:
+        os.environ[TRIANGLES] = "1"  # the fresh processes of the memory and cold rows build the same terrain
     if a.cold_run:
         print(json.dumps(cold_run(a.cold_run, a.frames[0], a.bones, a.tris, a.rows_file)))
     elif a.memory_run:

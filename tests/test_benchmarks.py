@@ -178,6 +178,19 @@ def test_benchmark_cold_rows_are_first_bakes_in_fresh_processes(bench_bake, tmp_
     )
 
 
+def test_the_benchmark_terrain_of_triangles_is_its_quads_split_in_two(bench_bake, monkeypatch):
+    """--triangles (through the variable its fresh processes inherit): the same vertices, each quad two
+    triangles along its 0-2 diagonal, the same triangles' count; without it, quads."""
+    quads = bench_bake.build_terrain(bpy.context.scene, 20, 100.0).data
+    monkeypatch.setenv(bench_bake.TRIANGLES, "1")
+    tris = bench_bake.build_terrain(bpy.context.scene, 20, 100.0).data
+    sizes = [{p.loop_total for p in me.polygons} for me in (quads, tris)]
+    assert sizes == [{4}, {3}] and len(tris.polygons) == 2 * len(quads.polygons) == 800
+    assert [v.co[:] for v in tris.vertices] == [v.co[:] for v in quads.vertices]
+    q, t = quads.polygons[21].vertices[:], tris.polygons[42].vertices[:] + tris.polygons[43].vertices[:]
+    assert t == (q[0], q[1], q[2], q[0], q[2], q[3])
+
+
 def test_the_live_benchmark_runs_and_its_ratios_are_its_own_times(clean_bpy, capsys):
     """benchmarks/bench_live.py on a few frames, once: it runs, prints its table, and each ratio is
     the two times it names (no timing is judged here)."""

@@ -224,23 +224,26 @@ def terrain_height_at(x, y):
     return h * scale
 
 
-def height_field(scene, name, coords, z):
-    """A mesh object of quads over the square grid coords x coords, z[j, i] at (coords[i], coords[j]),
-    written in bulk."""
+def height_field(scene, name, coords, z, triangles=False):
+    """A mesh object of quads (or of triangles, a quad's two along its 0-2 diagonal, as a scan's) over
+    the square grid coords x coords, z[j, i] at (coords[i], coords[j]), written in bulk."""
     n = len(coords)
     xx, yy = np.meshgrid(coords, coords, indexing="xy")
     verts = np.column_stack([xx.ravel(), yy.ravel(), z.ravel()]).astype(np.float32)
     j, i = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
     v0 = (j * n + i).ravel()
-    quads = np.column_stack([v0, v0 + 1, v0 + 1 + n, v0 + n]).astype(np.int32)  # CCW from +Z
+    faces = np.column_stack([v0, v0 + 1, v0 + 1 + n, v0 + n]).astype(np.int32)  # CCW from +Z
+    if triangles:
+        faces = faces[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 3)
+    size = faces.shape[1]
     mesh = bpy.data.meshes.new(name)
     mesh.vertices.add(len(verts))
     mesh.vertices.foreach_set("co", verts.ravel())
-    mesh.loops.add(quads.size)
-    mesh.loops.foreach_set("vertex_index", quads.ravel())
-    mesh.polygons.add(len(quads))
-    mesh.polygons.foreach_set("loop_start", np.arange(0, quads.size, 4, dtype=np.int32))
-    mesh.polygons.foreach_set("loop_total", np.full(len(quads), 4, dtype=np.int32))
+    mesh.loops.add(faces.size)
+    mesh.loops.foreach_set("vertex_index", faces.ravel())
+    mesh.polygons.add(len(faces))
+    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, size, dtype=np.int32))
+    mesh.polygons.foreach_set("loop_total", np.full(len(faces), size, dtype=np.int32))
     mesh.update(calc_edges=True)
     mesh.validate()
     return _link(scene, bpy.data.objects.new(name, mesh))

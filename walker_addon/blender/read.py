@@ -576,14 +576,17 @@ def _ngon_triangles(me, faces):
     """(loops (T, 3), face (T,)) of the triangles Blender splits faces of five corners or more into;
     None when the mesh has none (its triangles and quads are split in numpy, _triangles)."""
     _, corners, starts, domain, _ = faces
-    if domain != "CORNER" or not (np.diff(np.r_[starts, len(corners)]) > 4).any():  # ngons shade by corner
+    if domain != "CORNER":  # ngons shade by corner
+        return None
+    ngon = _sizes(starts, len(corners), np.arange(len(starts))) > 4
+    if not ngon.any():
         return None
     me.calc_loop_triangles()
     loops = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
     me.loop_triangles.foreach_get("loops", loops)
     face = np.empty(len(me.loop_triangles), dtype=np.int32)
     me.loop_triangles.foreach_get("polygon_index", face)
-    big = np.diff(np.r_[starts, len(corners)])[face] > 4
+    big = ngon[face]
     return loops.reshape(-1, 3)[big], face[big]
 
 

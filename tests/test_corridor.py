@@ -244,12 +244,14 @@ def _loaded(ob, depsgraph, path):
     return ground
 
 
+@pytest.mark.parametrize("split", [3, 1, 0])
 @pytest.mark.parametrize("shading", ["smooth", "flat"])
-def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
+def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading, split):
     """A connected, uneven, jittered grid of quads with every third one split in two (so vertices
-    join quads and triangles at many angles), an edge of no length and a triangle of no area, shaded
-    smooth or flat: the normals Walker works out for its triangles and quads are Blender's own, on the
-    whole terrain and on a corridor of it."""
+    join quads and triangles at many angles), or all or none of them (faces of one size, a face's
+    corners a row), an edge of no length and a triangle of no area, shaded smooth or flat: the normals
+    Walker works out for its triangles and quads are Blender's own, on the whole terrain and on a
+    corridor of it."""
     rng = np.random.default_rng(7)
     n = 24
     xs = np.arange(n + 1, dtype=float)
@@ -262,7 +264,7 @@ def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
     faces = []
     quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 4)
     for k, (a, b, c, d) in enumerate(quads):
-        faces += [(a, b, c), (a, c, d)] if k % 3 == 0 else [(a, b, c, d)]
+        faces += [(a, b, c), (a, c, d)] if split and k % split == 0 else [(a, b, c, d)]
     me = bpy.data.meshes.new("Grid")
     me.from_pydata(verts.tolist(), [], [list(map(int, f)) for f in faces])
     if shading == "smooth":
@@ -270,6 +272,7 @@ def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading):
     ob = B.link(bpy.data.objects.new("Grid", me))
     ob.matrix_world = Matrix.Translation((1, 2, 3)) @ Matrix.Rotation(0.3, 4, "Z")
     assert me.normals_domain == ("POINT" if shading == "smooth" else "FACE")
+    assert read._mesh_fingerprint(me).size == {3: 0, 1: 3, 0: 4}[split]
     depsgraph = bpy.context.evaluated_depsgraph_get()
     path = B.line(start=(18.0, 28.0, 0.0), length=12.0)
     blenders = _blenders_normals(ob)
@@ -399,7 +402,7 @@ def test_face_cell_ranges_are_their_corners_least_and_greatest_cells(size):
     corners = rng.integers(0, xy.shape[1], int(sizes.sum())).astype(np.int32)
     starts = (np.cumsum(sizes) - sizes).astype(np.int32)
     for eps in (0.0, 0.3 * corridor.cell):
-        got_lo, got_hi = corridor.ranges(xy, corners, starts, eps)
+        got_lo, got_hi = corridor.ranges(xy, corners, starts, size or 0, eps)
         low, high = (corridor._cells_of(xy, s).view(np.int16).reshape(-1, 2) for s in (-eps, eps))  # a vertex's
         assert low.min() == -1 and high.max() == max(corridor.marked.shape)  # some off the grid's edges
         want_lo, want_hi = zip(
@@ -445,8 +448,8 @@ def test_faces_near_the_corridor_are_those_a_marked_cell_lies_by(size, axis):
     xy = xy.T.astype(np.float32)
     corners = np.arange(xy.shape[1], dtype=np.int32)  # each face its own vertices
     starts = (np.cumsum(sizes) - sizes).astype(np.int32)
-    got = corridor.near(xy, corners, starts)
-    lo, hi = corridor.ranges(xy, corners, starts)
+    got = corridor.near(xy, corners, starts, size or 0)
+    lo, hi = corridor.ranges(xy, corners, starts, size or 0)
     span = int((hi - lo).max())
     margin = span + 1
     assert span == int((hi - lo)[axis, -1]) >= 6  # the last face's range is the largest
@@ -468,7 +471,7 @@ def test_a_face_larger_than_a_long_corridor_is_near_it_in_little_memory():
     xy = np.array([[-10, 2010, 2010, -10], [-10, -10, 10, 10]], dtype=np.float32)
     tracemalloc.start()
     try:
-        near = corridor.near(xy, np.arange(4, dtype=np.int32), np.zeros(1, dtype=np.int32))
+        near = corridor.near(xy, np.arange(4, dtype=np.int32), np.zeros(1, dtype=np.int32), 4)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()

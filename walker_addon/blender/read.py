@@ -2,6 +2,7 @@
 
 import functools
 import re
+from typing import NamedTuple
 
 import bpy
 import numpy as np
@@ -423,7 +424,7 @@ def ground(ob, depsgraph, route=None, half_width=None):
     try:
         faces = _mesh_fingerprint(me)
         corridor = (
-            None if route is None or not len(faces[2]) else Corridor(route, half_width)
+            None if route is None or not len(faces.starts) else Corridor(route, half_width)
         )  # no faces: Ground refuses it
         key = (ob.name, np.array(ob_eval.matrix_world), *faces, *_corridor_key(corridor))
         cached = _GROUND.get("last")
@@ -438,7 +439,7 @@ def ground(ob, depsgraph, route=None, half_width=None):
     finally:
         ob_eval.to_mesh_clear()
     m = key[1]
-    pos = faces[0].reshape(-1, 3)
+    pos = faces.pos.reshape(-1, 3)
     span = _span(ob.name, pos, m)
     if corridor is None:
         verts = _world(pos, m)
@@ -470,13 +471,13 @@ def _corridor_ground(name, faces, ngons, m, corridor, span):
     faces, so its smooth normal, among the kept. A load takes the faces whose bounds, widened by
     HAIR of the coordinates' size, overlap its cells: a ray's float32 hit lies within that of them.
     """
-    pos, corners, starts = faces[:3]
-    xy = m[:2, :3] @ pos.reshape(-1, 3).T + m[:2, 3:]  # a row per axis: far faster to make and to read
+    xy = m[:2, :3] @ faces.pos.reshape(-1, 3).T + m[:2, 3:]  # a row per axis: far faster to make and to read
     check_finite(name, xy)
-    sub, sub_ngons, ids = _submesh(faces, ngons, corridor.near(xy, corners, starts))
+    sub, sub_ngons, ids = _submesh(faces, ngons, corridor.near(xy, faces.corners, faces.starts, faces.size))
     xy = xy[:, ids]
-    lo, hi = corridor.ranges(xy, sub[1], sub[2], HAIR * (1.0 + float(np.abs(xy).max(initial=0.0))))
-    verts, inverse = _world(sub[0].reshape(-1, 3), m), np.linalg.inv(m[:3, :3])
+    eps = HAIR * (1.0 + float(np.abs(xy).max(initial=0.0)))
+    lo, hi = corridor.ranges(xy, sub.corners, sub.starts, sub.size, eps)
+    verts, inverse = _world(sub.pos.reshape(-1, 3), m), np.linalg.inv(m[:3, :3])
 
     overlapping = corridor.overlapping(lo, hi)
 
@@ -485,27 +486,32 @@ def _corridor_ground(name, faces, ngons, m, corridor, span):
         return split[:, :3], split
 
     def whole():
-        return (_world(pos.reshape(-1, 3), m), *_triangles(faces, ngons, inverse))
+        return (_world(faces.pos.reshape(-1, 3), m), *_triangles(faces, ngons, inverse))
 
     loader = Loader(corridor, load, lambda split: _shaded(sub, split, inverse), whole)
     return Ground(verts, (), name=name, loader=loader, span=span, ids=ids)
 
 
 def _submesh(faces, ngons, chosen):
-    """The faces `chosen` (a mask) as a mesh of their own: its faces (as _mesh_fingerprint gives them),
-    its ngons' triangles (as _ngon_triangles) and the index in the mesh of each of its vertices."""
-    pos, corners, starts, domain, normals = faces
+    """The faces `chosen` (a mask) as a mesh of their own: its Faces, its ngons' triangles (as
+    _ngon_triangles) and the index in the mesh of each of its vertices."""
+    pos, corners, starts, size, domain, normals = faces
     which = np.flatnonzero(chosen)
-    sizes = _sizes(starts, len(corners), which)
-    begin = (np.cumsum(sizes) - sizes).astype(np.int32)
-    taken = np.repeat(starts[which] - begin, sizes) + np.arange(int(sizes.sum()))  # their corners in the mesh
-    verts = corners[taken]
+    if size:  # faces of one size (a grid's quads, a scan's triangles): a face's corners are a row
+        begin = np.arange(0, size * len(which), size, dtype=np.int32)
+        taken = (which[:, None] * size + np.arange(size)).ravel() if domain == "CORNER" else None
+        verts = corners.reshape(-1, size).take(which, axis=0).ravel()
+    else:
+        sizes = faces.sizes(which)
+        begin = (np.cumsum(sizes) - sizes).astype(np.int32)
+        taken = np.repeat(starts[which] - begin, sizes) + np.arange(int(sizes.sum()))  # their corners in the mesh
+        verts = corners[taken]
     used = np.zeros(len(pos) // 3, dtype=bool)
     used[verts] = True
     ids, local = np.flatnonzero(used), np.empty(len(used), dtype=np.int32)
     local[ids] = np.arange(len(ids), dtype=np.int32)  # each kept vertex's index among them
     shading = normals.reshape(-1, 3)[taken].ravel() if domain == "CORNER" else normals
-    sub = (pos.reshape(-1, 3).take(ids, axis=0).ravel(), local[verts], begin, domain, shading)
+    sub = Faces(pos.reshape(-1, 3).take(ids, axis=0).ravel(), local[verts], begin, size, domain, shading)
     if ngons is None:
         return sub, None, ids
     loops, face = ngons
@@ -521,9 +527,30 @@ def _corridor_key(corridor):
     return () if corridor is None else (corridor.origin, np.array([corridor.cell]), corridor.marked)
 
 
+class Faces(NamedTuple):
+    """A mesh's faces: float32 vertex positions (3N,), int32 face corners' vertices and face starts, the
+    corners every face has (0 where they differ), the normals' domain and float32 corner normals
+    (empty unless that is CORNER)."""
+
+    pos: np.ndarray
+    corners: np.ndarray
+    starts: np.ndarray
+    size: int
+    domain: str
+    normals: np.ndarray
+
+    def sizes(self, chosen):
+        """The corner counts of faces `chosen` (indices)."""
+        if self.size:
+            return np.full(len(chosen), self.size, dtype=self.starts.dtype)
+        after = chosen + 1  # the next face's start, or the corners' end: no copy of a large mesh's starts
+        last = len(self.starts) - 1
+        ends = np.where(after <= last, self.starts[np.minimum(after, last)], len(self.corners))
+        return ends - self.starts[chosen]
+
+
 def _mesh_fingerprint(me):
-    """(vertex positions, face corners' vertices, face starts, the normals' domain, corner normals) of a
-    mesh, as float32 and int32 arrays.
+    """The Faces of a mesh.
 
     Positions and corners are attributes, read whole; a mesh without them (none Walker supports) is
     read through its vertices and loops instead. A mesh shaded smooth or flat alone (`normals_domain`
@@ -552,18 +579,19 @@ def _mesh_fingerprint(me):
     normals = np.empty(len(me.corner_normals) * 3 if domain == "CORNER" else 0, dtype=np.float32)
     if domain == "CORNER":  # flat faces beside smooth ones, sharp edges, custom normals: Blender's own
         me.corner_normals.foreach_get("vector", normals)
-    return pos, corners, starts, domain, normals
+    return Faces(pos, corners, starts, most if len(corners) == most * len(starts) else 0, domain, normals)
 
 
 def _face_starts(me):
-    """((F,) int32 index of each face's first corner, the most corners a face has), from the face of
-    each of Blender's loop triangles (a face of n corners has n - 2): read whole, where face starts
-    are handed over one by one (0.13 s on 2,000,000 faces)."""
+    """((F,) int32 index of each face's first corner, the most corners a face has): a mesh of three
+    corners a face has triangles alone; the others' from the face of each of Blender's loop triangles
+    (a face of n corners has n - 2), read whole, where face starts are handed over one by one (0.13 s
+    on 2,000,000 faces)."""
+    if len(me.loops) == 3 * len(me.polygons):  # a face has 3 corners at least: all are triangles
+        return np.arange(0, len(me.loops), 3, dtype=np.int32), 3
+    order = np.arange(len(me.polygons), dtype=np.int32)
     face = np.empty(len(me.loop_triangle_polygons), dtype=np.int32)
     me.loop_triangle_polygons.foreach_get("value", face)
-    order = np.arange(len(me.polygons), dtype=np.int32)
-    if len(face) == len(order):  # every face has a triangle: all are triangles
-        return order * 3, 3
     if len(face) == 2 * len(order) and np.array_equal(face[::2], order) and np.array_equal(face[1::2], order):
         return order * 4, 4  # two triangles a face: all are quads
     sizes = np.bincount(face, minlength=len(order)) + 2
@@ -575,10 +603,9 @@ def _face_starts(me):
 def _ngon_triangles(me, faces):
     """(loops (T, 3), face (T,)) of the triangles Blender splits faces of five corners or more into;
     None when the mesh has none (its triangles and quads are split in numpy, _triangles)."""
-    _, corners, starts, domain, _ = faces
-    if domain != "CORNER":  # ngons shade by corner
+    if faces.domain != "CORNER":  # ngons shade by corner
         return None
-    ngon = _sizes(starts, len(corners), np.arange(len(starts))) > 4
+    ngon = faces.sizes(np.arange(len(faces.starts))) > 4
     if not ngon.any():
         return None
     me.calc_loop_triangles()
@@ -601,9 +628,9 @@ def _split(faces, ngons, kept=None):
     face and its corners, split as Blender's loop_triangles split them: a quad along its 0-2 diagonal
     unless that folds it (then along 1-3, Blender's is_quad_flip_v3_first_third_fast), a larger face as
     read. The triangles come first, then the quads' first and second halves, then the larger faces'."""
-    pos, corners, starts, domain, normals = faces
+    pos, corners, starts = faces[:3]
     chosen = np.arange(len(starts)) if kept is None else np.flatnonzero(kept)
-    sizes = _sizes(starts, len(corners), chosen)
+    sizes = faces.sizes(chosen)
     tri, quad = chosen[sizes == 3], chosen[sizes == 4]
     s = starts[quad][:, None]
     p = pos.reshape(-1, 3).take(corners[s + np.arange(4)], axis=0)  # local float32 positions, as Blender tests them
@@ -629,31 +656,24 @@ def _shaded(faces, split, inverse):
     return shading.reshape(-1, 3, 3)
 
 
-def _sizes(starts, corners, chosen):
-    """The corner counts of faces `chosen` (indices) of a mesh of `corners` corners."""
-    after = chosen + 1  # the next face's start, or the corners' end: no copy of a large mesh's starts
-    ends = np.where(after < len(starts), starts[np.minimum(after, len(starts) - 1)], corners)
-    return ends - starts[chosen]
-
-
 def _shading(faces, vert, face, loops):
     """(T * 3, 3) local normals the corners of triangles (vertex indices `vert`, faces `face`, corners
     `loops`) shade with: Blender's corner normals where it was asked for them, else the smooth mesh's
     vertex normals or the flat mesh's face normals, worked out here as Blender does."""
-    pos, corners, starts, domain, normals = faces
-    if domain == "CORNER":
-        return normals.reshape(-1, 3)[loops.ravel()].astype(float)
-    if domain == "FACE":
+    if faces.domain == "CORNER":
+        return faces.normals.reshape(-1, 3)[loops.ravel()].astype(float)
+    if faces.domain == "FACE":
         which, at = np.unique(face, return_inverse=True)
-        return np.repeat(_face_normals(pos, corners, starts, which)[at.ravel()], 3, axis=0)
-    return _vertex_normals(pos, corners, starts, vert.ravel())
+        return np.repeat(_face_normals(faces, which)[at.ravel()], 3, axis=0)
+    return _vertex_normals(faces, vert.ravel())
 
 
-def _face_normals(pos, corners, starts, which):
+def _face_normals(faces, which):
     """(F, 3) normals of triangles and quads `which` as Blender's face_normal_calc works them out:
     Newell's sum, from the last corner round, in float32."""
+    pos, corners, starts = faces[:3]
     p = pos.reshape(-1, 3)
-    sizes = _sizes(starts, len(corners), which)
+    sizes = faces.sizes(which)
     normal = np.zeros((len(which), 3), dtype=np.float32)
     for size in (3, 4):
         these = sizes == size
@@ -668,16 +688,18 @@ def _face_normals(pos, corners, starts, which):
     return normal
 
 
-def _vertex_normals(pos, corners, starts, verts):
+def _vertex_normals(faces, verts):
     """(len(verts), 3) smooth normals of vertices `verts` as Blender's normals_calc_verts works them
     out, from the faces (triangles and quads) around them alone: each face's normal weighted by its
     angle at the vertex."""
+    pos, corners, starts = faces[:3]
     around = np.zeros(len(pos) // 3, dtype=bool)
     around[verts] = True
-    touching = np.zeros(len(starts), dtype=bool)  # the faces with a corner at one of these vertices
-    touching[np.searchsorted(starts, np.flatnonzero(around[corners]), side="right") - 1] = True
+    at = np.flatnonzero(around.take(corners))  # the corners at these vertices, and their faces
+    touching = np.zeros(len(starts), dtype=bool)
+    touching[at // faces.size if faces.size else np.searchsorted(starts, at, side="right") - 1] = True
     which = np.flatnonzero(touching)
-    sizes = _sizes(starts, len(corners), which)
+    sizes = faces.sizes(which)
     face = np.repeat(np.arange(len(which)), sizes)
     first, size = starts[which][face], sizes[face]
     offset = np.arange(len(face)) - np.repeat(np.cumsum(sizes) - sizes, sizes)  # each corner's place
@@ -688,7 +710,7 @@ def _vertex_normals(pos, corners, starts, verts):
     wanted = np.flatnonzero(around[here])  # the corners at these vertices: the others only shape faces
     before = wanted + ((offset - 1) % size - offset)[wanted]  # their previous corners, here
     angle = _acos_approx(-_dot(edge[before], edge[wanted]))
-    normal = _face_normals(pos, corners, starts, which)[face[wanted]]
+    normal = _face_normals(faces, which)[face[wanted]]
     summed = [np.bincount(here[wanted], normal[:, k] * angle, len(around))[verts] for k in range(3)]
     return np.column_stack(summed)
 

@@ -55,19 +55,20 @@ class Corridor:
         covered[inside] = self.marked[at[inside, 0], at[inside, 1]]
         return covered
 
-    def ranges(self, xy, corners, starts, eps=0.0):
+    def ranges(self, xy, corners, starts, size, eps=0.0):
         """(lo, hi), each (2, F) int32: the first and last cell along each axis of the XY bounds, widened
-        by `eps`, of each face (its corners' vertex indices `corners`, face f's from starts[f]) of
-        vertices `xy` ((2, N): a row per axis); cells off the grid count as the row just past its edge."""
+        by `eps`, of each face (its corners' vertex indices `corners`, face f's from starts[f], `size`
+        a face where all have as many, else 0) of vertices `xy` ((2, N): a row per axis); cells off the
+        grid count as the row just past its edge."""
         lo, hi = (np.empty((2, len(starts)), dtype=np.int32) for _ in range(2))
 
         def keep(at, low, high):
             lo[:, at], hi[:, at] = low.T, high.T
 
-        self._blocks(xy, corners, starts, eps, keep)
+        self._blocks(xy, corners, starts, size, eps, keep)
         return lo, hi
 
-    def near(self, xy, corners, starts):
+    def near(self, xy, corners, starts, size):
         """(F,) a mask of the faces (as `ranges` takes them) whose cell ranges, widened by the largest
         face's range and a cell, meet a marked cell, and of some a little farther: those whose first
         cell lies from that margin past a marked one to the margin and the largest range before it (a
@@ -85,23 +86,17 @@ class Corridor:
             flat += w + 1
             return int(np.subtract(high, low, out=high).max(initial=0))
 
-        largest = max(self._blocks(xy, corners, starts, 0.0, keep))
+        largest = max(self._blocks(xy, corners, starts, size, 0.0, keep))
         return _dilated(np.pad(self.marked, 1), largest + 1, 2 * largest + 1).ravel().take(first)
 
-    def _blocks(self, xy, corners, starts, eps, keep):
+    def _blocks(self, xy, corners, starts, size, eps, keep):
         """[keep(faces, lo, hi)] for each block of faces: `ranges`'s first and last cells of the faces of
         slice `faces`, each (n, 2) int16. Faces of one size go FACES at a time, on up to THREADS threads
         (numpy lets go of Python's lock as it works through an array); faces of mixed sizes in one block."""
-        size = len(corners) // max(len(starts), 1)
-        same = (
-            len(starts)
-            and len(corners) == size * len(starts)
-            and np.array_equal(starts, np.arange(0, len(corners), size, dtype=starts.dtype))
-        )
         with ThreadPoolExecutor(THREADS) as pool:
             low_cells = self._cells_of(xy, -eps, pool.map)
             high_cells = low_cells if eps == 0 else self._cells_of(xy, eps, pool.map)
-            if not same:
+            if not size:
                 low = np.minimum.reduceat(_pairs(low_cells[corners]), starts)
                 high = np.maximum.reduceat(_pairs(high_cells[corners]), starts)
                 return [keep(slice(None), low, high)]

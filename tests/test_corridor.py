@@ -412,9 +412,10 @@ def test_face_cell_ranges_are_their_corners_least_and_greatest_cells(size):
 
 
 def test_faces_overlap_the_cells_their_ranges_hold():
-    """Corridor.overlapping's test (four corner cells, the middles of ranges of three cells, a
-    summed-area count for wider ones) against every cell of each face's range, ranges from one cell to
-    seven, off the grid's edges too."""
+    """Corridor.overlapping's test (the faces whose first cell lies within the largest range before a
+    True cell, found from a few True cells' windows or, for many, a summed-area count; of those, four
+    corner cells, the middles of ranges of three cells, a summed-area count for wider ones) against
+    every cell of each face's range, ranges from one cell to seven, off the grid's edges too."""
     corridor, rng = _winding_corridor(), np.random.default_rng(6)
     shape = np.array(corridor.marked.shape)
     lo = np.stack([rng.integers(-1, n + 1, 40000) for n in shape]).astype(np.int32)

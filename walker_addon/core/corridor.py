@@ -133,33 +133,56 @@ class Corridor:
 
     def overlapping(self, lo, hi):
         """A test of faces by their cell ranges (`ranges`: within a row past the grid's edges): given a
-        grid the shape of `marked`, (F,) whether each face's range holds a True cell of it. The faces'
-        cells are worked out here once, for every load that tests them against its cells."""
+        grid the shape of `marked`, (F,) whether each face's range holds a True cell of it. Only the faces
+        whose first cell lies within the largest range before a True one are tested cell by cell: a
+        load's cells are few, a corridor's faces many."""
         w = self.marked.shape[1] + 2  # the grid padded by the rows past its edges, which faces off it stand on
-        a1, b1 = lo[1] + 1, hi[1] + 1
-        widest = np.maximum(hi[0] - lo[0], b1 - a1)
-        ra, rb = (lo[0] + 1) * w, (hi[0] + 1) * w
-        ends = (ra + a1, ra + b1, rb + a1, rb + b1)  # flat indices: far faster than 2-D ones
-        three = np.flatnonzero(widest == 2)  # ranges of 3 cells at most (a grid's quads): their middles too
-        rm, am = ((lo[0, three] + hi[0, three]) // 2 + 1) * w, (a1[three] + b1[three]) // 2
-        ra3, rb3, a3, b3 = ra[three], rb[three], a1[three], b1[three]
-        middles = (rm + a3, rm + am, rm + b3, ra3 + am, rb3 + am)
-        wide = np.flatnonzero(widest > 2)  # the rest: a summed-area count over their cells
-        ra, rb, a1, b1 = (lo[0, wide] + 1) * (w + 1), (hi[0, wide] + 2) * (w + 1), a1[wide], b1[wide] + 1
-        corners = (rb + b1, ra + b1, rb + a1, ra + a1)
+        first = (lo[0] + 1) * w + lo[1] + 1  # flat indices: far faster than 2-D ones
+        largest = int((hi - lo).max(initial=0))
 
         def test(cells):
             grid = np.pad(cells, 1)
-            flat = grid.ravel()
-            hit = _any_of(flat, ends)  # ranges of 2 cells at most
-            if len(three):
-                hit[three] |= _any_of(flat, middles)
-            if len(wide):
-                counts = np.pad(grid.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0))).ravel()
-                hit[wide] = counts[corners[0]] - counts[corners[1]] - counts[corners[2]] + counts[corners[3]] > 0
+            maybe = np.flatnonzero(_reaching(grid, largest).take(first))
+            hit = np.zeros(len(first), dtype=bool)
+            hit[maybe] = _holds(grid, lo[:, maybe], hi[:, maybe])
             return hit
 
         return test
+
+
+def _reaching(grid, reach):
+    """(grid.size,) whether a True cell of bool `grid` lies from each cell to `reach` cells after it,
+    along both axes: the few True cells' windows marked, or a summed-area count where they are many."""
+    rows, cols = np.nonzero(grid)
+    if len(rows) * (reach + 1) ** 2 > grid.size:
+        return _dilated(grid, 0, reach).ravel()
+    out = np.zeros(grid.shape, dtype=bool)
+    for dr in range(reach + 1):
+        for dc in range(reach + 1):
+            out[np.maximum(rows - dr, 0), np.maximum(cols - dc, 0)] = True  # clipped: a superset at the edge
+    return out.ravel()
+
+
+def _holds(grid, lo, hi):
+    """(F,) whether each face's cell range (lo, hi: (2, F) int32, within a row past the edges) holds a
+    True cell of bool `grid` (padded by that row): its four corner cells; the middles too of ranges of
+    three cells (a grid's quads); a summed-area count for wider ones."""
+    w, flat = grid.shape[1], grid.ravel()
+    a1, b1 = lo[1] + 1, hi[1] + 1
+    widest = np.maximum(hi[0] - lo[0], b1 - a1)
+    ra, rb = (lo[0] + 1) * w, (hi[0] + 1) * w
+    hit = _any_of(flat, (ra + a1, ra + b1, rb + a1, rb + b1))  # ranges of 2 cells at most
+    three = np.flatnonzero(widest == 2)
+    if len(three):
+        rm, am = ((lo[0, three] + hi[0, three]) // 2 + 1) * w, (a1[three] + b1[three]) // 2
+        ra3, rb3, a3, b3 = ra[three], rb[three], a1[three], b1[three]
+        hit[three] |= _any_of(flat, (rm + a3, rm + am, rm + b3, ra3 + am, rb3 + am))
+    wide = np.flatnonzero(widest > 2)
+    if len(wide):
+        counts = np.pad(grid.cumsum(0, dtype=np.int32).cumsum(1), ((1, 0), (1, 0))).ravel()
+        ra, rb, a, b = (lo[0, wide] + 1) * (w + 1), (hi[0, wide] + 2) * (w + 1), a1[wide], b1[wide] + 1
+        hit[wide] = counts[rb + b] - counts[ra + b] - counts[rb + a] + counts[ra + a] > 0
+    return hit
 
 
 def _any_of(flat, indices):

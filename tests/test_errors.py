@@ -620,6 +620,26 @@ def test_scaled_to_zero(hero, who):
     refused(objects["armature"], objects["terrain"], objects["path"], walks, message)
 
 
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_a_terrain_vertex_of_nan_or_inf_is_refused(hero, value):
+    """One vertex of the terrain at NaN or infinity (written in bulk, as an importer writes them: a
+    property set to infinity keeps 3.4e38), far from the path: the terrain is refused by name.
+    Coordinates whose float32 sum overflows, all finite, are not."""
+    from walker_addon.core.terrain import check_finite
+
+    ob, walks = hero
+    terrain = B.plane(size=40.0)
+    co = np.zeros(3 * len(terrain.data.vertices), dtype=np.float32)
+    terrain.data.attributes["position"].data.foreach_get("vector", co)
+    co[2] = value
+    terrain.data.attributes["position"].data.foreach_set("vector", co)
+    terrain.data.update()
+    refused(ob, terrain, B.line(length=3.0), walks, f"terrain '{terrain.name}' has NaN or infinite coordinates")
+    check_finite("huge", np.full(8, 3e38, dtype=np.float32))
+    with pytest.raises(WalkerError, match="terrain 'huge' has NaN or infinite coordinates"):
+        check_finite("huge", np.array([3e38, 3e38, np.inf, -np.inf], dtype=np.float32))
+
+
 @pytest.mark.parametrize("who", ["armature", "terrain", "path"])
 def test_nan_or_inf_in_a_transform(hero, who):
     ob, walks = hero

@@ -439,13 +439,14 @@ def ground(ob, depsgraph, route=None, half_width=None):
     finally:
         ob_eval.to_mesh_clear()
     m = key[1]
-    pos = faces.pos.reshape(-1, 3)
-    span = _span(ob.name, pos, m)
     if corridor is None:
+        pos = faces.pos.reshape(-1, 3)
         verts = _world(pos, m)
-        result = Ground(verts, *_triangles(faces, ngons, np.linalg.inv(m[:3, :3])), name=ob.name, span=span)
+        result = Ground(
+            verts, *_triangles(faces, ngons, np.linalg.inv(m[:3, :3])), name=ob.name, span=_span(ob.name, pos, m)
+        )
     else:
-        result = _corridor_ground(ob.name, faces, ngons, m, corridor, span)
+        result = _corridor_ground(ob.name, faces, ngons, m, corridor)
     _GROUND["last"] = (key, result)
     return result.fresh()
 
@@ -463,7 +464,7 @@ def _span(name, pos, m):
     return float(z.min()), float(z.max())
 
 
-def _corridor_ground(name, faces, ngons, m, corridor, span):
+def _corridor_ground(name, faces, ngons, m, corridor):
     """A Ground on `corridor` whose triangles load as rays reach its cells (core.terrain.Trees).
 
     Only the faces within the corridor widened by the largest face and a cell are kept, as a mesh of
@@ -471,8 +472,10 @@ def _corridor_ground(name, faces, ngons, m, corridor, span):
     faces, so its smooth normal, among the kept. A load takes the faces whose bounds, widened by
     HAIR of the coordinates' size, overlap its cells: a ray's float32 hit lies within that of them.
     """
-    xy = m[:2, :3] @ faces.pos.reshape(-1, 3).T + m[:2, 3:]  # a row per axis: far faster to make and to read
-    check_finite(name, xy)
+    with np.errstate(invalid="ignore", over="ignore"):  # checked next
+        world = m[:3, :3] @ faces.pos.reshape(-1, 3).T + m[:3, 3:]  # a row per axis: far faster to make and to read
+    check_finite(name, world)
+    xy, span = world[:2], (float(world[2].min()), float(world[2].max()))
     sub, sub_ngons, ids = _submesh(faces, ngons, corridor.near(xy, faces.corners, faces.starts, faces.size))
     xy = xy[:, ids]
     eps = HAIR * (1.0 + float(np.abs(xy).max(initial=0.0)))

@@ -109,8 +109,11 @@ class Trees:
 
 
 def check_finite(name, values):
-    """Refuse a terrain whose coordinates `values` are not all finite."""
-    if not np.isfinite(values).all():
+    """Refuse a terrain whose coordinates `values` (an array) are not all finite: their sum is, unless
+    one is not or they are too large for it."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        finite = np.isfinite(np.sum(values))
+    if not finite and not np.isfinite(values).all():
         raise WalkerError(f"terrain '{name}' has NaN or infinite coordinates; fix its transform")
 
 

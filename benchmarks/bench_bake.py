@@ -11,9 +11,9 @@ whose influences are keyed, frame by frame, from Walker's own weights and sides.
 three times (--repeat) and the fastest kept, Walker's and Blender's alike. Then a 100k-frame paper
 bake and a 100k-frame full bake measure peak memory above the loaded scene. Then the cold rows: over
 terrains of 50,000, 500,000 and 4,000,000 triangles (--cold-tris) at 4,000 frames, each bake the first in
-a fresh process (Walker paper and full as their reports' bake_seconds, and nla.bake), with the rise of
-the peak resident size over it. --triangles splits every quad of the terrain in two: a terrain of
-triangles alone, as a scan is, with the same triangles' count.
+a fresh process (Walker paper and full as their reports' bake_seconds, and nla.bake), the fastest of
+five rounds (--cold-repeat), with the rise of the peak resident size over it. --triangles splits every
+quad of the terrain in two: a terrain of triangles alone, as a scan is, with the same triangles' count.
 
 Memory: `tracemalloc` for Python allocations (numpy's included: Walker's own working memory) and the
 rise of the process's peak resident size over the bake (on Linux the peak is reset to the loaded scene
@@ -392,11 +392,12 @@ def main(
     check_frames=4000,
     cold_frames=4000,
     cold_tris=(50_000, 500_000, 4_000_000),
+    cold_repeat=5,
 ):
     """Run the benchmark; returns its warm rows, its memory runs and its cold rows. `quick` leaves out
-    the memory run and the cold rows. Every bake, Walker's and
-    Blender's alike, is timed `repeat` times and the fastest kept (on a shared machine the slower runs
-    measure the other work)."""
+    the memory run and the cold rows. Every bake, Walker's and Blender's alike, is timed `repeat` times
+    (the cold ones in `cold_repeat` fresh processes: each meets the shared machine's load alone) and the
+    fastest kept (on a shared machine the slower runs measure the other work)."""
     longest = max(list(frames) + ([] if quick or not memory_frames else [memory_frames]))
     t0 = time.perf_counter()
     scene = build_scene(bones, tris, longest + 200)
@@ -444,12 +445,12 @@ def main(
     cold = None
     if not quick and cold_tris:
         with tempfile.TemporaryDirectory() as tmp:
-            cold = cold_rows(cold_frames, bones, cold_tris, repeat, tmp)
+            cold = cold_rows(cold_frames, bones, cold_tris, cold_repeat, tmp)
     out("")
     out(table(rows, memory))
     if cold:
         out("")
-        out(cold_table(cold, repeat))
+        out(cold_table(cold, cold_repeat))
     return rows, memory, cold
 
 
@@ -514,6 +515,7 @@ if __name__ == "__main__":
     ap.add_argument("--check-frames", type=int, default=4000, help="frames of the playback check's bakes; 0: none")
     ap.add_argument("--repeat", type=int, default=3, help="times each bake is timed; the fastest is kept")
     ap.add_argument("--cold-frames", type=int, default=4000, help="frames of the cold bakes")
+    ap.add_argument("--cold-repeat", type=int, default=5, help="fresh processes each cold bake is timed in")
     ap.add_argument("--cold-tris", type=int, nargs="*", default=[50_000, 500_000, 4_000_000], help="none: no cold rows")
     ap.add_argument("--triangles", action="store_true", help="a terrain of triangles alone, as a scan's")
     ap.add_argument("--memory-run", choices=("paper", "full"), help=argparse.SUPPRESS)  # one memory run, as JSON
@@ -537,4 +539,5 @@ if __name__ == "__main__":
             check_frames=a.check_frames,
             cold_frames=a.cold_frames,
             cold_tris=a.cold_tris,
+            cold_repeat=max(1, a.cold_repeat),
         )

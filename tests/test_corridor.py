@@ -283,6 +283,30 @@ def test_triangles_and_quads_shade_as_blender_does(clean_bpy, shading, split):
     assert len(mine) < len(blenders)  # the corridor's triangles, their normals from their faces alone
 
 
+def test_faces_of_one_size_past_four_load_as_blender_splits_and_shades_them(clean_bpy):
+    """A grid of pentagons (each quad with a corner more, at the middle of its lower edge): faces all of
+    one size, ngons shaded by corner. The corridor's triangles and their normals are Blender's own."""
+    n, rng = 20, np.random.default_rng(9)
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    x, y = np.meshgrid(np.arange(n + 1, dtype=float), np.arange(n + 1, dtype=float))
+    grid = np.column_stack([x.ravel(), y.ravel(), rng.uniform(0, 0.5, x.size)])
+    mid = (grid[idx[:-1, :-1]] + grid[idx[:-1, 1:]]).reshape(-1, 3) / 2  # the middle of each lower edge
+    m = len(grid) + np.arange(n * n).reshape(n, n)
+    faces = np.stack([idx[:-1, :-1], m, idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 5)
+    me = bpy.data.meshes.new("Pentagons")
+    me.from_pydata(np.concatenate([grid, mid]).tolist(), [], faces.tolist())
+    me.shade_smooth()
+    ob = B.link(bpy.data.objects.new("Pentagons", me))
+    ob.matrix_world = Matrix.Rotation(0.3, 4, "Z")
+    faces_read = read._mesh_fingerprint(me)
+    assert faces_read.size == 5 and faces_read.domain == "CORNER"
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    ground = _loaded(ob, depsgraph, B.line(start=(-2.0, 8.0, 0.0), length=10.0))
+    mine, blenders = dict(zip(map(tuple, ground.ids[ground.tris]), ground.corner_normals)), _blenders_normals(ob)
+    assert 0 < len(mine) < len(blenders) and set(mine) <= set(blenders)
+    np.testing.assert_allclose([mine[t] for t in mine], [blenders[t] for t in mine], atol=1e-6)
+
+
 def test_where_triangles_meet_the_corridor_answers_as_the_whole_terrain(clean_bpy):
     """Points on the bumpy grid's vertices and edges, where a ray may find any of the triangles that meet
     there and two trees find different ones: the corridor's tree and the whole terrain's give the very
@@ -411,15 +435,20 @@ def test_face_cell_ranges_are_their_corners_least_and_greatest_cells(size):
         assert np.array_equal(got_lo, np.transpose(want_lo)) and np.array_equal(got_hi, np.transpose(want_hi))
 
 
-def test_faces_overlap_the_cells_their_ranges_hold():
+@pytest.mark.parametrize("cells", [7, 12])
+def test_faces_overlap_the_cells_their_ranges_hold(cells):
     """Corridor.overlapping's test (the faces whose first cell lies within the largest range before a
-    True cell, found from a few True cells' windows or, for many, a summed-area count; of those, four
-    corner cells, the middles of ranges of three cells, a summed-area count for wider ones) against
-    every cell of each face's range, ranges from one cell to seven, off the grid's edges too."""
+    True cell, found from a few True cells' windows or, for many, a summed-area count, unless a range
+    is over WINDOW cells; of those, four corner cells, the middles of ranges of three cells, a
+    summed-area count for wider ones) against every cell of each face's range, ranges from one cell to
+    seven or twelve, off the grid's edges too."""
+    from walker_addon.core.corridor import WINDOW
+
     corridor, rng = _winding_corridor(), np.random.default_rng(6)
     shape = np.array(corridor.marked.shape)
     lo = np.stack([rng.integers(-1, n + 1, 40000) for n in shape]).astype(np.int32)
-    hi = np.minimum(lo + rng.integers(0, 7, lo.shape), shape[:, None]).astype(np.int32)
+    hi = np.minimum(lo + rng.integers(0, cells, lo.shape), shape[:, None]).astype(np.int32)
+    assert ((hi - lo).max() >= WINDOW) == (cells > WINDOW)
     test = corridor.overlapping(lo, hi)
     for share in (0.001, 0.02, 0.3):
         cells = rng.random(corridor.marked.shape) < share

@@ -12,6 +12,7 @@ GRID_SIDE = 32_000  # the most cells along a side of a corridor's grid: a cell i
 FACES = 65536  # faces Corridor._blocks bounds at a time
 THREADS = min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 CELLS_ACROSS = 8  # cells across a corridor's half width: finer hugs the route closer, with fewer triangles
+WINDOW = 8  # the most cells along a face's range for which a load looks faces up by their first cell
 
 
 class Corridor:
@@ -134,14 +135,16 @@ class Corridor:
     def overlapping(self, lo, hi):
         """A test of faces by their cell ranges (`ranges`: within a row past the grid's edges): given a
         grid the shape of `marked`, (F,) whether each face's range holds a True cell of it. Only the faces
-        whose first cell lies within the largest range before a True one are tested cell by cell: a
-        load's cells are few, a corridor's faces many."""
+        whose first cell lies within the largest range before a True one are tested cell by cell (a
+        load's cells are few, a corridor's faces many), unless a face's range is over WINDOW cells."""
         w = self.marked.shape[1] + 2  # the grid padded by the rows past its edges, which faces off it stand on
         first = (lo[0] + 1) * w + lo[1] + 1  # flat indices: far faster than 2-D ones
         largest = int((hi - lo).max(initial=0))
 
         def test(cells):
             grid = np.pad(cells, 1)
+            if largest >= WINDOW:  # a face as wide as the corridor: windows that large cost more than they save
+                return _holds(grid, lo, hi)
             maybe = np.flatnonzero(_reaching(grid, largest).take(first))
             hit = np.zeros(len(first), dtype=bool)
             hit[maybe] = _holds(grid, lo[:, maybe], hi[:, maybe])
@@ -159,7 +162,7 @@ def _reaching(grid, reach):
     out = np.zeros(grid.shape, dtype=bool)
     for dr in range(reach + 1):
         for dc in range(reach + 1):
-            out[np.maximum(rows - dr, 0), np.maximum(cols - dc, 0)] = True  # clipped: a superset at the edge
+            out[np.maximum(rows - dr, 0), np.maximum(cols - dc, 0)] = True  # cell 0 lies in a window clipped so
     return out.ravel()
 
 

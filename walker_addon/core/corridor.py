@@ -162,7 +162,7 @@ def _reaching(grid, reach):
     out = np.zeros(grid.shape, dtype=bool)
     for dr in range(reach + 1):
         for dc in range(reach + 1):
-            out[np.maximum(rows - dr, 0), np.maximum(cols - dc, 0)] = True  # cell 0 lies in a window clipped so
+            out[np.maximum(rows - dr, 0), np.maximum(cols - dc, 0)] = True  # clipped: the edge cell is in the window
     return out.ravel()
 
 

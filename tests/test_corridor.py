@@ -307,6 +307,23 @@ def test_faces_of_one_size_past_four_load_as_blender_splits_and_shades_them(clea
     np.testing.assert_allclose([mine[t] for t in mine], [blenders[t] for t in mine], atol=1e-6)
 
 
+def test_triangles_and_pentagons_in_turn_are_not_taken_for_quads(clean_bpy):
+    """Triangles and pentagons in turn: four corners a face and two loop triangles a face on average, as
+    quads have, but not quads. The faces' starts and sizes read are Blender's."""
+    verts, faces = [], []
+    for k in range(40):
+        n = 3 if k % 2 else 5
+        a = np.linspace(0, 2 * math.pi, n, endpoint=False)
+        faces.append(list(range(len(verts), len(verts) + n)))
+        verts += np.column_stack([np.cos(a) + 3 * k, np.sin(a), np.zeros(n)]).tolist()
+    me = bpy.data.meshes.new("InTurn")
+    me.from_pydata(verts, [], faces)
+    assert len(me.loops) == 4 * len(me.polygons) and len(me.loop_triangles) == 2 * len(me.polygons)
+    got = read._mesh_fingerprint(me)
+    assert got.size == 0 and got.starts.tolist() == [p.loop_start for p in me.polygons]
+    assert got.sizes(np.arange(len(me.polygons))).tolist() == [p.loop_total for p in me.polygons]
+
+
 def test_where_triangles_meet_the_corridor_answers_as_the_whole_terrain(clean_bpy):
     """Points on the bumpy grid's vertices and edges, where a ray may find any of the triangles that meet
     there and two trees find different ones: the corridor's tree and the whole terrain's give the very

@@ -8,7 +8,7 @@ import bpy
 import numpy as np
 from mathutils import Vector, geometry
 
-from ..core.corridor import Corridor
+from ..core.corridor import FACES, Corridor
 from ..core.errors import WalkerError
 from ..core.fk import INHERIT_SCALE, Rig
 from ..core.path import Route
@@ -477,7 +477,7 @@ def _corridor_ground(name, faces, ngons, m, corridor):
     check_finite(name, world)
     xy, span = world[:2], (float(world[2].min()), float(world[2].max()))
     sub, sub_ngons, ids = _submesh(faces, ngons, corridor.near(xy, faces.corners, faces.starts, faces.size))
-    xy = xy[:, ids]
+    xy = xy.take(ids, axis=1)  # take: thrice the speed of fancy indexing here
     eps = HAIR * (1.0 + float(np.abs(xy).max(initial=0.0)))
     lo, hi = corridor.ranges(xy, sub.corners, sub.starts, sub.size, eps)
     verts, inverse = _world(sub.pos.reshape(-1, 3), m), np.linalg.inv(m[:3, :3])
@@ -569,13 +569,9 @@ def _mesh_fingerprint(me):
         (me.vertices, "co"),
         np.empty(len(me.vertices) * 3, dtype=np.float32),
     )  # Blender's own types: read in bulk
-    corners = _bulk(
-        me,
-        (".corner_vert", "INT", "CORNER", "value"),
-        (me.loops, "vertex_index"),
-        np.empty(len(me.loops), dtype=np.int32),
-    )
-    starts, most = _face_starts(me)
+    corners = np.empty(len(me.loops), dtype=np.int32)
+    starts, most = _face_starts(me, corners)  # read first, into the corners' memory: a large mesh's pages cost
+    _bulk(me, (".corner_vert", "INT", "CORNER", "value"), (me.loops, "vertex_index"), corners)
     ngons = most > 4  # Newell's normal of an ngon is Blender's to give
     custom = "custom_normal" in me.attributes  # normals set, not worked out from the positions
     domain = "CORNER" if ngons or custom else me.normals_domain
@@ -585,22 +581,33 @@ def _mesh_fingerprint(me):
     return Faces(pos, corners, starts, most if len(corners) == most * len(starts) else 0, domain, normals)
 
 
-def _face_starts(me):
+def _face_starts(me, scratch):
     """((F,) int32 index of each face's first corner, the most corners a face has): a mesh of three
     corners a face has triangles alone; the others' from the face of each of Blender's loop triangles
     (a face of n corners has n - 2), read whole, where face starts are handed over one by one (0.13 s
-    on 2,000,000 faces)."""
+    on 2,000,000 faces), into int32 `scratch` (as many as the corners, more than the triangles)."""
     if len(me.loops) == 3 * len(me.polygons):  # a face has 3 corners at least: all are triangles
         return np.arange(0, len(me.loops), 3, dtype=np.int32), 3
-    order = np.arange(len(me.polygons), dtype=np.int32)
-    face = np.empty(len(me.loop_triangle_polygons), dtype=np.int32)
+    face = scratch[: len(me.loop_triangle_polygons)]
     me.loop_triangle_polygons.foreach_get("value", face)
-    if len(face) == 2 * len(order) and np.array_equal(face[::2], order) and np.array_equal(face[1::2], order):
-        return order * 4, 4  # two triangles a face: all are quads
-    sizes = np.bincount(face, minlength=len(order)) + 2
-    starts = np.zeros(len(order), dtype=np.int32)
+    if len(face) == 2 * len(me.polygons) and _two_a_face(face):
+        return np.arange(0, len(me.loops), 4, dtype=np.int32), 4  # all are quads
+    sizes = np.bincount(face, minlength=len(me.polygons)) + 2
+    starts = np.zeros(len(sizes), dtype=np.int32)
     np.cumsum(sizes[:-1], out=starts[1:])
     return starts, int(sizes.max())
+
+
+def _two_a_face(face):
+    """Whether loop triangles' faces `face` run 0, 0, 1, 1, 2, 2...: every face a quad. A pair at a
+    time as one int64 (f, f: f * (2**32 + 1), whatever the byte order), a block at a time: no
+    temporaries the size of a large mesh."""
+    pairs = face.view(np.int64)
+    for start in range(0, len(pairs), FACES):
+        block = pairs[start : start + FACES]
+        if not np.array_equal(block, np.arange(start, start + len(block), dtype=np.int64) * (2**32 + 1)):
+            return False
+    return True
 
 
 def _ngon_triangles(me, faces):

@@ -309,7 +309,8 @@ def test_faces_of_one_size_past_four_load_as_blender_splits_and_shades_them(clea
 
 def test_triangles_and_pentagons_in_turn_are_not_taken_for_quads(clean_bpy):
     """Triangles and pentagons in turn: four corners a face and two loop triangles a face on average, as
-    quads have, but not quads. The faces' starts and sizes read are Blender's."""
+    quads have, but not quads. The faces' starts and sizes read are Blender's; quads past the first block
+    of triangles' faces checked are told quads."""
     verts, faces = [], []
     for k in range(40):
         n = 3 if k % 2 else 5
@@ -322,6 +323,20 @@ def test_triangles_and_pentagons_in_turn_are_not_taken_for_quads(clean_bpy):
     got = read._mesh_fingerprint(me)
     assert got.size == 0 and got.starts.tolist() == [p.loop_start for p in me.polygons]
     assert got.sizes(np.arange(len(me.polygons))).tolist() == [p.loop_total for p in me.polygons]
+    cols, rows = 256, read.PAIRS // 256 + 1  # quads past the first block of pairs checked: quads still
+    at = np.arange((rows + 1) * (cols + 1)).reshape(rows + 1, cols + 1)
+    quads = np.stack([at[:-1, :-1], at[:-1, 1:], at[1:, 1:], at[1:, :-1]], -1).reshape(-1).astype(np.int32)
+    grid = bpy.data.meshes.new("Quads")
+    grid.vertices.add(at.size)
+    grid.loops.add(len(quads))
+    grid.loops.foreach_set("vertex_index", quads)
+    grid.polygons.add(len(quads) // 4)
+    grid.polygons.foreach_set("loop_start", np.arange(0, len(quads), 4, dtype=np.int32))
+    grid.update()
+    face = np.empty(len(grid.loop_triangle_polygons), dtype=np.int32)
+    grid.loop_triangle_polygons.foreach_get("value", face)
+    assert len(grid.polygons) > read.PAIRS and read._two_a_face(face)  # told from the triangles' faces alone
+    assert read._mesh_fingerprint(grid).size == 4
 
 
 def test_where_triangles_meet_the_corridor_answers_as_the_whole_terrain(clean_bpy):

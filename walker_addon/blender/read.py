@@ -8,7 +8,7 @@ import bpy
 import numpy as np
 from mathutils import Vector, geometry
 
-from ..core.corridor import FACES, Corridor
+from ..core.corridor import Corridor
 from ..core.errors import WalkerError
 from ..core.fk import INHERIT_SCALE, Rig
 from ..core.path import Route
@@ -19,6 +19,7 @@ from . import actions
 _POSE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)$')
 MAX_TRANSFORM = 1e8  # metres (or a scale): larger world matrix entries are refused
 BEZIER_RESOLUTION = 64  # points per Bezier segment: keeps the route within a millimetre of the curve
+PAIRS = 65536  # loop triangles' pairs _two_a_face checks at a time: small temporaries
 HAIR = 1e-5  # of a coordinate's size: far past float32's rounding of it and of a ray's hit on it
 
 
@@ -570,7 +571,7 @@ def _mesh_fingerprint(me):
         np.empty(len(me.vertices) * 3, dtype=np.float32),
     )  # Blender's own types: read in bulk
     corners = np.empty(len(me.loops), dtype=np.int32)
-    starts, most = _face_starts(me, corners)  # read first, into the corners' memory: a large mesh's pages cost
+    starts, most = _face_starts(me, corners)  # first, into the corners' memory: no second buffer of fresh pages
     _bulk(me, (".corner_vert", "INT", "CORNER", "value"), (me.loops, "vertex_index"), corners)
     ngons = most > 4  # Newell's normal of an ngon is Blender's to give
     custom = "custom_normal" in me.attributes  # normals set, not worked out from the positions
@@ -600,11 +601,10 @@ def _face_starts(me, scratch):
 
 def _two_a_face(face):
     """Whether loop triangles' faces `face` run 0, 0, 1, 1, 2, 2...: every face a quad. A pair at a
-    time as one int64 (f, f: f * (2**32 + 1), whatever the byte order), a block at a time: no
-    temporaries the size of a large mesh."""
+    time as one int64 (f, f: f * (2**32 + 1), whatever the byte order), PAIRS at a time."""
     pairs = face.view(np.int64)
-    for start in range(0, len(pairs), FACES):
-        block = pairs[start : start + FACES]
+    for start in range(0, len(pairs), PAIRS):
+        block = pairs[start : start + PAIRS]
         if not np.array_equal(block, np.arange(start, start + len(block), dtype=np.int64) * (2**32 + 1)):
             return False
     return True

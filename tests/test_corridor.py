@@ -323,16 +323,8 @@ def test_triangles_and_pentagons_in_turn_are_not_taken_for_quads(clean_bpy):
     got = read._mesh_fingerprint(me)
     assert got.size == 0 and got.starts.tolist() == [p.loop_start for p in me.polygons]
     assert got.sizes(np.arange(len(me.polygons))).tolist() == [p.loop_total for p in me.polygons]
-    cols, rows = 256, read.PAIRS // 256 + 1  # quads past the first block of pairs checked: quads still
-    at = np.arange((rows + 1) * (cols + 1)).reshape(rows + 1, cols + 1)
-    quads = np.stack([at[:-1, :-1], at[:-1, 1:], at[1:, 1:], at[1:, :-1]], -1).reshape(-1).astype(np.int32)
-    grid = bpy.data.meshes.new("Quads")
-    grid.vertices.add(at.size)
-    grid.loops.add(len(quads))
-    grid.loops.foreach_set("vertex_index", quads)
-    grid.polygons.add(len(quads) // 4)
-    grid.polygons.foreach_set("loop_start", np.arange(0, len(quads), 4, dtype=np.int32))
-    grid.update()
+    side = math.isqrt(read.PAIRS) + 2  # vertices a side: quads past the first block of pairs checked
+    grid = B.grid_mesh("Quads", (np.arange(side, dtype=float), np.zeros((side, side)))).data
     face = np.empty(len(grid.loop_triangle_polygons), dtype=np.int32)
     grid.loop_triangle_polygons.foreach_get("value", face)
     assert len(grid.polygons) > read.PAIRS and read._two_a_face(face)  # told from the triangles' faces alone
